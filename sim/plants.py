@@ -1,0 +1,248 @@
+"""Simulated plants behind one read / write / advance interface (ros2_control style).
+
+Fidelities (architecture notes):
+- ``reduced``: model (27), input v (wheel acceleration, rad/s^2).
+- ``full``: the 4th-order model (17); the controller output is either v mapped
+  to the force through the decoupling law (24) (``input_mode="v"``, what the
+  paper simulates), or applied directly as the generalized force u
+  (``input_mode="u"``, the paper's eq. (15) read literally: 1 V = 1 N m).
+- ``nxt``: the full model driven by two DC motors (sim/motor.py); the command
+  is a motor voltage (``input_mode="volts"``, what the paper did on the
+  robot) or v turned into volts through the motor model (``input_mode="v"``).
+  PWM is quantized to whole percent of the battery-limited voltage; the gyro
+  gives integer counts with offset, drift and noise, phi is the integrated
+  gyro, the tacho counts whole degrees, and a command reaches the motors a
+  link delay after it is written.
+
+Between samples the command is held (zero-order hold) and the state is
+integrated by classic RK4 with a fixed inner step (default 1 ms); against
+scipy's solve_ivp at rtol 1e-11 the error over 3 s is below 1e-9 rad
+(tests/test_simulate.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ParameterError
+from .models import decoupling_input, full_dynamics, reduced_dynamics
+from .motor import BATTERY_DEFAULT_MV, max_motor_voltage, nxt_dynamics, voltage_for_wheel_acceleration
+from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
+from .sensors import GyroConfig, GyroEstimator, GyroSensor, tacho_degrees
+
+FIDELITIES = ("reduced", "full", "nxt")
+INPUT_MODES = {"reduced": ("v",), "full": ("v", "u"), "nxt": ("volts", "v")}
+DEFAULT_INPUT_MODE = {"reduced": "v", "full": "v", "nxt": "volts"}
+
+
+@dataclass
+class Reading:
+    """What the controller sees at a sample: angles rad, rates rad/s."""
+
+    phi: float
+    phi_dot: float
+    theta: float
+    theta_dot: float
+    gyro_raw: int | None = None
+    tacho_deg: int | None = None
+
+
+def rk4_step(f, x: np.ndarray, h: float) -> np.ndarray:
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+class SimPlant:
+    """Base: true state x = [phi, phi_dot, theta, theta_dot], command held between writes."""
+
+    fidelity = "base"
+
+    def __init__(self, input_mode: str, inner_step: float = 1e-3) -> None:
+        if input_mode not in INPUT_MODES[self.fidelity]:
+            raise ParameterError("input_mode", f"must be one of {', '.join(INPUT_MODES[self.fidelity])} "
+                                               f"for the {self.fidelity} plant; got {input_mode!r}")
+        if not (1e-5 <= inner_step <= 0.1):
+            raise ParameterError("inner_step", f"must be within [1e-5, 0.1] s; got {inner_step}")
+        self.input_mode = input_mode
+        self.inner_step = inner_step
+        self.x = np.zeros(4)
+        self.t = 0.0
+        self.command = 0.0
+        self.disturbance_torque = 0.0   # N m on the body, applied during the next advance only
+
+    # -- interface --------------------------------------------------------
+    def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
+        self.x = np.array([phi0, phi_dot0, 0.0, 0.0])
+        self.t = 0.0
+        self.command = 0.0
+
+    def read(self) -> Reading:
+        phi, phi_dot, theta, theta_dot = self.x
+        return Reading(float(phi), float(phi_dot), float(theta), float(theta_dot))
+
+    def write(self, command: float) -> None:
+        self.command = float(command)
+
+    def push(self, phi_dot_change: float) -> None:
+        """A disturbance impulse: an instantaneous change of the body rate, rad/s."""
+        self.x = self.x.copy()
+        self.x[1] += phi_dot_change
+
+    def advance(self, duration: float) -> None:
+        steps = max(1, int(round(duration / self.inner_step)))
+        h = duration / steps
+        for _ in range(steps):
+            self._before_step(h)
+            self.x = rk4_step(self._rhs, self.x, h)
+            self.t += h
+
+    # -- to be provided ---------------------------------------------------
+    def _rhs(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _before_step(self, h: float) -> None:
+        pass
+
+
+class ReducedPlant(SimPlant):
+    """Model (27).  theta is integrated from v so the drift can be seen."""
+
+    fidelity = "reduced"
+
+    def __init__(self, model: LinearReducedModel, input_mode: str = "v", inner_step: float = 1e-3) -> None:
+        super().__init__(input_mode, inner_step)
+        self.model = model
+
+    def _rhs(self, x: np.ndarray) -> np.ndarray:
+        d = reduced_dynamics(x, self.command, self.model)
+        return np.array([d[0], d[1], x[3], self.command])
+
+
+class FullPlant(SimPlant):
+    """Model (17); the command is v through (24), or the force u itself."""
+
+    fidelity = "full"
+
+    def __init__(self, params: PhysicalParams, input_mode: str = "v", inner_step: float = 1e-3) -> None:
+        super().__init__(input_mode, inner_step)
+        self.params = params
+
+    def force(self, x: np.ndarray) -> float:
+        if self.input_mode == "v":
+            return decoupling_input(x, self.command, self.params)
+        return self.command
+
+    def _rhs(self, x: np.ndarray) -> np.ndarray:
+        return full_dynamics(x, self.force(x), self.params)
+
+
+@dataclass
+class NxtConfig:
+    battery_mv: float = BATTERY_DEFAULT_MV
+    link_delay: float = 0.003          # s from write() to the motors
+    gyro: GyroConfig = field(default_factory=GyroConfig)
+    gyro_drift_alpha: float | None = None   # estimator drift tracking, None = off
+    calibration_samples: int = 100
+    seed: int = 0
+
+
+class NxtPlant(SimPlant):
+    """The real robot as far as the controller can tell (see module docstring)."""
+
+    fidelity = "nxt"
+
+    def __init__(self, params: PhysicalParams, input_mode: str = "volts", inner_step: float = 1e-3,
+                 config: NxtConfig | None = None) -> None:
+        super().__init__(input_mode, inner_step)
+        self.params = params
+        self.config = config or NxtConfig()
+        self.v_max = max_motor_voltage(self.config.battery_mv)
+        self._setup_sensors()
+
+    def _setup_sensors(self) -> None:
+        self.rng = np.random.default_rng(self.config.seed)
+        self.gyro = GyroSensor(self.config.gyro, self.rng)
+        self.estimator = GyroEstimator(self.config.gyro.counts_per_deg_s, self.config.gyro.sign,
+                                       self.config.gyro_drift_alpha)
+        self.applied_volts = 0.0
+        self.power = 0
+        self._pending: tuple[float, float] | None = None   # (time it lands, volts)
+        self._last_read_t: float | None = None
+        self._last_tacho: int | None = None
+        self._last_reading: Reading | None = None
+
+    def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
+        super().reset(phi0, phi_dot0)
+        self._setup_sensors()
+        # Calibrate at rest, as the service does before a run; the person
+        # holding the robot tells the estimator its starting angle.
+        self.calibration = self.estimator.calibrate(
+            [self.gyro.read(0.0) for _ in range(self.config.calibration_samples)])
+        self.estimator.phi = phi0
+
+    def quantize(self, volts: float) -> tuple[int, float]:
+        """Volts -> whole-percent PWM of the battery-limited maximum, and back."""
+        power = int(max(-100, min(100, round(100.0 * volts / self.v_max))))
+        return power, power / 100.0 * self.v_max
+
+    def write(self, command: float) -> None:
+        self.command = float(command)
+        if self.input_mode == "volts":
+            volts = command
+        else:   # model inverse from what the sensors say, not from the true state
+            r = self._last_reading or self.read()
+            seen = np.array([r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot])
+            volts = voltage_for_wheel_acceleration(seen, command, self.params)
+        self.power, volts_q = self.quantize(volts)
+        self._pending = (self.t + self.config.link_delay, volts_q)
+
+    def read(self) -> Reading:
+        phi, phi_dot, theta, _ = self.x
+        raw = self.gyro.read(phi_dot)
+        rate = self.estimator.rate(raw)
+        dt = 0.0 if self._last_read_t is None else self.t - self._last_read_t
+        self._last_read_t = self.t
+        phi_hat = self.estimator.integrate(rate, dt)
+        tacho = tacho_degrees(theta - phi)
+        theta_dot = math.nan
+        if self._last_tacho is not None and dt > 0:
+            theta_dot = math.radians(tacho - self._last_tacho) / dt + rate
+        self._last_tacho = tacho
+        self._last_reading = Reading(phi_hat, rate, math.radians(tacho) + phi_hat, theta_dot, raw, tacho)
+        return self._last_reading
+
+    def _before_step(self, h: float) -> None:
+        if self._pending is not None and self._pending[0] <= self.t + 1e-12:
+            self.applied_volts = self._pending[1]
+            self._pending = None
+        self.gyro.drift(h)
+
+    def _rhs(self, x: np.ndarray) -> np.ndarray:
+        return nxt_dynamics(x, self.applied_volts, self.params)
+
+
+def make_plant(fidelity: str, *, model: LinearReducedModel | None = None, params: PhysicalParams | None = None,
+               input_mode: str | None = None, inner_step: float = 1e-3,
+               nxt_config: NxtConfig | None = None) -> SimPlant:
+    """Build a plant of the given fidelity; ``reduced`` needs a model, the others physical parameters."""
+    if fidelity not in FIDELITIES:
+        raise ParameterError("fidelity", f"must be one of {', '.join(FIDELITIES)}; got {fidelity!r}")
+    mode = input_mode or DEFAULT_INPUT_MODE[fidelity]
+    if fidelity == "reduced":
+        if model is None:
+            if params is None:
+                raise ParameterError("model", "the reduced plant needs a model or physical parameters")
+            model = linear_model_from_params(params)
+        return ReducedPlant(model, mode, inner_step)
+    if params is None:
+        raise ParameterError("model", f"the {fidelity} plant needs physical parameters (preset table1); "
+                                      "the published preset only defines the reduced model")
+    if fidelity == "full":
+        return FullPlant(params, mode, inner_step)
+    return NxtPlant(params, mode, inner_step, nxt_config)
+
