@@ -1,0 +1,183 @@
+"""The `nxt-balance` command: design, simulate, reproduce (and serve, nxt)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+
+from sim.errors import SimError
+
+
+def _add_design_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--domain", choices=("continuous", "discrete"), default="discrete")
+    p.add_argument("--model", choices=("table1", "published"), default="table1",
+                   help="table1: physics of Table 1; published: the reduced model printed in (42)")
+    p.add_argument("--sample-time", type=float, default=0.1, help="T0 in s, within [0.001, 1] (discrete)")
+    p.add_argument("--discretization", choices=("zoh", "paper"), default="zoh",
+                   help="zoh: exact; paper: Gamma = Phi B T0, what the paper's (37) actually used")
+    p.add_argument("--poles", help='explicit poles, e.g. "-3.5+3.5j,-3.5-3.5j,-20" (s-plane) '
+                                   'or four z-plane values (discrete)')
+    p.add_argument("--zeta", type=float, help="damping of the dominant pair")
+    p.add_argument("--wn", type=float, help="natural frequency of the dominant pair, rad/s")
+    p.add_argument("--extra", type=complex, nargs="+",
+                   help="extra poles: one s-plane value (continuous, default -20) or two z-plane "
+                        "values (discrete, default exp(-20 T0) and 0.6)")
+    p.add_argument("--allow-unstable", action="store_true", help="place poles outside the stable region anyway")
+
+
+def _spec(args):
+    from sim.design import PoleSpec
+    from sim.poles import parse_poles
+    if args.poles is None and (args.zeta is None or args.wn is None):
+        raise SimError("poles", "give --poles, or both --zeta and --wn")
+    return PoleSpec(poles=tuple(parse_poles(args.poles)) if args.poles else None, zeta=args.zeta, wn=args.wn,
+                    extra=tuple(args.extra) if args.extra else None, allow_unstable=args.allow_unstable)
+
+
+def _design(args):
+    from sim.design import design_continuous, design_discrete
+    from sim.linear import predicted_metrics
+    from sim.params import model_preset
+    model = model_preset(args.model)
+    spec = _spec(args)
+    if args.domain == "continuous":
+        result = design_continuous(model, spec)
+    else:
+        result = design_discrete(model, spec, args.sample_time, args.discretization)
+    result.predicted = predicted_metrics(result, model)
+    return result
+
+
+def cmd_design(args) -> int:
+    result = _design(args)
+    out = result.as_dict()
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    gains = {k: out[k] for k in (("kp", "ki", "kd") if result.domain == "continuous" else ("q0", "q1", "q2", "gamma"))}
+    print(f"{result.domain} PID on the {result.model} model"
+          + (f", T0 = {result.sample_time} s ({result.discretization})" if result.sample_time else ""))
+    for k, v in gains.items():
+        print(f"  {k:6s} = {v:.6g}")
+    print("  closed-loop poles: " + ", ".join(f"{p.real:.5g}{p.imag:+.5g}j" for p in result.closed_loop_poles))
+    print(f"  stable: {result.stable}")
+    for k, v in result.predicted.items():
+        print(f"  predicted {k}: {v}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from sim.params import model_preset, table1
+    from sim.plants import make_plant
+    from sim.simulate import Disturbance, simulate_continuous, simulate_sampled
+    result = _design(args)
+    model = model_preset(args.model)
+    params = table1() if args.model == "table1" else None
+    phi0 = math.radians(args.phi0_deg)
+    if result.domain == "continuous":
+        if args.fidelity == "nxt":
+            raise SimError("fidelity", "the nxt plant is sampled: use --domain discrete")
+        traj = simulate_continuous(args.fidelity, result.gains, args.duration, model=model, params=params,
+                                   input_mode=args.input_mode or "v", phi0=phi0, u_limit=args.u_limit)
+    else:
+        plant = make_plant(args.fidelity, model=model, params=params, input_mode=args.input_mode)
+        dist = Disturbance(args.push_at, args.push) if args.push else None
+        traj = simulate_sampled(plant, result.gains, result.sample_time, args.duration, phi0=phi0,
+                                u_limit=args.u_limit, disturbance=dist)
+    if args.csv:
+        import numpy as np
+        np.savetxt(args.csv, np.column_stack([traj.t, traj.phi, traj.phi_dot, traj.theta, traj.theta_dot, traj.u]),
+                   delimiter=",", header="t,phi,phi_dot,theta,theta_dot,u", comments="")
+    if args.json:
+        print(json.dumps({"design": result.as_dict(), "metrics": traj.metrics, "fell": traj.fell,
+                          "fell_at": traj.fell_at}))
+    else:
+        print(f"{args.fidelity} plant, {result.domain} PID, phi0 = {args.phi0_deg} deg, {args.duration} s")
+        for k, v in traj.metrics.items():
+            print(f"  {k}: {v}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    import time
+    from sim.reproduce import reproduce
+    t0 = time.perf_counter()
+    rep = reproduce(args.out)
+    bad = sum(not r.agrees for r in rep.rows)
+    print(f"wrote {args.out}/report.md, report.json and {len(rep.figures)} figures in "
+          f"{time.perf_counter() - t0:.1f} s; {len(rep.rows)} numbers checked, {bad} differ from the paper "
+          "(each explained in the report)")
+    return 0
+
+
+def cmd_serve(args) -> int:
+    try:
+        from service.app import run_server
+    except ImportError:
+        print("nxt-balance serve: the service is not built yet (issue 4)", file=sys.stderr)
+        return 3
+    return run_server(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="nxt-balance", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    serve = sub.add_parser("serve", help="run the control service and dashboard")
+    serve.add_argument("--plant", choices=("sim", "emulated", "nxt"), default="sim")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.set_defaults(func=cmd_serve)
+
+    design = sub.add_parser("design", help="PID by pole placement")
+    _add_design_args(design)
+    design.add_argument("--json", action="store_true", help="print one JSON object")
+    design.set_defaults(func=cmd_design)
+
+    simulate = sub.add_parser("simulate", help="design, then simulate the closed loop")
+    _add_design_args(simulate)
+    simulate.add_argument("--fidelity", choices=("reduced", "full", "nxt"), default="full")
+    simulate.add_argument("--input-mode", choices=("v", "u", "volts"),
+                          help="how the output reaches the plant (default: v; volts on nxt)")
+    simulate.add_argument("--phi0-deg", type=float, default=0.6, help="initial lean, degrees")
+    simulate.add_argument("--duration", type=float, default=5.0, help="s")
+    simulate.add_argument("--u-limit", type=float, help="saturation of the controller output, e.g. 9")
+    simulate.add_argument("--push", type=float, help="disturbance: body-rate jump, rad/s")
+    simulate.add_argument("--push-at", type=float, default=1.0, help="time of the push, s")
+    simulate.add_argument("--csv", help="write the trajectory to this CSV file")
+    simulate.add_argument("--json", action="store_true")
+    simulate.set_defaults(func=cmd_simulate)
+
+    rep = sub.add_parser("reproduce", help="recompute every number of the paper; write a report")
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def _join_pole_values(argv: list[str]) -> list[str]:
+    """`--poles -3.5+3.5j,...` starts with '-', which argparse takes for an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--poles":
+            value = next(it, None)
+            out.append(arg if value is None else f"--poles={value}")
+        else:
+            out.append(arg)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(_join_pole_values(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        return args.func(args)
+    except SimError as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

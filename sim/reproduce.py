@@ -1,0 +1,433 @@
+"""Reproduce every number the paper prints, from first principles, and explain each mismatch.
+
+``reproduce(out_dir)`` writes report.md, report.json and the figures (PNG).
+This is the only module of sim/ that writes files.
+"""
+from __future__ import annotations
+
+import cmath
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .batch import region_of_attraction, simulate_batch
+from .design import (ContinuousGains, DiscreteGains, PoleSpec, closed_loop_poles_continuous,
+                     closed_loop_poles_discrete, design_continuous, design_discrete, solve_discrete_gains)
+from .discretize import discretize, zoh_scipy
+from .linear import continuous_response, discrete_response
+from .models import controllability_determinant, controllability_determinant_no_jphi
+from .params import linear_model_from_params, model_preset, table1
+from .plants import make_plant
+from .poles import is_stable, s_to_z
+from .simulate import simulate_sampled
+
+T0 = 0.1
+PHI0 = math.radians(0.6)            # the paper's initial lean, 0.6 deg
+PAPER_CONT = ContinuousGains(kp=-740.884, ki=-80.6705, kd=-1490.04)          # (52)-(54) as printed
+PAPER_CONT_SWAPPED = ContinuousGains(kp=-740.884, ki=-1490.04, kd=-80.6705)  # ki/kd exchanged
+PAPER_DISC = DiscreteGains(q0=-486.915, q1=649.912, q2=-178.832, gamma=-0.040042)  # (64)-(67)
+PAPER_Z_POLES = [0.6588 + 0.2432j, 0.6588 - 0.2432j, 0.13534, 0.6]          # (63)
+PAPER_S_POLES = [-3.54 + 3.536j, -3.54 - 3.536j]                             # (44)
+U_LIMIT = 9.0
+
+
+@dataclass
+class Row:
+    quantity: str
+    equation: str
+    paper: object
+    computed: object
+    agrees: bool
+    explanation: str = ""
+
+    def as_dict(self) -> dict:
+        return {"quantity": self.quantity, "equation": self.equation, "paper": _jsonable(self.paper),
+                "computed": _jsonable(self.computed), "agrees": bool(self.agrees), "explanation": self.explanation}
+
+
+@dataclass
+class Report:
+    rows: list[Row] = field(default_factory=list)
+    stability: list[dict] = field(default_factory=list)
+    sweeps: dict = field(default_factory=dict)
+    figures: list[str] = field(default_factory=list)
+    input_modes: list[dict] = field(default_factory=list)
+
+    def add(self, *args, **kwargs) -> None:
+        self.rows.append(Row(*args, **kwargs))
+
+
+def _close(a: float, b: float, rel: float = 5e-3, abs_: float = 0.0) -> bool:
+    return abs(a - b) <= max(rel * max(abs(a), abs(b)), abs_)
+
+
+def _jsonable(v):
+    if isinstance(v, complex):
+        return [v.real, v.imag]
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    return v
+
+
+def _fmt(v) -> str:
+    if isinstance(v, complex):
+        return f"{v.real:.4g}{v.imag:+.4g}j"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+# --------------------------------------------------------------------------- the numbers
+def build_report() -> Report:
+    rep = Report()
+    p = table1()
+    pub = model_preset("published")
+    t1 = linear_model_from_params(p)
+    d = p.derived()
+
+    # Table 1 -----------------------------------------------------------------
+    rep.add("L = H/2 (m)", "Table 1", "H/2", d["L"], True)
+    rep.add("Jphi = M L^2/3 (kg m^2)", "Table 1", "M L^2/3", d["Jphi"], True)
+    rep.add("wheel inertia (kg m^2)", "Table 1", "M R^2/2 = %.3g" % d["Jw_as_printed_M_R2_over_2"], d["Jw"], False,
+            "Table 1 writes M R^2/2 with the body mass M; a wheel's inertia is m R^2/2 with its own mass "
+            "m = 0.03 kg (as in NXTway-GS). It only enters the full model's wheel term.")
+
+    # Linearization -----------------------------------------------------------
+    implied_ratio = pub.a21 / -pub.b2
+    implied_g = implied_ratio * p.R
+    implied_k = -pub.b2 / (p.M * p.R) * p.M      # M L/(M L^2 + Jphi) = -B2 / R
+    implied_L = 0.75 / (-pub.b2 / p.R)            # with Jphi = M L^2/3: M L/(4/3 M L^2) = 3/(4L)
+    why_lin = (f"Table 1 gives A21 = {t1.a21:.4f}, B2 = {t1.b2:.6f}. The printed pair has A21/|B2| = "
+               f"{implied_ratio:.3f} = g/R, i.e. g = {implied_g:.4f} m/s^2 (9.8, not Table 1's 9.81), and "
+               f"M L/(M L^2 + Jphi) = {-pub.b2 / p.R:.4f} 1/m instead of {-t1.b2 / p.R:.4f}: with Jphi = M L^2/3 "
+               f"that is L = {implied_L:.4f} m, not H/2 = {p.L:.3f} m. The printed model was not computed from "
+               "Table 1 as printed; the `published` preset keeps it for reproducing the design steps.")
+    rep.add("A21 (1/s^2)", "(30), (42)", pub.a21, t1.a21, _close(pub.a21, t1.a21), why_lin)
+    rep.add("B2", "(30), (42)", pub.b2, t1.b2, _close(pub.b2, t1.b2), "see A21")
+    rep.add("G(s) (published model)", "(41)-(42)", "-0.335562/(s^2 - 82.2128)",
+            f"{pub.b2:g}/(s^2 - {pub.a21:g})", True, "C (sI - A)^-1 B of (30) with the printed A21, B2")
+    del implied_k
+
+    # Discretization ------------------------------------------------------------
+    z = discretize(pub, T0, "zoh")
+    zs = zoh_scipy(pub, T0)
+    pg = discretize(pub, T0, "paper")
+    assert np.allclose(z.Phi, zs.Phi) and np.allclose(z.Gamma, zs.Gamma)
+    for (i, j), val in {(0, 0): 1.440, (0, 1): 0.114, (1, 0): 9.395, (1, 1): 1.440}.items():
+        rep.add(f"Phi[{i + 1},{j + 1}]", "(34), (37)", val, float(z.Phi[i, j]), _close(val, z.Phi[i, j], 3e-3),
+                "exact e^(A T0) of the published model; closed form (34) equals scipy's expm")
+    why_gamma = ("The printed Gamma is not the ZOH integral (33)/(35): it equals Phi B T0 "
+                 f"= [{pg.Gamma[0, 0]:.5f}, {pg.Gamma[1, 0]:.5f}] (the integral replaced by its right-end "
+                 "rectangle). The exact (35) gives the computed value. Everything the paper designs "
+                 "after (37) uses the printed Gamma.")
+    rep.add("Gamma[1]", "(35), (37)", -0.0038, float(z.Gamma[0, 0]), False, why_gamma)
+    rep.add("Gamma[2]", "(35), (37)", -0.0483, float(z.Gamma[1, 0]), False, why_gamma)
+    rep.add("Gamma (as the paper computed it: Phi B T0)", "(37)", [-0.0038, -0.0483],
+            [float(pg.Gamma[0, 0]), float(pg.Gamma[1, 0])], True, "reproduces the printed Gamma")
+    zn, zd = z.transfer_function()
+    pn, _ = pg.transfer_function()
+    rep.add("G(z) numerator [z^1, z^0]", "(57)-(58)", [-0.0038, 8.674e-19], [float(zn[0]), float(zn[1])], False,
+            "Exact ZOH gives -0.001796 (z + 1). With Gamma = Phi B T0 the z^0 term is exactly zero "
+            f"(computed {pn[1]:.3g}); the printed 8.674e-19 is that zero plus float round-off.")
+    rep.add("G(z) denominator [z^2, z^1, z^0]", "(58)", [1, -2.88, 1], [float(c) for c in zd],
+            _close(-2.88, zd[1], 1e-3), "det Phi = 1 (no damping); trace = 2 cosh(sqrt(A21) T0)")
+
+    # Controllability -------------------------------------------------------------
+    rep.add("det Psi (published model)", "(39)", "-(MLR/(ML^2+Jphi))^2", controllability_determinant(pub), True,
+            "= -B2^2; the paper prints only the formula")
+    rep.add("det Psi (Table 1)", "(39)", "-(MLR/(ML^2+Jphi))^2", controllability_determinant(t1), True, "= -B2^2")
+    rep.add("det Psi with Jphi neglected (Table 1)", "(40)", "-(R/L)^2", controllability_determinant_no_jphi(p), True,
+            "Neglecting Jphi = M L^2/3 is not small: it is a third of M L^2, so (40) overstates |det| by "
+            "(4/3)^2 = 1.78; the trend with R and L is the same, since det = -(3R/(4L))^2 exactly.")
+
+    # Continuous design -------------------------------------------------------------
+    cont = design_continuous(pub, PoleSpec(zeta=0.707, wn=5.0))
+    s_pair = cont.desired_poles[0]
+    rep.add("s1,2", "(44)", PAPER_S_POLES[0], s_pair, _close(abs(PAPER_S_POLES[0]), abs(s_pair), 2e-3),
+            "-zeta wn +- j wn sqrt(1 - zeta^2) with zeta = 0.707, wn = 5; the paper rounds 3.535 to 3.54")
+    wn_back = abs(PAPER_S_POLES[0])
+    rep.add("zeta, wn from (44)", "(45)-(46)", [0.707, 5.0], [-PAPER_S_POLES[0].real / wn_back, wn_back], True)
+    ts_formula = 4 / (0.707 * 5)
+    ts_sim = cont.predicted.get("settling_time")
+    from .linear import predicted_metrics
+    cont.predicted = predicted_metrics(cont, pub, PHI0)
+    rep.add("Ts (s)", "(47)", 1.41, ts_formula, False,
+            f"The 2 % rule 4/(zeta wn) gives {ts_formula:.3f} s; the simulated 3rd-order loop settles (2 %) in "
+            f"{cont.predicted['settling_time']:.3f} s. 1.41 s equals 5/(zeta wn) (= sqrt 2 here); no standard "
+            "settling rule gives it.")
+    del ts_sim
+    sd = math.exp(-math.pi * 0.707 / math.sqrt(1 - 0.707**2))
+    rep.add("SD", "(48)", "<= 0.05", sd, sd <= 0.05,
+            f"2nd-order formula. The real loop is 3rd order with the PID's zeros: from phi0 it overshoots past "
+            f"zero by {cont.predicted['overshoot'] * 100:.1f} % of phi0 (simulated), far above 5 %.")
+    rep.add("Pc(s) constant in the s term", "(50)", 81.213, pub.a21, False,
+            "s D(s) contributes -A21 s = -82.2128 s; 81.213 is a typo (the printed kp only follows from 82.2128)")
+    rep.add("Pd(s)", "(51)", "(s+3.535-3.536j)(s+3.535+3.536j)(s+20)",
+            [float(c) for c in cont.characteristic_polynomial], True, "s^3 + 27.07 s^2 + 166.4 s + 500")
+    g = cont.gains
+    rep.add("kp", "(52)", PAPER_CONT.kp, g.kp, _close(PAPER_CONT.kp, g.kp, 1e-4))
+    rep.add("ki", "(53)", PAPER_CONT.ki, g.ki, False,
+            "ki and kd are exchanged in the paper: b2 ki = 500 gives ki = -1490.04 and b2 kd = 27.07 gives "
+            "kd = -80.67; (53)-(54) print them the other way round")
+    rep.add("kd", "(54)", PAPER_CONT.kd, g.kd, False, "see ki")
+
+    # Discrete design ----------------------------------------------------------------
+    zp = s_to_z(PAPER_S_POLES, T0)
+    rep.add("z1,2", "(60)", 0.659 + 0.243j, zp[0], _close(abs(0.659 + 0.243j), abs(zp[0]), 2e-3),
+            "exp(s T0). The formula as printed, cos(s T0) + j sin(s T0), drops the factor exp(Re(s) T0) "
+            f"(evaluated literally it gives {cmath.cos(PAPER_S_POLES[0] * T0) + 1j * cmath.sin(PAPER_S_POLES[0] * T0):.4f}); "
+            "the printed number is the correct exp(s T0)")
+    rep.add("extra z-pole", "(63)", 0.13534, math.exp(-20 * T0), _close(0.13534, math.exp(-20 * T0), 1e-4),
+            "exp(-20 T0): the continuous design's extra pole mapped; the 4th pole 0.6 is a free choice")
+    rep.add("pc(z) coefficient of q0 z^3", "(62)", -0.00384, float(pn[0]), _close(-0.00384, pn[0], 3e-3),
+            "from the printed Gamma (Phi B T0); the paper writes it once as 0.00384 and once as 0.00385")
+    paper_disc = solve_discrete_gains(pg, PAPER_Z_POLES)
+    for name in ("q0", "q1", "q2", "gamma"):
+        paper_v, ours = getattr(PAPER_DISC, name), getattr(paper_disc, name)
+        rep.add(f"{name} (on the paper's discrete model)", "(64)-(67)", paper_v, ours, _close(paper_v, ours, 1e-3),
+                "solving pc(z) = pd(z) with the printed Gamma and the printed poles (63) reproduces it")
+    zoh_disc = solve_discrete_gains(z, PAPER_Z_POLES)
+    for name in ("q0", "q1", "q2", "gamma"):
+        paper_v, ours = getattr(PAPER_DISC, name), getattr(zoh_disc, name)
+        rep.add(f"{name} (on the exact ZOH model)", "(64)-(67)", paper_v, ours, False,
+                "the same poles placed on the exact ZOH discretization need these gains")
+
+    # Simulated responses ------------------------------------------------------------
+    resp_c = continuous_response(pub, g, PHI0, 5.0)
+    resp_d = discrete_response(pg, PAPER_DISC, PHI0, 5.0)
+    peak_u = max(float(np.max(np.abs(resp_c.u))), float(np.max(np.abs(resp_d.u))))
+    rep.add("phi0", "section 4", "0.6 deg ~ 0.01 rad", PHI0, True)
+    rep.add("range of u in figs 4-6 (V)", "fig. 6", "within [-9, 9]", peak_u, peak_u <= 9,
+            f"peak |u| from phi0 = 0.6 deg: continuous {np.max(np.abs(resp_c.u)):.2f}, discrete "
+            f"{np.max(np.abs(resp_d.u)):.2f} (paper's gains on its own discrete model)")
+    zoh_gains = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0)).gains
+    fine = np.linspace(-0.6, 0.6, 2401)     # 0.03 deg steps
+    roa = region_of_attraction("full", zoh_gains, fine, params=p, u_limit=U_LIMIT, sample_time=T0)
+    roa_free = region_of_attraction("full", zoh_gains, fine, params=p, sample_time=T0)
+    rep.sweeps["roa_max_abs_phi0_deg_9V"] = math.degrees(roa["max_abs_phi0"])
+    rep.sweeps["roa_max_abs_phi0_deg_nolimit"] = math.degrees(roa_free["max_abs_phi0"])
+    rep.add("range of good performance", "section 4", "+-1.2 deg ~ +-0.1 rad",
+            f"+-{math.degrees(roa['max_abs_phi0']):.2f} deg", False,
+            f"The paper's own conversion is off: 1.2 deg = {math.radians(1.2):.4f} rad and 0.1 rad = "
+            f"{math.degrees(0.1):.2f} deg. Computed: the exact-ZOH design on the full nonlinear model with "
+            f"|u| <= 9 catches starts up to +-{math.degrees(roa['max_abs_phi0']):.2f} deg "
+            "(see the region-of-attraction section).")
+
+    _stability_checks(rep, pub, t1, z, pg, p)
+    _sweeps(rep, p)
+    _input_modes(rep, p, t1)
+    rep.figures_data = {"cont": resp_c, "disc": resp_d, "pub": pub, "t1": t1, "p": p}
+    return rep
+
+
+def _stability_checks(rep: Report, pub, t1, z, pg, p) -> None:
+    """Every published gain set against the exact model it is meant for."""
+    def add(gains_name, gains, model_name, poles, domain):
+        rep.stability.append({"gains": gains_name, "model": model_name,
+                              "closed_loop_poles": [[c.real, c.imag] for c in poles],
+                              "max_pole_magnitude" if domain == "discrete" else "max_real_part":
+                                  max(abs(c) for c in poles) if domain == "discrete" else max(c.real for c in poles),
+                              "stable": is_stable(poles, domain)})
+
+    add("continuous (52)-(54) as printed", vars(PAPER_CONT), "published continuous (42)",
+        closed_loop_poles_continuous(pub, PAPER_CONT), "continuous")
+    add("continuous, ki/kd exchanged", vars(PAPER_CONT_SWAPPED), "published continuous (42)",
+        closed_loop_poles_continuous(pub, PAPER_CONT_SWAPPED), "continuous")
+    add("continuous, ki/kd exchanged", vars(PAPER_CONT_SWAPPED), "table1 continuous",
+        closed_loop_poles_continuous(t1, PAPER_CONT_SWAPPED), "continuous")
+    q03 = DiscreteGains(PAPER_DISC.q0 * 1.03, PAPER_DISC.q1, PAPER_DISC.q2, PAPER_DISC.gamma)
+    for label, gains in (("discrete (64)-(67)", PAPER_DISC), ("discrete, q0 x 1.03 (section 4)", q03)):
+        add(label, vars(gains), "published, paper's discretization (37)",
+            closed_loop_poles_discrete(pub, gains, T0, "paper"), "discrete")
+        add(label, vars(gains), "published, exact ZOH (what (37) claims to be)",
+            closed_loop_poles_discrete(pub, gains, T0, "zoh"), "discrete")
+        add(label, vars(gains), "table1, exact ZOH", closed_loop_poles_discrete(t1, gains, T0, "zoh"), "discrete")
+    for label, gains in (("discrete (64)-(67)", PAPER_DISC), ("discrete, q0 x 1.03", q03)):
+        for fid in ("reduced", "full"):
+            plant = make_plant(fid, model=pub if fid == "reduced" else None, params=None if fid == "reduced" else p)
+            tr = simulate_sampled(plant, gains, T0, 5.0, phi0=PHI0)
+            rep.stability.append({"gains": label, "model": f"{fid} nonlinear plant, sampled at T0 (simulation)",
+                                  "stable": not tr.fell, "fell_at": tr.fell_at, "metrics": tr.metrics})
+
+
+def _sweeps(rep: Report, p) -> None:
+    """The controllability experiments: smaller wheels, a body three times longer."""
+    base = linear_model_from_params(p)
+    gains = design_discrete(base, PoleSpec(zeta=0.707, wn=5.0)).gains
+    rows = []
+    for label, params in (("nominal (Table 1)", p),
+                          ("smaller wheels R = 0.028 m", p.with_changes(R=0.028)),
+                          ("smaller wheels R = 0.021 m", p.with_changes(R=0.021)),
+                          ("body 3x longer (H = 0.432 m)", p.with_changes(H=3 * p.H))):
+        m = linear_model_from_params(params)
+        poles = closed_loop_poles_discrete(m, gains, T0, "zoh")
+        roa = region_of_attraction("full", gains, np.linspace(-0.4, 0.4, 161), params=params,
+                                   u_limit=U_LIMIT, sample_time=T0)
+        rows.append({"case": label, "R": params.R, "L": params.L, "A21": m.a21, "B2": m.b2,
+                     "det_psi": controllability_determinant(m),
+                     "max_pole_magnitude_nominal_gains": max(abs(c) for c in poles),
+                     "stable_nominal_gains": is_stable(poles, "discrete"),
+                     "caught_up_to_deg_9V": math.degrees(roa["max_abs_phi0"])})
+    rep.sweeps["controllability_cases"] = rows
+    # det Psi over a grid of R and L
+    Rs = np.linspace(0.01, 0.08, 15)
+    Ls = np.linspace(0.03, 0.25, 12)
+    rep.sweeps["det_psi_grid"] = {"R": Rs.tolist(), "L": Ls.tolist(), "det": [
+        [controllability_determinant(linear_model_from_params(p.with_changes(R=r, L=l, Jphi=p.M * l * l / 3)))
+         for r in Rs] for l in Ls]}
+    # batch: nominal gains on plants with R, L varied (full model, 9 V limit)
+    RR, LL = np.meshgrid(np.linspace(0.02, 0.06, 21), np.linspace(0.04, 0.22, 19))
+    Jphi = p.M * LL**2 / 3
+    terms = {"a": ((2 * p.m + p.M) * RR**2 + 2 * (p.m * RR**2 / 2)).ravel(),
+             "b": (p.M * LL**2 + Jphi).ravel(), "c": (p.M * LL * RR).ravel(), "mgl": (p.M * p.g * LL).ravel()}
+    res = simulate_batch("full", gains, phi0=PHI0, full_terms=terms, u_limit=U_LIMIT, sample_time=T0)
+    rep.sweeps["R_L_sweep_nominal_gains"] = {"R": RR[0].tolist(), "L": LL[:, 0].tolist(),
+                                             "stays_up": (~res.fell).reshape(RR.shape).tolist()}
+
+
+def _input_modes(rep: Report, p, t1) -> None:
+    """How the controller output reaches the plant, and what that does to stability."""
+    for T in (0.1, 0.01):
+        gains = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0), sample_time=T).gains
+        for fid, mode, lim in (("reduced", "v", None), ("full", "v", None), ("full", "v", U_LIMIT),
+                               ("full", "u", U_LIMIT), ("nxt", "v", None), ("nxt", "volts", U_LIMIT),
+                               ("nxt", "volts", None)):
+            plant = make_plant(fid, model=t1 if fid == "reduced" else None, params=p, input_mode=mode)
+            tr = simulate_sampled(plant, gains, T, 5.0, phi0=PHI0, u_limit=lim)
+            rep.input_modes.append({"sample_time": T, "fidelity": fid, "input_mode": mode, "u_limit": lim,
+                                    "fell": tr.fell, "fell_at": tr.fell_at,
+                                    "settling_time": tr.metrics["settling_time"],
+                                    "peak_abs_u": tr.metrics["peak_abs_u"],
+                                    "max_abs_phi_deg": math.degrees(float(np.max(np.abs(tr.phi))))})
+
+
+# --------------------------------------------------------------------------- figures
+def render_figures(rep: Report, out: Path) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = rep.figures_data
+    c, d = data["cont"], data["disc"]
+    t1, p = data["t1"], data["p"]
+    zoh_gains = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0)).gains
+    nl = simulate_sampled(make_plant("full", params=p), zoh_gains, T0, 5.0, phi0=PHI0)
+    names = []
+    for fig_no, (key, ylabel, scale) in enumerate(
+            (("phi", "phi (deg)", 180 / math.pi), ("phi_dot", "phi_dot (deg/s)", 180 / math.pi), ("u", "u", 1.0)),
+            start=4):
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        ax.plot(c.t, getattr(c, key) * scale, label="continuous PID on (29)")
+        ax.step(d.t, getattr(d, key) * scale, where="post", label="discrete (68) on (37), paper's gains")
+        nl_y = {"phi": nl.phi, "phi_dot": nl.phi_dot, "u": nl.u}[key]
+        ax.plot(nl.t, nl_y * scale, alpha=0.7, label="discrete, exact-ZOH design, full nonlinear (Table 1)")
+        if key == "u":
+            for lim in (-U_LIMIT, U_LIMIT):
+                ax.axhline(lim, color="red", lw=0.8, ls="--")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"Figure {fig_no}: continuous and discrete, phi0 = 0.6 deg")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        name = f"figure{fig_no}.png"
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        names.append(name)
+    # region of attraction map
+    phis = np.linspace(-0.6, 0.6, 121)
+    dots = np.linspace(-3.0, 3.0, 61)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, lim in zip(axes, (None, U_LIMIT)):
+        roa = region_of_attraction("full", zoh_gains, phis, dots, params=p, u_limit=lim, sample_time=T0)
+        ax.pcolormesh(np.degrees(phis), np.degrees(dots), roa["caught"], shading="auto", cmap="Greens")
+        ax.set_title("no limit on u" if lim is None else "|u| <= 9")
+        ax.set_xlabel("phi0 (deg)")
+    axes[0].set_ylabel("phi_dot0 (deg/s)")
+    fig.suptitle("Region of attraction: exact-ZOH design (zeta 0.707, wn 5), full model, T0 = 0.1 s")
+    fig.tight_layout()
+    fig.savefig(out / "region_of_attraction.png", dpi=110)
+    plt.close(fig)
+    names.append("region_of_attraction.png")
+    return names
+
+
+# --------------------------------------------------------------------------- output
+def write_markdown(rep: Report, path: Path) -> None:
+    lines = ["# nxt-balance: reproduction of Patete, Aguirre & Sanchez", "",
+             "Every printed number, recomputed from first principles. `published` = the reduced model as "
+             "printed in (42); `table1` = the physics of Table 1 (g = 9.81). T0 = 0.1 s.", "",
+             "## Numbers", "", "| quantity | eq. | paper | computed | agrees | explanation |",
+             "|---|---|---|---|---|---|"]
+    for r in rep.rows:
+        lines.append(f"| {r.quantity} | {r.equation} | {_fmt(r.paper)} | {_fmt(r.computed)} | "
+                     f"{'yes' if r.agrees else 'NO'} | {r.explanation} |")
+    lines += ["", "## Published gains against the models they are meant for", "",
+              "| gains | model | stable | worst pole |", "|---|---|---|---|"]
+    for s in rep.stability:
+        worst = s.get("max_pole_magnitude", s.get("max_real_part"))
+        worst_s = "" if worst is None else (f"|z| = {worst:.4f}" if "max_pole_magnitude" in s else f"Re = {worst:.4f}")
+        if "fell_at" in s:
+            worst_s = "fell at %.2f s" % s["fell_at"] if s["fell_at"] is not None else "stays up"
+        lines.append(f"| {s['gains']} | {s['model']} | {'yes' if s['stable'] else 'NO'} | {worst_s} |")
+    lines += ["", "The paper's discrete gains place the intended poles only on its own discretization "
+              "(Gamma = Phi B T0). On the exact ZOH model that (37) claims to be, and on the sampled "
+              "nonlinear plant, the same gains are unstable: the robot result of section 4 cannot come "
+              "from this model and these gains as printed.", "",
+              "## Controllability experiments (section 4: smaller wheels, longer body)", "",
+              "| case | R | L | det Psi | nominal gains stable | caught up to (deg, |u|<=9) |",
+              "|---|---|---|---|---|---|"]
+    for c in rep.sweeps["controllability_cases"]:
+        lines.append(f"| {c['case']} | {c['R']:.3f} | {c['L']:.3f} | {c['det_psi']:.4f} | "
+                     f"{'yes' if c['stable_nominal_gains'] else 'NO'} | {c['caught_up_to_deg_9V']:.2f} |")
+    lines += ["", "## How the controller output reaches the plant", "",
+              "The design treats the output as v, the wheel acceleration (rad/s^2). `full`/`v` maps it "
+              "through (24) (what the paper simulates); `full`/`u` applies it as the force of (15) "
+              "(1 V = 1 N m, the paper's equation read literally); `nxt`/`volts` sends it to the motors as "
+              "volts (what the paper did on the robot); `nxt`/`v` turns v into volts through the motor model.", "",
+              "| T0 | fidelity | input | limit | fell | settling (s) | peak abs u | max abs phi (deg) |",
+              "|---|---|---|---|---|---|---|---|"]
+    for m in rep.input_modes:
+        st = "-" if m["settling_time"] is None else f"{m['settling_time']:.2f}"
+        lines.append(f"| {m['sample_time']} | {m['fidelity']} | {m['input_mode']} | {m['u_limit'] or '-'} | "
+                     f"{'yes at %.2f s' % m['fell_at'] if m['fell'] else 'no'} | {st} | "
+                     f"{m['peak_abs_u']:.2f} | {m['max_abs_phi_deg']:.2f} |")
+    lines += ["", "Reading: v mapped through (24) behaves like the reduced model (the decoupling is exact). "
+              "Sent as a force or as volts, the output has the wrong units and scale for the plant: the "
+              "loop the poles were placed for does not exist, and at T0 = 0.1 s the robot falls. The NXT "
+              "motor is close to a velocity source (mechanical time constant ~25 ms), so a voltage held for "
+              "0.1 s does not hold an acceleration; at T0 = 0.01 s the v-through-motor-model mode balances.", "",
+              "## Region of attraction", "",
+              f"Exact-ZOH design on the full model, phi_dot0 = 0: caught up to "
+              f"{rep.sweeps.get('roa_max_abs_phi0_deg_nolimit', float('nan')):.2f} deg without a limit, "
+              f"{rep.sweeps.get('roa_max_abs_phi0_deg_9V', float('nan')):.2f} deg with |u| <= 9.", "",
+              "## Figures", ""]
+    lines += [f"![{f}]({f})" for f in rep.figures]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def reproduce(out_dir: str | Path) -> Report:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = build_report()
+    rep.figures = render_figures(rep, out)
+    write_markdown(rep, out / "report.md")
+    (out / "report.json").write_text(json.dumps({
+        "rows": [r.as_dict() for r in rep.rows],
+        "stability": _jsonable(rep.stability),
+        "sweeps": _jsonable(rep.sweeps),
+        "input_modes": _jsonable(rep.input_modes),
+        "figures": rep.figures,
+    }, indent=2))
+    return rep

@@ -1,0 +1,57 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from service.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_design_json_continuous(capsys):
+    code, out, _ = run(capsys, "design", "--domain", "continuous", "--model", "published",
+                       "--poles", "-3.535+3.536j,-3.535-3.536j,-20", "--json")
+    data = json.loads(out)
+    assert code == 0
+    assert data["kp"] == pytest.approx(-740.88, rel=1e-4)
+    assert {"kp", "ki", "kd", "closed_loop_poles"} <= data.keys()
+    assert all(len(p) == 2 for p in data["closed_loop_poles"])
+
+
+def test_design_json_discrete(capsys):
+    code, out, _ = run(capsys, "design", "--domain", "discrete", "--model", "published", "--zeta", "0.707",
+                       "--wn", "5", "--discretization", "paper", "--json")
+    data = json.loads(out)
+    assert data["q0"] == pytest.approx(-486.915, rel=1e-3) and "gamma" in data
+
+
+def test_design_error_names_field(capsys):
+    code, _, err = run(capsys, "design", "--zeta", "0.7", "--wn", "5", "--sample-time", "3")
+    assert code == 2 and "sample_time" in err and "[0.001, 1.0]" in err
+
+
+def test_simulate_json(capsys):
+    code, out, _ = run(capsys, "simulate", "--fidelity", "full", "--zeta", "0.707", "--wn", "5", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["fell"] is False and data["metrics"]["settling_time"] < 3
+
+
+def test_reproduce_writes_report(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "service.cli", "reproduce", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    rows = {r["quantity"]: r for r in report["rows"]}
+    assert rows["kp"]["agrees"] and not rows["ki"]["agrees"]
+    assert rows["Gamma (as the paper computed it: Phi B T0)"]["agrees"]
+    assert all(r["explanation"] for r in report["rows"] if not r["agrees"])
+    zoh = [s for s in report["stability"] if s["gains"] == "discrete (64)-(67)" and "exact ZOH" in s["model"]]
+    assert zoh and not any(s["stable"] for s in zoh)
+    for name in ("figure4.png", "figure5.png", "figure6.png", "region_of_attraction.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| quantity |" in (tmp_path / "report.md").read_text()
