@@ -70,3 +70,58 @@ def run_batch(kind, plant, gains, x0, T, sub, u_limit, fall_limit, samples):
         final[i, 0], final[i, 1], final[i, 2], final[i, 3] = phi, phi_dot, theta, theta_dot
         peak[i] = pk
     return final, fell_at, peak
+
+
+# --------------------------------------------------------------------------- continuous loop
+INPUT_V, INPUT_U = 0, 1
+
+
+@njit(cache=True)
+def closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x):
+    """Continuous PID (55)-(56) around the reduced (27) or full (17) model.
+
+    x = [phi, phi_dot, theta, theta_dot, xi]; e = -phi.  With lim > 0 the
+    output is clipped and the integrator clamped while saturated.
+    """
+    phi, phi_dot, th_dot, xi = x[0], x[1], x[3], x[4]
+    e = -phi
+    raw = kp * e + xi - kd * phi_dot
+    cmd = raw
+    xi_rate = ki * e
+    if lim > 0:
+        cmd = min(max(raw, -lim), lim)
+        if abs(raw) > lim and raw * ki * e > 0:
+            xi_rate = 0.0
+    s, co = math.sin(phi), math.cos(phi)
+    out = np.empty(5)
+    out[0] = phi_dot
+    out[2] = th_dot
+    out[4] = xi_rate
+    if kind == REDUCED or mode == INPUT_V:
+        out[1] = _phi_ddot(kind, p, s, co, phi_dot, cmd)
+        out[3] = cmd                      # decoupled: theta_ddot = v
+    else:                                 # full model, output applied as the force u of (15)
+        a, b, c, mgl = p[0], p[1], p[2], p[3]
+        delta = a * b - (c * co) ** 2
+        forcing = cmd + c * phi_dot * phi_dot * s
+        out[1] = (-c * co * forcing + mgl * s * a) / delta
+        out[3] = (b * forcing - c * co * mgl * s) / delta
+    return out
+
+
+@njit(cache=True)
+def run_continuous(kind, mode, p, kp, ki, kd, lim, x0, h, steps, fall_limit):
+    """Fixed-step RK4; stops after the step where |phi| passes fall_limit. Returns (states, steps done)."""
+    X = np.empty((steps + 1, 5))
+    X[0] = x0
+    x = x0.copy()
+    for i in range(steps):
+        k1 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x)
+        k2 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + 0.5 * h * k1)
+        k3 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + 0.5 * h * k2)
+        k4 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + h * k3)
+        x = x + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+        X[i + 1] = x
+        if not abs(x[0]) <= fall_limit:
+            return X[: i + 2], i + 1
+    return X, steps

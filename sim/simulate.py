@@ -15,6 +15,7 @@ from .design import ContinuousGains, DiscreteGains
 from .discretize import check_sample_time
 from .errors import ParameterError
 from .metrics import response_metrics
+from .batch_kernel import FULL, INPUT_U, INPUT_V, REDUCED, closed_loop_rhs, run_continuous
 from .params import LinearReducedModel, PhysicalParams
 
 DEFAULT_FALL_LIMIT = math.radians(45.0)   # rad: past this the NXT body is on the floor
@@ -130,75 +131,39 @@ def simulate_sampled(plant, gains: DiscreteGains, sample_time: float, duration: 
 def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: LinearReducedModel | None = None,
                                params: PhysicalParams | None = None, input_mode: str = "v",
                                u_limit: float | None = None):
-    """f(x) -> dx for the continuous PID (55)-(56) around a plant; also u(x).
+    """(f, u, kernel_args): f(x) -> dx of the continuous PID (55)-(56) around a plant, and u(x).
 
-    State: reduced [phi, phi_dot, theta, theta_dot, xi]; full the same.  Plain
-    floats and tuples: this runs 12,000 times per simulated 3 s at 1 ms.
+    State x = [phi, phi_dot, theta, theta_dot, xi].  Both call the compiled
+    right-hand side in sim/batch_kernel.py, so every integrator (ours, scipy,
+    python-control) sees the very same equations.
     """
-    pid = ContinuousPID(gains, u_limit)
-    kp, ki, kd = gains.kp, gains.ki, gains.kd
-    lim = u_limit
-    sin, cos = math.sin, math.cos
-
-    def control(phi, phi_dot, xi):
-        e, e_dot = -phi, -phi_dot
-        raw = kp * e + xi + kd * e_dot
-        u = raw if lim is None else min(max(raw, -lim), lim)
-        xi_rate = ki * e
-        if lim is not None and abs(raw) > lim and raw * ki * e > 0:
-            xi_rate = 0.0
-        return u, xi_rate
-
     if fidelity == "reduced":
-        a21, b2 = model.a21, model.b2
-
-        def rhs(x):
-            phi, phi_dot, _th, th_dot, xi = x
-            v, xi_rate = control(phi, phi_dot, xi)
-            return (phi_dot, a21 * sin(phi) + b2 * cos(phi) * v, th_dot, v, xi_rate)
+        if model is None:
+            raise ParameterError("model", "the reduced plant needs a model")
+        p = np.array([model.a21, model.b2, 0.0, 0.0])
+        kind = REDUCED
     elif fidelity == "full":
-        p = params
-        a, b, c, mgl = p.wheel_inertia_term, p.body_inertia_term, p.coupling, p.M * p.g * p.L
-
-        def rhs(x):
-            phi, phi_dot, _th, th_dot, xi = x
-            cmd, xi_rate = control(phi, phi_dot, xi)
-            s, co = sin(phi), cos(phi)
-            if input_mode == "v":   # decoupling law (24)
-                u = (a - (c * co) ** 2 / b) * cmd - c * s * phi_dot**2 + c * mgl * s * co / b
-            else:
-                u = cmd
-            delta = a * b - (c * co) ** 2
-            forcing = u + c * phi_dot**2 * s
-            th_dd = (b * forcing - c * co * mgl * s) / delta
-            phi_dd = (-c * co * forcing + mgl * s * a) / delta
-            return (phi_dot, phi_dd, th_dot, th_dd, xi_rate)
+        if params is None:
+            raise ParameterError("model", "the full plant needs physical parameters (preset table1)")
+        p = np.array([params.wheel_inertia_term, params.body_inertia_term, params.coupling,
+                      params.M * params.g * params.L])
+        kind = FULL
     else:
         raise ParameterError("fidelity", f"continuous loops run on reduced or full; got {fidelity!r}")
+    if input_mode not in ("v", "u") or (fidelity == "reduced" and input_mode != "v"):
+        raise ParameterError("input_mode", f"must be v (or u on the full plant); got {input_mode!r}")
+    mode = INPUT_V if input_mode == "v" else INPUT_U
+    lim = -1.0 if u_limit is None else float(u_limit)
+    pid = ContinuousPID(gains, u_limit)
+    args = (kind, mode, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
+
+    def rhs(x):
+        return closed_loop_rhs(*args, np.asarray(x, dtype=float))
 
     def output(x):
-        return control(x[0], x[1], x[4])[0]
+        return pid.output(-x[0], -x[1], x[4])
 
-    rhs.pid = pid
-    return rhs, output
-
-
-def integrate_rk4(rhs, x0: tuple, h: float, steps: int, fall_limit: float | None = None):
-    """Fixed-step RK4 on tuples; returns (states list, steps done)."""
-    out = [x0]
-    x = x0
-    half = 0.5 * h
-    sixth = h / 6.0
-    for i in range(steps):
-        k1 = rhs(x)
-        k2 = rhs(tuple(xi + half * d for xi, d in zip(x, k1)))
-        k3 = rhs(tuple(xi + half * d for xi, d in zip(x, k2)))
-        k4 = rhs(tuple(xi + h * d for xi, d in zip(x, k3)))
-        x = tuple(xi + sixth * (d1 + 2 * d2 + 2 * d3 + d4) for xi, d1, d2, d3, d4 in zip(x, k1, k2, k3, k4))
-        out.append(x)
-        if fall_limit is not None and not abs(x[0]) <= fall_limit:
-            return out, i + 1
-    return out, steps
+    return rhs, output, args
 
 
 def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, *,
@@ -213,14 +178,16 @@ def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, 
         raise ParameterError("model", "the reduced plant needs a model")
     if fidelity == "full" and params is None:
         raise ParameterError("model", "the full plant needs physical parameters (preset table1)")
-    rhs, output = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
-                                             input_mode=input_mode, u_limit=check_limit(u_limit))
+    _rhs, _output, args = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
+                                                    input_mode=input_mode, u_limit=check_limit(u_limit))
     steps = int(round(duration / step))
-    states, done = integrate_rk4(rhs, (phi0, phi_dot0, 0.0, 0.0, 0.0), step, steps, fall_limit)
-    arr = np.array(states)
-    t = np.arange(len(states)) * step
-    u = np.array([output(x) for x in states])
-    fell = done < steps or not np.isfinite(arr[-1, 0])
+    arr, done = run_continuous(*args, np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step), steps,
+                               float(fall_limit))
+    t = np.arange(len(arr)) * step
+    u = -gains.kp * arr[:, 0] - gains.kd * arr[:, 1] + arr[:, 4]     # (56) with e = -phi
+    if u_limit is not None:
+        u = np.clip(u, -u_limit, u_limit)
+    fell = bool(done < steps or not np.isfinite(arr[-1, 0]))
     traj = Trajectory(t, arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], u, fell, float(t[-1]) if fell else None)
     traj.metrics = response_metrics(t, arr[:, 0], u, arr[:, 2], fell)
     return traj

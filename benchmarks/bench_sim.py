@@ -1,0 +1,83 @@
+"""Simulation benchmarks (not part of the test suite).
+
+1. A 3 s closed-loop nonlinear simulation (continuous PID on the full model,
+   input v through (24)) at a 1 ms step: ours (fixed-step RK4) against
+   python-control's input_output_response on the same closed loop, final
+   states compared, speed ratio printed (target: ours >= 20x faster).
+2. 10,000 closed-loop runs (discrete PID, full model, 5 s, T0 = 0.1 s, 1 ms
+   inner step) through the batch kernel (target: <= 3 s).
+
+Run: .venv/bin/python benchmarks/bench_sim.py
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import control
+import numpy as np
+
+from sim.batch import simulate_batch
+from sim.design import PoleSpec, design_continuous, design_discrete
+from sim.params import model_preset, table1
+from sim.simulate import continuous_closed_loop_rhs, simulate_continuous
+
+
+def timed(fn, repeat):
+    times = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times), min(times)
+
+
+def bench_single() -> None:
+    p, m = table1(), model_preset("table1")
+    gains = design_continuous(m, PoleSpec(zeta=0.707, wn=5.0)).gains
+    phi0 = 0.05
+    rhs, _, _ = continuous_closed_loop_rhs("full", gains, params=p)
+    sys = control.nlsys(lambda t, x, u, params: rhs(x), None, states=5, inputs=0,
+                        outputs=5, name="closed_loop")
+    t = np.arange(3001) * 1e-3
+
+    ours, ours_med, ours_min = timed(lambda: simulate_continuous("full", gains, 3.0, params=p, phi0=phi0), 7)
+
+    def reference():
+        return control.input_output_response(sys, t, 0, [phi0, 0, 0, 0, 0], solve_ivp_method="RK45",
+                                             solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-12})
+    ref, ref_med, ref_min = timed(reference, 3)
+    ours_final = np.array([ours.phi[-1], ours.phi_dot[-1], ours.theta[-1], ours.theta_dot[-1]])
+    ref_final = ref.states[:4, -1]
+    err = float(np.max(np.abs(ours_final - ref_final)))
+    print("== 3 s closed loop, full nonlinear model + continuous PID, 1 ms step")
+    print(f"ours (RK4, fixed 1 ms):            median {ours_med * 1e3:8.2f} ms   min {ours_min * 1e3:8.2f} ms")
+    print(f"python-control input_output_response: median {ref_med * 1e3:8.2f} ms   min {ref_min * 1e3:8.2f} ms")
+    print(f"speed ratio (median):              {ref_med / ours_med:8.1f} x   (target >= 20 x)")
+    print(f"max |final state difference|:      {err:.2e}   (target <= 1e-6) -> {'OK' if err <= 1e-6 else 'FAIL'}")
+
+
+def bench_batch() -> None:
+    p, m = table1(), model_preset("table1")
+    gains = design_discrete(m, PoleSpec(zeta=0.707, wn=5.0)).gains
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    simulate_batch("full", gains, phi0=np.array([0.01]), params=p, duration=0.2)
+    simulate_continuous("full", design_continuous(m, PoleSpec(zeta=0.707, wn=5.0)).gains, 0.01, params=p)
+    compile_s = time.perf_counter() - t0
+    phi0 = rng.uniform(-0.15, 0.15, 10_000)
+    phi_dot0 = rng.uniform(-0.3, 0.3, 10_000)
+    for fidelity, kw in (("full", {"params": p}), ("reduced", {"model": m})):
+        res, med, mn = timed(lambda: simulate_batch(fidelity, gains, phi0=phi0, phi_dot0=phi_dot0, duration=5.0,
+                                                    sample_time=0.1, inner_step=1e-3, **kw), 3)
+        steps = 10_000 * 5000
+        print(f"== 10,000 runs x 5 s, T0 = 0.1 s, 1 ms inner step, {fidelity} model, no output limit")
+        print(f"batch kernel: median {med:6.2f} s  min {mn:6.2f} s  (target <= 3 s); "
+              f"{steps / med / 1e6:6.1f} M RK4 steps/s; {int(res.fell.sum())} of 10,000 fell")
+    print(f"(one-off JIT compile/cache load: {compile_s:.2f} s)")
+
+
+if __name__ == "__main__":
+    bench_single()
+    bench_batch()
