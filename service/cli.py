@@ -38,7 +38,6 @@ def _spec(args):
 
 def _design(args):
     from sim.design import design_continuous, design_discrete
-    from sim.linear import predicted_metrics
     from sim.params import model_preset
     model = model_preset(args.model)
     spec = _spec(args)
@@ -46,7 +45,6 @@ def _design(args):
         result = design_continuous(model, spec)
     else:
         result = design_discrete(model, spec, args.sample_time, args.discretization)
-    result.predicted = predicted_metrics(result, model)
     return result
 
 

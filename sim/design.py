@@ -130,10 +130,10 @@ def design_continuous(model: LinearReducedModel, spec: PoleSpec) -> DesignResult
     _check_finite_gains(vars(gains))
     pc = continuous_characteristic(model, gains)
     achieved = [complex(r) for r in np.roots(pc)]
-    return DesignResult(
+    return _with_prediction(DesignResult(
         domain="continuous", model=model.name, gains=gains, desired_poles=desired,
         closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
-        stable=is_stable(achieved, "continuous"), zeta=spec.zeta, wn=spec.wn)
+        stable=is_stable(achieved, "continuous"), zeta=spec.zeta, wn=spec.wn), model)
 
 
 # --------------------------------------------------------------------------- discrete
@@ -192,11 +192,18 @@ def design_discrete(model: LinearReducedModel, spec: PoleSpec, sample_time: floa
     _check_finite_gains(vars(gains))
     pc = discrete_characteristic(dm, gains)
     achieved = [complex(r) for r in np.roots(pc)]
-    return DesignResult(
+    return _with_prediction(DesignResult(
         domain="discrete", model=model.name, gains=gains, desired_poles=desired,
         closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
         stable=is_stable(achieved, "discrete"), sample_time=T, discretization=discretization,
-        zeta=spec.zeta, wn=spec.wn)
+        zeta=spec.zeta, wn=spec.wn), model)
+
+
+def _with_prediction(result: DesignResult, model: LinearReducedModel) -> DesignResult:
+    """Attach the linear loop's predicted metrics from a 0.01 rad lean (sim/linear.py)."""
+    from .linear import predicted_metrics   # linear.py imports this module
+    result.predicted = predicted_metrics(result, model)
+    return result
 
 
 def closed_loop_poles_discrete(model: LinearReducedModel, gains: DiscreteGains, sample_time: float,

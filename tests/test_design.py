@@ -148,3 +148,11 @@ def test_singular_discrete_system_is_refused():
 def test_poles_and_zeta_together_are_refused():
     with pytest.raises(SimError, match="either"):
         design_continuous(model_preset("table1"), PoleSpec(poles=(-1, -2, -3), zeta=0.7, wn=5))
+
+
+def test_design_returns_predicted_metrics():
+    r = design_discrete(model_preset("table1"), PoleSpec(zeta=0.707, wn=5.0), 0.1)
+    assert r.predicted["diverges"] is False and 0 < r.predicted["settling_time"] < 3
+    assert r.predicted["peak_abs_u"] == pytest.approx(abs(r.gains.q0) * 0.01, rel=1e-9)   # u(0) = q0 e(0)
+    unstable = design_discrete(model_preset("table1"), PoleSpec(poles=(1.2, 0.5, 0.3, 0.1), allow_unstable=True), 0.1)
+    assert unstable.predicted["diverges"] is True and not unstable.stable
