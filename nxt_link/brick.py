@@ -1,0 +1,171 @@
+"""A small brick API: handshake, gyro, motors, tacho, battery, keep-alive, and one control cycle.
+
+Safety first: ``close()``, leaving the context manager (also on an exception
+or KeyboardInterrupt) and interpreter exit (atexit) all send a motors-off
+telegram.  The firmware has no watchdog: the last duty persists until told.
+"""
+from __future__ import annotations
+
+import atexit
+import math
+import time
+import weakref
+from dataclasses import dataclass
+
+from . import protocol as P
+from .errors import NxtError
+from .transport import UsbTransport
+
+RIGHT_WHEEL, LEFT_WHEEL = P.PORT_B, P.PORT_C      # nxtOSEK wiring
+GYRO_PORT = 3                                     # S4
+ALL_COAST = P.set_output_state(P.PORT_ALL, 0, 0, run_state=P.RUN_IDLE)
+
+
+@dataclass
+class HandshakeInfo:
+    firmware: P.FirmwareVersion
+    device: P.DeviceInfo
+    battery_mv: int
+    sleep_limit_ms: int
+
+
+@dataclass
+class CycleResult:
+    gyro_raw: int
+    tacho_right: int
+    tacho_left: int
+    round_trip_s: float      # time from the first request to the last reply of this cycle
+
+
+def max_motor_voltage(battery_mv: float) -> float:
+    """NXTway-GS: full-PWM voltage, V = 0.001089 V_B[mV] - 0.625."""
+    return 0.001089 * battery_mv - 0.625
+
+
+def volts_to_power(volts: float, battery_mv: float) -> int:
+    """A voltage command as whole-percent PWM, clipped to +-100."""
+    v_max = max_motor_voltage(battery_mv)
+    if not math.isfinite(volts) or v_max <= 0:
+        return 0
+    return int(max(-100, min(100, round(100.0 * volts / v_max))))
+
+
+_open_bricks: "weakref.WeakSet[Brick]" = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all_at_exit() -> None:
+    for brick in list(_open_bricks):
+        brick.motors_off_quietly()
+
+
+class Brick:
+    def __init__(self, transport: UsbTransport, gyro_port: int = GYRO_PORT,
+                 wheel_ports: tuple[int, int] = (RIGHT_WHEEL, LEFT_WHEEL)) -> None:
+        self.transport = transport
+        self.gyro_port = gyro_port
+        self.wheel_ports = wheel_ports
+        self.battery_mv: int | None = None
+        self.last_round_trip: float | None = None
+
+    # -- lifecycle ------------------------------------------------------------
+    def open(self) -> HandshakeInfo:
+        self.transport.connect()
+        _open_bricks.add(self)
+        try:
+            info = self.handshake()
+            self.setup_gyro()
+            self.coast()
+        except BaseException:
+            self.close()
+            raise
+        return info
+
+    def close(self) -> None:
+        self.motors_off_quietly()
+        _open_bricks.discard(self)
+        self.transport.close()
+
+    def __enter__(self) -> "Brick":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def motors_off_quietly(self) -> None:
+        """Best effort: coast all motors; never raises (used on every exit path)."""
+        try:
+            if self.transport.dev is not None:
+                self.transport.send(ALL_COAST)
+        except (NxtError, OSError):
+            pass
+
+    # -- commands ---------------------------------------------------------------
+    def _call(self, telegram: bytes):
+        try:
+            return P.decode(self.transport.request(telegram), telegram[1])
+        except BaseException:
+            # any failure mid-conversation: stop the wheels before the caller hears of it
+            self.motors_off_quietly()
+            raise
+
+    def handshake(self) -> HandshakeInfo:
+        fw = self._call(P.get_firmware_version())
+        if fw.protocol[0] != 1:
+            raise NxtError(f"unsupported NXT protocol {fw.protocol}")
+        dev = self._call(P.get_device_info())
+        self.battery_mv = self.battery()
+        return HandshakeInfo(fw, dev, self.battery_mv, self.keep_alive())
+
+    def setup_gyro(self) -> None:
+        """HiTechnic gyro: LIGHT_INACTIVE keeps pin 1 unpowered; RAW mode."""
+        self._call(P.set_input_mode(self.gyro_port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
+
+    def gyro_values(self) -> P.InputValues:
+        return self._call(P.get_input_values(self.gyro_port))
+
+    def gyro_raw(self) -> int:
+        return self.gyro_values().raw
+
+    def battery(self) -> int:
+        self.battery_mv = self._call(P.get_battery_level())
+        return self.battery_mv
+
+    def keep_alive(self) -> int:
+        return self._call(P.keep_alive())
+
+    def tacho(self, port: int) -> int:
+        """RotationCount, whole degrees of the motor shaft relative to the body."""
+        return self._call(P.get_output_state(port)).rotation_count
+
+    def reset_tacho(self, port: int) -> None:
+        self._call(P.reset_motor_position(port, relative=False))
+
+    def set_power(self, power: int, ports: tuple[int, ...] | None = None) -> None:
+        """Unregulated, running, brake mode; power clipped to +-100; no reply."""
+        p = int(max(-100, min(100, power)))
+        for port in ports or self.wheel_ports:
+            self.transport.send(P.set_output_state(port, p, P.MOTORON | P.BRAKE))
+
+    def set_voltage(self, volts: float) -> int:
+        power = volts_to_power(volts, self.battery_mv or 8000)
+        self.set_power(power)
+        return power
+
+    def coast(self) -> None:
+        self.transport.send(ALL_COAST)
+
+    def brake(self) -> None:
+        self.transport.send(P.set_output_state(P.PORT_ALL, 0, P.MOTORON | P.BRAKE))
+
+    def control_cycle(self, power: int) -> CycleResult:
+        """Read gyro and both tachos (3 round trips), then set both motors (2 reply-less telegrams)."""
+        t0 = time.perf_counter()
+        raw = self.gyro_raw()
+        right = self.tacho(self.wheel_ports[0])
+        left = self.tacho(self.wheel_ports[1])
+        self.set_power(power)
+        rtt = time.perf_counter() - t0
+        self.last_round_trip = rtt
+        return CycleResult(raw, right, left, rtt)

@@ -1,0 +1,341 @@
+"""An emulated NXT brick that answers telegrams as firmware 1.29/1.31 does.
+
+Checklist followed: reference section 8.  Replies only to 0x00/0x01
+telegrams; nothing for 0x80/0x81, incoming 0x02 or unknown types; exact reply
+lengths, zero-filled on errors; 0xC0 for bad ports, 0xBE (3 bytes) for an
+unknown direct opcode; unknown system opcodes get no reply.  The last motor
+command persists (no watchdog).
+
+Deliberate deviation: ``strict_length=True`` (the default) answers a direct
+telegram of the wrong length with 0xBF "insane packet"; the real firmware
+reads stale bytes instead.  Set it False to get the firmware's behaviour
+(short telegrams read as zero-padded).
+
+Physics are injected: anything with ``advance(t)``, ``gyro_rate_deg_s()``,
+``motor_angle_deg(port)`` and ``set_duty(port, duty)`` (duty -100..100, the
+PWM actually applied).  ``BenchPhysics`` is a robot standing still on a
+bench with free-spinning wheels.
+"""
+from __future__ import annotations
+
+import math
+import random
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+from . import protocol as P
+
+
+class BrickPhysics(Protocol):
+    def advance(self, t: float) -> None: ...
+    def gyro_rate_deg_s(self) -> float: ...
+    def motor_angle_deg(self, port: int) -> float: ...
+    def set_duty(self, port: int, duty: float) -> None: ...
+
+
+class BenchPhysics:
+    """Body held still; each wheel a first-order motor (speed ~ duty, tau 50 ms)."""
+
+    MAX_SPEED_DEG_S = 900.0
+    TAU = 0.05
+
+    def __init__(self) -> None:
+        self.t = None
+        self.duty = [0.0, 0.0, 0.0]
+        self.speed = [0.0, 0.0, 0.0]
+        self.angle = [0.0, 0.0, 0.0]
+        self.rate = 0.0
+
+    def advance(self, t: float) -> None:
+        if self.t is None:
+            self.t = t
+        dt = t - self.t
+        self.t = t
+        if dt <= 0:
+            return
+        k = 1 - math.exp(-dt / self.TAU)
+        for i in range(3):
+            target = self.duty[i] / 100 * self.MAX_SPEED_DEG_S
+            old = self.speed[i]
+            self.speed[i] += (target - old) * k
+            self.angle[i] += 0.5 * (old + self.speed[i]) * dt
+
+    def gyro_rate_deg_s(self) -> float:
+        return self.rate
+
+    def motor_angle_deg(self, port: int) -> float:
+        return self.angle[port]
+
+    def set_duty(self, port: int, duty: float) -> None:
+        self.duty[port] = duty
+
+
+@dataclass
+class Faults:
+    """Fault injection.  Times are brick clock seconds; counts are telegrams handled."""
+
+    latency: float = 0.0                 # s added before each reply
+    drop_reply_every: int | None = None  # drop every Nth reply (timeout at the host)
+    drop_next_replies: int = 0
+    corrupt_next_replies: int = 0        # flip the opcode echo
+    wrong_status_next: int | None = None  # the next reply carries this status
+    unplug_after_commands: int | None = None
+    unplug_at: float | None = None
+
+
+@dataclass
+class _Output:
+    power: int = 0
+    mode: int = 0
+    regulation: int = 0
+    turn_ratio: int = 0
+    run_state: int = 0
+    tacho_limit: int = 0
+    base_tacho: float = 0.0       # angle at which TachoCount was zero
+    base_block: float = 0.0
+    base_rotation: float = 0.0
+
+
+@dataclass
+class _Input:
+    sensor_type: int = 0
+    sensor_mode: int = 0
+    valid_at: float = 0.0
+    scaled_offset: int = 0
+
+
+@dataclass
+class GyroModel:
+    offset: float = 600.0
+    counts_per_deg_s: float = 1.0
+    noise_counts: float = 0.5
+    drift_counts_per_sqrt_s: float = 0.02
+
+
+@dataclass
+class BrickConfig:
+    name: str = "NXT"
+    address: bytes = bytes([0x00, 0x16, 0x53, 0x0A, 0x0B, 0x0C])
+    firmware: tuple[int, int] = (1, 31)
+    protocol: tuple[int, int] = (1, 124)
+    battery_mv: float = 8000.0
+    sleep_limit_ms: int = 600_000
+    gyro_port: int = 3
+    gyro: GyroModel = field(default_factory=GyroModel)
+    strict_length: bool = True
+    seed: int = 0
+
+
+REQUEST_LENGTH = {P.PLAYTONE: 6, P.SETOUTPUTSTATE: 12, P.SETINPUTMODE: 5, P.GETOUTPUTSTATE: 3,
+                  P.GETINPUTVALUES: 3, P.RESETINPUTSCALEDVALUE: 3, P.RESETMOTORPOSITION: 4,
+                  P.GETBATTERYLEVEL: 2, 0x0C: 2, P.KEEPALIVE: 2, 0x21: 3}
+
+
+class Unplugged(Exception):
+    """Raised by the emulator once it has been unplugged."""
+
+
+class EmulatedBrick:
+    """The brick: ``handle(telegram) -> reply bytes or None``."""
+
+    def __init__(self, physics: BrickPhysics | None = None, config: BrickConfig | None = None,
+                 faults: Faults | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.physics = physics or BenchPhysics()
+        self.config = config or BrickConfig()
+        self.faults = faults or Faults()
+        self.clock = clock
+        self.t0 = clock()
+        self.outputs = [_Output() for _ in range(3)]
+        self.inputs = [_Input() for _ in range(4)]
+        self.rng = random.Random(self.config.seed)
+        self.gyro_offset = self.config.gyro.offset
+        self._last_drift_t = 0.0
+        self.handled = 0
+        self.unplugged = False
+        self.lock = threading.Lock()
+        self.log: list[bytes] = []
+
+    # -- time and physics ---------------------------------------------------
+    def now(self) -> float:
+        return self.clock() - self.t0
+
+    def _sync(self) -> float:
+        t = self.now()
+        self.physics.advance(t)
+        return t
+
+    def _apply_outputs(self) -> None:
+        for port, o in enumerate(self.outputs):
+            driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
+            self.physics.set_duty(port, float(max(-100, min(100, o.power))) if driven else 0.0)
+
+    def motor_duty(self, port: int) -> float:
+        o = self.outputs[port]
+        driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
+        return float(max(-100, min(100, o.power))) if driven else 0.0
+
+    def motors_off(self) -> bool:
+        return all(self.motor_duty(p) == 0.0 for p in range(3))
+
+    # -- the telegram interface ----------------------------------------------
+    def unplug(self) -> None:
+        self.unplugged = True
+
+    def handle(self, telegram: bytes) -> bytes | None:
+        with self.lock:
+            f = self.faults
+            t = self._sync()
+            if self.unplugged or (f.unplug_at is not None and t >= f.unplug_at) or (
+                    f.unplug_after_commands is not None and self.handled >= f.unplug_after_commands):
+                self.unplugged = True
+                raise Unplugged()
+            self.handled += 1
+            self.log.append(bytes(telegram))
+            reply = self._dispatch(bytes(telegram), t)
+            self._apply_outputs()
+            if reply is None:
+                return None
+            if f.drop_next_replies > 0:
+                f.drop_next_replies -= 1
+                return None
+            if f.drop_reply_every and self.handled % f.drop_reply_every == 0:
+                return None
+            if f.wrong_status_next is not None:
+                reply = reply[:2] + bytes([f.wrong_status_next]) + reply[3:]
+                f.wrong_status_next = None
+            if f.corrupt_next_replies > 0:
+                f.corrupt_next_replies -= 1
+                reply = reply[:1] + bytes([reply[1] ^ 0x5A]) + reply[2:]
+        if f.latency > 0:
+            time.sleep(f.latency)
+        return reply
+
+    def _dispatch(self, tg: bytes, t: float) -> bytes | None:
+        if len(tg) < 2:
+            return None
+        kind, op = tg[0], tg[1]
+        if kind in (P.SYSTEM_REPLY, P.SYSTEM_NO_REPLY):
+            reply = self._system(op)
+            return reply if kind == P.SYSTEM_REPLY else None
+        if kind not in (P.DIRECT_REPLY, P.DIRECT_NO_REPLY):
+            return None            # 0x02 sent to the brick, or an unknown type: ignored
+        wants = kind == P.DIRECT_REPLY
+        if op not in REQUEST_LENGTH:
+            return bytes([P.REPLY, op, 0xBE]) if wants else None
+        need = REQUEST_LENGTH[op]
+        if len(tg) != need:
+            if self.config.strict_length:
+                return self._error(op, 0xBF) if wants else None
+            tg = (tg + bytes(need))[:need]
+        reply = self._direct(op, tg, t)
+        return reply if wants else None
+
+    def _error(self, op: int, status: int) -> bytes:
+        length = P.REPLY_LENGTH.get(op, 3)
+        return bytes([P.REPLY, op, status]) + bytes(length - 3)
+
+    def _ok(self, op: int, payload: bytes = b"") -> bytes:
+        return bytes([P.REPLY, op, 0]) + payload
+
+    def _system(self, op: int) -> bytes | None:
+        c = self.config
+        if op == P.GETFIRMWAREVERSION:
+            return self._ok(op, bytes([c.protocol[1], c.protocol[0], c.firmware[1], c.firmware[0]]))
+        if op == P.GETDEVICEINFO:
+            name = c.name.encode("ascii")[:14].ljust(15, b"\0")
+            return self._ok(op, name + c.address + b"\0" + bytes(4) + struct.pack("<I", 42_000))
+        return None                # unknown system opcode: no reply (documented choice)
+
+    def _direct(self, op: int, tg: bytes, t: float) -> bytes:
+        if op == P.SETOUTPUTSTATE:
+            port, power, mode, reg, turn, run, limit = struct.unpack("<BbBBbBI", tg[2:12])
+            ports = range(3) if port == P.PORT_ALL else [port]
+            if port != P.PORT_ALL and port >= 3:
+                return self._error(op, 0xC0)
+            for p in ports:
+                o = self.outputs[p]
+                o.power, o.mode, o.regulation, o.turn_ratio, o.run_state, o.tacho_limit = \
+                    power, mode, reg, turn, run, limit
+            return self._ok(op)
+        if op == P.SETINPUTMODE:
+            port, stype, smode = tg[2], tg[3], tg[4]
+            if port >= 4:
+                return self._error(op, 0xC0)
+            i = self.inputs[port]
+            i.valid_at = t + (0.020 if stype != i.sensor_type else 0.001)
+            i.sensor_type, i.sensor_mode = stype, smode
+            return self._ok(op)
+        if op == P.GETOUTPUTSTATE:
+            port = tg[2]
+            if port >= 3:
+                return self._error(op, 0xC0)
+            o = self.outputs[port]
+            a = self.physics.motor_angle_deg(port)
+            return self._ok(op, struct.pack("<BbBBbBIiii", port, o.power, o.mode, o.regulation, o.turn_ratio,
+                                            o.run_state, o.tacho_limit, math.floor(a - o.base_tacho),
+                                            math.floor(a - o.base_block), math.floor(a - o.base_rotation)))
+        if op == P.GETINPUTVALUES:
+            port = tg[2]
+            if port >= 4:
+                return self._error(op, 0xC0)
+            return self._ok(op, self._input_payload(port, t))
+        if op == P.RESETINPUTSCALEDVALUE:
+            port = tg[2]
+            if port >= 4:
+                return self._error(op, 0xC0)
+            self.inputs[port].scaled_offset = self._values(port, t)[1]
+            return self._ok(op)
+        if op == P.RESETMOTORPOSITION:
+            port, relative = tg[2], tg[3]
+            if port >= 3:
+                return self._error(op, 0xC0)
+            a = self.physics.motor_angle_deg(port)
+            if relative:
+                self.outputs[port].base_block = a
+            else:
+                self.outputs[port].base_rotation = a
+            return self._ok(op)
+        if op == 0x21:                      # UPDATERESETCOUNT
+            port = tg[2]
+            if port >= 3:
+                return self._error(op, 0xC0)
+            self.outputs[port].base_tacho = self.physics.motor_angle_deg(port)
+            return self._ok(op)
+        if op == P.GETBATTERYLEVEL:
+            mv = int(int(self.config.battery_mv / 13.848) * 13.848)
+            return self._ok(op, struct.pack("<H", mv))
+        if op == P.KEEPALIVE:
+            return self._ok(op, struct.pack("<I", self.config.sleep_limit_ms))
+        return self._ok(op)                 # PLAYTONE, STOPSOUNDPLAYBACK
+
+    # -- sensors ----------------------------------------------------------------
+    def _gyro_raw(self, t: float) -> int:
+        g = self.config.gyro
+        dt = t - self._last_drift_t
+        if dt > 0 and g.drift_counts_per_sqrt_s > 0:
+            self.gyro_offset += self.rng.gauss(0.0, g.drift_counts_per_sqrt_s * math.sqrt(dt))
+        self._last_drift_t = t
+        value = self.gyro_offset + g.counts_per_deg_s * self.physics.gyro_rate_deg_s()
+        if g.noise_counts > 0:
+            value += self.rng.gauss(0.0, g.noise_counts)
+        return int(min(max(round(value), 0), 1023))
+
+    def _values(self, port: int, t: float) -> tuple[int, int]:
+        i = self.inputs[port]
+        raw = self._gyro_raw(t) if port == self.config.gyro_port and i.sensor_type in (
+            P.SENSOR_LIGHT_INACTIVE, P.SENSOR_ANGLE) else 1023
+        if i.sensor_type in (P.SENSOR_LIGHT_INACTIVE, 0x05):
+            normalized = int(min(1023, max(0, 1023 - (raw - 200) * 100 / 68)))
+        else:
+            normalized = raw
+        return raw, normalized
+
+    def _input_payload(self, port: int, t: float) -> bytes:
+        i = self.inputs[port]
+        raw, normalized = self._values(port, t)
+        scaled = normalized - i.scaled_offset
+        return struct.pack("<BBBBBHHhh", port, 1 if t >= i.valid_at else 0, 0, i.sensor_type, i.sensor_mode,
+                           raw, normalized, max(-32768, min(32767, scaled)), normalized)

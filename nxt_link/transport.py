@@ -1,0 +1,106 @@
+"""USB transport on pyusb: one telegram per bulk transfer, lock-step replies."""
+from __future__ import annotations
+
+import errno
+import threading
+import time
+
+import usb.core
+import usb.util
+
+from .errors import LinkLost, LinkTimeout, NotFound, ProtocolError
+
+VENDOR_LEGO, PRODUCT_NXT = 0x0694, 0x0002
+MAX_TELEGRAM = 64
+
+
+def find_bricks(backend=None) -> list[usb.core.Device]:
+    """Every NXT on the bus (vendor 0x0694, product 0x0002)."""
+    return list(usb.core.find(find_all=True, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT, backend=backend) or [])
+
+
+class UsbTransport:
+    """Send and receive telegrams; ``serial`` picks a brick among several (its BT address)."""
+
+    def __init__(self, backend=None, serial: str | None = None, timeout_ms: int = 200, reset: bool = True) -> None:
+        self.backend = backend
+        self.serial = serial
+        self.timeout_ms = timeout_ms
+        self.reset = reset
+        self.dev = None
+        self.ep_out = self.ep_in = None
+        self.lock = threading.Lock()
+
+    def connect(self) -> None:
+        bricks = find_bricks(self.backend)
+        if self.serial is not None:
+            bricks = [d for d in bricks if _serial(d) == self.serial.upper().replace(":", "")]
+        if not bricks:
+            raise NotFound("no NXT brick found on USB" + (f" with serial {self.serial}" if self.serial else ""))
+        dev = bricks[0]
+        try:
+            if self.reset:
+                dev.reset()
+            dev.set_configuration()
+            intf = dev.get_active_configuration()[(0, 0)]
+            usb.util.claim_interface(dev, intf)
+            self.ep_out, self.ep_in = intf.endpoints()[0], intf.endpoints()[1]
+        except usb.core.USBError as exc:
+            raise LinkLost(f"could not configure the brick: {exc}") from exc
+        self.dev = dev
+
+    def close(self) -> None:
+        if self.dev is not None:
+            try:
+                usb.util.dispose_resources(self.dev)
+            except usb.core.USBError:
+                pass
+        self.dev = None
+
+    def reconnect(self) -> None:
+        self.close()
+        self.connect()
+
+    def send(self, telegram: bytes) -> None:
+        if len(telegram) > MAX_TELEGRAM:
+            raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
+        if self.dev is None:
+            raise LinkLost("not connected")
+        try:
+            self.ep_out.write(telegram, self.timeout_ms)
+        except usb.core.USBTimeoutError as exc:
+            raise LinkTimeout(f"write timed out after {self.timeout_ms} ms") from exc
+        except usb.core.USBError as exc:
+            raise self._lost(exc) from exc
+
+    def receive(self) -> bytes:
+        if self.dev is None:
+            raise LinkLost("not connected")
+        try:
+            return bytes(self.ep_in.read(MAX_TELEGRAM, self.timeout_ms))
+        except usb.core.USBTimeoutError as exc:
+            raise LinkTimeout(f"no reply within {self.timeout_ms} ms") from exc
+        except usb.core.USBError as exc:
+            raise self._lost(exc) from exc
+
+    def request(self, telegram: bytes) -> bytes:
+        """Send, then read the reply (lock-step: one reply-required telegram at a time)."""
+        with self.lock:
+            self.send(telegram)
+            return self.receive()
+
+    def _lost(self, exc: usb.core.USBError) -> LinkLost:
+        if exc.errno in (errno.ENODEV, errno.EIO, errno.EPIPE) or exc.backend_error_code == -4:
+            return LinkLost(f"brick lost: {exc}")
+        return LinkLost(f"USB error: {exc}")
+
+
+def _serial(dev) -> str:
+    try:
+        return (dev.serial_number or "").upper()
+    except (usb.core.USBError, ValueError):
+        return ""
+
+
+def now() -> float:
+    return time.perf_counter()
