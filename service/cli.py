@@ -119,6 +119,62 @@ def cmd_serve(args) -> int:
     return run_server(args)
 
 
+def _open_backend(args):
+    if args.emulated:
+        from nxt_link.emulator import EmulatedBrick
+        from nxt_link.usb_backend import EmulatedUsbBackend
+        return EmulatedUsbBackend([EmulatedBrick()])
+    return None
+
+
+def cmd_nxt_info(args) -> int:
+    from nxt_link.brick import Brick
+    from nxt_link.errors import NxtError
+    from nxt_link.transport import UsbTransport, find_bricks
+    backend = _open_backend(args)
+    try:
+        devices = find_bricks(backend)
+    except Exception as exc:  # no libusb on this machine, permissions
+        print(f"nxt-balance: error: USB unavailable: {exc}", file=sys.stderr)
+        return 2
+    print(f"{len(devices)} brick(s) found" + (" (emulated)" if args.emulated else ""))
+    if not devices:
+        return 1
+    try:
+        with Brick(UsbTransport(backend, serial=args.serial)) as brick:
+            info = brick.handshake()
+    except NxtError as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"  name {info.device.name}, address {info.device.address}")
+    print(f"  firmware {info.firmware.firmware[0]}.{info.firmware.firmware[1]:02d}, "
+          f"protocol {info.firmware.protocol[0]}.{info.firmware.protocol[1]}")
+    print(f"  battery {info.battery_mv} mV, sleep limit {info.sleep_limit_ms} ms")
+    return 0
+
+
+def cmd_nxt_gyro(args) -> int:
+    import time
+    from nxt_link.brick import Brick
+    from nxt_link.errors import NxtError
+    from nxt_link.gyro import GyroRate, calibrate
+    from nxt_link.transport import UsbTransport
+    try:
+        with Brick(UsbTransport(_open_backend(args), serial=args.serial)) as brick:
+            time.sleep(0.1)
+            cal = calibrate(brick.gyro_raw, samples=25)
+            print(f"calibrated: offset {cal.offset:.2f} counts, noise {cal.noise:.2f} counts")
+            rate = GyroRate(cal)
+            for _ in range(args.count):
+                raw = brick.gyro_raw()
+                print(f"raw {raw:4d}  rate {math.degrees(rate(raw)):8.2f} deg/s", flush=True)
+                time.sleep(args.interval)
+    except NxtError as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="nxt-balance", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -147,6 +203,18 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--csv", help="write the trajectory to this CSV file")
     simulate.add_argument("--json", action="store_true")
     simulate.set_defaults(func=cmd_simulate)
+
+    nxt = sub.add_parser("nxt", help="talk to an NXT brick over USB")
+    nxt_sub = nxt.add_subparsers(dest="nxt_command", required=True)
+    for name, func, text in (("info", cmd_nxt_info, "bricks found, firmware, battery"),
+                             ("gyro", cmd_nxt_gyro, "calibrate, then stream gyro readings")):
+        sp = nxt_sub.add_parser(name, help=text)
+        sp.add_argument("--emulated", action="store_true", help="use an emulated brick behind the pyusb backend")
+        sp.add_argument("--serial", help="choose a brick by its Bluetooth address")
+        if name == "gyro":
+            sp.add_argument("--count", type=int, default=20)
+            sp.add_argument("--interval", type=float, default=0.05, help="s between readings")
+        sp.set_defaults(func=func)
 
     rep = sub.add_parser("reproduce", help="recompute every number of the paper; write a report")
     rep.add_argument("--out", required=True, help="output directory")

@@ -55,3 +55,10 @@ def test_reproduce_writes_report(tmp_path):
     for name in ("figure4.png", "figure5.png", "figure6.png", "region_of_attraction.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| quantity |" in (tmp_path / "report.md").read_text()
+
+
+def test_nxt_info_and_gyro_emulated(capsys):
+    code, out, _ = run(capsys, "nxt", "info", "--emulated")
+    assert code == 0 and "1 brick(s) found" in out and "firmware 1.31" in out and "00:16:53" in out
+    code, out, _ = run(capsys, "nxt", "gyro", "--emulated", "--count", "3", "--interval", "0")
+    assert code == 0 and out.count("raw ") == 3 and "calibrated: offset 6" in out
