@@ -168,11 +168,11 @@ class EmulatedBrick:
         return t
 
     def _apply_outputs(self) -> None:
-        for port, o in enumerate(self.outputs):
-            driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
-            self.physics.set_duty(port, float(max(-100, min(100, o.power))) if driven else 0.0)
+        for port in range(3):
+            self.physics.set_duty(port, self.motor_duty(port))
 
     def motor_duty(self, port: int) -> float:
+        """The PWM applied: power only with MOTORON and a running state (the firmware's rule)."""
         o = self.outputs[port]
         driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
         return float(max(-100, min(100, o.power))) if driven else 0.0
