@@ -3,7 +3,7 @@ import math
 import numpy as np
 
 from sim.batch import region_of_attraction, simulate_batch
-from sim.design import DiscreteGains, PoleSpec, design_discrete
+from sim.design import PoleSpec, design_discrete
 from sim.params import model_preset, table1
 from sim.plants import make_plant
 from sim.simulate import simulate_sampled

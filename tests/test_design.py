@@ -1,7 +1,6 @@
 import cmath
 import math
 
-import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
