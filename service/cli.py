@@ -111,11 +111,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_serve(args) -> int:
-    try:
-        from service.app import run_server
-    except ImportError:
-        print("nxt-balance serve: the service is not built yet (issue 4)", file=sys.stderr)
-        return 3
+    from service.app import run_server
     return run_server(args)
 
 
@@ -183,6 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--plant", choices=("sim", "emulated", "nxt"), default="sim")
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--runs-dir", default=None, help="where runs are kept (default ./runs)")
     serve.set_defaults(func=cmd_serve)
 
     design = sub.add_parser("design", help="PID by pole placement")

@@ -1,0 +1,89 @@
+"""The live controller's gains and their journal (every change: before, after, when, which sample)."""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import asdict, dataclass
+
+from sim.design import DiscreteGains, PoleSpec, closed_loop_poles_discrete, design_discrete
+from sim.params import LinearReducedModel
+from sim.poles import is_stable
+
+GAIN_NAMES = ("q0", "q1", "q2", "gamma")
+
+
+class UnstableChange(Exception):
+    def __init__(self, poles: list[complex]) -> None:
+        self.poles = poles
+        worst = max(abs(p) for p in poles)
+        super().__init__(f"the loop would be unstable on the current plant's model: largest |z| = {worst:.4f} "
+                         "(pass force to apply anyway)")
+
+
+@dataclass
+class JournalEntry:
+    id: int
+    source: str                     # design | adjust | put | undo | plant
+    before: dict
+    after: dict
+    sample_time_before: float
+    sample_time_after: float
+    at: float                       # unix time of the request
+    run_id: str | None = None
+    k: int | None = None            # sample index at which it took effect (None between runs)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class ControllerState:
+    def __init__(self, gains: DiscreteGains, sample_time: float, u_limit: float | None) -> None:
+        self.gains = gains
+        self.sample_time = sample_time
+        self.u_limit = u_limit
+        self.design: dict | None = None
+        self.journal: list[JournalEntry] = []
+        self._undo_stack: list[JournalEntry] = []
+        self.lock = threading.Lock()
+
+    @classmethod
+    def default(cls, model: LinearReducedModel, sample_time: float = 0.1, u_limit: float | None = 9.0
+                ) -> "ControllerState":
+        result = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), sample_time)
+        state = cls(result.gains, sample_time, u_limit)
+        state.design = result.as_dict()
+        return state
+
+    def as_dict(self) -> dict:
+        return {**asdict(self.gains), "sample_time": self.sample_time, "u_limit": self.u_limit,
+                "design": self.design}
+
+    @staticmethod
+    def check_stable(model: LinearReducedModel, gains: DiscreteGains, sample_time: float) -> list[complex]:
+        poles = closed_loop_poles_discrete(model, gains, sample_time, "zoh")
+        return poles
+
+    def propose(self, model: LinearReducedModel, gains: DiscreteGains, sample_time: float, force: bool) -> list[complex]:
+        poles = self.check_stable(model, gains, sample_time)
+        if not is_stable(poles, "discrete") and not force:
+            raise UnstableChange(poles)
+        return poles
+
+    def commit(self, gains: DiscreteGains, sample_time: float, source: str, run_id: str | None,
+               design: dict | None = None) -> JournalEntry:
+        with self.lock:
+            entry = JournalEntry(len(self.journal) + 1, source, asdict(self.gains), asdict(gains),
+                                 self.sample_time, sample_time, time.time(), run_id)
+            self.gains, self.sample_time = gains, sample_time
+            self.design = design
+            self.journal.append(entry)
+            if source == "undo":
+                self._undo_stack.pop()
+            else:
+                self._undo_stack.append(entry)
+            return entry
+
+    def undo_target(self) -> JournalEntry | None:
+        """The change an undo would revert (the newest not yet undone)."""
+        with self.lock:
+            return self._undo_stack[-1] if self._undo_stack else None

@@ -1,0 +1,117 @@
+"""Request bodies.  Limits live here so that FastAPI's 422 names the field and the bound."""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Number = float
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _finite(v):
+    if v is not None and isinstance(v, float) and not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+PoleValue = float | tuple[float, float]
+
+
+class DesignRequest(Strict):
+    domain: Literal["continuous", "discrete"] = "discrete"
+    model: Literal["table1", "published"] = "table1"
+    sample_time: float = Field(0.1, ge=0.001, le=1.0, description="T0, s")
+    discretization: Literal["zoh", "paper"] = "zoh"
+    poles: list[PoleValue] | None = Field(None, min_length=1, max_length=8,
+                                          description="numbers or [re, im] pairs; 3 s-plane or 4 z-plane poles")
+    zeta: float | None = Field(None, gt=0, le=10)
+    wn: float | None = Field(None, gt=0, le=10000, description="rad/s")
+    extra: list[PoleValue] | None = Field(None, max_length=4)
+    allow_unstable: bool = False
+    apply: bool = False
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"domain": "discrete", "model": "table1", "zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True},
+        {"domain": "continuous", "model": "published", "poles": [[-3.535, 3.536], [-3.535, -3.536], -20]}]})
+
+    _f = field_validator("sample_time", "zeta", "wn")(_finite)
+
+
+class GainsRequest(Strict):
+    q0: float
+    q1: float
+    q2: float
+    gamma: float
+    sample_time: float | None = Field(None, ge=0.001, le=1.0)
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006}]})
+
+    _f = field_validator("q0", "q1", "q2", "gamma")(_finite)
+
+
+class AdjustRequest(Strict):
+    gain: Literal["q0", "q1", "q2", "gamma"]
+    percent: float = Field(..., ge=-50, le=50, description="relative change, %")
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"gain": "q0", "percent": 3}]})
+
+    _f = field_validator("percent")(_finite)
+
+
+class UndoRequest(Strict):
+    force: bool = False
+
+
+class PlantRequest(Strict):
+    kind: Literal["sim", "emulated", "nxt"] = "sim"
+    fidelity: Literal["reduced", "full", "nxt"] = "full"
+    model: Literal["table1", "published"] = "table1"
+    input_mode: Literal["v", "u", "volts"] | None = None
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"kind": "sim", "fidelity": "full"}, {"kind": "emulated", "input_mode": "v"}]})
+
+
+class RunStartRequest(Strict):
+    phi0_deg: float = Field(0.6, ge=-40, le=40, description="initial lean (simulated/emulated plants), degrees")
+    phi_dot0: float = Field(0.0, ge=-5, le=5, description="initial body rate, rad/s")
+    duration: float | None = Field(None, gt=0, le=3600, description="s; omitted = until stopped")
+    fall_limit_deg: float = Field(45.0, ge=1, le=89, description="|phi| beyond this ends the run as a fall")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"phi0_deg": 0.6, "duration": 10}]})
+
+    _f = field_validator("phi0_deg", "phi_dot0", "duration", "fall_limit_deg")(_finite)
+
+
+class DisturbRequest(Strict):
+    phi_dot_change: float = Field(..., ge=-5, le=5, description="body-rate jump, rad/s")
+
+    _f = field_validator("phi_dot_change")(_finite)
+
+
+class SimulateRequest(Strict):
+    q0: float | None = None
+    q1: float | None = None
+    q2: float | None = None
+    gamma: float | None = None
+    sample_time: float | None = Field(None, ge=0.001, le=1.0)
+    fidelity: Literal["reduced", "full", "nxt"] | None = None
+    input_mode: Literal["v", "u", "volts"] | None = None
+    phi0_deg: float = Field(0.6, ge=-40, le=40)
+    duration: float = Field(5.0, gt=0, le=30)
+    u_limit: float | None = Field(None, gt=0, le=1000)
+    use_u_limit: bool = True
+    push_at: float | None = Field(None, ge=0, le=30)
+    push: float | None = Field(None, ge=-5, le=5)
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006, "phi0_deg": 0.6, "duration": 5}]})

@@ -1,0 +1,56 @@
+"""Service settings: CLI flags over environment variables (NXT_BALANCE_*) over defaults."""
+from __future__ import annotations
+
+import ipaddress
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PLANT_KINDS = ("sim", "emulated", "nxt")
+
+
+@dataclass
+class Settings:
+    plant: str = "sim"                  # sim | emulated | nxt
+    fidelity: str = "full"              # for plant=sim: reduced | full | nxt
+    host: str = "127.0.0.1"
+    port: int = 8000
+    runs_dir: Path = Path("runs")
+    token: str | None = None            # required for mutating routes when not bound to loopback
+    cors_origins: list[str] = field(default_factory=list)
+    max_body_bytes: int = 64 * 1024
+    web_dir: Path = Path(__file__).resolve().parent.parent / "web"
+
+    @classmethod
+    def from_env(cls, **overrides) -> "Settings":
+        env = os.environ
+        s = cls(
+            plant=env.get("NXT_BALANCE_PLANT", "sim"),
+            fidelity=env.get("NXT_BALANCE_FIDELITY", "full"),
+            host=env.get("NXT_BALANCE_HOST", "127.0.0.1"),
+            port=int(env.get("NXT_BALANCE_PORT", "8000")),
+            runs_dir=Path(env.get("NXT_BALANCE_RUNS_DIR", "runs")),
+            token=env.get("NXT_BALANCE_TOKEN") or None,
+            cors_origins=[o for o in env.get("NXT_BALANCE_CORS_ORIGINS", "").split(",") if o],
+        )
+        for key, value in overrides.items():
+            if value is not None:
+                setattr(s, key, Path(value) if key == "runs_dir" else value)
+        s.validate()
+        return s
+
+    def validate(self) -> None:
+        if self.plant not in PLANT_KINDS:
+            raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
+        if not self.is_loopback and not self.token:
+            raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
+                             "mutating routes and the WebSocket require it")
+
+    @property
+    def is_loopback(self) -> bool:
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False

@@ -1,0 +1,135 @@
+"""WebSocket fan-out of samples, events and status.
+
+The loop thread calls ``publish`` (a deque append: never blocks).  A pump task
+on the event loop drains it every 20 ms and hands each client a batch.  Each
+client has a bounded queue: when it is full the oldest message is dropped
+(counted); a client that keeps falling behind is disconnected.  A per-client
+``rate`` (samples per second) decimates samples; events and status are never
+decimated.
+"""
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import json
+import threading
+
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+PUMP_INTERVAL = 0.02
+CLIENT_QUEUE = 64
+DROP_LIMIT = 500          # messages dropped in a row before the client is cut off
+
+
+class Client:
+    def __init__(self, ws: WebSocket, rate: float | None) -> None:
+        self.ws = ws
+        self.rate = rate
+        self.queue: asyncio.Queue[str] = asyncio.Queue(CLIENT_QUEUE)
+        self.last_t: float | None = None
+        self.dropped = 0
+        self.dropped_in_a_row = 0
+        self.closed = False
+
+    def wants(self, t: float) -> bool:
+        if self.rate is None:
+            return True
+        if self.last_t is None or t - self.last_t >= 1.0 / self.rate - 1e-9:
+            self.last_t = t
+            return True
+        return False
+
+    def offer(self, text: str) -> None:
+        if self.queue.full():
+            with contextlib.suppress(asyncio.QueueEmpty):
+                self.queue.get_nowait()
+            self.dropped += 1
+            self.dropped_in_a_row += 1
+        else:
+            self.dropped_in_a_row = 0
+        self.queue.put_nowait(text)
+
+
+class TelemetryHub:
+    def __init__(self) -> None:
+        self._pending: collections.deque = collections.deque(maxlen=20000)
+        self.clients: set[Client] = set()
+        self._lock = threading.Lock()
+        self._task: asyncio.Task | None = None
+        self.status_provider = None
+
+    # -- producer side (any thread) ----------------------------------------------
+    def publish(self, kind: str, payload: dict) -> None:
+        self._pending.append((kind, payload))
+
+    # -- event loop side -----------------------------------------------------------
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._pump())
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        for c in list(self.clients):
+            with contextlib.suppress(Exception):
+                await c.ws.close(code=1001)
+
+    async def _pump(self) -> None:
+        while True:
+            await asyncio.sleep(PUMP_INTERVAL)
+            if not self._pending:
+                continue
+            items = []
+            while self._pending:
+                items.append(self._pending.popleft())
+            for client in list(self.clients):
+                samples = [p for k, p in items if k == "sample" and client.wants(p["t"])]
+                if samples:
+                    client.offer(json.dumps({"type": "samples", "samples": samples}))
+                for k, p in items:
+                    if k != "sample":
+                        client.offer(json.dumps({"type": k, **p}))
+                if client.dropped_in_a_row > DROP_LIMIT:
+                    client.closed = True
+                    with contextlib.suppress(Exception):
+                        await client.ws.close(code=1008, reason="too slow: dropped")
+
+    async def serve(self, ws: WebSocket, rate: float | None) -> None:
+        client = Client(ws, rate)
+        self.clients.add(client)
+        sender = asyncio.create_task(self._send(client))
+        try:
+            if self.status_provider is not None:
+                await ws.send_text(json.dumps({"type": "status", **self.status_provider()}))
+            while True:
+                text = await ws.receive_text()          # clients may change their rate
+                with contextlib.suppress(ValueError, TypeError, KeyError):
+                    msg = json.loads(text)
+                    if "rate" in msg:
+                        client.rate = _check_rate(msg["rate"])
+        except (WebSocketDisconnect, RuntimeError):
+            pass
+        finally:
+            self.clients.discard(client)
+            sender.cancel()
+
+    async def _send(self, client: Client) -> None:
+        try:
+            while not client.closed:
+                text = await client.queue.get()
+                await client.ws.send_text(text)
+        except (WebSocketDisconnect, RuntimeError, asyncio.CancelledError):
+            pass
+        except Exception:  # noqa: BLE001 - a broken client only loses itself
+            pass
+
+
+def _check_rate(value) -> float | None:
+    if value is None:
+        return None
+    rate = float(value)
+    if not 0.1 <= rate <= 1000:
+        raise ValueError("rate must be within [0.1, 1000] samples/s")
+    return rate
