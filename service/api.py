@@ -19,8 +19,8 @@ from sim.simulate import Disturbance, simulate_sampled
 from .controller_state import UnstableChange
 from .core import Conflict, NotFoundError, RunRequest, ServiceCore
 from .hardware import PlantConfig
-from .schemas import (AdjustRequest, DesignRequest, DisturbRequest, GainsRequest, PlantRequest, RunStartRequest,
-                      SimulateRequest, UndoRequest)
+from .schemas import (AdjustRequest, DesignRequest, DisturbRequest, GainsRequest, LimitRequest, PlantRequest,
+                      RunStartRequest, SimulateRequest, UndoRequest)
 
 RUN_ID_PATTERN = r"^[0-9]{8}-[0-9]{6}-[0-9a-f]{6}$"
 
@@ -144,6 +144,12 @@ def put_controller(body: GainsRequest, c: ServiceCore = Depends(core)):
     gains = DiscreteGains(body.q0, body.q1, body.q2, body.gamma)
     entry = _call(c.change_gains, gains, body.sample_time or c.controller.sample_time, "put", body.force)
     return {**c.controller.as_dict(), "applied": entry.as_dict()}
+
+
+@router.put("/controller/limit", dependencies=mutating, summary="Set the output limit (between runs)")
+def put_limit(body: LimitRequest, c: ServiceCore = Depends(core)):
+    _call(c.set_u_limit, body.u_limit)
+    return c.controller.as_dict()
 
 
 @router.post("/controller/adjust", dependencies=mutating, summary="Change one gain by a percentage (q0 +3%)")

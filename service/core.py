@@ -118,6 +118,9 @@ class ServiceCore:
                 self.hardware.close()
                 self.hardware = None
             self.plant_config = config
+            # the +-9 limit is the paper's bound on the designed output (v); on an NXT the motor
+            # voltage is limited by the battery in the plant itself
+            self.controller.u_limit = 9.0 if config.kind == "sim" else None
             return self.plant_info()
 
     def _ensure_hardware(self):
@@ -128,6 +131,12 @@ class ServiceCore:
         return self.hardware
 
     # -- controller -----------------------------------------------------------------------
+    def set_u_limit(self, u_limit: float | None) -> None:
+        with self.lock:
+            if self.active is not None:
+                raise Conflict("the output limit can only be changed while no run is active")
+            self.controller.u_limit = u_limit
+
     def change_gains(self, gains: DiscreteGains, sample_time: float, source: str, force: bool,
                      design: dict | None = None) -> JournalEntry:
         with self.lock:
@@ -267,7 +276,7 @@ class ServiceCore:
 
     def _finish(self, run: Run, end: LoopEnd) -> None:
         """Loop thread, after motors off: summary, close the file, update the index."""
-        run.status, run.end_reason, run.end_message, run.ended_at = "ended", end.reason, end.message, time.time()
+        run.status, run.end_reason, run.end_message, run.ended_at = "ending", end.reason, end.message, time.time()
         self._on_event(run, {"type": "run_ended", "k": end.k, "t": end.t,
                              "message": f"{end.reason}: {end.message}"})
         try:
@@ -279,6 +288,7 @@ class ServiceCore:
                                 "metrics": run.summary, "dropped_records": rec.dropped}})
         if rec.failed:
             run.summary["recording"] = rec.failed
+        run.status = "ended"
         with self.lock:
             self.runs[run.id] = run.info()
             if self.active is run:
@@ -308,7 +318,9 @@ class ServiceCore:
             traj = simulate_sampled(plant, DiscreteGains(**run.gains), run.sample_time, duration,
                                     phi0=run.request.phi0, phi_dot0=run.request.phi_dot0, u_limit=run.u_limit,
                                     fall_limit=run.request.fall_limit)
-            predicted = traj.metrics
+            # compare like with like: the prediction at the same sample instants as the measurement
+            idx = np.searchsorted(traj.t, traj.sample_t - 1e-9)
+            predicted = response_metrics(traj.sample_t, traj.phi[idx], traj.sample_u, traj.theta[idx], traj.fell)
         except SimError as exc:
             predicted = {"error": str(exc)}
         return {"measured": measured, "predicted": predicted}

@@ -44,10 +44,10 @@ class DesignRequest(Strict):
 
 
 class GainsRequest(Strict):
-    q0: float
-    q1: float
-    q2: float
-    gamma: float
+    q0: float = Field(..., ge=-1e6, le=1e6)
+    q1: float = Field(..., ge=-1e6, le=1e6)
+    q2: float = Field(..., ge=-1e6, le=1e6)
+    gamma: float = Field(..., ge=-10, le=10)
     sample_time: float | None = Field(None, ge=0.001, le=1.0)
     force: bool = False
 
@@ -65,6 +65,10 @@ class AdjustRequest(Strict):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"gain": "q0", "percent": 3}]})
 
     _f = field_validator("percent")(_finite)
+
+
+class LimitRequest(Strict):
+    u_limit: float | None = Field(..., gt=0, le=1000, description="bound on |u|; null = none")
 
 
 class UndoRequest(Strict):

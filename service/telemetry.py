@@ -1,5 +1,8 @@
 """WebSocket fan-out of samples, events and status.
 
+Messages: {"type": "samples", "samples": [...]}, {"type": "event", "event": {...}},
+{"type": "status", "status": {...}}, {"type": "controller", "controller": {...}}.
+
 The loop thread calls ``publish`` (a deque append: never blocks).  A pump task
 on the event loop drains it every 20 ms and hands each client a batch.  Each
 client has a bounded queue: when it is full the oldest message is dropped
@@ -90,7 +93,7 @@ class TelemetryHub:
                     client.offer(json.dumps({"type": "samples", "samples": samples}))
                 for k, p in items:
                     if k != "sample":
-                        client.offer(json.dumps({"type": k, **p}))
+                        client.offer(json.dumps({"type": k, k: p}))
                 if client.dropped_in_a_row > DROP_LIMIT:
                     client.closed = True
                     with contextlib.suppress(Exception):
@@ -102,7 +105,7 @@ class TelemetryHub:
         sender = asyncio.create_task(self._send(client))
         try:
             if self.status_provider is not None:
-                await ws.send_text(json.dumps({"type": "status", **self.status_provider()}))
+                await ws.send_text(json.dumps({"type": "status", "status": self.status_provider()}))
             while True:
                 text = await ws.receive_text()          # clients may change their rate
                 with contextlib.suppress(ValueError, TypeError, KeyError):

@@ -1,0 +1,71 @@
+import os
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import httpx
+import pytest
+
+warnings.filterwarnings("ignore", message=".*httpx2.*")
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """A real `nxt-balance serve` on loopback, in its own process."""
+
+    def __init__(self, runs_dir: Path, plant: str = "sim", env: dict | None = None) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.runs_dir = runs_dir
+        self.log = open(runs_dir.parent / f"server-{self.port}.log", "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--plant", plant, "--port", str(self.port),
+             "--runs-dir", str(runs_dir)], cwd=ROOT, stdout=self.log, stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})})
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            try:
+                if httpx.get(self.url + "/api/status", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        self.stop()
+        raise RuntimeError("server did not start: " + (runs_dir.parent / f"server-{self.port}.log").read_text())
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.log.close()
+
+
+@pytest.fixture
+def server(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs)
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def client(tmp_path):
+    from fastapi.testclient import TestClient
+    from service.app import create_app
+    from service.settings import Settings
+    app = create_app(Settings(runs_dir=tmp_path / "runs"))
+    with TestClient(app) as c:
+        yield c
