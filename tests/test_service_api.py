@@ -273,3 +273,41 @@ def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
         from mcap.reader import make_reader
         with open(crashed, "rb") as f:
             assert make_reader(f).get_summary() is not None      # complete and indexed now
+
+
+def test_emulated_unplug_ends_the_run_with_its_reason(client):
+    assert client.put("/api/plant", json={"kind": "emulated"}).status_code == 200
+    client.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+    run_id = client.post("/api/runs", json={"duration": 5}).json()["id"]
+    hw = client.app.state.core.hardware
+    time.sleep(0.5)
+    hw.emulated.faults.unplug_after_commands = hw.emulated.handled + 5
+    info = wait_ended(client, run_id)
+    assert info["end_reason"] == "link_lost" and "lost" in info["end_message"]
+    # the host sent coast on every path it could; a real NXT keeps its last duty over a dead cable,
+    # so the emulated robot is treated as picked up (held) and the host's last motor command is known
+    assert hw.physics.held
+    from mcap.reader import make_reader
+    data = client.get(f"/api/runs/{run_id}/mcap").content
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    assert summary is not None and summary.statistics.message_count > 10
+
+
+def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
+    from service import recorder
+    real = recorder.Writer.add_message
+    calls = {"n": 0}
+
+    def flaky(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise OSError("disk full")
+        return real(self, *a, **kw)
+    monkeypatch.setattr(recorder.Writer, "add_message", flaky)
+    run_id = client.post("/api/runs", json={"duration": 1.5}).json()["id"]
+    info = wait_ended(client, run_id)
+    assert info["end_reason"] == "duration" and info["samples"] == 15     # the loop ran on
+    assert "write failed" in info["summary"]["recording"]
+    from mcap.reader import make_reader
+    data = client.get(f"/api/runs/{run_id}/mcap").content
+    assert make_reader(io.BytesIO(data)).get_summary() is not None        # salvaged into a complete file

@@ -1,0 +1,105 @@
+"""The service as users run it: a real uvicorn process on loopback."""
+import json
+import os
+import signal
+import time
+
+import httpx
+import pytest
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from mcap.exceptions import McapError
+
+from conftest import Server
+
+
+def wait_ended(url, run_id, timeout=20):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        info = httpx.get(f"{url}/api/runs/{run_id}").json()
+        if info["status"] == "ended":
+            return info
+        time.sleep(0.1)
+    raise AssertionError("run did not end")
+
+
+def stream_states(path):
+    """Messages of /pendulum/state from a file that may be unfinished (stream reading)."""
+    channels, states = {}, []
+    with open(path, "rb") as f:
+        try:
+            for r in StreamReader(f).records:
+                if type(r).__name__ == "Channel":
+                    channels[r.id] = r.topic
+                elif isinstance(r, Message) and channels.get(r.channel_id) == "/pendulum/state":
+                    states.append((r.log_time, json.loads(r.data)))
+        except McapError:
+            pass            # the end of what a killed writer left
+    return states
+
+
+def test_whole_run_on_a_real_server(server):
+    r = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6, "duration": 2})
+    assert r.status_code == 201
+    info = wait_ended(server.url, r.json()["id"])
+    assert info["end_reason"] == "duration" and not info["summary"]["measured"]["fell"]
+    assert httpx.get(server.url + "/docs").status_code == 200
+    spec = httpx.get(server.url + "/openapi.json").json()
+    assert "/api/controller/adjust" in spec["paths"] and "/api/runs/{run_id}/mcap" in spec["paths"]
+
+
+def test_whole_run_on_the_emulated_nxt(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated")
+    try:
+        assert httpx.get(s.url + "/api/plant").json()["kind"] == "emulated"
+        r = httpx.post(s.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+        assert r.status_code == 200
+        run = httpx.post(s.url + "/api/runs", json={"phi0_deg": 0.6, "duration": 2}).json()
+        assert run["calibration"]["gyro_offset"] == pytest.approx(600, abs=5)
+        info = wait_ended(s.url, run["id"])
+        assert info["end_reason"] == "duration", info
+        assert info["samples"] >= 190
+        data = httpx.get(f"{s.url}/api/runs/{run['id']}/mcap").content
+        (tmp_path / "run.mcap").write_bytes(data)
+        states = stream_states(tmp_path / "run.mcap")
+        assert all(isinstance(st["gyro_raw"], int) for _, st in states)
+        assert max(abs(st["phi"]) for _, st in states) < 0.2
+    finally:
+        s.stop()
+
+
+def test_kill_9_mid_run_leaves_a_readable_file(server):
+    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
+    time.sleep(3.0)
+    killed_at_ns = time.time_ns()
+    os.kill(server.proc.pid, signal.SIGKILL)
+    server.proc.wait(10)
+    path = server.runs_dir / f"{run_id}.mcap"
+    states = stream_states(path)
+    assert states, "nothing readable after the kill"
+    last_ns = states[-1][0]
+    assert (killed_at_ns - last_ns) / 1e9 <= 1.0          # at most 1 s lost
+    assert [s["k"] for _, s in states] == list(range(len(states)))
+    # the next start repairs it and marks the crash
+    s2 = Server(server.runs_dir)
+    try:
+        info = httpx.get(f"{s2.url}/api/runs/{run_id}").json()
+        assert info["end_reason"] == "crashed"
+        assert httpx.get(f"{s2.url}/api/runs/{run_id}/mcap").status_code == 200
+    finally:
+        s2.stop()
+
+
+def test_sigterm_mid_run_ends_it_cleanly(server):
+    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
+    time.sleep(1.0)
+    server.proc.send_signal(signal.SIGTERM)
+    server.proc.wait(15)
+    from mcap.reader import make_reader
+    with open(server.runs_dir / f"{run_id}.mcap", "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert json.loads(json.dumps(meta["summary"]))["end_reason"] == "shutdown"
