@@ -16,7 +16,7 @@ from .api import router, telemetry
 from .core import ServiceCore
 from .settings import Settings
 
-GIL_SWITCH_INTERVAL = 0.0005     # s; see service/loop.py
+GIL_SWITCH_INTERVAL = 0.0002     # s; see service/loop.py
 
 
 class BodySizeLimit:

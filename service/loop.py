@@ -14,6 +14,7 @@ non-blocking hand-off; the loop never waits for them.
 """
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -103,6 +104,9 @@ class ControlLoop:
 
     # -- API side -------------------------------------------------------------
     def start(self) -> None:
+        # Objects alive now (the app, numpy, the plant) never need collecting: freezing them
+        # keeps the collector's pauses short while the loop runs.
+        gc.freeze()
         self.thread.start()
 
     def request_gains(self, gains: DiscreteGains, event: dict) -> None:

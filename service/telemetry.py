@@ -87,13 +87,17 @@ class TelemetryHub:
             items = []
             while self._pending:
                 items.append(self._pending.popleft())
+            # serialize each distinct batch once, not once per client (the GIL is shared with the loop)
+            texts: dict[tuple, str] = {}
+            others = [json.dumps({"type": k, k: p}) for k, p in items if k != "sample"]
             for client in list(self.clients):
-                samples = [p for k, p in items if k == "sample" and client.wants(p["t"])]
-                if samples:
-                    client.offer(json.dumps({"type": "samples", "samples": samples}))
-                for k, p in items:
-                    if k != "sample":
-                        client.offer(json.dumps({"type": k, k: p}))
+                picked = tuple(i for i, (k, p) in enumerate(items) if k == "sample" and client.wants(p["t"]))
+                if picked:
+                    if picked not in texts:
+                        texts[picked] = json.dumps({"type": "samples", "samples": [items[i][1] for i in picked]})
+                    client.offer(texts[picked])
+                for text in others:
+                    client.offer(text)
                 if client.dropped_in_a_row > DROP_LIMIT:
                     client.closed = True
                     with contextlib.suppress(Exception):
