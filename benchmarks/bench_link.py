@@ -12,7 +12,7 @@ import time
 
 from nxt_link import protocol as P
 from nxt_link.brick import Brick
-from nxt_link.emulator import EmulatedBrick
+from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
 
@@ -40,6 +40,11 @@ def main() -> None:
     write, _ = per_call(lambda: brick.set_power(10, (1,)))
     cycle, cycle_min = per_call(lambda: brick.control_cycle(10), n=2000)
     brick.close()
+    paced = EmulatedBrick(config=BrickConfig(telegram_period=0.001))
+    paced_brick = Brick(UsbTransport(EmulatedUsbBackend([paced])))
+    paced_brick.open()
+    paced_cycle, _ = per_call(lambda: paced_brick.control_cycle(10), n=200)
+    paced_brick.close()
     print("== NXT link through codec + pyusb + emulated brick")
     print(f"emulator handle() alone (baseline):   {base * 1e6:7.1f} us")
     print(f"GETINPUTVALUES round trip:            {cmd * 1e6:7.1f} us (min {cmd_min * 1e6:.1f}); "
@@ -47,6 +52,8 @@ def main() -> None:
     print(f"SETOUTPUTSTATE, no reply:             {write * 1e6:7.1f} us")
     print(f"control cycle (3 reads + 2 writes):   {cycle * 1e6:7.1f} us (min {cycle_min * 1e6:.1f}); "
           f"target <= 150 us -> {'OK' if cycle <= 150e-6 else 'over'}")
+    print(f"same cycle with the firmware's 1 telegram/ms pacing: {paced_cycle * 1e3:.2f} ms "
+          "(what the service's emulated plant uses)")
 
 
 if __name__ == "__main__":

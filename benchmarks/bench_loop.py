@@ -45,7 +45,8 @@ async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[in
                     msg = await asyncio.wait_for(ws.recv(), 0.5)
                 except asyncio.TimeoutError:
                     continue
-                if json.loads(msg)["type"] == "samples":
+                # the load generator shares the 2 cores with the server: keep it cheap (no parse)
+                if msg.startswith('{"type": "samples"'):
                     counts[i] += 1
     await asyncio.gather(*(one(i) for i in range(n)))
 

@@ -127,6 +127,7 @@ class BrickConfig:
     gyro: GyroModel = field(default_factory=GyroModel)
     strict_length: bool = True
     seed: int = 0
+    telegram_period: float = 0.0   # s; 0.001 = the firmware's one telegram per 1 ms tick
 
 
 REQUEST_LENGTH = {P.PLAYTONE: 6, P.SETOUTPUTSTATE: 12, P.SETINPUTMODE: 5, P.GETOUTPUTSTATE: 3,
@@ -154,6 +155,7 @@ class EmulatedBrick:
         self.gyro_offset = self.config.gyro.offset
         self._last_drift_t = 0.0
         self.handled = 0
+        self._last_handled = -1.0
         self.unplugged = False
         self.lock = threading.Lock()
         self.log: list[bytes] = []
@@ -187,7 +189,12 @@ class EmulatedBrick:
     def handle(self, telegram: bytes) -> bytes | None:
         with self.lock:
             f = self.faults
+            if self.config.telegram_period > 0:      # the comm module reads one packet per tick
+                wait = self._last_handled + self.config.telegram_period - self.now()
+                if wait > 0:
+                    time.sleep(wait)
             t = self._sync()
+            self._last_handled = t
             if self.unplugged or (f.unplug_at is not None and t >= f.unplug_at) or (
                     f.unplug_after_commands is not None and self.handled >= f.unplug_after_commands):
                 self.unplugged = True

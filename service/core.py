@@ -305,7 +305,7 @@ class ServiceCore:
         measured["iae"] = float(measured["iae"])
         timing = run.loop.timing
         lat = np.array(timing.lateness) * 1e3
-        measured["timing"] = {"ticks": timing.ticks, "missed": timing.missed,
+        measured["timing"] = {"ticks": timing.ticks, "missed": timing.missed, "priority": run.loop.priority,
                               "lateness_ms_p50": float(np.percentile(lat, 50)),
                               "lateness_ms_p99": float(np.percentile(lat, 99)), "lateness_ms_max": float(lat.max()),
                               "compute_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}

@@ -187,7 +187,7 @@ class NxtHardware:
     @classmethod
     def emulated_brick(cls, config: PlantConfig, sample_time: float, faults: Faults | None = None) -> "NxtHardware":
         physics = NxtPhysics(table1())
-        brick = EmulatedBrick(physics, BrickConfig(), faults or Faults())
+        brick = EmulatedBrick(physics, BrickConfig(telegram_period=0.001), faults or Faults())
         return cls(config, sample_time, EmulatedUsbBackend([brick]), physics, brick)
 
     def start(self, phi0: float, phi_dot0: float) -> dict:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -101,6 +102,7 @@ class ControlLoop:
         self.end: LoopEnd | None = None
         self.t_start_unix_ns = 0
         self.t_start = 0.0
+        self.priority = "normal"
 
     # -- API side -------------------------------------------------------------
     def start(self) -> None:
@@ -125,7 +127,25 @@ class ControlLoop:
         return self.thread.is_alive()
 
     # -- the loop ----------------------------------------------------------------
+    def _raise_priority(self) -> str:
+        """Ask for a real-time (SCHED_FIFO) or at least a higher-priority slot for this thread.
+
+        On a loaded 2-core machine the kernel otherwise deschedules the loop for whole time
+        slices.  Needs root or CAP_SYS_NICE; without them the loop runs at normal priority.
+        """
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))   # 0 = this thread on Linux
+            return "SCHED_FIFO 10"
+        except (AttributeError, PermissionError, OSError):
+            pass
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
+            return "nice -10"
+        except (AttributeError, PermissionError, OSError):
+            return "normal"
+
     def _run(self) -> None:
+        self.priority = self._raise_priority()
         T = self.config.sample_time
         end: LoopEnd | None = None
         self.t_start_unix_ns = time.time_ns()

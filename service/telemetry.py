@@ -100,6 +100,7 @@ class TelemetryHub:
                     client.offer(text)
                 if client.dropped_in_a_row > DROP_LIMIT:
                     client.closed = True
+                    self.clients.discard(client)
                     with contextlib.suppress(Exception):
                         await client.ws.close(code=1008, reason="too slow: dropped")
 

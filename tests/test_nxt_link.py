@@ -146,3 +146,42 @@ def test_gyro_calibration_and_refusal():
     for _ in range(100):
         tracking(605)
     assert tracking.offset == pytest.approx(605, abs=0.01)
+
+
+def test_bluetooth_transport_with_length_prefix():
+    import socket
+    import threading
+
+    from nxt_link.bluetooth import BluetoothTransport, serve_emulated_brick
+    host, peer = socket.socketpair()
+    brick = EmulatedBrick()
+    threading.Thread(target=serve_emulated_brick, args=(peer, brick), daemon=True).start()
+    api = Brick(BluetoothTransport(host, timeout_s=1.0))
+    info = api.handshake()
+    assert info.firmware.firmware == (1, 31) and info.device.name == "NXT"
+    api.set_power(30)
+    api.battery()
+    assert brick.motor_duty(P.PORT_B) == 30
+    brick.faults.drop_next_replies = 1
+    with pytest.raises(LinkTimeout):
+        api.battery()
+    deadline = time.time() + 2
+    while not brick.motors_off() and time.time() < deadline:   # the coast telegram is on its way
+        time.sleep(0.01)
+    assert brick.motors_off()          # the failed command coasted the motors
+    api.transport.close()
+
+
+def test_bluetooth_framing_is_checked():
+    import socket
+    import struct
+
+    from nxt_link.bluetooth import BluetoothTransport
+    host, peer = socket.socketpair()
+    t = BluetoothTransport(host, timeout_s=0.5)
+    peer.sendall(struct.pack("<H", 200))
+    with pytest.raises(ProtocolError, match="length prefix"):
+        t.receive()
+    peer.close()
+    with pytest.raises(LinkLost):
+        t.receive()

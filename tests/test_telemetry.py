@@ -1,0 +1,54 @@
+"""The WebSocket hub: a slow client loses messages or is dropped; nobody waits for it."""
+import asyncio
+import json
+
+from service import telemetry
+from service.telemetry import Client, TelemetryHub
+
+
+class FakeSocket:
+    def __init__(self, stuck: bool) -> None:
+        self.stuck = stuck
+        self.sent: list[str] = []
+        self.closed_with = None
+
+    async def send_text(self, text: str) -> None:
+        if self.stuck:
+            await asyncio.Event().wait()        # never returns: a client that stopped reading
+        self.sent.append(text)
+
+    async def close(self, code: int = 1000, reason: str = "") -> None:
+        self.closed_with = code
+
+
+def test_slow_client_is_decimated_then_dropped_and_never_waited_for(monkeypatch):
+    monkeypatch.setattr(telemetry, "DROP_LIMIT", 20)
+    monkeypatch.setattr(telemetry, "CLIENT_QUEUE", 8)
+
+    async def scenario():
+        hub = TelemetryHub()
+        fast, slow = Client(FakeSocket(False), None), Client(FakeSocket(True), None)
+        hub.clients |= {fast, slow}
+        senders = [asyncio.create_task(hub._send(c)) for c in (fast, slow)]
+        hub.start()
+        for k in range(300):
+            hub.publish("sample", {"k": k, "t": k * 0.01})
+            if k % 5 == 0:
+                await asyncio.sleep(0.021)          # let the pump run between bursts
+        await asyncio.sleep(0.1)
+        await hub.stop()
+        for s in senders:
+            s.cancel()
+        return hub, fast, slow
+
+    hub, fast, slow = asyncio.run(scenario())
+    ks = [s["k"] for text in fast.ws.sent for s in json.loads(text)["samples"]]
+    assert ks == list(range(300))                    # the reading client got everything, in order
+    assert slow.dropped > 0 and slow.queue.qsize() <= telemetry.CLIENT_QUEUE
+    assert slow.ws.closed_with == 1008               # and the stuck one was cut off
+
+
+def test_rate_decimates_samples():
+    c = Client(FakeSocket(False), rate=10)
+    kept = [k for k in range(100) if c.wants(k * 0.01)]
+    assert kept == list(range(0, 100, 10))
