@@ -192,6 +192,9 @@ def build_report() -> Report:
             "exp(-20 T0): the continuous design's extra pole mapped; the 4th pole 0.6 is a free choice")
     rep.add("pc(z) coefficient of q0 z^3", "(62)", -0.00384, float(pn[0]), _close(-0.00384, pn[0], 3e-3),
             "from the printed Gamma (Phi B T0); the paper writes it once as 0.00384 and once as 0.00385")
+    rep.add("pc(z) constant 3.88", "(62)", 3.88, float(1 - zd[1]), _close(3.88, 1 - zd[1], 1e-3),
+            "(z - 1)(z + gamma)(z^2 - 2.88 z + 1) gives z^3: gamma - 3.88, z^2: 3.88 - 3.88 gamma, z: 3.88 gamma - 1, "
+            "z^0: -gamma, exactly the structure printed in (62)")
     paper_disc = solve_discrete_gains(pg, PAPER_Z_POLES)
     for name in ("q0", "q1", "q2", "gamma"):
         paper_v, ours = getattr(PAPER_DISC, name), getattr(paper_disc, name)

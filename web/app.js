@@ -355,6 +355,7 @@ function wire() {
 }
 
 initCharts();
+drawMimic();
 wire();
 connect();
 refreshStatus().catch(() => {});
