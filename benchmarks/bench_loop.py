@@ -43,7 +43,7 @@ async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[in
             while not stop.is_set():
                 try:
                     msg = await asyncio.wait_for(ws.recv(), 0.5)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 # the load generator shares the 2 cores with the server: keep it cheap (no parse)
                 if msg.startswith('{"type": "samples"'):

@@ -55,7 +55,7 @@ class BluetoothTransport:
             raise LinkLost("not connected")
         try:
             self.sock.sendall(struct.pack("<H", len(telegram)) + telegram)
-        except socket.timeout as exc:
+        except TimeoutError as exc:
             raise LinkTimeout("Bluetooth write timed out") from exc
         except OSError as exc:
             raise LinkLost(f"Bluetooth link lost: {exc}") from exc
@@ -78,7 +78,7 @@ class BluetoothTransport:
         while len(buf) < n:
             try:
                 chunk = self.sock.recv(n - len(buf))
-            except socket.timeout as exc:
+            except TimeoutError as exc:
                 raise LinkTimeout("no reply over Bluetooth within the timeout") from exc
             except OSError as exc:
                 raise LinkLost(f"Bluetooth link lost: {exc}") from exc

@@ -24,7 +24,8 @@ import struct
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
+from collections.abc import Callable
 
 from . import protocol as P
 

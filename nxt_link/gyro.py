@@ -5,7 +5,7 @@ import math
 import statistics
 import time
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 from .errors import NxtError
 

@@ -9,9 +9,6 @@ from sim.design import DiscreteGains, PoleSpec, closed_loop_poles_discrete, desi
 from sim.params import LinearReducedModel
 from sim.poles import is_stable
 
-GAIN_NAMES = ("q0", "q1", "q2", "gamma")
-
-
 class UnstableChange(Exception):
     def __init__(self, poles: list[complex]) -> None:
         self.poles = poles

@@ -14,7 +14,7 @@ import secrets
 import threading
 import time
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 
 import numpy as np
@@ -166,7 +166,7 @@ class ServiceCore:
             if self.active is not None:
                 raise Conflict(f"run {self.active.id} is active; stop it first")
             hw = self._ensure_hardware()
-            run_id = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S-") + secrets.token_hex(3)
+            run_id = datetime.now(UTC).strftime("%Y%m%d-%H%M%S-") + secrets.token_hex(3)
             c = self.controller
             run = Run(run_id, self.runs_dir / f"{run_id}.mcap", request, self.plant_info(), asdict(c.gains),
                       c.sample_time, c.u_limit, time.time())

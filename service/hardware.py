@@ -58,14 +58,11 @@ class PlantConfig:
     input_mode: str | None = None     # v | u | volts (default per plant)
     extra: dict = field(default_factory=dict)
 
-    def default_input_mode(self) -> str:
-        if self.kind in ("emulated", "nxt") or self.fidelity == "nxt":
-            return "v"
-        return "v"
-
     @property
     def mode(self) -> str:
-        return self.input_mode or self.default_input_mode()
+        """v by default everywhere: on NXT plants v goes through the motor model, because the
+        paper's volts-as-v falls at every sample time we tried (see the reproduction report)."""
+        return self.input_mode or "v"
 
     def linear_model(self) -> LinearReducedModel:
         return model_preset(self.model) if self.model == "published" else linear_model_from_params(table1())

@@ -17,7 +17,7 @@ from .batch import region_of_attraction, simulate_batch
 from .design import (ContinuousGains, DiscreteGains, PoleSpec, closed_loop_poles_continuous,
                      closed_loop_poles_discrete, design_continuous, design_discrete, solve_discrete_gains)
 from .discretize import discretize, zoh_scipy
-from .linear import continuous_response, discrete_response
+from .linear import continuous_response, discrete_response, predicted_metrics
 from .models import controllability_determinant, controllability_determinant_no_jphi
 from .params import linear_model_from_params, model_preset, table1
 from .plants import make_plant
@@ -106,7 +106,6 @@ def build_report() -> Report:
     # Linearization -----------------------------------------------------------
     implied_ratio = pub.a21 / -pub.b2
     implied_g = implied_ratio * p.R
-    implied_k = -pub.b2 / (p.M * p.R) * p.M      # M L/(M L^2 + Jphi) = -B2 / R
     implied_L = 0.75 / (-pub.b2 / p.R)            # with Jphi = M L^2/3: M L/(4/3 M L^2) = 3/(4L)
     why_lin = (f"Table 1 gives A21 = {t1.a21:.4f}, B2 = {t1.b2:.6f}. The printed pair has A21/|B2| = "
                f"{implied_ratio:.3f} = g/R, i.e. g = {implied_g:.4f} m/s^2 (9.8, not Table 1's 9.81), and "
@@ -117,7 +116,6 @@ def build_report() -> Report:
     rep.add("B2", "(30), (42)", pub.b2, t1.b2, _close(pub.b2, t1.b2), "see A21")
     rep.add("G(s) (published model)", "(41)-(42)", "-0.335562/(s^2 - 82.2128)",
             f"{pub.b2:g}/(s^2 - {pub.a21:g})", True, "C (sI - A)^-1 B of (30) with the printed A21, B2")
-    del implied_k
 
     # Discretization ------------------------------------------------------------
     z = discretize(pub, T0, "zoh")
@@ -159,14 +157,11 @@ def build_report() -> Report:
     wn_back = abs(PAPER_S_POLES[0])
     rep.add("zeta, wn from (44)", "(45)-(46)", [0.707, 5.0], [-PAPER_S_POLES[0].real / wn_back, wn_back], True)
     ts_formula = 4 / (0.707 * 5)
-    ts_sim = cont.predicted.get("settling_time")
-    from .linear import predicted_metrics
-    cont.predicted = predicted_metrics(cont, pub, PHI0)
+    cont.predicted = predicted_metrics(cont, pub, PHI0)       # from the paper's phi0, not 0.01 rad
     rep.add("Ts (s)", "(47)", 1.41, ts_formula, False,
             f"The 2 % rule 4/(zeta wn) gives {ts_formula:.3f} s; the simulated 3rd-order loop settles (2 %) in "
             f"{cont.predicted['settling_time']:.3f} s. 1.41 s equals 5/(zeta wn) (= sqrt 2 here); no standard "
             "settling rule gives it.")
-    del ts_sim
     sd = math.exp(-math.pi * 0.707 / math.sqrt(1 - 0.707**2))
     rep.add("SD", "(48)", "<= 0.05", sd, sd <= 0.05,
             f"2nd-order formula. The real loop is 3rd order with the PID's zeros: from phi0 it overshoots past "

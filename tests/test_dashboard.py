@@ -1,6 +1,4 @@
 """Browser tests: Python Playwright driving Debian's chromium against a real server."""
-import io
-import json
 import shutil
 import time
 from pathlib import Path

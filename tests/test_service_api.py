@@ -1,7 +1,6 @@
 """The service through the in-process client: runs, live tuning, validation, safety."""
 import io
 import json
-import math
 import time
 
 import pytest
@@ -221,7 +220,8 @@ def test_token_required_beyond_loopback(tmp_path):
         ok = c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3},
                     headers={"authorization": "Bearer s3cret"})
         assert ok.status_code == 200
-        with pytest.raises(Exception):
+        from starlette.websockets import WebSocketDisconnect
+        with pytest.raises(WebSocketDisconnect):
             with c.websocket_connect("/ws/telemetry") as ws:
                 ws.receive_text()
         with c.websocket_connect("/ws/telemetry?token=s3cret") as ws:
