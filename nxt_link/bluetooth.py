@@ -12,8 +12,7 @@ import struct
 import threading
 
 from .errors import LinkLost, LinkTimeout, ProtocolError
-
-MAX_TELEGRAM = 64
+from .transport import MAX_TELEGRAM, check_outgoing
 
 
 class BluetoothTransport:
@@ -49,10 +48,7 @@ class BluetoothTransport:
         self.dev = None
 
     def send(self, telegram: bytes) -> None:
-        if len(telegram) > MAX_TELEGRAM:
-            raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
-        if self.dev is None:
-            raise LinkLost("not connected")
+        check_outgoing(telegram, self.dev)
         try:
             self.sock.sendall(struct.pack("<H", len(telegram)) + telegram)
         except TimeoutError as exc:

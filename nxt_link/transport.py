@@ -62,10 +62,7 @@ class UsbTransport:
         self.connect()
 
     def send(self, telegram: bytes) -> None:
-        if len(telegram) > MAX_TELEGRAM:
-            raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
-        if self.dev is None:
-            raise LinkLost("not connected")
+        check_outgoing(telegram, self.dev)
         try:
             self.ep_out.write(telegram, self.timeout_ms)
         except usb.core.USBTimeoutError as exc:
@@ -93,6 +90,14 @@ class UsbTransport:
         if exc.errno in (errno.ENODEV, errno.EIO, errno.EPIPE) or exc.backend_error_code == -4:
             return LinkLost(f"brick lost: {exc}")
         return LinkLost(f"USB error: {exc}")
+
+
+def check_outgoing(telegram: bytes, connection) -> None:
+    """Shared by every transport: one telegram is at most 64 bytes, and needs a connection."""
+    if len(telegram) > MAX_TELEGRAM:
+        raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
+    if connection is None:
+        raise LinkLost("not connected")
 
 
 def _serial(dev) -> str:

@@ -14,6 +14,17 @@ warnings.filterwarnings("ignore", message=".*httpx2.*")
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def wait_ended(get, run_id, timeout=20):
+    """Poll GET /api/runs/{id} (``get`` is client.get or httpx.get with a base URL) until it ended."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        info = get(f"/api/runs/{run_id}").json()
+        if info["status"] == "ended":
+            return info
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end within {timeout} s")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

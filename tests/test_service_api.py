@@ -7,17 +7,12 @@ import pytest
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
+from conftest import wait_ended as _wait_ended
 from sim.design import DiscreteGains
 
 
 def wait_ended(client, run_id, timeout=15):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        info = client.get(f"/api/runs/{run_id}").json()
-        if info["status"] == "ended":
-            return info
-        time.sleep(0.05)
-    raise AssertionError("run did not end")
+    return _wait_ended(client.get, run_id, timeout)
 
 
 def mcap_messages(data: bytes, topic: str):

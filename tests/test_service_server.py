@@ -11,16 +11,11 @@ from mcap.stream_reader import StreamReader
 from mcap.exceptions import McapError
 
 from conftest import Server
+from conftest import wait_ended as _wait_ended
 
 
 def wait_ended(url, run_id, timeout=20):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        info = httpx.get(f"{url}/api/runs/{run_id}").json()
-        if info["status"] == "ended":
-            return info
-        time.sleep(0.1)
-    raise AssertionError("run did not end")
+    return _wait_ended(lambda path: httpx.get(url + path), run_id, timeout)
 
 
 def stream_states(path):
