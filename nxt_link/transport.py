@@ -16,7 +16,10 @@ MAX_TELEGRAM = 64
 
 def find_bricks(backend=None) -> list[usb.core.Device]:
     """Every NXT on the bus (vendor 0x0694, product 0x0002)."""
-    return list(usb.core.find(find_all=True, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT, backend=backend) or [])
+    try:
+        return list(usb.core.find(find_all=True, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT, backend=backend) or [])
+    except usb.core.NoBackendError as exc:
+        raise NotFound("no USB backend: install libusb-1.0 to reach a real NXT") from exc
 
 
 class UsbTransport:

@@ -130,7 +130,7 @@ def cmd_nxt_info(args) -> int:
     backend = _open_backend(args)
     try:
         devices = find_bricks(backend)
-    except Exception as exc:  # no libusb on this machine, permissions
+    except (NxtError, OSError) as exc:  # no libusb on this machine, permissions
         print(f"nxt-balance: error: USB unavailable: {exc}", file=sys.stderr)
         return 2
     print(f"{len(devices)} brick(s) found" + (" (emulated)" if args.emulated else ""))

@@ -194,8 +194,9 @@ class ServiceCore:
             run.recorder.start()
             self.active = run
             self.runs[run_id] = run.info()
-            loop.start()
+            # announced before the first sample exists, so no client clears it away
             self._on_event(run, {"type": "run_started", "k": 0, "t": 0.0, "message": f"run {run_id} started"})
+            loop.start()
             return run.info()
 
     def stop_run(self, run_id: str, emergency: bool = False) -> dict:

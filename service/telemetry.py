@@ -87,17 +87,30 @@ class TelemetryHub:
             items = []
             while self._pending:
                 items.append(self._pending.popleft())
-            # serialize each distinct batch once, not once per client (the GIL is shared with the loop)
+            # keep publication order (a run_started event must not overtake the run's first
+            # samples); consecutive samples travel as one batch, serialized once for all
+            # clients that picked the same ones (the GIL is shared with the control loop)
+            segments: list[tuple[str, list]] = []
+            for kind, payload in items:
+                if kind == "sample" and segments and segments[-1][0] == "samples":
+                    segments[-1][1].append(payload)
+                else:
+                    segments.append(("samples", [payload]) if kind == "sample" else (kind, payload))
             texts: dict[tuple, str] = {}
-            others = [json.dumps({"type": k, k: p}) for k, p in items if k != "sample"]
             for client in list(self.clients):
-                picked = tuple(i for i, (k, p) in enumerate(items) if k == "sample" and client.wants(p["t"]))
-                if picked:
-                    if picked not in texts:
-                        texts[picked] = json.dumps({"type": "samples", "samples": [items[i][1] for i in picked]})
-                    client.offer(texts[picked])
-                for text in others:
-                    client.offer(text)
+                for n, (kind, payload) in enumerate(segments):
+                    if kind != "samples":
+                        key = (n,)
+                        if key not in texts:
+                            texts[key] = json.dumps({"type": kind, kind: payload})
+                        client.offer(texts[key])
+                        continue
+                    picked = tuple(i for i, p in enumerate(payload) if client.wants(p["t"]))
+                    if picked:
+                        key = (n, picked)
+                        if key not in texts:
+                            texts[key] = json.dumps({"type": "samples", "samples": [payload[i] for i in picked]})
+                        client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:
                     client.closed = True
                     self.clients.discard(client)

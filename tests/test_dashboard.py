@@ -61,6 +61,19 @@ def test_run_fills_the_chart_and_moves_the_mimic(page):
     assert page.errors == []
 
 
+def test_live_view_keeps_up_with_100_samples_per_second(page):
+    httpx.post(page.server.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+    httpx.put(page.server.url + "/api/controller/limit", json={"u_limit": None})
+    page.reload()
+    page.wait_for_selector("#conn.on")
+    page.fill("#duration", "2")
+    page.click("#start")
+    page.wait_for_function("Number(document.getElementById('sample-count').textContent) >= 200", timeout=10000)
+    page.wait_for_timeout(300)
+    assert page.text_content("#sample-count") == "200"      # every sample of the 2 s run, none lost
+    assert page.errors == []
+
+
 def test_preview_then_apply_shows_in_the_controller(page):
     page.fill("#zeta", "0.8")
     page.fill("#wn", "6")

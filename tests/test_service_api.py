@@ -306,3 +306,11 @@ def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
     from mcap.reader import make_reader
     data = client.get(f"/api/runs/{run_id}/mcap").content
     assert make_reader(io.BytesIO(data)).get_summary() is not None        # salvaged into a complete file
+
+
+def test_real_nxt_plant_without_a_brick_is_refused_clearly(client):
+    assert client.put("/api/plant", json={"kind": "nxt"}).status_code == 200
+    r = client.post("/api/runs", json={})
+    assert r.status_code == 409
+    assert "NXT" in r.json()["detail"] or "USB" in r.json()["detail"]
+    assert client.get("/api/status").json()["run"] is None

@@ -61,6 +61,11 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
         states = stream_states(tmp_path / "run.mcap")
         assert all(isinstance(st["gyro_raw"], int) for _, st in states)
         assert max(abs(st["phi"]) for _, st in states) < 0.2
+        from mcap.reader import make_reader
+        with open(tmp_path / "run.mcap", "rb") as f:
+            rtts = [json.loads(m.data)["round_trip"] for _, _, m in make_reader(f).iter_messages(
+                topics=["/pendulum/timing"])]
+        assert len(rtts) == len(states) and all(0 < x < 0.01 for x in rtts)   # the link's round trip, every cycle
     finally:
         s.stop()
 
