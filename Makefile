@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 WEB_STAMP := web/node_modules/.package-lock.json
+JS_STAMP := tests/js/node_modules/.package-lock.json
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: run test reproduce bench browser
@@ -18,6 +19,10 @@ $(STAMP): pyproject.toml
 $(WEB_STAMP): web/package.json web/package-lock.json
 	npm ci --prefix web --no-audit --no-fund --silent
 
+# @mcap/core, Foxglove's reader, to check our files as the viewers read them
+$(JS_STAMP): tests/js/package.json tests/js/package-lock.json
+	npm ci --prefix tests/js --no-audit --no-fund --silent
+
 # Debian's chromium for the browser tests (Playwright's own browser download does not work here)
 browser:
 	@command -v chromium >/dev/null || { $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium >/dev/null; }
@@ -25,7 +30,7 @@ browser:
 run: $(STAMP) $(WEB_STAMP)
 	$(BIN)/nxt-balance serve --plant sim
 
-test: $(STAMP) $(WEB_STAMP) browser
+test: $(STAMP) $(WEB_STAMP) $(JS_STAMP) browser
 	$(BIN)/python -m pytest -q
 
 reproduce: $(STAMP)
