@@ -194,6 +194,14 @@ def simulate(body: SimulateRequest, c: ServiceCore = Depends(core)):
 @router.post("/runs", dependencies=mutating, status_code=201, summary="Start a run")
 def start_run(body: RunStartRequest | None = None, c: ServiceCore = Depends(core)):
     body = body or RunStartRequest()
+    if c.active is not None:
+        raise HTTPException(409, f"run {c.active.id} is active; stop it first")
+    if body.plant is not None:
+        put_plant(body.plant, c)
+    if body.controller is not None:
+        g = body.controller
+        _call(c.change_gains, DiscreteGains(g.q0, g.q1, g.q2, g.gamma), g.sample_time or c.controller.sample_time,
+              "put", g.force)
     req = RunRequest(math.radians(body.phi0_deg), body.phi_dot0, body.duration, math.radians(body.fall_limit_deg))
     return _call(c.start_run, req)
 

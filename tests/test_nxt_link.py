@@ -1,4 +1,5 @@
 import time
+from pathlib import Path
 
 import pytest
 import usb.core
@@ -185,3 +186,40 @@ def test_bluetooth_framing_is_checked():
     peer.close()
     with pytest.raises(LinkLost):
         t.receive()
+
+
+def test_keyboard_interrupt_mid_command_leaves_motors_off(monkeypatch):
+    brick, _, api = make()
+    api.open()
+    api.set_power(80)
+    real = api.transport.request
+
+    def interrupted(telegram):
+        real(telegram)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(api.transport, "request", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        api.gyro_raw()
+    assert brick.motors_off()
+
+
+def test_interpreter_exit_leaves_motors_off(tmp_path):
+    import subprocess
+    import sys
+    script = tmp_path / "exit_running.py"
+    script.write_text(
+        "import atexit\n"
+        "state = {}\n"
+        "atexit.register(lambda: print('motors_off', state['brick'].motors_off()))  # runs after nxt_link's\n"
+        "from nxt_link.brick import Brick\n"
+        "from nxt_link.emulator import EmulatedBrick\n"
+        "from nxt_link.transport import UsbTransport\n"
+        "from nxt_link.usb_backend import EmulatedUsbBackend\n"
+        "state['brick'] = EmulatedBrick()\n"
+        "api = Brick(UsbTransport(EmulatedUsbBackend([state['brick']])))\n"
+        "api.open()\n"
+        "api.set_power(90)\n"
+        "print('running', state['brick'].motor_duty(1))\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).resolve().parent.parent).stdout
+    assert "running 90.0" in out and "motors_off True" in out

@@ -314,3 +314,12 @@ def test_real_nxt_plant_without_a_brick_is_refused_clearly(client):
     assert r.status_code == 409
     assert "NXT" in r.json()["detail"] or "USB" in r.json()["detail"]
     assert client.get("/api/status").json()["run"] is None
+
+
+def test_run_start_can_choose_plant_and_gains(client):
+    g = client.get("/api/controller").json()
+    body = {"plant": {"kind": "sim", "fidelity": "reduced"}, "duration": 0.5,
+            "controller": {"q0": g["q0"] * 1.01, "q1": g["q1"], "q2": g["q2"], "gamma": g["gamma"]}}
+    run = client.post("/api/runs", json=body).json()
+    assert run["plant"]["fidelity"] == "reduced" and run["gains"]["q0"] == g["q0"] * 1.01
+    wait_ended(client, run["id"])
