@@ -38,7 +38,8 @@ class Client:
     def wants(self, t: float) -> bool:
         if self.rate is None:
             return True
-        if self.last_t is None or t - self.last_t >= 1.0 / self.rate - 1e-9:
+        if self.last_t is None or t < self.last_t or t - self.last_t >= 1.0 / self.rate - 1e-9:
+            # (t < last_t: a new run restarted the clock)
             self.last_t = t
             return True
         return False

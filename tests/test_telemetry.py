@@ -52,3 +52,4 @@ def test_rate_decimates_samples():
     c = Client(FakeSocket(False), rate=10)
     kept = [k for k in range(100) if c.wants(k * 0.01)]
     assert kept == list(range(0, 100, 10))
+    assert c.wants(0.0)            # the next run starts its clock at 0 again
