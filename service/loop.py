@@ -5,9 +5,13 @@ process.  A thread shares the plant objects (the emulated brick, the USB
 handle) and the controller with the API without any serialization, and gain
 changes are a pointer swap at a sample boundary.  The price is the GIL: the
 event loop can delay the loop thread by up to the interpreter's switch
-interval, so the service lowers it to 0.5 ms (``sys.setswitchinterval``) and
-the loop sleeps until ~1.5 ms before each deadline, then spins.  The jitter
-benchmark (benchmarks/bench_loop.py) measures what that buys.
+interval, so the service lowers it to 0.2 ms (``sys.setswitchinterval``), the
+loop asks for SCHED_FIFO where allowed, and it sleeps until ~1.5 ms before
+each deadline, then spins.  benchmarks/bench_loop.py measured, at 10 ms with
+50 WebSocket clients and MCAP recording: p99 period jitter 0.3 ms, no missed
+deadline (with SCHED_FIFO; at normal priority the 2-core machine missed 5 in
+60 s).  A process would isolate the GIL completely but needs every gain
+change, sample and plant call marshalled across; not worth it at these rates.
 
 Consumers (WebSocket hub, MCAP recorder) get each sample through a bounded,
 non-blocking hand-off; the loop never waits for them.
