@@ -179,6 +179,7 @@ class NxtHardware:
         self._last: tuple[float, float, int] | None = None    # (time, rate, tacho)
         self._state = np.zeros(4)
         self.calibration: dict = {}
+        self._link_failed = False
         self.lock = threading.Lock()
 
     @classmethod
@@ -189,6 +190,9 @@ class NxtHardware:
 
     def start(self, phi0: float, phi_dot0: float) -> dict:
         try:
+            if self._link_failed:          # the cable may be back: start from a fresh handshake
+                self.brick.close()
+                self._link_failed = False
             if self.brick.transport.dev is None:
                 self.brick.open()
             if self.physics is not None:
@@ -213,6 +217,7 @@ class NxtHardware:
             raw = self.brick.gyro_raw()
             tacho = (self.brick.tacho(self.brick.wheel_ports[0]) + self.brick.tacho(self.brick.wheel_ports[1])) // 2
         except NxtError as exc:
+            self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
         now = time.perf_counter()
         rate = self.rate(raw)
@@ -232,6 +237,7 @@ class NxtHardware:
         try:
             self.brick.set_voltage(volts)
         except NxtError as exc:
+            self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
 
     def disturb(self, phi_dot_change: float) -> None:

@@ -286,6 +286,11 @@ def test_emulated_unplug_ends_the_run_with_its_reason(client):
     data = client.get(f"/api/runs/{run_id}/mcap").content
     summary = make_reader(io.BytesIO(data)).get_summary()
     assert summary is not None and summary.statistics.message_count > 10
+    # plugged back in: the next run reconnects and balances again
+    hw.emulated.unplugged = False
+    hw.emulated.faults.unplug_after_commands = None
+    run_id = client.post("/api/runs", json={"duration": 0.5}).json()["id"]
+    assert wait_ended(client, run_id)["end_reason"] == "duration"
 
 
 def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
