@@ -22,12 +22,13 @@ import numpy as np
 from nxt_link.brick import Brick, max_motor_voltage
 from nxt_link.emulator import BrickConfig, EmulatedBrick, Faults
 from nxt_link.errors import NxtError
-from nxt_link.gyro import GyroRate, calibrate
+from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
 from sim.motor import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.params import LinearReducedModel, PhysicalParams, linear_model_from_params, model_preset, table1
 from sim.plants import make_plant, rk4_step
+from sim.sensors import GyroEstimator
 
 
 class HardwareError(Exception):
@@ -85,8 +86,10 @@ class SimulatedHardware:
     def start(self, phi0: float, phi_dot0: float) -> dict:
         self.plant.reset(phi0, phi_dot0)
         self._started = False
-        return getattr(self.plant, "calibration", None) and {
-            "gyro_offset": self.plant.calibration[0], "gyro_noise": self.plant.calibration[1]} or {}
+        calibration = getattr(self.plant, "calibration", None)      # only the `nxt` fidelity has a gyro
+        if calibration is None:
+            return {}
+        return {"gyro_offset": calibration[0], "gyro_noise": calibration[1]}
 
     def read(self) -> Measurement:
         with self.lock:
@@ -174,9 +177,8 @@ class NxtHardware:
         self.emulated = brick
         self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))))
         self.params = table1()
-        self.rate: GyroRate | None = None
-        self.phi = 0.0
-        self._last: tuple[float, float, int] | None = None    # (time, rate, tacho)
+        self.gyro = GyroEstimator()
+        self._last: tuple[float, int] | None = None    # (time, tacho) of the previous read
         self._state = np.zeros(4)
         self.calibration: dict = {}
         self._link_failed = False
@@ -202,8 +204,9 @@ class NxtHardware:
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
-        self.rate = GyroRate(cal, drift_alpha=None)
-        self.phi = phi0               # the person holding the robot knows its angle
+        self.gyro = GyroEstimator()
+        self.gyro.offset, self.gyro.noise = cal.offset, cal.noise
+        self.gyro.phi = phi0          # the person holding the robot knows its angle
         self._last = None
         self.calibration = {"gyro_offset": cal.offset, "gyro_noise": cal.noise, "samples": cal.samples,
                             "battery_mv": self.brick.battery_mv}
@@ -220,17 +223,15 @@ class NxtHardware:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
         now = time.perf_counter()
-        rate = self.rate(raw)
-        theta_dot = 0.0
-        if self._last is not None:
-            dt = now - self._last[0]
-            self.phi += 0.5 * (rate + self._last[1]) * dt
-            theta_dot = math.radians(tacho - self._last[2]) / dt + rate if dt > 0 else 0.0
-        self._last = (now, rate, tacho)
-        theta = math.radians(tacho) + self.phi
-        self._state = np.array([self.phi, rate, theta, theta_dot])
+        rate = self.gyro.rate(raw)
+        dt = 0.0 if self._last is None else now - self._last[0]
+        phi = self.gyro.integrate(rate, dt)
+        theta_dot = math.radians(tacho - self._last[1]) / dt + rate if dt > 0 else 0.0
+        self._last = (now, tacho)
+        theta = math.radians(tacho) + phi
+        self._state = np.array([phi, rate, theta, theta_dot])
         true = [float(v) for v in self.physics.x] if self.physics is not None else None
-        return Measurement(self.phi, rate, theta, theta_dot, true, raw, tacho, now - t0)
+        return Measurement(phi, rate, theta, theta_dot, true, raw, tacho, now - t0)
 
     def write(self, u: float) -> None:
         volts = u if self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)

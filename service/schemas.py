@@ -85,18 +85,9 @@ class PlantRequest(Strict):
         {"kind": "sim", "fidelity": "full"}, {"kind": "emulated", "input_mode": "v"}]})
 
 
-class RunGains(Strict):
-    q0: float = Field(..., ge=-1e6, le=1e6)
-    q1: float = Field(..., ge=-1e6, le=1e6)
-    q2: float = Field(..., ge=-1e6, le=1e6)
-    gamma: float = Field(..., ge=-10, le=10)
-    sample_time: float | None = Field(None, ge=0.001, le=1.0)
-    force: bool = False
-
-
 class RunStartRequest(Strict):
     plant: "PlantRequest | None" = Field(None, description="switch the plant first (as PUT /api/plant)")
-    controller: RunGains | None = Field(None, description="set the gains first (as PUT /api/controller)")
+    controller: GainsRequest | None = Field(None, description="set the gains first (as PUT /api/controller)")
     phi0_deg: float = Field(0.6, ge=-40, le=40, description="initial lean (simulated/emulated plants), degrees")
     phi_dot0: float = Field(0.0, ge=-5, le=5, description="initial body rate, rad/s")
     duration: float | None = Field(None, gt=0, le=3600, description="s; omitted = until stopped")

@@ -16,6 +16,7 @@ import threading
 from dataclasses import dataclass
 
 from .design import ContinuousGains, DiscreteGains
+from .errors import DesignError
 
 
 @dataclass
@@ -100,5 +101,4 @@ class ContinuousPID:
 def _check_gains(gains: dict[str, float]) -> None:
     for name, value in gains.items():
         if not isinstance(value, (int, float)) or not math.isfinite(value):
-            from .errors import DesignError
             raise DesignError(name, f"must be a finite number; got {value!r}")
