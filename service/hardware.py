@@ -28,7 +28,7 @@ from nxt_link.usb_backend import EmulatedUsbBackend
 from sim.motor import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.params import LinearReducedModel, PhysicalParams, linear_model_from_params, model_preset, table1
 from sim.plants import make_plant, rk4_step
-from sim.sensors import GyroEstimator
+from sim.sensors import GyroEstimator, NxtStateEstimator
 
 
 class HardwareError(Exception):
@@ -177,8 +177,7 @@ class NxtHardware:
         self.emulated = brick
         self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))))
         self.params = table1()
-        self.gyro = GyroEstimator()
-        self._last: tuple[float, int] | None = None    # (time, tacho) of the previous read
+        self.estimator = NxtStateEstimator(GyroEstimator())
         self._state = np.zeros(4)
         self.calibration: dict = {}
         self._link_failed = False
@@ -204,10 +203,10 @@ class NxtHardware:
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
-        self.gyro = GyroEstimator()
-        self.gyro.offset, self.gyro.noise = cal.offset, cal.noise
-        self.gyro.phi = phi0          # the person holding the robot knows its angle
-        self._last = None
+        gyro = GyroEstimator()
+        gyro.offset, gyro.noise = cal.offset, cal.noise
+        gyro.phi = phi0               # the person holding the robot knows its angle
+        self.estimator = NxtStateEstimator(gyro)
         self.calibration = {"gyro_offset": cal.offset, "gyro_noise": cal.noise, "samples": cal.samples,
                             "battery_mv": self.brick.battery_mv}
         if self.physics is not None:
@@ -223,12 +222,8 @@ class NxtHardware:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
         now = time.perf_counter()
-        rate = self.gyro.rate(raw)
-        dt = 0.0 if self._last is None else now - self._last[0]
-        phi = self.gyro.integrate(rate, dt)
-        theta_dot = math.radians(tacho - self._last[1]) / dt + rate if dt > 0 else 0.0
-        self._last = (now, tacho)
-        theta = math.radians(tacho) + phi
+        phi, rate, theta, theta_dot = self.estimator.update(now, raw, tacho)
+        theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
         true = [float(v) for v in self.physics.x] if self.physics is not None else None
         return Measurement(phi, rate, theta, theta_dot, true, raw, tacho, now - t0)

@@ -30,7 +30,7 @@ from .errors import ParameterError
 from .models import decoupling_input, full_dynamics, reduced_dynamics
 from .motor import BATTERY_DEFAULT_MV, max_motor_voltage, nxt_dynamics, voltage_for_wheel_acceleration
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
-from .sensors import GyroConfig, GyroEstimator, GyroSensor, tacho_degrees
+from .sensors import GyroConfig, GyroEstimator, GyroSensor, NxtStateEstimator, tacho_degrees
 
 FIDELITIES = ("reduced", "full", "nxt")
 INPUT_MODES = {"reduced": ("v",), "full": ("v", "u"), "nxt": ("volts", "v")}
@@ -169,11 +169,10 @@ class NxtPlant(SimPlant):
         self.gyro = GyroSensor(self.config.gyro, self.rng)
         self.estimator = GyroEstimator(self.config.gyro.counts_per_deg_s, self.config.gyro.sign,
                                        self.config.gyro_drift_alpha)
+        self.state_estimator = NxtStateEstimator(self.estimator)
         self.applied_volts = 0.0
         self.power = 0
         self._pending: tuple[float, float] | None = None   # (time it lands, volts)
-        self._last_read_t: float | None = None
-        self._last_tacho: int | None = None
         self._last_reading: Reading | None = None
 
     def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
@@ -204,16 +203,9 @@ class NxtPlant(SimPlant):
     def read(self) -> Reading:
         phi, phi_dot, theta, _ = self.x
         raw = self.gyro.read(phi_dot)
-        rate = self.estimator.rate(raw)
-        dt = 0.0 if self._last_read_t is None else self.t - self._last_read_t
-        self._last_read_t = self.t
-        phi_hat = self.estimator.integrate(rate, dt)
         tacho = tacho_degrees(theta - phi)
-        theta_dot = math.nan
-        if self._last_tacho is not None and dt > 0:
-            theta_dot = math.radians(tacho - self._last_tacho) / dt + rate
-        self._last_tacho = tacho
-        self._last_reading = Reading(phi_hat, rate, math.radians(tacho) + phi_hat, theta_dot, raw, tacho)
+        phi_hat, rate, theta_hat, theta_dot = self.state_estimator.update(self.t, raw, tacho)
+        self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho)
         return self._last_reading
 
     def _before_step(self, h: float) -> None:

@@ -82,6 +82,30 @@ class GyroEstimator:
         return self.phi
 
 
+class NxtStateEstimator:
+    """What the host knows from one gyro count and one tacho count per sample.
+
+    phi integrates the gyro rate; theta = tacho + phi (the tacho measures the
+    wheel relative to the body); theta_dot differences the tacho (nan on the
+    first sample).  Used by the simulated `nxt` plant and by the service's
+    NXT plant alike.
+    """
+
+    def __init__(self, gyro: GyroEstimator) -> None:
+        self.gyro = gyro
+        self._last: tuple[float, int] | None = None     # (time, tacho) of the previous sample
+
+    def update(self, t: float, raw: int, tacho_deg: int) -> tuple[float, float, float, float]:
+        rate = self.gyro.rate(raw)
+        dt = 0.0 if self._last is None else t - self._last[0]
+        phi = self.gyro.integrate(rate, dt)
+        theta_dot = math.nan
+        if self._last is not None and dt > 0:
+            theta_dot = math.radians(tacho_deg - self._last[1]) / dt + rate
+        self._last = (t, tacho_deg)
+        return phi, rate, math.radians(tacho_deg) + phi, theta_dot
+
+
 def tacho_degrees(relative_angle_rad: float) -> int:
     """Whole degrees, truncated toward minus infinity as an incremental encoder counts."""
     return math.floor(relative_angle_rad * RAD_TO_DEG)
