@@ -22,6 +22,7 @@ import numpy as np
 from sim.design import DiscreteGains
 from sim.errors import SimError
 from sim.metrics import response_metrics
+from sim.params import table1
 from sim.plants import make_plant
 from sim.simulate import simulate_sampled
 
@@ -190,7 +191,9 @@ class ServiceCore:
             if params is not None:
                 meta["parameters"] = {k: getattr(params, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb",
                                                                           "Kt", "n", "fm", "fw")} | params.derived()
-            run.recorder = McapRecorder(run.path, meta, time.time_ns())
+            geometry_params = params or table1()
+            run.recorder = McapRecorder(run.path, meta, time.time_ns(),
+                                        geometry=(geometry_params.R, geometry_params.L))
             run.recorder.start()
             self.active = run
             self.runs[run_id] = run.info()

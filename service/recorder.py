@@ -24,6 +24,8 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
+from . import foxglove
+
 FLUSH_INTERVAL = 0.5
 CHUNK_SIZE = 64 * 1024
 MAGIC = b"\x89MCAP0\r\n"
@@ -66,7 +68,7 @@ class McapRecorder:
     """Owns one file and one writer thread.  ``put`` never blocks; when full, records are dropped (counted)."""
 
     def __init__(self, path: Path, metadata: dict[str, dict], t0_unix_ns: int, max_queue: int = 20000,
-                 fsync: bool = False) -> None:
+                 fsync: bool = False, geometry: tuple[float, float] | None = None) -> None:
         self.path = Path(path)
         self.t0 = t0_unix_ns
         self.queue: queue.Queue = queue.Queue(max_queue)
@@ -79,6 +81,8 @@ class McapRecorder:
         self._thread = threading.Thread(target=self._run, name=f"mcap-{self.path.stem}", daemon=True)
         self._started = threading.Event()
         self._final_metadata: dict[str, dict] = {}
+        self.geometry = geometry              # (R, L): also write Foxglove's /tf and /scene
+        self._last_viz_t: float | None = None
 
     def start(self) -> None:
         self._thread.start()
@@ -103,7 +107,8 @@ class McapRecorder:
         channels: dict[str, int] = {}
         try:
             writer.start(profile="", library=LIBRARY)
-            for topic, (name, schema) in SCHEMAS.items():
+            schemas = {**SCHEMAS, **(foxglove.SCHEMAS if self.geometry else {})}
+            for topic, (name, schema) in schemas.items():
                 sid = writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
                 channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
             for name, data in self._metadata.items():
@@ -122,18 +127,9 @@ class McapRecorder:
                 break
             if item is not ... and self.failed is None:
                 topic, t, payload = item
-                try:
-                    data = json.dumps(payload, allow_nan=False).encode()
-                    ns = _check_time(self.t0 + max(0, int(round(t * 1e9))))
-                    seq = self._seq.get(topic, 0)
-                    self._seq[topic] = (seq + 1) & 0xFFFFFFFF
-                    writer.add_message(channel_id=channels[topic], log_time=ns, data=data, publish_time=ns,
-                                       sequence=seq)
-                    self.written += 1
-                except (RecordError, ValueError, TypeError, KeyError):
-                    self.dropped += 1          # refused before the writer saw it: the file is intact
-                except Exception as exc:  # noqa: BLE001 - a disk error: end this file, never the loop
-                    self.failed = f"write failed: {exc}"
+                self._write(writer, channels, topic, t, payload)
+                if topic == "/pendulum/state" and self.geometry and self.failed is None:
+                    self._visualize(writer, channels, t, payload)
             if self.failed is None and time.monotonic() - last_flush >= FLUSH_INTERVAL:
                 try:
                     self._flush(writer, stream)
@@ -157,6 +153,30 @@ class McapRecorder:
                 pass
         if self.failed is not None:
             repair(self.path, extra_metadata=self._final_metadata)
+
+    def _write(self, writer: Writer, channels: dict[str, int], topic: str, t: float, payload: dict) -> None:
+        try:
+            data = json.dumps(payload, allow_nan=False).encode()
+            ns = _check_time(self.t0 + max(0, int(round(t * 1e9))))
+            seq = self._seq.get(topic, 0)
+            self._seq[topic] = (seq + 1) & 0xFFFFFFFF
+            writer.add_message(channel_id=channels[topic], log_time=ns, data=data, publish_time=ns, sequence=seq)
+            self.written += 1
+        except (RecordError, ValueError, TypeError, KeyError):
+            self.dropped += 1          # refused before the writer saw it: the file is intact
+        except Exception as exc:  # noqa: BLE001 - a disk error: end this file, never the loop
+            self.failed = f"write failed: {exc}"
+
+    def _visualize(self, writer: Writer, channels: dict[str, int], t: float, state: dict) -> None:
+        if self._last_viz_t is not None and t - self._last_viz_t < 1.0 / foxglove.VIZ_RATE:
+            return
+        R, L = self.geometry
+        ns = self.t0 + max(0, int(round(t * 1e9)))
+        if self._last_viz_t is None:
+            self._write(writer, channels, "/scene", t, foxglove.scene(ns, R, L))
+        self._last_viz_t = t
+        phi, theta = state.get("true_phi", state["phi"]), state.get("true_theta", state["theta"])
+        self._write(writer, channels, "/tf", t, foxglove.transforms(ns, phi, theta, R))
 
     def _flush(self, writer: Writer, stream) -> None:
         writer.flush()
