@@ -196,6 +196,3 @@ def decode(data: bytes, opcode: int):
         return None
     return fn(data)
 
-
-def wants_reply(telegram: bytes) -> bool:
-    return len(telegram) > 0 and telegram[0] in (DIRECT_REPLY, SYSTEM_REPLY)

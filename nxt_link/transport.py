@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import errno
 import threading
-import time
 
 import usb.core
 import usb.util
@@ -109,6 +108,3 @@ def _serial(dev) -> str:
     except (usb.core.USBError, ValueError):
         return ""
 
-
-def now() -> float:
-    return time.perf_counter()

@@ -55,13 +55,9 @@ class ControllerState:
         return {**asdict(self.gains), "sample_time": self.sample_time, "u_limit": self.u_limit,
                 "design": self.design}
 
-    @staticmethod
-    def check_stable(model: LinearReducedModel, gains: DiscreteGains, sample_time: float) -> list[complex]:
-        poles = closed_loop_poles_discrete(model, gains, sample_time, "zoh")
-        return poles
-
     def propose(self, model: LinearReducedModel, gains: DiscreteGains, sample_time: float, force: bool) -> list[complex]:
-        poles = self.check_stable(model, gains, sample_time)
+        """Refuse (unless forced) gains whose loop on the plant's exact ZOH model is unstable."""
+        poles = closed_loop_poles_discrete(model, gains, sample_time, "zoh")
         if not is_stable(poles, "discrete") and not force:
             raise UnstableChange(poles)
         return poles

@@ -180,12 +180,12 @@ class ServiceCore:
                                on_event=lambda e: self._on_event(run, e),
                                on_end=lambda end: self._finish(run, end))
             run.loop = loop
+            linear = self.plant_config.linear_model()
             meta = {"run": {"id": run_id, "started_at": run.started_at, "software": f"nxt-balance {__version__}",
                             "plant": run.plant, "request": asdict(request), "sample_time": run.sample_time,
                             "u_limit": run.u_limit},
                     "controller": {**run.gains, "design": c.design},
-                    "model": {"preset": self.plant_config.model, "a21": self.plant_config.linear_model().a21,
-                              "b2": self.plant_config.linear_model().b2},
+                    "model": {"preset": self.plant_config.model, "a21": linear.a21, "b2": linear.b2},
                     "calibration": run.calibration}
             params = self.plant_config.params()
             if params is not None:

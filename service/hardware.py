@@ -118,9 +118,6 @@ class SimulatedHardware:
     def close(self) -> None:
         self.motors_off()
 
-    def describe(self) -> dict:
-        return {"kind": "sim", "fidelity": self.config.fidelity, "model": self.config.model,
-                "input_mode": self.config.mode}
 
 
 class NxtPhysics:
@@ -251,9 +248,6 @@ class NxtHardware:
         self.motors_off()
         self.brick.close()
 
-    def describe(self) -> dict:
-        return {"kind": self.kind, "fidelity": "nxt", "model": "table1", "input_mode": self.config.mode,
-                "calibration": self.calibration}
 
 
 def make_hardware(config: PlantConfig, sample_time: float):

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controllers import ContinuousPID, DiscretePID
+from .controllers import DiscretePID
 from .design import ContinuousGains, DiscreteGains
 from .discretize import check_sample_time
 from .errors import ParameterError
@@ -131,7 +131,7 @@ def simulate_sampled(plant, gains: DiscreteGains, sample_time: float, duration: 
 def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: LinearReducedModel | None = None,
                                params: PhysicalParams | None = None, input_mode: str = "v",
                                u_limit: float | None = None):
-    """(f, u, kernel_args): f(x) -> dx of the continuous PID (55)-(56) around a plant, and u(x).
+    """(f, kernel_args): f(x) -> dx of the continuous PID (55)-(56) around a plant.
 
     State x = [phi, phi_dot, theta, theta_dot, xi].  Both call the compiled
     right-hand side in sim/batch_kernel.py, so every integrator (ours, scipy,
@@ -154,16 +154,12 @@ def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: 
         raise ParameterError("input_mode", f"must be v (or u on the full plant); got {input_mode!r}")
     mode = INPUT_V if input_mode == "v" else INPUT_U
     lim = -1.0 if u_limit is None else float(u_limit)
-    pid = ContinuousPID(gains, u_limit)
     args = (kind, mode, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
 
     def rhs(x):
         return closed_loop_rhs(*args, np.asarray(x, dtype=float))
 
-    def output(x):
-        return pid.output(-x[0], -x[1], x[4])
-
-    return rhs, output, args
+    return rhs, args
 
 
 def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, *,
@@ -178,7 +174,7 @@ def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, 
         raise ParameterError("model", "the reduced plant needs a model")
     if fidelity == "full" and params is None:
         raise ParameterError("model", "the full plant needs physical parameters (preset table1)")
-    _rhs, _output, args = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
+    _rhs, args = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
                                                     input_mode=input_mode, u_limit=check_limit(u_limit))
     steps = int(round(duration / step))
     arr, done = run_continuous(*args, np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step), steps,

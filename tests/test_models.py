@@ -5,7 +5,8 @@ import pytest
 
 from sim.errors import ParameterError
 from sim.models import (controllability_determinant, controllability_determinant_no_jphi, decoupling_input,
-                        full_dynamics, linearize, reduced_dynamics, transfer_function)
+                        full_dynamics, linearize, open_loop_divergence_rate, reduced_dynamics,
+                        transfer_function)
 from sim.params import PhysicalParams, linear_model_from_params, model_preset, table1
 
 
@@ -70,7 +71,9 @@ def test_open_loop_divergence_rate_is_sqrt_a21():
     expected = 1e-6 * math.cosh(math.sqrt(m.a21) * 0.5)
     assert plant.x[0] == pytest.approx(expected, rel=1e-6)
     rate = math.log(plant.x[1] / plant.x[0]) if plant.x[1] > 0 else None
-    assert plant.x[1] / plant.x[0] == pytest.approx(math.sqrt(m.a21) * math.tanh(math.sqrt(m.a21) * 0.5), rel=1e-6)
+    rate_s = open_loop_divergence_rate(m)
+    assert rate_s == math.sqrt(m.a21)
+    assert plant.x[1] / plant.x[0] == pytest.approx(rate_s * math.tanh(rate_s * 0.5), rel=1e-6)
     assert rate is not None
 
 

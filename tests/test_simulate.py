@@ -18,7 +18,7 @@ CONT = design_continuous(M, PoleSpec(zeta=0.707, wn=5.0)).gains
 
 def test_continuous_rk4_matches_solve_ivp():
     traj = simulate_continuous("full", CONT, 3.0, params=P, phi0=0.05)
-    rhs, _, _ = continuous_closed_loop_rhs("full", CONT, params=P)
+    rhs, _ = continuous_closed_loop_rhs("full", CONT, params=P)
     ref = solve_ivp(lambda t, x: rhs(tuple(x)), (0, 3.0), [0.05, 0, 0, 0, 0], rtol=1e-11, atol=1e-13)
     assert abs(traj.phi[-1] - ref.y[0, -1]) < 1e-9
     assert abs(traj.theta[-1] - ref.y[2, -1]) < 1e-8
