@@ -9,7 +9,9 @@ from dataclasses import asdict
 from fastapi import APIRouter, Depends, HTTPException, Path as PathParam, Query, Request, WebSocket
 from fastapi.responses import FileResponse, PlainTextResponse
 
-from sim.design import DiscreteGains, PoleSpec, design_continuous, design_discrete
+from sim.design import PoleSpec, design_continuous, design_discrete
+from sim.gains import DiscreteGains
+from sim.linear import predicted_metrics
 from sim.discretize import discretize
 from sim.errors import SimError
 from sim.models import controllability_determinant, controllability_matrix, transfer_function
@@ -128,6 +130,7 @@ def design(body: DesignRequest, c: ServiceCore = Depends(core)):
     else:
         result = _call(design_discrete, model, spec, body.sample_time, body.discretization)
     out = result.as_dict()
+    out["predicted"] = predicted_metrics(result, model)
     if body.apply:
         entry = _call(c.change_gains, result.gains, body.sample_time, "design", body.force, out)
         out["applied"] = entry.as_dict()

@@ -49,8 +49,11 @@ def _design(args):
 
 
 def cmd_design(args) -> int:
+    from sim.linear import predicted_metrics
+    from sim.params import model_preset
     result = _design(args)
     out = result.as_dict()
+    out["predicted"] = predicted_metrics(result, model_preset(args.model))
     if args.json:
         print(json.dumps(out))
         return 0
@@ -61,7 +64,7 @@ def cmd_design(args) -> int:
         print(f"  {k:6s} = {v:.6g}")
     print("  closed-loop poles: " + ", ".join(f"{p.real:.5g}{p.imag:+.5g}j" for p in result.closed_loop_poles))
     print(f"  stable: {result.stable}")
-    for k, v in result.predicted.items():
+    for k, v in out["predicted"].items():
         print(f"  predicted {k}: {v}")
     return 0
 
@@ -100,9 +103,13 @@ def cmd_simulate(args) -> int:
 
 def cmd_reproduce(args) -> int:
     import time
-    from sim.reproduce import reproduce
+    from service.reproduction import reproduce
     t0 = time.perf_counter()
-    rep = reproduce(args.out)
+    try:
+        rep = reproduce(args.out, with_figures=not args.no_figures)
+    except RuntimeError as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2
     bad = sum(not r.agrees for r in rep.rows)
     print(f"wrote {args.out}/report.md, report.json and {len(rep.figures)} figures in "
           f"{time.perf_counter() - t0:.1f} s; {len(rep.rows)} numbers checked, {bad} differ from the paper "
@@ -215,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="recompute every number of the paper; write a report")
     rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures (they need matplotlib)")
     rep.set_defaults(func=cmd_reproduce)
     return parser
 

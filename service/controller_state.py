@@ -5,7 +5,8 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 
-from sim.design import DiscreteGains, PoleSpec, closed_loop_poles_discrete, design_discrete
+from sim.design import PoleSpec, closed_loop_poles_discrete, design_discrete
+from sim.gains import DiscreteGains
 from sim.params import LinearReducedModel
 from sim.poles import is_stable
 

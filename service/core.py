@@ -19,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.design import DiscreteGains
+from sim.gains import DiscreteGains
 from sim.errors import SimError
 from sim.metrics import response_metrics
 from sim.params import table1
 from sim.plants import make_plant
 from sim.simulate import simulate_sampled
+from sim.warmup import warm_up
 
 from . import __version__
 from .controller_state import ControllerState, JournalEntry
@@ -90,6 +91,7 @@ class Run:
 class ServiceCore:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        warm_up()                        # compiled plant and law code loaded before any run's first tick
         self.runs_dir = Path(settings.runs_dir)
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         self.hub = TelemetryHub()

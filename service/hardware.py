@@ -25,9 +25,10 @@ from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
-from sim.motor import nxt_dynamics, voltage_for_wheel_acceleration
+from sim import dynamics
+from sim.motor import voltage_for_wheel_acceleration
 from sim.params import LinearReducedModel, PhysicalParams, linear_model_from_params, model_preset, table1
-from sim.plants import make_plant, rk4_step
+from sim.plants import make_plant
 from sim.sensors import GyroEstimator, NxtStateEstimator
 
 
@@ -129,6 +130,7 @@ class NxtPhysics:
 
     def __init__(self, params: PhysicalParams, battery_mv: float = 8000.0, step: float = 1e-3) -> None:
         self.params = params
+        self.constants = dynamics.nxt_constants(params)
         self.v_max = max_motor_voltage(battery_mv)
         self.step = step
         self.x = np.zeros(4)
@@ -145,11 +147,8 @@ class NxtPhysics:
             self.t = t
             return
         volts = 0.5 * (self.duty[1] + self.duty[2]) / 100.0 * self.v_max
-        remaining = t - self.t
-        while remaining > 1e-9:
-            h = min(self.step, remaining)
-            self.x = rk4_step(lambda x: nxt_dynamics(x, volts, self.params), self.x, h)
-            remaining -= h
+        if t - self.t > 1e-9:
+            self.x = dynamics.advance(dynamics.NXT, self.constants, self.x, volts, t - self.t, self.step)
         self.t = t
 
     def gyro_rate_deg_s(self) -> float:

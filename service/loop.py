@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from sim.controllers import DiscretePID
-from sim.design import DiscreteGains
+from sim.gains import DiscreteGains
 
 from .hardware import HardwareError, Measurement
 

@@ -12,11 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import DiscreteGains
 from .discretize import check_sample_time
 from .errors import ParameterError
 from .params import LinearReducedModel, PhysicalParams
-from .batch_kernel import FULL, REDUCED, run_batch
+from .batch_kernel import run_batch
+from .dynamics import FULL_V, REDUCED
+from .gains import DiscreteGains
 from .simulate import DEFAULT_FALL_LIMIT, check_duration
 
 
@@ -82,7 +83,7 @@ def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, np.ndarray], 
                           "c": params.coupling, "mgl": params.M * params.g * params.L}
         P = _broadcast(n, **full_terms)
         plant = np.column_stack([P["a"], P["b"], P["c"], P["mgl"]])
-        kind = FULL
+        kind = FULL_V
     else:
         raise ParameterError("fidelity", f"batch runs reduced or full; got {fidelity!r}")
     if u_limit is not None and not (math.isfinite(u_limit) and u_limit > 0):

@@ -1,34 +1,30 @@
-"""Compiled inner loop of the batch simulation (numba), one run per thread task.
+"""Compiled loops over many runs and over one continuous run (numba).
 
 Pure numpy spent ~85 % of its time in np.sin/np.cos (~8 ns an element on
 these CPUs, no SIMD) plus temporaries; the compiled loop keeps each run's
-state in registers and spreads runs over the cores.
+state in registers and spreads runs over the cores.  The plant equations and
+the control laws are those of sim/dynamics.py and sim/laws.py, the same ones
+the step-by-step plants and controllers use.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
-REDUCED, FULL = 0, 1
+from .dynamics import Vector, accelerations, rk4
+from .jit import compiled, compiled_parallel
+from .laws import continuous_pid, pid_with_delay, saturate
 
-
-@njit(cache=True, inline="always")
-def _phi_ddot(kind, p, s, co, phi_dot, v):
-    if kind == REDUCED:
-        return p[0] * s + p[1] * co * v            # (27): a21 sin + b2 cos v
-    a, b, c, mgl = p[0], p[1], p[2], p[3]
-    u = (a - (c * co) ** 2 / b) * v - c * s * phi_dot * phi_dot + c * mgl * s * co / b   # (24)
-    delta = a * b - (c * co) ** 2
-    return (-c * co * (u + c * phi_dot * phi_dot * s) + mgl * s * a) / delta            # (17)
+Matrix = Vector
 
 
-@njit(cache=True, parallel=True)
-def run_batch(kind, plant, gains, x0, T, sub, u_limit, fall_limit, samples):
-    """plant (n, 4), gains (n, 4) = q0 q1 q2 gamma, x0 (n, 2); u_limit <= 0 means none.
+@compiled_parallel
+def run_batch(kind: int, plant: Matrix, gains: Matrix, x0: Matrix, T: float, sub: int, u_limit: float,
+              fall_limit: float, samples: int) -> tuple[Matrix, Vector, Vector]:
+    """The discrete law (68) on N plants: plant (N, k) constants of ``kind`` (sim/dynamics.py),
+    gains (N, 4) = q0 q1 q2 gamma, x0 (N, 2) = phi0, phi_dot0; u_limit <= 0 means none.
 
-    Returns final (n, 4), fell_at (n,) (nan if it stayed up), peak |u| (n,).
+    Returns final (N, 4), fell_at (N,) (nan if it stayed up), peak |u| (N,).
     """
     n = x0.shape[0]
     final = np.empty((n, 4))
@@ -43,27 +39,10 @@ def run_batch(kind, plant, gains, x0, T, sub, u_limit, fall_limit, samples):
         pk = 0.0
         for k in range(samples):
             e = -phi
-            u = (1 - gm) * u1 + gm * u2 + q0 * e + q1 * e1 + q2 * e2
-            if u_limit > 0:
-                u = min(max(u, -u_limit), u_limit)
+            u = saturate(pid_with_delay(q0, q1, q2, gm, u1, u2, e, e1, e2), u_limit)
             pk = max(pk, abs(u))
             u2, u1, e2, e1 = u1, u, e1, e
-            for _ in range(sub):
-                k1p = phi_dot
-                k1v = _phi_ddot(kind, p, math.sin(phi), math.cos(phi), phi_dot, u)
-                a2 = phi + 0.5 * h * k1p
-                k2p = phi_dot + 0.5 * h * k1v
-                k2v = _phi_ddot(kind, p, math.sin(a2), math.cos(a2), k2p, u)
-                a3 = phi + 0.5 * h * k2p
-                k3p = phi_dot + 0.5 * h * k2v
-                k3v = _phi_ddot(kind, p, math.sin(a3), math.cos(a3), k3p, u)
-                a4 = phi + h * k3p
-                k4p = phi_dot + h * k3v
-                k4v = _phi_ddot(kind, p, math.sin(a4), math.cos(a4), k4p, u)
-                phi += h / 6.0 * (k1p + 2.0 * (k2p + k3p) + k4p)
-                phi_dot += h / 6.0 * (k1v + 2.0 * (k2v + k3v) + k4v)
-            theta += theta_dot * T + 0.5 * u * T * T     # theta_ddot = v, held
-            theta_dot += u * T
+            phi, phi_dot, theta, theta_dot = rk4(kind, p, phi, phi_dot, theta, theta_dot, u, h, sub)
             if not abs(phi) <= fall_limit:
                 fell_at[i] = (k + 1) * T
                 break
@@ -73,54 +52,32 @@ def run_batch(kind, plant, gains, x0, T, sub, u_limit, fall_limit, samples):
 
 
 # --------------------------------------------------------------------------- continuous loop
-INPUT_V, INPUT_U = 0, 1
-
-
-@njit(cache=True)
-def closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x):
-    """Continuous PID (55)-(56) around the reduced (27) or full (17) model.
-
-    x = [phi, phi_dot, theta, theta_dot, xi]; e = -phi.  With lim > 0 the
-    output is clipped and the integrator clamped while saturated.
-    """
-    phi, phi_dot, th_dot, xi = x[0], x[1], x[3], x[4]
-    e = -phi
-    raw = kp * e + xi - kd * phi_dot
-    cmd = raw
-    xi_rate = ki * e
-    if lim > 0:
-        cmd = min(max(raw, -lim), lim)
-        if abs(raw) > lim and raw * ki * e > 0:
-            xi_rate = 0.0
-    s, co = math.sin(phi), math.cos(phi)
+@compiled
+def closed_loop_rhs(kind: int, p: Vector, kp: float, ki: float, kd: float, lim: float, x: Vector) -> Vector:
+    """Continuous PID (55)-(56) around plant ``kind``: x = [phi, phi_dot, theta, theta_dot, xi], e = -phi."""
+    cmd, xi_rate = continuous_pid(kp, ki, kd, lim, -x[0], -x[1], x[4])
+    phi_ddot, theta_ddot = accelerations(kind, p, x[0], x[1], x[3], cmd)
     out = np.empty(5)
-    out[0] = phi_dot
-    out[2] = th_dot
-    out[4] = xi_rate
-    if kind == REDUCED or mode == INPUT_V:
-        out[1] = _phi_ddot(kind, p, s, co, phi_dot, cmd)
-        out[3] = cmd                      # decoupled: theta_ddot = v
-    else:                                 # full model, output applied as the force u of (15)
-        a, b, c, mgl = p[0], p[1], p[2], p[3]
-        delta = a * b - (c * co) ** 2
-        forcing = cmd + c * phi_dot * phi_dot * s
-        out[1] = (-c * co * forcing + mgl * s * a) / delta
-        out[3] = (b * forcing - c * co * mgl * s) / delta
+    out[0], out[1], out[2], out[3], out[4] = x[1], phi_ddot, x[3], theta_ddot, xi_rate
     return out
 
 
-@njit(cache=True)
-def run_continuous(kind, mode, p, kp, ki, kd, lim, x0, h, steps, fall_limit):
-    """Fixed-step RK4; stops after the step where |phi| passes fall_limit. Returns (states, steps done)."""
+@compiled
+def run_continuous(kind: int, p: Vector, kp: float, ki: float, kd: float, lim: float, x0: Vector, h: float,
+                   sub: int, steps: int, fall_limit: float) -> tuple[Matrix, int]:
+    """RK4 with ``sub`` inner steps per recorded step of ``h`` s; stops after the step where |phi|
+    passes fall_limit.  Returns (states at every recorded step, steps done)."""
     X = np.empty((steps + 1, 5))
     X[0] = x0
     x = x0.copy()
+    g = h / sub
     for i in range(steps):
-        k1 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x)
-        k2 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + 0.5 * h * k1)
-        k3 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + 0.5 * h * k2)
-        k4 = closed_loop_rhs(kind, mode, p, kp, ki, kd, lim, x + h * k3)
-        x = x + h / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+        for _ in range(sub):
+            k1 = closed_loop_rhs(kind, p, kp, ki, kd, lim, x)
+            k2 = closed_loop_rhs(kind, p, kp, ki, kd, lim, x + 0.5 * g * k1)
+            k3 = closed_loop_rhs(kind, p, kp, ki, kd, lim, x + 0.5 * g * k2)
+            k4 = closed_loop_rhs(kind, p, kp, ki, kd, lim, x + g * k3)
+            x = x + g / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
         X[i + 1] = x
         if not abs(x[0]) <= fall_limit:
             return X[: i + 2], i + 1

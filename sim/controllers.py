@@ -1,6 +1,6 @@
-"""Controllers as step objects: the discrete law (68) and the continuous PID (55)-(56).
+"""Controllers as step objects around the compiled laws of sim/laws.py.
 
-The discrete law is already in velocity (incremental) form:
+The discrete law (68) is already in velocity (incremental) form:
     u(k) = u(k-1) - gamma (u(k-1) - u(k-2)) + q0 e(k) + q1 e(k-1) + q2 e(k-2),
 so the gains only shape the *increment*.  Changing them at a sample boundary
 while keeping the histories is therefore bumpless: the output does not jump
@@ -15,8 +15,9 @@ import math
 import threading
 from dataclasses import dataclass
 
-from .design import ContinuousGains, DiscreteGains
 from .errors import DesignError
+from .gains import ContinuousGains, DiscreteGains
+from .laws import continuous_pid, pid_with_delay, saturate
 
 
 @dataclass
@@ -31,7 +32,7 @@ class DiscretePID:
     """Eq. (68).  ``step(e)`` once per sample; ``set_gains`` takes effect at the next step."""
 
     def __init__(self, gains: DiscreteGains, output_limit: float | None = None) -> None:
-        _check_gains(vars(gains))
+        check_gains(gains.as_dict())
         self._gains = gains
         self._pending: DiscreteGains | None = None
         self._lock = threading.Lock()
@@ -46,7 +47,7 @@ class DiscretePID:
 
     def set_gains(self, gains: DiscreteGains) -> None:
         """Queue new gains; the next ``step`` uses all four of them together."""
-        _check_gains(vars(gains))
+        check_gains(gains.as_dict())
         with self._lock:
             self._pending = gains
 
@@ -60,45 +61,36 @@ class DiscretePID:
                 self._gains, self._pending = self._pending, None
             g = self._gains
         s = self.state
-        u = (1.0 - g.gamma) * s.u1 + g.gamma * s.u2 + g.q0 * e + g.q1 * s.e1 + g.q2 * s.e2
-        applied = u
-        if self.output_limit is not None:
-            applied = min(max(u, -self.output_limit), self.output_limit)
+        u = pid_with_delay(g.q0, g.q1, g.q2, g.gamma, s.u1, s.u2, e, s.e1, s.e2)
+        applied = saturate(u, self.output_limit or 0.0)
         self.saturated = applied != u
         s.u2, s.u1, s.e2, s.e1 = s.u1, applied, s.e1, e
         return applied
 
 
 class ContinuousPID:
-    """Eqs. (55)-(56): xi' = ki e, u = kp e + xi + kd de/dt.
+    """Eqs. (55)-(56): xi' = ki e, u = kp e + xi + kd de/dt, with clamping anti-windup.
 
     For simulation inside an ODE: ``output`` is algebraic, ``xi_rate`` is the
-    integrator's derivative.  With a limit, integration stops while the output
-    is saturated in the direction the error pushes (clamping anti-windup).
+    integrator's derivative.
     """
 
     def __init__(self, gains: ContinuousGains, output_limit: float | None = None) -> None:
-        _check_gains(vars(gains))
+        check_gains(gains.as_dict())
         self.gains = gains
         self.output_limit = output_limit
 
     def output(self, e: float, e_dot: float, xi: float) -> float:
         g = self.gains
-        u = g.kp * e + xi + g.kd * e_dot
-        if self.output_limit is not None:
-            u = min(max(u, -self.output_limit), self.output_limit)
-        return u
+        return continuous_pid(g.kp, g.ki, g.kd, self.output_limit or 0.0, e, e_dot, xi)[0]
 
     def xi_rate(self, e: float, e_dot: float, xi: float) -> float:
         g = self.gains
-        if self.output_limit is not None:
-            raw = g.kp * e + xi + g.kd * e_dot
-            if abs(raw) > self.output_limit and raw * g.ki * e > 0:
-                return 0.0
-        return g.ki * e
+        return continuous_pid(g.kp, g.ki, g.kd, self.output_limit or 0.0, e, e_dot, xi)[1]
 
 
-def _check_gains(gains: dict[str, float]) -> None:
+def check_gains(gains: dict[str, float]) -> None:
+    """Every gain a finite number, or a DesignError naming it."""
     for name, value in gains.items():
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise DesignError(name, f"must be a finite number; got {value!r}")

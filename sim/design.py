@@ -12,17 +12,21 @@ which is linear in (gamma, q0, q1, q2): a 4x4 system matched to pd(z) (63).
 
 The closed-loop poles reported are the roots of the characteristic polynomial
 rebuilt from the computed gains, never the requested poles echoed back.
+Designs return gains and poles only; what the loop then does (its predicted
+response and metrics) is sim/linear.py's ``predicted_metrics``.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .discretize import DiscreteModel, check_sample_time, discretize
 from .errors import DesignError
+from .gains import ContinuousGains, DiscreteGains
 from .models import transfer_function
 from .params import LinearReducedModel
 from .poles import (as_complex_list, check_conjugate_pairs, check_count, check_stable, is_stable,
@@ -45,21 +49,6 @@ class PoleSpec:
     allow_unstable: bool = False
 
 
-@dataclass(frozen=True)
-class ContinuousGains:
-    kp: float
-    ki: float
-    kd: float
-
-
-@dataclass(frozen=True)
-class DiscreteGains:
-    q0: float
-    q1: float
-    q2: float
-    gamma: float
-
-
 @dataclass
 class DesignResult:
     domain: str                      # "continuous" | "discrete"
@@ -73,12 +62,11 @@ class DesignResult:
     discretization: str | None = None
     zeta: float | None = None
     wn: float | None = None
-    predicted: dict[str, float | bool | None] = field(default_factory=dict)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-friendly: gains at top level, poles as [re, im] pairs."""
-        out: dict = {"domain": self.domain, "model": self.model}
-        out.update(vars(self.gains))
+        out: dict[str, Any] = {"domain": self.domain, "model": self.model}
+        out.update(self.gains.as_dict())
         out.update({
             "closed_loop_poles": [[p.real, p.imag] for p in self.closed_loop_poles],
             "desired_poles": [[p.real, p.imag] for p in self.desired_poles],
@@ -88,7 +76,6 @@ class DesignResult:
             "discretization": self.discretization,
             "zeta": self.zeta,
             "wn": self.wn,
-            "predicted": self.predicted,
         })
         return out
 
@@ -127,13 +114,13 @@ def design_continuous(model: LinearReducedModel, spec: PoleSpec) -> DesignResult
     if b == 0 or not math.isfinite(b):
         raise DesignError("model", "the plant gain b2 is zero: the system is not controllable")
     gains = ContinuousGains(kp=(pd[2] - d0) / b, ki=pd[3] / b, kd=(pd[1] - d1) / b)
-    _check_finite_gains(vars(gains))
+    _check_finite_gains(gains.as_dict())
     pc = continuous_characteristic(model, gains)
     achieved = [complex(r) for r in np.roots(pc)]
-    return _with_prediction(DesignResult(
+    return DesignResult(
         domain="continuous", model=model.name, gains=gains, desired_poles=desired,
         closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
-        stable=is_stable(achieved, "continuous"), zeta=spec.zeta, wn=spec.wn), model)
+        stable=is_stable(achieved, "continuous"), zeta=spec.zeta, wn=spec.wn)
 
 
 # --------------------------------------------------------------------------- discrete
@@ -189,21 +176,14 @@ def design_discrete(model: LinearReducedModel, spec: PoleSpec, sample_time: floa
     desired = discrete_poles_from_spec(spec, T)
     dm = discretize(model, T, discretization)
     gains = solve_discrete_gains(dm, desired)
-    _check_finite_gains(vars(gains))
+    _check_finite_gains(gains.as_dict())
     pc = discrete_characteristic(dm, gains)
     achieved = [complex(r) for r in np.roots(pc)]
-    return _with_prediction(DesignResult(
+    return DesignResult(
         domain="discrete", model=model.name, gains=gains, desired_poles=desired,
         closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
         stable=is_stable(achieved, "discrete"), sample_time=T, discretization=discretization,
-        zeta=spec.zeta, wn=spec.wn), model)
-
-
-def _with_prediction(result: DesignResult, model: LinearReducedModel) -> DesignResult:
-    """Attach the linear loop's predicted metrics from a 0.01 rad lean (sim/linear.py)."""
-    from .linear import predicted_metrics   # linear.py imports this module
-    result.predicted = predicted_metrics(result, model)
-    return result
+        zeta=spec.zeta, wn=spec.wn)
 
 
 def closed_loop_poles_discrete(model: LinearReducedModel, gains: DiscreteGains, sample_time: float,

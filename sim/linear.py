@@ -12,8 +12,9 @@ import numpy as np
 import scipy.linalg
 
 from .controllers import DiscretePID
-from .design import ContinuousGains, DesignResult, DiscreteGains
+from .design import DesignResult
 from .discretize import DiscreteModel, discretize
+from .gains import ContinuousGains, DiscreteGains
 from .metrics import response_metrics
 from .params import LinearReducedModel
 

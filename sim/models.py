@@ -3,12 +3,9 @@
 State order everywhere: x = [phi, phi_dot, theta, theta_dot] (eq. 18) for the
 full model and x = [phi, phi_dot] for the reduced one.
 
-Corrections to the printed equations (checked by re-deriving (15)-(16)):
-- (17)/(22): the last term of theta_ddot is M^2 L^2 g R sin(phi)cos(phi)/Delta;
-  the paper drops the factor g R.
-- (24): the velocity term is M L R sin(x1) x2^2 (the body rate squared), not
-  (x2_dot)^2 as printed.
-Tests check (24) by substituting it into (17) and recovering (27).
+The equations themselves live once, compiled, in sim/dynamics.py (with the
+corrections to the printed (17), (22) and (24)); these are their array-level
+faces.  Tests check (24) by substituting it into (17) and recovering (27).
 """
 from __future__ import annotations
 
@@ -16,44 +13,32 @@ import math
 
 import numpy as np
 
+from .dynamics import (REDUCED, Vector, accelerations, decoupling_force, full_accelerations, full_constants,
+                       reduced_constants)
 from .params import LinearReducedModel, PhysicalParams
 
 
-def full_dynamics(x: np.ndarray, u: float, p: PhysicalParams) -> np.ndarray:
+def full_dynamics(x: Vector, u: float, p: PhysicalParams) -> Vector:
     """State derivative of the 4th-order nonlinear model, eqs. (17), (19)-(22).
 
     ``u`` is the generalized force on the wheel coordinate (eq. 15), N m.
     """
-    phi, phi_dot, _theta, theta_dot = x
-    a = p.wheel_inertia_term
-    b = p.body_inertia_term
-    c = p.coupling
-    s, co = math.sin(phi), math.cos(phi)
-    delta = a * b - (c * co) ** 2
-    forcing = u + c * phi_dot**2 * s
-    theta_ddot = (b * forcing - c * co * p.M * p.g * p.L * s) / delta
-    phi_ddot = (-c * co * forcing + p.M * p.g * p.L * s * a) / delta
-    return np.array([phi_dot, phi_ddot, theta_dot, theta_ddot])
+    phi_ddot, theta_ddot = full_accelerations(full_constants(p), float(x[0]), float(x[1]), float(u))
+    return np.array([x[1], phi_ddot, x[3], theta_ddot], dtype=np.float64)
 
 
-def decoupling_input(x: np.ndarray, v: float, p: PhysicalParams) -> float:
+def decoupling_input(x: Vector, v: float, p: PhysicalParams) -> float:
     """Eq. (24): the force u that makes the wheel acceleration theta_ddot equal v."""
-    phi, phi_dot = x[0], x[1]
-    b = p.body_inertia_term
-    c = p.coupling
-    s, co = math.sin(phi), math.cos(phi)
-    return ((p.wheel_inertia_term - (c * co) ** 2 / b) * v
-            - c * s * phi_dot**2
-            + c * p.M * p.g * p.L * s * co / b)
+    return float(decoupling_force(full_constants(p), float(x[0]), float(x[1]), float(v)))
 
 
-def reduced_dynamics(x: np.ndarray, v: float, model: LinearReducedModel) -> np.ndarray:
+def reduced_dynamics(x: Vector, v: float, model: LinearReducedModel) -> Vector:
     """Eq. (27): phi_ddot = A21 sin(phi) + B2 cos(phi) v, with v the wheel acceleration."""
-    phi, phi_dot = x[0], x[1]
-    return np.array([phi_dot, model.a21 * math.sin(phi) + model.b2 * math.cos(phi) * v])
+    phi_ddot, _ = accelerations(REDUCED, reduced_constants(model), float(x[0]), float(x[1]), 0.0, float(v))
+    return np.array([x[1], phi_ddot], dtype=np.float64)
 
 
-def linearize(model: LinearReducedModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def linearize(model: LinearReducedModel) -> tuple[Vector, Vector, Vector]:
     """Analytic linearization of (27) at the upright equilibrium (28): eq. (30).
 
     Returns (A, B, C) with the output y = phi (eq. 36).
@@ -64,7 +49,7 @@ def linearize(model: LinearReducedModel) -> tuple[np.ndarray, np.ndarray, np.nda
     return A, B, C
 
 
-def transfer_function(model: LinearReducedModel) -> tuple[np.ndarray, np.ndarray]:
+def transfer_function(model: LinearReducedModel) -> tuple[Vector, Vector]:
     """G(s) = C (sI - A)^-1 B = b2 / (s^2 - a21), eqs. (41)-(42).
 
     Returns (num, den) as polynomial coefficients, highest power first.
@@ -72,7 +57,7 @@ def transfer_function(model: LinearReducedModel) -> tuple[np.ndarray, np.ndarray
     return np.array([model.b2]), np.array([1.0, 0.0, -model.a21])
 
 
-def controllability_matrix(model: LinearReducedModel) -> np.ndarray:
+def controllability_matrix(model: LinearReducedModel) -> Vector:
     """Psi = [B, A B], eq. (38)."""
     A, B, _ = linearize(model)
     return np.hstack([B, A @ B])

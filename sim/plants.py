@@ -15,9 +15,9 @@ Fidelities (architecture notes):
   link delay after it is written.
 
 Between samples the command is held (zero-order hold) and the state is
-integrated by classic RK4 with a fixed inner step (default 1 ms); against
-scipy's solve_ivp at rtol 1e-11 the error over 3 s is below 1e-9 rad
-(tests/test_simulate.py).
+integrated by classic RK4 with a fixed inner step (default 1 ms), compiled in
+sim/dynamics.py; against scipy's solve_ivp on independently written equations
+the error over 3 s is below 1e-9 rad (tests/test_simulate.py).
 """
 from __future__ import annotations
 
@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import dynamics
+from .dynamics import Vector
 from .errors import ParameterError
-from .models import decoupling_input, full_dynamics, reduced_dynamics
-from .motor import BATTERY_DEFAULT_MV, max_motor_voltage, nxt_dynamics, voltage_for_wheel_acceleration
+from .motor import BATTERY_DEFAULT_MV, max_motor_voltage
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
 from .sensors import GyroConfig, GyroEstimator, GyroSensor, NxtStateEstimator, tacho_degrees
 
@@ -49,20 +50,12 @@ class Reading:
     tacho_deg: int | None = None
 
 
-def rk4_step(f, x: np.ndarray, h: float) -> np.ndarray:
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
 class SimPlant:
     """Base: true state x = [phi, phi_dot, theta, theta_dot], command held between writes."""
 
     fidelity = "base"
 
-    def __init__(self, input_mode: str, inner_step: float = 1e-3) -> None:
+    def __init__(self, input_mode: str, kind: int, constants: Vector, inner_step: float = 1e-3) -> None:
         if input_mode not in INPUT_MODES[self.fidelity]:
             raise ParameterError("input_mode", f"must be one of {', '.join(INPUT_MODES[self.fidelity])} "
                                                f"for the {self.fidelity} plant; got {input_mode!r}")
@@ -70,10 +63,11 @@ class SimPlant:
             raise ParameterError("inner_step", f"must be within [1e-5, 0.1] s; got {inner_step}")
         self.input_mode = input_mode
         self.inner_step = inner_step
-        self.x = np.zeros(4)
+        self.kind = kind                 # which equations of sim/dynamics.py
+        self.constants = constants
+        self.x: Vector = np.zeros(4)
         self.t = 0.0
         self.command = 0.0
-        self.disturbance_torque = 0.0   # N m on the body, applied during the next advance only
 
     # -- interface --------------------------------------------------------
     def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
@@ -94,19 +88,19 @@ class SimPlant:
         self.x[1] += phi_dot_change
 
     def advance(self, duration: float) -> None:
-        steps = max(1, int(round(duration / self.inner_step)))
-        h = duration / steps
-        for _ in range(steps):
-            self._before_step(h)
-            self.x = rk4_step(self._rhs, self.x, h)
-            self.t += h
+        self.x = dynamics.advance(self.kind, self.constants, self.x, self.applied_command(), duration,
+                                  self.inner_step)
+        self.t += duration
 
-    # -- to be provided ---------------------------------------------------
-    def _rhs(self, x: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+    def derivative(self, x: Vector) -> Vector:
+        """dx/dt at state x under the command now applied (for checks against other integrators)."""
+        phi_ddot, theta_ddot = dynamics.accelerations(self.kind, self.constants, float(x[0]), float(x[1]),
+                                                      float(x[3]), self.applied_command())
+        return np.array([x[1], phi_ddot, x[3], theta_ddot])
 
-    def _before_step(self, h: float) -> None:
-        pass
+    def applied_command(self) -> float:
+        """What the equations receive: the written command, unless the plant delays it."""
+        return self.command
 
 
 class ReducedPlant(SimPlant):
@@ -115,12 +109,8 @@ class ReducedPlant(SimPlant):
     fidelity = "reduced"
 
     def __init__(self, model: LinearReducedModel, input_mode: str = "v", inner_step: float = 1e-3) -> None:
-        super().__init__(input_mode, inner_step)
+        super().__init__(input_mode, dynamics.REDUCED, dynamics.reduced_constants(model), inner_step)
         self.model = model
-
-    def _rhs(self, x: np.ndarray) -> np.ndarray:
-        d = reduced_dynamics(x, self.command, self.model)
-        return np.array([d[0], d[1], x[3], self.command])
 
 
 class FullPlant(SimPlant):
@@ -129,16 +119,9 @@ class FullPlant(SimPlant):
     fidelity = "full"
 
     def __init__(self, params: PhysicalParams, input_mode: str = "v", inner_step: float = 1e-3) -> None:
-        super().__init__(input_mode, inner_step)
+        kind = dynamics.FULL_V if input_mode == "v" else dynamics.FULL_U
+        super().__init__(input_mode, kind, dynamics.full_constants(params), inner_step)
         self.params = params
-
-    def force(self, x: np.ndarray) -> float:
-        if self.input_mode == "v":
-            return decoupling_input(x, self.command, self.params)
-        return self.command
-
-    def _rhs(self, x: np.ndarray) -> np.ndarray:
-        return full_dynamics(x, self.force(x), self.params)
 
 
 @dataclass
@@ -158,7 +141,7 @@ class NxtPlant(SimPlant):
 
     def __init__(self, params: PhysicalParams, input_mode: str = "volts", inner_step: float = 1e-3,
                  config: NxtConfig | None = None) -> None:
-        super().__init__(input_mode, inner_step)
+        super().__init__(input_mode, dynamics.NXT, dynamics.nxt_constants(params), inner_step)
         self.params = params
         self.config = config or NxtConfig()
         self.v_max = max_motor_voltage(self.config.battery_mv)
@@ -195,8 +178,8 @@ class NxtPlant(SimPlant):
             volts = command
         else:   # model inverse from what the sensors say, not from the true state
             r = self._last_reading or self.read()
-            seen = np.array([r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot])
-            volts = voltage_for_wheel_acceleration(seen, command, self.params)
+            theta_dot = 0.0 if math.isnan(r.theta_dot) else r.theta_dot
+            volts = dynamics.nxt_volts_for_wheel_acceleration(self.constants, r.phi, r.phi_dot, theta_dot, command)
         self.power, volts_q = self.quantize(volts)
         self._pending = (self.t + self.config.link_delay, volts_q)
 
@@ -208,14 +191,23 @@ class NxtPlant(SimPlant):
         self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho)
         return self._last_reading
 
-    def _before_step(self, h: float) -> None:
-        if self._pending is not None and self._pending[0] <= self.t + 1e-12:
-            self.applied_volts = self._pending[1]
-            self._pending = None
-        self.gyro.drift(h)
+    def advance(self, duration: float) -> None:
+        """Integrate; a pending command lands at the first inner step at or after its arrival."""
+        end = self.t + duration
+        if self._pending is not None:
+            steps_before = max(0, math.ceil((self._pending[0] - self.t - 1e-12) / self.inner_step))
+            before = steps_before * self.inner_step
+            if before < duration - 1e-12:          # it lands within this interval
+                if before > 0:
+                    super().advance(before)
+                self.applied_volts, self._pending = self._pending[1], None
+        if end - self.t > 1e-12:
+            super().advance(end - self.t)
+        self.t = end
+        self.gyro.drift(duration)          # a random walk: one draw for the interval has the same law
 
-    def _rhs(self, x: np.ndarray) -> np.ndarray:
-        return nxt_dynamics(x, self.applied_volts, self.params)
+    def applied_command(self) -> float:
+        return self.applied_volts
 
 
 def make_plant(fidelity: str, *, model: LinearReducedModel | None = None, params: PhysicalParams | None = None,

@@ -10,12 +10,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .batch_kernel import closed_loop_rhs, run_continuous
 from .controllers import DiscretePID
-from .design import ContinuousGains, DiscreteGains
 from .discretize import check_sample_time
+from .dynamics import FULL_U, FULL_V, REDUCED, full_constants, reduced_constants
 from .errors import ParameterError
+from .gains import ContinuousGains, DiscreteGains
 from .metrics import response_metrics
-from .batch_kernel import FULL, INPUT_U, INPUT_V, REDUCED, closed_loop_rhs, run_continuous
 from .params import LinearReducedModel, PhysicalParams
 
 DEFAULT_FALL_LIMIT = math.radians(45.0)   # rad: past this the NXT body is on the floor
@@ -137,29 +138,47 @@ def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: 
     right-hand side in sim/batch_kernel.py, so every integrator (ours, scipy,
     python-control) sees the very same equations.
     """
+    if input_mode not in ("v", "u") or (fidelity == "reduced" and input_mode != "v"):
+        raise ParameterError("input_mode", f"must be v (or u on the full plant); got {input_mode!r}")
     if fidelity == "reduced":
         if model is None:
             raise ParameterError("model", "the reduced plant needs a model")
-        p = np.array([model.a21, model.b2, 0.0, 0.0])
-        kind = REDUCED
+        kind, p = REDUCED, reduced_constants(model)
     elif fidelity == "full":
         if params is None:
             raise ParameterError("model", "the full plant needs physical parameters (preset table1)")
-        p = np.array([params.wheel_inertia_term, params.body_inertia_term, params.coupling,
-                      params.M * params.g * params.L])
-        kind = FULL
+        kind, p = (FULL_V if input_mode == "v" else FULL_U), full_constants(params)
     else:
         raise ParameterError("fidelity", f"continuous loops run on reduced or full; got {fidelity!r}")
-    if input_mode not in ("v", "u") or (fidelity == "reduced" and input_mode != "v"):
-        raise ParameterError("input_mode", f"must be v (or u on the full plant); got {input_mode!r}")
-    mode = INPUT_V if input_mode == "v" else INPUT_U
     lim = -1.0 if u_limit is None else float(u_limit)
-    args = (kind, mode, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
+    args = (kind, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
 
     def rhs(x):
         return closed_loop_rhs(*args, np.asarray(x, dtype=float))
 
     return rhs, args
+
+
+RK4_STEP_BOUND = 1.0      # |lambda| h kept at or below this: well inside RK4's stability region (~2.8)
+
+
+def stable_substeps(kernel_args: tuple, step: float) -> int:
+    """Inner RK4 steps per recorded step so that the fastest mode of the linearized loop is resolved.
+
+    A PID output fed in as the force u (input_mode u) makes the loop stiff: with the paper's
+    gains its fastest pole is near -6e4 1/s, and RK4 at 1 ms diverges in one step, which
+    would report a numerical blow-up as a fall.  The Jacobian at upright tells how fine to go.
+    """
+    eps = 1e-7
+    jac = np.empty((5, 5))
+    for j in range(5):
+        d = np.zeros(5)
+        d[j] = eps
+        jac[:, j] = (closed_loop_rhs(*kernel_args, d) - closed_loop_rhs(*kernel_args, -d)) / (2 * eps)
+    fastest = float(np.max(np.abs(np.linalg.eigvals(jac))))
+    if not math.isfinite(fastest):
+        raise ParameterError("gains", "the linearized closed loop is not finite")
+    return max(1, math.ceil(fastest * step / RK4_STEP_BOUND))
 
 
 def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, *,
@@ -177,7 +196,8 @@ def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, 
     _rhs, args = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
                                                     input_mode=input_mode, u_limit=check_limit(u_limit))
     steps = int(round(duration / step))
-    arr, done = run_continuous(*args, np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step), steps,
+    sub = stable_substeps(args, step)
+    arr, done = run_continuous(*args, np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step), sub, steps,
                                float(fall_limit))
     t = np.arange(len(arr)) * step
     u = -gains.kp * arr[:, 0] - gains.kd * arr[:, 1] + arr[:, 4]     # (56) with e = -phi

@@ -3,7 +3,7 @@ import pytest
 import scipy.signal
 
 from sim.controllers import ContinuousPID, DiscretePID
-from sim.design import ContinuousGains, DiscreteGains
+from sim.gains import ContinuousGains, DiscreteGains
 from sim.errors import DesignError
 
 G = DiscreteGains(q0=-486.915, q1=649.912, q2=-178.832, gamma=-0.040042)

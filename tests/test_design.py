@@ -4,7 +4,8 @@ import math
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from sim.design import (DiscreteGains, PoleSpec, closed_loop_poles_discrete, design_continuous, design_discrete)
+from sim.design import PoleSpec, closed_loop_poles_discrete, design_continuous, design_discrete
+from sim.gains import DiscreteGains
 from sim.errors import SimError
 from sim.params import LinearReducedModel, model_preset
 from sim.poles import match_poles
@@ -149,9 +150,12 @@ def test_poles_and_zeta_together_are_refused():
         design_continuous(model_preset("table1"), PoleSpec(poles=(-1, -2, -3), zeta=0.7, wn=5))
 
 
-def test_design_returns_predicted_metrics():
-    r = design_discrete(model_preset("table1"), PoleSpec(zeta=0.707, wn=5.0), 0.1)
-    assert r.predicted["diverges"] is False and 0 < r.predicted["settling_time"] < 3
-    assert r.predicted["peak_abs_u"] == pytest.approx(abs(r.gains.q0) * 0.01, rel=1e-9)   # u(0) = q0 e(0)
-    unstable = design_discrete(model_preset("table1"), PoleSpec(poles=(1.2, 0.5, 0.3, 0.1), allow_unstable=True), 0.1)
-    assert unstable.predicted["diverges"] is True and not unstable.stable
+def test_predicted_metrics_of_a_design():
+    from sim.linear import predicted_metrics
+    m = model_preset("table1")
+    r = design_discrete(m, PoleSpec(zeta=0.707, wn=5.0), 0.1)
+    predicted = predicted_metrics(r, m)
+    assert predicted["diverges"] is False and 0 < predicted["settling_time"] < 3
+    assert predicted["peak_abs_u"] == pytest.approx(abs(r.gains.q0) * 0.01, rel=1e-9)   # u(0) = q0 e(0)
+    unstable = design_discrete(m, PoleSpec(poles=(1.2, 0.5, 0.3, 0.1), allow_unstable=True), 0.1)
+    assert predicted_metrics(unstable, m)["diverges"] is True and not unstable.stable

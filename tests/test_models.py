@@ -64,17 +64,18 @@ def test_decoupled_full_model_phi_equals_reduced_model_phi():
 def test_open_loop_divergence_rate_is_sqrt_a21():
     from sim.plants import make_plant
     m = model_preset("table1")
+    rate = open_loop_divergence_rate(m)
+    assert rate == math.sqrt(m.a21)
     plant = make_plant("reduced", model=m)
-    plant.reset(1e-6)
+    plant.reset(1e-9)
     plant.advance(0.5)
     # phi(t) = phi0 cosh(sqrt(a21) t) for the linearized model; small phi keeps it linear
-    expected = 1e-6 * math.cosh(math.sqrt(m.a21) * 0.5)
-    assert plant.x[0] == pytest.approx(expected, rel=1e-6)
-    rate = math.log(plant.x[1] / plant.x[0]) if plant.x[1] > 0 else None
-    rate_s = open_loop_divergence_rate(m)
-    assert rate_s == math.sqrt(m.a21)
-    assert plant.x[1] / plant.x[0] == pytest.approx(rate_s * math.tanh(rate_s * 0.5), rel=1e-6)
-    assert rate is not None
+    assert plant.x[0] == pytest.approx(1e-9 * math.cosh(rate * 0.5), rel=1e-6)
+    # once the decaying mode is gone, the lean grows by e every 1/rate seconds
+    before = plant.x[0]
+    plant.advance(1.0 / rate)
+    assert plant.x[0] / before == pytest.approx(math.e, rel=1e-3)
+    assert plant.x[1] / plant.x[0] == pytest.approx(rate, rel=1e-3)
 
 
 def test_controllability_determinant_and_trends():

@@ -8,7 +8,7 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
 from conftest import wait_ended as _wait_ended
-from sim.design import DiscreteGains
+from sim.gains import DiscreteGains
 
 
 def wait_ended(client, run_id, timeout=15):

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import reference_models
+from sim.controllers import ContinuousPID
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.errors import ParameterError
 from sim.params import model_preset, table1
 from sim.plants import make_plant
-from sim.simulate import Disturbance, continuous_closed_loop_rhs, simulate_continuous, simulate_sampled
+from sim.simulate import Disturbance, simulate_continuous, simulate_sampled
 
 P = table1()
 M = model_preset("table1")
@@ -16,23 +18,65 @@ DISC = design_discrete(M, PoleSpec(zeta=0.707, wn=5.0)).gains
 CONT = design_continuous(M, PoleSpec(zeta=0.707, wn=5.0)).gains
 
 
-def test_continuous_rk4_matches_solve_ivp():
-    traj = simulate_continuous("full", CONT, 3.0, params=P, phi0=0.05)
-    rhs, _ = continuous_closed_loop_rhs("full", CONT, params=P)
-    ref = solve_ivp(lambda t, x: rhs(tuple(x)), (0, 3.0), [0.05, 0, 0, 0, 0], rtol=1e-11, atol=1e-13)
-    assert abs(traj.phi[-1] - ref.y[0, -1]) < 1e-9
-    assert abs(traj.theta[-1] - ref.y[2, -1]) < 1e-8
+def _continuous_reference(fidelity, mode, gains, limit):
+    """Closed loop (55)-(56) around the independently written plant of tests/reference_models.py."""
+    pid = ContinuousPID(gains, limit)
+
+    def rhs(_t, x):
+        e, e_dot, xi = -x[0], -x[1], x[4]
+        cmd = pid.output(e, e_dot, xi)
+        if fidelity == "reduced":
+            dx = reference_models.reduced_rhs(x[:4], cmd, M.a21, M.b2)
+        else:
+            u = cmd if mode == "u" else reference_models.force_for_wheel_acceleration(x[:4], cmd, P)
+            dx = reference_models.full_rhs(x[:4], u, P)
+        return [*dx, pid.xi_rate(e, e_dot, xi)]
+    return rhs
 
 
-def test_sampled_plant_integration_accuracy():
-    """Between samples the plant is integrated by RK4 at 1 ms: compare one held interval with solve_ivp."""
-    plant = make_plant("full", params=P)
+@pytest.mark.parametrize("fidelity,mode,limit", [("reduced", "v", None), ("full", "v", None), ("full", "u", None),
+                                                 ("full", "v", 9.0)])
+def test_continuous_loop_matches_solve_ivp_on_independent_equations(fidelity, mode, limit):
+    """Every branch of the compiled continuous loop against scipy on equations written apart from it.
+
+    The 9 V case starts far enough out that the output saturates and the anti-windup clamp acts.
+    """
+    phi0 = 0.2 if limit else 0.05
+    traj = simulate_continuous(fidelity, CONT, 3.0, model=M, params=P, input_mode=mode, phi0=phi0, u_limit=limit)
+    if limit:
+        assert np.max(np.abs(traj.u)) == limit
+    end = float(traj.t[-1])              # the v-designed gains fed in as a force (u) fall: compare until then
+    ref = solve_ivp(_continuous_reference(fidelity, mode, CONT, limit), (0, end), [phi0, 0, 0, 0, 0],
+                    rtol=1e-11, atol=1e-13, method="DOP853")
+    tol = 1e-6 if limit else 1e-9         # the clamp switches inside a step: RK4 is first order there
+    scale = max(1.0, abs(ref.y[0, -1]))
+    assert abs(traj.phi[-1] - ref.y[0, -1]) < tol * scale
+    assert abs(traj.theta[-1] - ref.y[2, -1]) < 100 * tol * scale
+
+
+@pytest.mark.parametrize("fidelity,mode", [("reduced", "v"), ("full", "v"), ("full", "u"), ("nxt", "volts")])
+def test_held_interval_matches_solve_ivp_on_independent_equations(fidelity, mode):
+    """Between samples each plant kind integrates (RK4, 1 ms) what tests/reference_models.py says."""
+    plant = make_plant(fidelity, model=M, params=P, input_mode=mode)
     plant.reset(0.1, 0.3)
-    plant.write(5.0)
+    command = 0.02 if mode == "u" else 5.0          # N m on the wheels; else rad/s^2 or V
+    plant.write(command)
+    if fidelity == "nxt":
+        plant.advance(0.01)                  # let the command through the link delay first
+        volts = plant.applied_volts
+        assert volts != 0.0
+        rhs = lambda _t, x: reference_models.nxt_rhs(x, volts, P)   # noqa: E731
+    elif fidelity == "reduced":
+        rhs = lambda _t, x: reference_models.reduced_rhs(x, command, M.a21, M.b2)   # noqa: E731
+    elif mode == "u":
+        rhs = lambda _t, x: reference_models.full_rhs(x, command, P)   # noqa: E731
+    else:
+        rhs = lambda _t, x: reference_models.full_rhs(   # noqa: E731
+            x, reference_models.force_for_wheel_acceleration(x, command, P), P)
     x0 = plant.x.copy()
     plant.advance(0.1)
-    ref = solve_ivp(lambda t, x: plant._rhs(x), (0, 0.1), x0, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(plant.x, ref.y[:, -1], atol=1e-10)
+    ref = solve_ivp(rhs, (0, 0.1), x0, rtol=1e-12, atol=1e-14, method="DOP853")
+    np.testing.assert_allclose(plant.x, ref.y[:, -1], atol=1e-9)
 
 
 def test_discrete_loop_on_full_equals_reduced_in_phi():

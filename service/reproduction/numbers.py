@@ -1,28 +1,28 @@
-"""Reproduce every number the paper prints, from first principles, and explain each mismatch.
+"""Every number the paper prints, recomputed from first principles, each mismatch explained.
 
-``reproduce(out_dir)`` writes report.md, report.json and the figures (PNG).
-This is the only module of sim/ that writes files.
+``build_report()`` is pure computation over sim/; report.py writes it out and
+figures.py draws it.
 """
 from __future__ import annotations
 
 import cmath
-import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .batch import region_of_attraction, simulate_batch
-from .design import (ContinuousGains, DiscreteGains, PoleSpec, closed_loop_poles_continuous,
+from sim.batch import region_of_attraction, simulate_batch
+from sim.gains import ContinuousGains, DiscreteGains
+from sim.design import (PoleSpec, closed_loop_poles_continuous,
                      closed_loop_poles_discrete, design_continuous, design_discrete, solve_discrete_gains)
-from .discretize import discretize, zoh_scipy
-from .linear import continuous_response, discrete_response, predicted_metrics
-from .models import controllability_determinant, controllability_determinant_no_jphi
-from .params import linear_model_from_params, model_preset, table1
-from .plants import make_plant
-from .poles import is_stable, s_to_z
-from .simulate import simulate_sampled
+from sim.discretize import discretize, zoh_scipy
+from sim.linear import continuous_response, discrete_response, predicted_metrics
+from sim.models import controllability_determinant, controllability_determinant_no_jphi
+from sim.params import linear_model_from_params, model_preset, table1
+from sim.plants import make_plant
+from sim.poles import is_stable, s_to_z
+from sim.simulate import simulate_sampled
 
 T0 = 0.1
 PHI0 = math.radians(0.6)            # the paper's initial lean, 0.6 deg
@@ -44,8 +44,8 @@ class Row:
     explanation: str = ""
 
     def as_dict(self) -> dict:
-        return {"quantity": self.quantity, "equation": self.equation, "paper": _jsonable(self.paper),
-                "computed": _jsonable(self.computed), "agrees": bool(self.agrees), "explanation": self.explanation}
+        return {"quantity": self.quantity, "equation": self.equation, "paper": jsonable(self.paper),
+                "computed": jsonable(self.computed), "agrees": bool(self.agrees), "explanation": self.explanation}
 
 
 @dataclass
@@ -55,6 +55,7 @@ class Report:
     sweeps: dict = field(default_factory=dict)
     figures: list[str] = field(default_factory=list)
     input_modes: list[dict] = field(default_factory=list)
+    figures_data: dict[str, Any] = field(default_factory=dict)
 
     def add(self, *args, **kwargs) -> None:
         self.rows.append(Row(*args, **kwargs))
@@ -64,27 +65,27 @@ def _close(a: float, b: float, rel: float = 5e-3, abs_: float = 0.0) -> bool:
     return abs(a - b) <= max(rel * max(abs(a), abs(b)), abs_)
 
 
-def _jsonable(v):
+def jsonable(v):
     if isinstance(v, complex):
         return [v.real, v.imag]
     if isinstance(v, (np.floating, np.integer, np.bool_)):
         return v.item()
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
+        return {k: jsonable(x) for k, x in v.items()}
     return v
 
 
-def _fmt(v) -> str:
+def fmt(v) -> str:
     if isinstance(v, complex):
         return f"{v.real:.4g}{v.imag:+.4g}j"
     if isinstance(v, float):
         return f"{v:.6g}"
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+        return "[" + ", ".join(fmt(x) for x in v) + "]"
     return str(v)
 
 
@@ -157,15 +158,15 @@ def build_report() -> Report:
     wn_back = abs(PAPER_S_POLES[0])
     rep.add("zeta, wn from (44)", "(45)-(46)", [0.707, 5.0], [-PAPER_S_POLES[0].real / wn_back, wn_back], True)
     ts_formula = 4 / (0.707 * 5)
-    cont.predicted = predicted_metrics(cont, pub, PHI0)       # from the paper's phi0, not 0.01 rad
+    cont_predicted = predicted_metrics(cont, pub, PHI0)       # from the paper's phi0, not 0.01 rad
     rep.add("Ts (s)", "(47)", 1.41, ts_formula, False,
             f"The 2 % rule 4/(zeta wn) gives {ts_formula:.3f} s; the simulated 3rd-order loop settles (2 %) in "
-            f"{cont.predicted['settling_time']:.3f} s. 1.41 s equals 5/(zeta wn) (= sqrt 2 here); no standard "
+            f"{cont_predicted['settling_time']:.3f} s. 1.41 s equals 5/(zeta wn) (= sqrt 2 here); no standard "
             "settling rule gives it.")
     sd = math.exp(-math.pi * 0.707 / math.sqrt(1 - 0.707**2))
     rep.add("SD", "(48)", "<= 0.05", sd, sd <= 0.05,
             f"2nd-order formula. The real loop is 3rd order with the PID's zeros: from phi0 it overshoots past "
-            f"zero by {cont.predicted['overshoot'] * 100:.1f} % of phi0 (simulated), far above 5 %.")
+            f"zero by {cont_predicted['overshoot'] * 100:.1f} % of phi0 (simulated), far above 5 %.")
     rep.add("Pc(s) constant in the s term", "(50)", 81.213, pub.a21, False,
             "s D(s) contributes -A21 s = -82.2128 s; 81.213 is a typo (the printed kp only follows from 82.2128)")
     rep.add("Pd(s)", "(51)", "(s+3.535-3.536j)(s+3.535+3.536j)(s+20)",
@@ -310,122 +311,3 @@ def _input_modes(rep: Report, p, t1) -> None:
                                     "max_abs_phi_deg": math.degrees(float(np.max(np.abs(tr.phi))))})
 
 
-# --------------------------------------------------------------------------- figures
-def render_figures(rep: Report, out: Path) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    data = rep.figures_data
-    c, d = data["cont"], data["disc"]
-    t1, p = data["t1"], data["p"]
-    zoh_gains = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0)).gains
-    nl = simulate_sampled(make_plant("full", params=p), zoh_gains, T0, 5.0, phi0=PHI0)
-    names = []
-    for fig_no, (key, ylabel, scale) in enumerate(
-            (("phi", "phi (deg)", 180 / math.pi), ("phi_dot", "phi_dot (deg/s)", 180 / math.pi), ("u", "u", 1.0)),
-            start=4):
-        fig, ax = plt.subplots(figsize=(7, 3.6))
-        ax.plot(c.t, getattr(c, key) * scale, label="continuous PID on (29)")
-        ax.step(d.t, getattr(d, key) * scale, where="post", label="discrete (68) on (37), paper's gains")
-        nl_y = {"phi": nl.phi, "phi_dot": nl.phi_dot, "u": nl.u}[key]
-        ax.plot(nl.t, nl_y * scale, alpha=0.7, label="discrete, exact-ZOH design, full nonlinear (Table 1)")
-        if key == "u":
-            for lim in (-U_LIMIT, U_LIMIT):
-                ax.axhline(lim, color="red", lw=0.8, ls="--")
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"Figure {fig_no}: continuous and discrete, phi0 = 0.6 deg")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        name = f"figure{fig_no}.png"
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        names.append(name)
-    # region of attraction map
-    phis = np.linspace(-0.6, 0.6, 121)
-    dots = np.linspace(-3.0, 3.0, 61)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    for ax, lim in zip(axes, (None, U_LIMIT)):
-        roa = region_of_attraction("full", zoh_gains, phis, dots, params=p, u_limit=lim, sample_time=T0)
-        ax.pcolormesh(np.degrees(phis), np.degrees(dots), roa["caught"], shading="auto", cmap="Greens")
-        ax.set_title("no limit on u" if lim is None else "|u| <= 9")
-        ax.set_xlabel("phi0 (deg)")
-    axes[0].set_ylabel("phi_dot0 (deg/s)")
-    fig.suptitle("Region of attraction: exact-ZOH design (zeta 0.707, wn 5), full model, T0 = 0.1 s")
-    fig.tight_layout()
-    fig.savefig(out / "region_of_attraction.png", dpi=110)
-    plt.close(fig)
-    names.append("region_of_attraction.png")
-    return names
-
-
-# --------------------------------------------------------------------------- output
-def write_markdown(rep: Report, path: Path) -> None:
-    lines = ["# nxt-balance: reproduction of Patete, Aguirre & Sanchez", "",
-             "Every printed number, recomputed from first principles. `published` = the reduced model as "
-             "printed in (42); `table1` = the physics of Table 1 (g = 9.81). T0 = 0.1 s.", "",
-             "## Numbers", "", "| quantity | eq. | paper | computed | agrees | explanation |",
-             "|---|---|---|---|---|---|"]
-    for r in rep.rows:
-        lines.append(f"| {r.quantity} | {r.equation} | {_fmt(r.paper)} | {_fmt(r.computed)} | "
-                     f"{'yes' if r.agrees else 'NO'} | {r.explanation} |")
-    lines += ["", "## Published gains against the models they are meant for", "",
-              "| gains | model | stable | worst pole |", "|---|---|---|---|"]
-    for s in rep.stability:
-        worst = s.get("max_pole_magnitude", s.get("max_real_part"))
-        worst_s = "" if worst is None else (f"|z| = {worst:.4f}" if "max_pole_magnitude" in s else f"Re = {worst:.4f}")
-        if "fell_at" in s:
-            worst_s = "fell at %.2f s" % s["fell_at"] if s["fell_at"] is not None else "stays up"
-        lines.append(f"| {s['gains']} | {s['model']} | {'yes' if s['stable'] else 'NO'} | {worst_s} |")
-    lines += ["", "The paper's discrete gains place the intended poles only on its own discretization "
-              "(Gamma = Phi B T0). On the exact ZOH model that (37) claims to be, and on the sampled "
-              "nonlinear plant, the same gains are unstable: the robot result of section 4 cannot come "
-              "from this model and these gains as printed.", "",
-              "## Controllability experiments (section 4: smaller wheels, longer body)", "",
-              "| case | R | L | det Psi | nominal gains stable | caught up to (deg, |u|<=9) |",
-              "|---|---|---|---|---|---|"]
-    for c in rep.sweeps["controllability_cases"]:
-        lines.append(f"| {c['case']} | {c['R']:.3f} | {c['L']:.3f} | {c['det_psi']:.4f} | "
-                     f"{'yes' if c['stable_nominal_gains'] else 'NO'} | {c['caught_up_to_deg_9V']:.2f} |")
-    lines += ["", "## How the controller output reaches the plant", "",
-              "The design treats the output as v, the wheel acceleration (rad/s^2). `full`/`v` maps it "
-              "through (24) (what the paper simulates); `full`/`u` applies it as the force of (15) "
-              "(1 V = 1 N m, the paper's equation read literally); `nxt`/`volts` sends it to the motors as "
-              "volts (what the paper did on the robot); `nxt`/`v` turns v into volts through the motor model.", "",
-              "| T0 | fidelity | input | limit | fell | settling (s) | peak abs u | max abs phi (deg) |",
-              "|---|---|---|---|---|---|---|---|"]
-    for m in rep.input_modes:
-        st = "-" if m["settling_time"] is None else f"{m['settling_time']:.2f}"
-        lines.append(f"| {m['sample_time']} | {m['fidelity']} | {m['input_mode']} | {m['u_limit'] or '-'} | "
-                     f"{'yes at %.2f s' % m['fell_at'] if m['fell'] else 'no'} | {st} | "
-                     f"{m['peak_abs_u']:.2f} | {m['max_abs_phi_deg']:.2f} |")
-    lines += ["", "Reading: v mapped through (24) behaves like the reduced model (the decoupling is exact). "
-              "Sent as a force or as volts, the output has the wrong units and scale for the plant: the "
-              "loop the poles were placed for does not exist, and at T0 = 0.1 s the robot falls. The NXT "
-              "motor is close to a velocity source (mechanical time constant ~25 ms), so a voltage held for "
-              "0.1 s does not hold an acceleration; at T0 = 0.01 s the v-through-motor-model mode balances.", "",
-              "## Region of attraction", "",
-              f"Exact-ZOH design on the full model, phi_dot0 = 0: caught up to "
-              f"{rep.sweeps.get('roa_max_abs_phi0_deg_nolimit', float('nan')):.2f} deg without a limit, "
-              f"{rep.sweeps.get('roa_max_abs_phi0_deg_9V', float('nan')):.2f} deg with |u| <= 9.", "",
-              "## Figures", ""]
-    lines += [f"![{f}]({f})" for f in rep.figures]
-    path.write_text("\n".join(lines) + "\n")
-
-
-def reproduce(out_dir: str | Path) -> Report:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    rep = build_report()
-    rep.figures = render_figures(rep, out)
-    write_markdown(rep, out / "report.md")
-    (out / "report.json").write_text(json.dumps({
-        "rows": [r.as_dict() for r in rep.rows],
-        "stability": _jsonable(rep.stability),
-        "sweeps": _jsonable(rep.sweeps),
-        "input_modes": _jsonable(rep.input_modes),
-        "figures": rep.figures,
-    }, indent=2))
-    return rep

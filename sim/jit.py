@@ -1,0 +1,24 @@
+"""A typed front for numba's ``njit``: compiled functions keep their Python signatures for mypy.
+
+Everything numba compiles in sim/ goes through ``compiled`` so that the cache
+(``cache=True``: compiled once per machine, then loaded in milliseconds) and
+the exact floating-point semantics (no ``fastmath``) are the same everywhere.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def compiled(fn: F) -> F:
+    """``numba.njit(cache=True)``; the plain Python function stays reachable as ``.py_func``."""
+    return cast(F, numba.njit(cache=True)(fn))
+
+
+def compiled_parallel(fn: F) -> F:
+    """As ``compiled``, with ``prange`` loops spread over the cores."""
+    return cast(F, numba.njit(cache=True, parallel=True)(fn))

@@ -1,0 +1,28 @@
+"""Load (or compile) every compiled function once, so that no control loop pays for it mid-run.
+
+numba resolves a compiled function at its first call: tens of milliseconds from
+the on-disk cache, seconds without one.  A loop at T0 = 10 ms must not meet
+that on its first tick; the service calls ``warm_up`` before it accepts runs.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import dynamics
+from .controllers import DiscretePID
+from .gains import DiscreteGains
+from .laws import continuous_pid
+from .params import linear_model_from_params, table1
+
+
+def warm_up() -> None:
+    p = table1()
+    x = np.zeros(4)
+    for kind, constants in ((dynamics.REDUCED, dynamics.reduced_constants(linear_model_from_params(p))),
+                            (dynamics.FULL_V, dynamics.full_constants(p)),
+                            (dynamics.FULL_U, dynamics.full_constants(p)),
+                            (dynamics.NXT, dynamics.nxt_constants(p))):
+        dynamics.advance(kind, constants, x, 0.0, 1e-3, 1e-3)
+    dynamics.nxt_volts_for_wheel_acceleration(dynamics.nxt_constants(p), 0.0, 0.0, 0.0, 0.0)
+    DiscretePID(DiscreteGains(0.0, 0.0, 0.0, 0.0), 1.0).step(0.0)
+    continuous_pid(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
