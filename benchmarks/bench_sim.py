@@ -20,7 +20,7 @@ import numpy as np
 from sim.batch import simulate_batch
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.params import model_preset, table1
-from sim.simulate import continuous_closed_loop_rhs, simulate_continuous
+from sim.simulate import continuous_closed_loop, simulate_continuous
 
 
 def timed(fn, repeat):
@@ -37,7 +37,7 @@ def bench_single() -> None:
     p, m = table1(), model_preset("table1")
     gains = design_continuous(m, PoleSpec(zeta=0.707, wn=5.0)).gains
     phi0 = 0.05
-    rhs, _ = continuous_closed_loop_rhs("full", gains, params=p)
+    rhs = continuous_closed_loop("full", gains, params=p).rhs
     sys = control.nlsys(lambda t, x, u, params: rhs(x), None, states=5, inputs=0,
                         outputs=5, name="closed_loop")
     t = np.arange(3001) * 1e-3

@@ -10,9 +10,13 @@ from __future__ import annotations
 import socket
 import struct
 import threading
+from typing import TYPE_CHECKING
 
 from .errors import LinkLost, LinkTimeout, ProtocolError
 from .transport import MAX_TELEGRAM, check_outgoing
+
+if TYPE_CHECKING:
+    from .emulator import EmulatedBrick
 
 
 class BluetoothTransport:
@@ -20,7 +24,11 @@ class BluetoothTransport:
         self.sock = sock
         self.sock.settimeout(timeout_s)
         self.lock = threading.Lock()
-        self.dev = sock           # "connected" marker used by Brick
+        self._open = True
+
+    @property
+    def connected(self) -> bool:
+        return self._open
 
     @classmethod
     def connect_rfcomm(cls, address: str, channel: int = 1, timeout_s: float = 2.0) -> "BluetoothTransport":
@@ -36,19 +44,19 @@ class BluetoothTransport:
         return cls(s, timeout_s)
 
     def connect(self) -> None:
-        if self.dev is None:
+        if not self._open:
             raise LinkLost("the Bluetooth socket is closed")
 
     def close(self) -> None:
-        if self.dev is not None:
+        if self._open:
             try:
                 self.sock.close()
             except OSError:
                 pass
-        self.dev = None
+        self._open = False
 
     def send(self, telegram: bytes) -> None:
-        check_outgoing(telegram, self.dev)
+        check_outgoing(telegram, self.sock if self._open else None)
         try:
             self.sock.sendall(struct.pack("<H", len(telegram)) + telegram)
         except TimeoutError as exc:
@@ -68,7 +76,7 @@ class BluetoothTransport:
             return self.receive()
 
     def _read_exactly(self, n: int) -> bytes:
-        if self.dev is None:
+        if not self._open:
             raise LinkLost("not connected")
         buf = b""
         while len(buf) < n:
@@ -84,7 +92,7 @@ class BluetoothTransport:
         return buf
 
 
-def serve_emulated_brick(sock: socket.socket, brick) -> None:
+def serve_emulated_brick(sock: socket.socket, brick: "EmulatedBrick") -> None:
     """Answer length-prefixed telegrams from ``sock`` with ``brick`` until the peer closes (tests, demos)."""
     from .emulator import Unplugged
     try:

@@ -10,11 +10,13 @@ import atexit
 import math
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 from . import protocol as P
-from .errors import NxtError
-from .transport import UsbTransport
+from .errors import NxtError, ProtocolError
+from .transport import Transport
 
 RIGHT_WHEEL, LEFT_WHEEL = P.PORT_B, P.PORT_C      # nxtOSEK wiring
 GYRO_PORT = 3                                     # S4
@@ -30,11 +32,20 @@ class HandshakeInfo:
 
 
 @dataclass
-class CycleResult:
+class SensorSnapshot:
+    """One reading of the balancing sensors: gyro counts and both tachos (whole degrees)."""
+
     gyro_raw: int
     tacho_right: int
     tacho_left: int
-    round_trip_s: float      # time from the first request to the last reply of this cycle
+    round_trip_s: float      # time from the first request to the last reply
+
+
+@dataclass
+class CycleResult:
+    sensors: SensorSnapshot
+    power: int
+    read_to_write_s: float   # from the first request to the motor command leaving the host
 
 
 def max_motor_voltage(battery_mv: float) -> float:
@@ -50,6 +61,8 @@ def volts_to_power(volts: float, battery_mv: float) -> int:
     return int(max(-100, min(100, round(100.0 * volts / v_max))))
 
 
+T = TypeVar("T")
+
 _open_bricks: "weakref.WeakSet[Brick]" = weakref.WeakSet()
 
 
@@ -60,7 +73,7 @@ def _stop_all_at_exit() -> None:
 
 
 class Brick:
-    def __init__(self, transport: UsbTransport, gyro_port: int = GYRO_PORT,
+    def __init__(self, transport: Transport, gyro_port: int = GYRO_PORT,
                  wheel_ports: tuple[int, int] = (RIGHT_WHEEL, LEFT_WHEEL)) -> None:
         self.transport = transport
         self.gyro_port = gyro_port
@@ -90,19 +103,19 @@ class Brick:
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def motors_off_quietly(self) -> None:
         """Best effort: coast all motors; never raises (used on every exit path)."""
         try:
-            if self.transport.dev is not None:
+            if self.transport.connected:
                 self.transport.send(ALL_COAST)
         except (NxtError, OSError):
             pass
 
     # -- commands ---------------------------------------------------------------
-    def _call(self, telegram: bytes):
+    def _call(self, telegram: bytes) -> Any:
         try:
             return P.decode(self.transport.request(telegram), telegram[1])
         except BaseException:
@@ -122,22 +135,29 @@ class Brick:
         """HiTechnic gyro: LIGHT_INACTIVE keeps pin 1 unpowered; RAW mode."""
         self._call(P.set_input_mode(self.gyro_port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
 
+    def _typed_call(self, telegram: bytes, kind: type[T]) -> T:
+        reply = self._call(telegram)
+        if not isinstance(reply, kind):
+            raise ProtocolError(f"reply to opcode 0x{telegram[1]:02X} decoded to {type(reply).__name__}, "
+                                f"not {kind.__name__}")
+        return reply
+
     def gyro_values(self) -> P.InputValues:
-        return self._call(P.get_input_values(self.gyro_port))
+        return self._typed_call(P.get_input_values(self.gyro_port), P.InputValues)
 
     def gyro_raw(self) -> int:
         return self.gyro_values().raw
 
     def battery(self) -> int:
-        self.battery_mv = self._call(P.get_battery_level())
+        self.battery_mv = self._typed_call(P.get_battery_level(), int)
         return self.battery_mv
 
     def keep_alive(self) -> int:
-        return self._call(P.keep_alive())
+        return self._typed_call(P.keep_alive(), int)
 
     def tacho(self, port: int) -> int:
         """RotationCount, whole degrees of the motor shaft relative to the body."""
-        return self._call(P.get_output_state(port)).rotation_count
+        return self._typed_call(P.get_output_state(port), P.OutputState).rotation_count
 
     def reset_tacho(self, port: int) -> None:
         self._call(P.reset_motor_position(port, relative=False))
@@ -159,13 +179,25 @@ class Brick:
     def brake(self) -> None:
         self.transport.send(P.set_output_state(P.PORT_ALL, 0, P.MOTORON | P.BRAKE))
 
-    def control_cycle(self, power: int) -> CycleResult:
-        """Read gyro and both tachos (3 round trips), then set both motors (2 reply-less telegrams)."""
+    # -- the balancing cycle: read -> (the caller's update) -> write ------------------------
+    def read_sensors(self) -> SensorSnapshot:
+        """Gyro and both tachos: three reply-required telegrams, lock-step."""
         t0 = time.perf_counter()
         raw = self.gyro_raw()
         right = self.tacho(self.wheel_ports[0])
         left = self.tacho(self.wheel_ports[1])
+        snapshot = SensorSnapshot(raw, right, left, time.perf_counter() - t0)
+        self.last_round_trip = snapshot.round_trip_s
+        return snapshot
+
+    def drive(self, power: int) -> None:
+        """Both wheels at ``power`` (whole percent PWM): reply-less telegrams."""
         self.set_power(power)
-        rtt = time.perf_counter() - t0
-        self.last_round_trip = rtt
-        return CycleResult(raw, right, left, rtt)
+
+    def control_cycle(self, power_for: Callable[[SensorSnapshot], int]) -> CycleResult:
+        """One read -> update -> write cycle: what the service's NXT plant does every sample."""
+        t0 = time.perf_counter()
+        sensors = self.read_sensors()
+        power = power_for(sensors)
+        self.drive(power)
+        return CycleResult(sensors, power, time.perf_counter() - t0)

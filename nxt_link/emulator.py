@@ -44,16 +44,14 @@ class BenchPhysics:
     TAU = 0.05
 
     def __init__(self) -> None:
-        self.t = None
+        self.t: float | None = None
         self.duty = [0.0, 0.0, 0.0]
         self.speed = [0.0, 0.0, 0.0]
         self.angle = [0.0, 0.0, 0.0]
         self.rate = 0.0
 
     def advance(self, t: float) -> None:
-        if self.t is None:
-            self.t = t
-        dt = t - self.t
+        dt = 0.0 if self.t is None else t - self.t
         self.t = t
         if dt <= 0:
             return

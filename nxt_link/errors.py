@@ -33,6 +33,10 @@ class NxtError(Exception):
     """Base of every error of nxt_link."""
 
 
+class InvalidRequest(NxtError, ValueError):
+    """A request refused before it is sent: a port, power or count outside what the protocol allows."""
+
+
 class ProtocolError(NxtError):
     """A telegram that does not decode: wrong length, wrong type or opcode echo, unknown status."""
 

@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from collections.abc import Callable
 
-from .errors import NxtError
+from .errors import InvalidRequest, NxtError
 
 DEG = math.pi / 180.0
 
@@ -28,7 +28,7 @@ def calibrate(read_raw: Callable[[], int], samples: int = 50, interval: float = 
               sleep: Callable[[float], None] = time.sleep) -> Calibration:
     """Mean of ``samples`` readings after discarding the first; refuses if the robot moves."""
     if samples < 2:
-        raise ValueError("calibration needs at least 2 samples")
+        raise InvalidRequest("calibration needs at least 2 samples")
     read_raw()                      # the first reading after a mode change can be stale
     values = []
     for _ in range(samples):

@@ -7,9 +7,10 @@ a reply is [0x02][opcode echo][status][payload].
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from .errors import ProtocolError, status_error
+from .errors import InvalidRequest, ProtocolError, status_error
 
 DIRECT_REPLY, DIRECT_NO_REPLY, SYSTEM_REPLY, SYSTEM_NO_REPLY, REPLY = 0x00, 0x80, 0x01, 0x81, 0x02
 MAX_TELEGRAM = 64
@@ -35,14 +36,14 @@ SENSOR_ANGLE, SENSOR_LIGHT_INACTIVE, MODE_RAW = 0x04, 0x06, 0x00
 # --------------------------------------------------------------------------- requests
 def _check_u8(name: str, v: int) -> None:
     if not isinstance(v, int) or not 0 <= v <= 0xFF:
-        raise ValueError(f"{name} must be an integer 0..255; got {v!r}")
+        raise InvalidRequest(f"{name} must be an integer 0..255; got {v!r}")
 
 
 def set_output_state(port: int, power: int, mode: int, regulation: int = REGULATION_IDLE, turn_ratio: int = 0,
                      run_state: int = RUN_RUNNING, tacho_limit: int = 0, reply: bool = False) -> bytes:
     _check_u8("port", port)
     if not -100 <= power <= 100:
-        raise ValueError(f"power must be within -100..100; got {power}")
+        raise InvalidRequest(f"power must be within -100..100; got {power}")
     return struct.pack("<BBBbBBbBI", DIRECT_REPLY if reply else DIRECT_NO_REPLY, SETOUTPUTSTATE, port, power,
                        mode, regulation, turn_ratio, run_state, tacho_limit)
 
@@ -162,11 +163,13 @@ def decode_input_values(data: bytes) -> InputValues:
 
 
 def decode_battery_level(data: bytes) -> int:
-    return struct.unpack("<H", check_reply(data, GETBATTERYLEVEL))[0]
+    (mv,) = struct.unpack("<H", check_reply(data, GETBATTERYLEVEL))
+    return int(mv)
 
 
 def decode_keep_alive(data: bytes) -> int:
-    return struct.unpack("<I", check_reply(data, KEEPALIVE))[0]
+    (ms,) = struct.unpack("<I", check_reply(data, KEEPALIVE))
+    return int(ms)
 
 
 def decode_firmware_version(data: bytes) -> FirmwareVersion:
@@ -178,17 +181,18 @@ def decode_device_info(data: bytes) -> DeviceInfo:
     payload = check_reply(data, GETDEVICEINFO)
     name = payload[0:15].split(b"\0", 1)[0].decode("ascii", errors="replace")
     address = ":".join(f"{b:02X}" for b in payload[15:21])
-    signal = struct.unpack("<I", payload[22:26])[0]
-    free = struct.unpack("<I", payload[26:30])[0]
-    return DeviceInfo(name, address, signal, free)
+    (signal,) = struct.unpack("<I", payload[22:26])
+    (free,) = struct.unpack("<I", payload[26:30])
+    return DeviceInfo(name, address, int(signal), int(free))
 
 
-DECODERS = {GETOUTPUTSTATE: decode_output_state, GETINPUTVALUES: decode_input_values,
+Decoded = OutputState | InputValues | FirmwareVersion | DeviceInfo | int | None
+DECODERS: dict[int, Callable[[bytes], Decoded]] = {GETOUTPUTSTATE: decode_output_state, GETINPUTVALUES: decode_input_values,
             GETBATTERYLEVEL: decode_battery_level, KEEPALIVE: decode_keep_alive,
             GETFIRMWAREVERSION: decode_firmware_version, GETDEVICEINFO: decode_device_info}
 
 
-def decode(data: bytes, opcode: int):
+def decode(data: bytes, opcode: int) -> Decoded:
     """Decode the reply to ``opcode``; status-only replies decode to None."""
     fn = DECODERS.get(opcode)
     if fn is None:

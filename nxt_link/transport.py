@@ -1,8 +1,10 @@
-"""USB transport on pyusb: one telegram per bulk transfer, lock-step replies."""
+"""The ``Transport`` interface, and the USB transport on pyusb: one telegram per bulk transfer,
+lock-step replies.  (The Bluetooth transport is in bluetooth.py.)"""
 from __future__ import annotations
 
 import errno
 import threading
+from typing import Any, Protocol
 
 import usb.core
 import usb.util
@@ -13,7 +15,22 @@ VENDOR_LEGO, PRODUCT_NXT = 0x0694, 0x0002
 MAX_TELEGRAM = 64
 
 
-def find_bricks(backend=None) -> list[usb.core.Device]:
+class Transport(Protocol):
+    """How a ``Brick`` reaches the firmware: whole telegrams out, whole replies in."""
+
+    @property
+    def connected(self) -> bool: ...
+    def connect(self) -> None: ...
+    def close(self) -> None: ...
+    def send(self, telegram: bytes) -> None:
+        """One telegram, no reply awaited (reply-less commands)."""
+    def receive(self) -> bytes:
+        """The next reply telegram."""
+    def request(self, telegram: bytes) -> bytes:
+        """Send and read its reply, lock-step: one reply-required telegram at a time."""
+
+
+def find_bricks(backend: Any = None) -> list[Any]:
     """Every NXT on the bus (vendor 0x0694, product 0x0002)."""
     try:
         return list(usb.core.find(find_all=True, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT, backend=backend) or [])
@@ -24,14 +41,20 @@ def find_bricks(backend=None) -> list[usb.core.Device]:
 class UsbTransport:
     """Send and receive telegrams; ``serial`` picks a brick among several (its BT address)."""
 
-    def __init__(self, backend=None, serial: str | None = None, timeout_ms: int = 200, reset: bool = True) -> None:
+    def __init__(self, backend: Any = None, serial: str | None = None, timeout_ms: int = 200,
+                 reset: bool = True) -> None:
         self.backend = backend
         self.serial = serial
         self.timeout_ms = timeout_ms
         self.reset = reset
-        self.dev = None
-        self.ep_out = self.ep_in = None
+        self.dev: Any = None
+        self.ep_out: Any = None
+        self.ep_in: Any = None
         self.lock = threading.Lock()
+
+    @property
+    def connected(self) -> bool:
+        return self.dev is not None
 
     def connect(self) -> None:
         bricks = find_bricks(self.backend)
@@ -94,7 +117,7 @@ class UsbTransport:
         return LinkLost(f"USB error: {exc}")
 
 
-def check_outgoing(telegram: bytes, connection) -> None:
+def check_outgoing(telegram: bytes, connection: object) -> None:
     """Shared by every transport: one telegram is at most 64 bytes, and needs a connection."""
     if len(telegram) > MAX_TELEGRAM:
         raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
@@ -102,9 +125,9 @@ def check_outgoing(telegram: bytes, connection) -> None:
         raise LinkLost("not connected")
 
 
-def _serial(dev) -> str:
+def _serial(dev: Any) -> str:
     try:
-        return (dev.serial_number or "").upper()
+        return str(dev.serial_number or "").upper()
     except (usb.core.USBError, ValueError):
         return ""
 

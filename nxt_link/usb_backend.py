@@ -15,6 +15,9 @@ import errno
 import threading
 import time
 
+from collections.abc import Iterator
+from typing import Any
+
 import usb.backend
 import usb.core
 
@@ -25,7 +28,7 @@ EP_OUT, EP_IN = 0x01, 0x82
 
 
 class _Desc:
-    def __init__(self, **fields) -> None:
+    def __init__(self, **fields: Any) -> None:
         self.__dict__.update(fields)
 
 
@@ -49,39 +52,39 @@ def _no_device() -> usb.core.USBError:
     return usb.core.USBError("No such device (it may have been disconnected)", -4, errno.ENODEV)
 
 
-class EmulatedUsbBackend(usb.backend.IBackend):
+class EmulatedUsbBackend(usb.backend.IBackend):  # type: ignore[misc]  # pyusb is untyped
     """pyusb ``IBackend`` over a list of ``EmulatedBrick``s."""
 
     def __init__(self, bricks: list[EmulatedBrick]) -> None:
         self.devices = [_EmulatedDevice(b, i + 2) for i, b in enumerate(bricks)]
 
     # -- enumeration and descriptors ------------------------------------------
-    def enumerate_devices(self):
+    def enumerate_devices(self) -> Iterator[_EmulatedDevice]:
         return iter([d for d in self.devices if not d.brick.unplugged])
 
-    def get_parent(self, dev):
+    def get_parent(self, dev: Any) -> Any:
         return None
 
-    def get_device_descriptor(self, dev):
+    def get_device_descriptor(self, dev: Any) -> Any:
         return _Desc(bLength=18, bDescriptorType=1, bcdUSB=0x0200, bDeviceClass=0, bDeviceSubClass=0,
                      bDeviceProtocol=0, bMaxPacketSize0=8, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT,
                      bcdDevice=0x0000, iManufacturer=1, iProduct=2, iSerialNumber=3, bNumConfigurations=1,
                      address=dev.address, bus=1, port_number=dev.address, port_numbers=(dev.address,), speed=2)
 
-    def get_configuration_descriptor(self, dev, config):
+    def get_configuration_descriptor(self, dev: Any, config: Any) -> Any:
         if config != 0:
             raise IndexError("configuration index out of range")
         return _Desc(bLength=9, bDescriptorType=2, wTotalLength=32, bNumInterfaces=1, bConfigurationValue=1,
                      iConfiguration=0, bmAttributes=0xC0, bMaxPower=0, extra_descriptors=[])
 
-    def get_interface_descriptor(self, dev, intf, alt, config):
+    def get_interface_descriptor(self, dev: Any, intf: Any, alt: Any, config: Any) -> Any:
         if (intf, alt, config) != (0, 0, 0):
             raise IndexError("interface index out of range")
         return _Desc(bLength=9, bDescriptorType=4, bInterfaceNumber=0, bAlternateSetting=0, bNumEndpoints=2,
                      bInterfaceClass=0xFF, bInterfaceSubClass=0xFF, bInterfaceProtocol=0xFF, iInterface=0,
                      extra_descriptors=[])
 
-    def get_endpoint_descriptor(self, dev, ep, intf, alt, config):
+    def get_endpoint_descriptor(self, dev: Any, ep: Any, intf: Any, alt: Any, config: Any) -> Any:
         if ep not in (0, 1) or (intf, alt, config) != (0, 0, 0):
             raise IndexError("endpoint index out of range")
         return _Desc(bLength=7, bDescriptorType=5, bEndpointAddress=(EP_OUT, EP_IN)[ep], bmAttributes=0x02,
@@ -92,50 +95,50 @@ class EmulatedUsbBackend(usb.backend.IBackend):
         if dev.brick.unplugged:
             raise _no_device()
 
-    def open_device(self, dev):
+    def open_device(self, dev: _EmulatedDevice) -> _Handle:
         self._live(dev)
         dev.open = True
         return _Handle(dev)
 
-    def close_device(self, dev_handle):
+    def close_device(self, dev_handle: _Handle) -> None:
         dev_handle.dev.open = False
 
-    def set_configuration(self, dev_handle, config_value):
+    def set_configuration(self, dev_handle: _Handle, config_value: Any) -> None:
         self._live(dev_handle.dev)
         dev_handle.dev.configuration = config_value
 
-    def get_configuration(self, dev_handle):
+    def get_configuration(self, dev_handle: _Handle) -> int:
         self._live(dev_handle.dev)
         return dev_handle.dev.configuration
 
-    def set_interface_altsetting(self, dev_handle, intf, altsetting):
+    def set_interface_altsetting(self, dev_handle: _Handle, intf: Any, altsetting: Any) -> None:
         self._live(dev_handle.dev)
 
-    def claim_interface(self, dev_handle, intf):
+    def claim_interface(self, dev_handle: _Handle, intf: Any) -> None:
         self._live(dev_handle.dev)
         dev_handle.dev.claimed.add(intf)
 
-    def release_interface(self, dev_handle, intf):
+    def release_interface(self, dev_handle: _Handle, intf: Any) -> None:
         dev_handle.dev.claimed.discard(intf)
 
-    def reset_device(self, dev_handle):
+    def reset_device(self, dev_handle: _Handle) -> None:
         self._live(dev_handle.dev)
         dev_handle.dev.replies.clear()
 
-    def clear_halt(self, dev_handle, ep):
+    def clear_halt(self, dev_handle: _Handle, ep: Any) -> None:
         self._live(dev_handle.dev)
 
-    def is_kernel_driver_active(self, dev_handle, intf):
+    def is_kernel_driver_active(self, dev_handle: _Handle, intf: Any) -> bool:
         return False
 
-    def detach_kernel_driver(self, dev_handle, intf):
+    def detach_kernel_driver(self, dev_handle: _Handle, intf: Any) -> None:
         pass
 
-    def attach_kernel_driver(self, dev_handle, intf):
+    def attach_kernel_driver(self, dev_handle: _Handle, intf: Any) -> None:
         pass
 
     # -- transfers ----------------------------------------------------------------
-    def bulk_write(self, dev_handle, ep, intf, data, timeout):
+    def bulk_write(self, dev_handle: _Handle, ep: Any, intf: Any, data: Any, timeout: Any) -> int:
         dev = dev_handle.dev
         self._live(dev)
         if ep != EP_OUT:
@@ -155,7 +158,7 @@ class EmulatedUsbBackend(usb.backend.IBackend):
                 dev.cond.notify_all()
         return len(telegram)
 
-    def bulk_read(self, dev_handle, ep, intf, buff, timeout):
+    def bulk_read(self, dev_handle: _Handle, ep: Any, intf: Any, buff: Any, timeout: Any) -> int:
         dev = dev_handle.dev
         self._live(dev)
         if ep != EP_IN:
@@ -170,11 +173,12 @@ class EmulatedUsbBackend(usb.backend.IBackend):
                     raise usb.core.USBTimeoutError("Operation timed out", -7, errno.ETIMEDOUT)
                 dev.cond.wait(min(remaining, 0.05))
             reply = dev.replies.popleft()
-        n = min(len(reply), len(buff) * buff.itemsize)
+        n = min(len(reply), len(buff) * int(buff.itemsize))
         buff[:n] = array.array("B", reply[:n])
         return n
 
-    def ctrl_transfer(self, dev_handle, bmRequestType, bRequest, wValue, wIndex, data, timeout):
+    def ctrl_transfer(self, dev_handle: _Handle, bmRequestType: int, bRequest: int, wValue: int, wIndex: int,
+                      data: Any, timeout: int) -> int:
         """Only GET_DESCRIPTOR(STRING): language ids and the three strings."""
         dev = dev_handle.dev
         self._live(dev)

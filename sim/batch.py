@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +31,10 @@ class BatchResult:
     final_abs_phi: np.ndarray
 
 
-def _broadcast(n: int, **arrays) -> dict[str, np.ndarray]:
+ArrayLike = float | np.ndarray
+
+
+def _broadcast(n: int, **arrays: ArrayLike) -> dict[str, np.ndarray]:
     out = {}
     for name, value in arrays.items():
         arr = np.asarray(value, dtype=float)
@@ -44,11 +48,12 @@ def _broadcast(n: int, **arrays) -> dict[str, np.ndarray]:
     return out
 
 
-def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, np.ndarray], *, phi0, phi_dot0=0.0,
+def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, ArrayLike], *, phi0: ArrayLike,
+                   phi_dot0: ArrayLike = 0.0,
                    sample_time: float = 0.1, duration: float = 5.0, inner_step: float = 1e-3,
                    u_limit: float | None = None, model: LinearReducedModel | None = None,
-                   params: PhysicalParams | None = None, a21=None, b2=None,
-                   full_terms: dict[str, np.ndarray] | None = None,
+                   params: PhysicalParams | None = None, a21: ArrayLike | None = None,
+                   b2: ArrayLike | None = None, full_terms: dict[str, ArrayLike] | None = None,
                    fall_limit: float = DEFAULT_FALL_LIMIT) -> BatchResult:
     """Run N closed loops; N is the length of the longest per-run array.
 
@@ -99,7 +104,7 @@ def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, np.ndarray], 
 
 def region_of_attraction(fidelity: str, gains: DiscreteGains, phi0_grid: np.ndarray,
                          phi_dot0_grid: np.ndarray | None = None, *, settle_tolerance: float = math.radians(0.5),
-                         **kwargs) -> dict:
+                         **kwargs: Any) -> dict[str, Any]:
     """Which starts are caught: a run counts if it did not fall and ends with |phi| < tolerance.
 
     Returns the grid, a boolean map (phi_dot0 x phi0) and, along phi_dot0 = 0,

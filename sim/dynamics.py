@@ -58,24 +58,34 @@ def nxt_constants(p: PhysicalParams) -> Vector:
 
 
 # --------------------------------------------------------------------------- the equations
+# The helpers take sin(phi) and cos(phi) precomputed: the transcendental functions are most
+# of the cost of a step, and each stage of RK4 needs them only once.
 @compiled
-def decoupling_force(p: Vector, phi: float, phi_dot: float, v: float) -> float:
-    """Eq. (24): the force u on the wheel coordinate that makes theta_ddot equal v (p = full constants)."""
-    a, b, c, mgl = p[0], p[1], p[2], p[3]
-    s, co = math.sin(phi), math.cos(phi)
+def _decoupling(p: Vector, s: float, co: float, phi_dot: float, v: float) -> float:
+    a, b, c, mgl = float(p[0]), float(p[1]), float(p[2]), float(p[3])
     return (a - (c * co) ** 2 / b) * v - c * s * phi_dot * phi_dot + c * mgl * s * co / b
 
 
 @compiled
-def full_accelerations(p: Vector, phi: float, phi_dot: float, u: float) -> tuple[float, float]:
-    """Eq. (17): (phi_ddot, theta_ddot) of the full model for the generalized force u, N m."""
+def _full(p: Vector, s: float, co: float, phi_dot: float, u: float) -> tuple[float, float]:
     a, b, c, mgl = p[0], p[1], p[2], p[3]
-    s, co = math.sin(phi), math.cos(phi)
     delta = a * b - (c * co) ** 2
     forcing = u + c * phi_dot * phi_dot * s
     theta_ddot = (b * forcing - c * co * mgl * s) / delta
     phi_ddot = (-c * co * forcing + mgl * s * a) / delta
     return phi_ddot, theta_ddot
+
+
+@compiled
+def decoupling_force(p: Vector, phi: float, phi_dot: float, v: float) -> float:
+    """Eq. (24): the force u on the wheel coordinate that makes theta_ddot equal v (p = full constants)."""
+    return _decoupling(p, math.sin(phi), math.cos(phi), phi_dot, v)
+
+
+@compiled
+def full_accelerations(p: Vector, phi: float, phi_dot: float, u: float) -> tuple[float, float]:
+    """Eq. (17): (phi_ddot, theta_ddot) of the full model for the generalized force u, N m."""
+    return _full(p, math.sin(phi), math.cos(phi), phi_dot, u)
 
 
 @compiled
@@ -114,14 +124,37 @@ def accelerations(kind: int, p: Vector, phi: float, phi_dot: float, theta_dot: f
         return p[0] * math.sin(phi) + p[1] * math.cos(phi) * command, command
     if kind == NXT:
         return nxt_accelerations(p, phi, phi_dot, theta_dot, command)
-    u = command if kind == FULL_U else decoupling_force(p, phi, phi_dot, command)
-    return full_accelerations(p, phi, phi_dot, u)
+    s, co = math.sin(phi), math.cos(phi)
+    if kind == FULL_U:
+        return _full(p, s, co, phi_dot, command)
+    phi_ddot, _ = _full(p, s, co, phi_dot, _decoupling(p, s, co, phi_dot, command))
+    return phi_ddot, command        # (24) makes theta_ddot = v: eq. (23)
 
 
 @compiled
 def rk4(kind: int, p: Vector, phi: float, phi_dot: float, theta: float, theta_dot: float, command: float,
         h: float, steps: int) -> tuple[float, float, float, float]:
-    """Classic 4th-order Runge-Kutta, ``steps`` steps of ``h`` seconds with the command held (ZOH)."""
+    """Classic 4th-order Runge-Kutta, ``steps`` steps of ``h`` seconds with the command held (ZOH).
+
+    Where the command *is* the wheel acceleration (REDUCED, and FULL_V by construction of (24),
+    eq. (23)), theta is integrated exactly in closed form and RK4 runs on (phi, phi_dot) alone:
+    half the arithmetic of the inner loop, which the batch runs are made of.
+    """
+    if kind == REDUCED or kind == FULL_V:
+        for _ in range(steps):
+            a1, _t = accelerations(kind, p, phi, phi_dot, 0.0, command)
+            d2 = phi_dot + 0.5 * h * a1
+            a2, _t = accelerations(kind, p, phi + 0.5 * h * phi_dot, d2, 0.0, command)
+            d3 = phi_dot + 0.5 * h * a2
+            a3, _t = accelerations(kind, p, phi + 0.5 * h * d2, d3, 0.0, command)
+            d4 = phi_dot + h * a3
+            a4, _t = accelerations(kind, p, phi + h * d3, d4, 0.0, command)
+            phi += h / 6.0 * (phi_dot + 2.0 * (d2 + d3) + d4)
+            phi_dot += h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
+        duration = h * steps
+        theta += theta_dot * duration + 0.5 * command * duration * duration
+        theta_dot += command * duration
+        return phi, phi_dot, theta, theta_dot
     for _ in range(steps):
         a1, b1 = accelerations(kind, p, phi, phi_dot, theta_dot, command)
         p2, d2, w2 = phi + 0.5 * h * phi_dot, phi_dot + 0.5 * h * a1, theta_dot + 0.5 * h * b1

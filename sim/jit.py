@@ -3,6 +3,9 @@
 Everything numba compiles in sim/ goes through ``compiled`` so that the cache
 (``cache=True``: compiled once per machine, then loaded in milliseconds) and
 the exact floating-point semantics (no ``fastmath``) are the same everywhere.
+``error_model="numpy"``: a float division by zero gives inf/nan as in numpy (a
+diverging simulation is caught by its fall check) instead of a Python
+exception; it spares a check on every division of the inner loops (~15 %).
 """
 from __future__ import annotations
 
@@ -16,9 +19,10 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 def compiled(fn: F) -> F:
     """``numba.njit(cache=True)``; the plain Python function stays reachable as ``.py_func``."""
-    return cast(F, numba.njit(cache=True)(fn))
+    return cast(F, numba.njit(cache=True, error_model="numpy")(fn))
+
 
 
 def compiled_parallel(fn: F) -> F:
     """As ``compiled``, with ``prange`` loops spread over the cores."""
-    return cast(F, numba.njit(cache=True, parallel=True)(fn))
+    return cast(F, numba.njit(cache=True, parallel=True, error_model="numpy")(fn))

@@ -7,6 +7,7 @@ Discrete: the discrete model x(k+1) = Phi x(k) + Gamma u(k) with the law (68).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -60,13 +61,13 @@ def discrete_response(dm: DiscreteModel, gains: DiscreteGains, phi0: float, dura
 
 
 def predicted_metrics(result: DesignResult, model: LinearReducedModel, phi0: float = 0.01,
-                      duration: float = 5.0) -> dict:
+                      duration: float = 5.0) -> dict[str, Any]:
     """Metrics of the linear loop from phi0, plus the dominant-pair estimates."""
-    if result.domain == "continuous":
+    if isinstance(result.gains, ContinuousGains):
         r = continuous_response(model, result.gains, phi0, duration)
     else:
-        r = discrete_response(discretize(model, result.sample_time, result.discretization or "zoh"),
-                              result.gains, phi0, duration)
+        dm = discretize(model, result.sample_time or 0.0, result.discretization or "zoh")
+        r = discrete_response(dm, result.gains, phi0, duration)
     diverged = not np.all(np.isfinite(r.phi)) or abs(r.phi[-1]) > abs(phi0)
     m = response_metrics(r.t, r.phi, r.u, None, diverged)
     m.pop("fell")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from .errors import ParameterError
 from .gains import ContinuousGains, DiscreteGains
 from .metrics import response_metrics
 from .params import LinearReducedModel, PhysicalParams
+from .plants import SimPlant
 
 DEFAULT_FALL_LIMIT = math.radians(45.0)   # rad: past this the NXT body is on the floor
 MAX_DURATION = 600.0
@@ -44,13 +46,14 @@ class Trajectory:
     sample_t: np.ndarray | None = None     # discrete loops: sample instants
     sample_u: np.ndarray | None = None
     sample_phi_measured: np.ndarray | None = None
-    metrics: dict = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
 
-    def as_dict(self, max_points: int = 2000) -> dict:
+    def as_dict(self, max_points: int = 2000) -> dict[str, Any]:
         step = max(1, len(self.t) // max_points)
-        out = {k: getattr(self, k)[::step].tolist() for k in ("t", "phi", "phi_dot", "theta", "theta_dot", "u")}
+        out: dict[str, Any] = {k: getattr(self, k)[::step].tolist()
+                               for k in ("t", "phi", "phi_dot", "theta", "theta_dot", "u")}
         out.update({"fell": self.fell, "fell_at": self.fell_at, "metrics": self.metrics})
-        if self.sample_t is not None:
+        if self.sample_t is not None and self.sample_u is not None and self.sample_phi_measured is not None:
             out["samples"] = {"t": self.sample_t.tolist(), "u": self.sample_u.tolist(),
                               "phi_measured": self.sample_phi_measured.tolist()}
         return out
@@ -77,7 +80,7 @@ def check_limit(u_limit: float | None) -> float | None:
 
 
 # --------------------------------------------------------------------------- sampled loop
-def simulate_sampled(plant, gains: DiscreteGains, sample_time: float, duration: float, *,
+def simulate_sampled(plant: SimPlant, gains: DiscreteGains, sample_time: float, duration: float, *,
                      phi0: float = 0.01, phi_dot0: float = 0.0, u_limit: float | None = None,
                      disturbance: Disturbance | None = None,
                      fall_limit: float = DEFAULT_FALL_LIMIT) -> Trajectory:
@@ -104,7 +107,7 @@ def simulate_sampled(plant, gains: DiscreteGains, sample_time: float, duration: 
     row = 0
     pushed = disturbance is None
     for k in range(n):
-        if not pushed and k * T >= disturbance.at - 1e-12:
+        if disturbance is not None and not pushed and k * T >= disturbance.at - 1e-12:
             plant.push(disturbance.phi_dot_change)
             pushed = True
         reading = plant.read()
@@ -129,14 +132,29 @@ def simulate_sampled(plant, gains: DiscreteGains, sample_time: float, duration: 
 
 
 # --------------------------------------------------------------------------- continuous loop
-def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: LinearReducedModel | None = None,
-                               params: PhysicalParams | None = None, input_mode: str = "v",
-                               u_limit: float | None = None):
-    """(f, kernel_args): f(x) -> dx of the continuous PID (55)-(56) around a plant.
+class ContinuousLoop(NamedTuple):
+    """What the compiled continuous loop needs: plant kind and constants (sim/dynamics.py), gains, limit."""
 
-    State x = [phi, phi_dot, theta, theta_dot, xi].  Both call the compiled
-    right-hand side in sim/batch_kernel.py, so every integrator (ours, scipy,
-    python-control) sees the very same equations.
+    kind: int
+    constants: np.ndarray
+    kp: float
+    ki: float
+    kd: float
+    limit: float          # <= 0: none
+
+    def rhs(self, x: np.ndarray) -> np.ndarray:
+        """dx/dt of x = [phi, phi_dot, theta, theta_dot, xi]."""
+        return closed_loop_rhs(self.kind, self.constants, self.kp, self.ki, self.kd, self.limit,
+                               np.asarray(x, dtype=np.float64))
+
+
+def continuous_closed_loop(fidelity: str, gains: ContinuousGains, *, model: LinearReducedModel | None = None,
+                           params: PhysicalParams | None = None, input_mode: str = "v",
+                           u_limit: float | None = None) -> ContinuousLoop:
+    """The continuous PID (55)-(56) around a plant, as the compiled kernel runs it.
+
+    ``.rhs(x)`` evaluates the very equations the kernel integrates, so any other integrator
+    (scipy, python-control) can be compared with ours on the same model.
     """
     if input_mode not in ("v", "u") or (fidelity == "reduced" and input_mode != "v"):
         raise ParameterError("input_mode", f"must be v (or u on the full plant); got {input_mode!r}")
@@ -151,18 +169,13 @@ def continuous_closed_loop_rhs(fidelity: str, gains: ContinuousGains, *, model: 
     else:
         raise ParameterError("fidelity", f"continuous loops run on reduced or full; got {fidelity!r}")
     lim = -1.0 if u_limit is None else float(u_limit)
-    args = (kind, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
-
-    def rhs(x):
-        return closed_loop_rhs(*args, np.asarray(x, dtype=float))
-
-    return rhs, args
+    return ContinuousLoop(kind, p, float(gains.kp), float(gains.ki), float(gains.kd), lim)
 
 
 RK4_STEP_BOUND = 1.0      # |lambda| h kept at or below this: well inside RK4's stability region (~2.8)
 
 
-def stable_substeps(kernel_args: tuple, step: float) -> int:
+def stable_substeps(loop: ContinuousLoop, step: float) -> int:
     """Inner RK4 steps per recorded step so that the fastest mode of the linearized loop is resolved.
 
     A PID output fed in as the force u (input_mode u) makes the loop stiff: with the paper's
@@ -174,7 +187,7 @@ def stable_substeps(kernel_args: tuple, step: float) -> int:
     for j in range(5):
         d = np.zeros(5)
         d[j] = eps
-        jac[:, j] = (closed_loop_rhs(*kernel_args, d) - closed_loop_rhs(*kernel_args, -d)) / (2 * eps)
+        jac[:, j] = (loop.rhs(d) - loop.rhs(-d)) / (2 * eps)
     fastest = float(np.max(np.abs(np.linalg.eigvals(jac))))
     if not math.isfinite(fastest):
         raise ParameterError("gains", "the linearized closed loop is not finite")
@@ -193,12 +206,12 @@ def simulate_continuous(fidelity: str, gains: ContinuousGains, duration: float, 
         raise ParameterError("model", "the reduced plant needs a model")
     if fidelity == "full" and params is None:
         raise ParameterError("model", "the full plant needs physical parameters (preset table1)")
-    _rhs, args = continuous_closed_loop_rhs(fidelity, gains, model=model, params=params,
-                                                    input_mode=input_mode, u_limit=check_limit(u_limit))
+    loop = continuous_closed_loop(fidelity, gains, model=model, params=params, input_mode=input_mode,
+                                  u_limit=check_limit(u_limit))
     steps = int(round(duration / step))
-    sub = stable_substeps(args, step)
-    arr, done = run_continuous(*args, np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step), sub, steps,
-                               float(fall_limit))
+    arr, done = run_continuous(loop.kind, loop.constants, loop.kp, loop.ki, loop.kd, loop.limit,
+                               np.array([phi0, phi_dot0, 0.0, 0.0, 0.0]), float(step),
+                               stable_substeps(loop, step), steps, float(fall_limit))
     t = np.arange(len(arr)) * step
     u = -gains.kp * arr[:, 0] - gains.kd * arr[:, 1] + arr[:, 4]     # (56) with e = -phi
     if u_limit is not None:

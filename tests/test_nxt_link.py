@@ -43,11 +43,15 @@ def test_whole_session_through_usb():
     assert brick.inputs[3].sensor_type == P.SENSOR_LIGHT_INACTIVE
     time.sleep(0.03)                       # 'valid' comes back ~20 ms after a type change
     assert api.gyro_values().valid
-    cycle = api.control_cycle(60)
-    assert 550 <= cycle.gyro_raw <= 650 and cycle.round_trip_s > 0 and api.last_round_trip == cycle.round_trip_s
+    seen = []
+    cycle = api.control_cycle(lambda sensors: seen.append(sensors) or 60)
+    assert seen == [cycle.sensors] and cycle.power == 60       # the update saw this cycle's reading
+    s = cycle.sensors
+    assert 550 <= s.gyro_raw <= 650 and s.round_trip_s > 0 and api.last_round_trip == s.round_trip_s
+    assert cycle.read_to_write_s >= s.round_trip_s
     assert brick.motor_duty(P.PORT_B) == 60 and brick.motor_duty(P.PORT_C) == 60
     time.sleep(0.1)
-    assert api.control_cycle(60).tacho_right > 10      # the wheel turned, in whole degrees
+    assert api.control_cycle(lambda _: 60).sensors.tacho_right > 10      # the wheel turned, in whole degrees
     api.reset_tacho(P.PORT_B)
     assert abs(api.tacho(P.PORT_B)) < 10
     api.close()
@@ -91,7 +95,7 @@ def test_faults_give_typed_errors_and_leave_motors_off(faults, error):
         brick.faults.unplug_after_commands = brick.handled
     t0 = time.perf_counter()
     with pytest.raises(error):
-        api.control_cycle(70)          # a failed command stops the wheels before it raises
+        api.control_cycle(lambda _: 70)          # a failed command stops the wheels before it raises
     assert time.perf_counter() - t0 < 1.0
     if not brick.unplugged:
         assert brick.motors_off()
@@ -115,7 +119,7 @@ def test_unplug_at_a_time_and_reconnect():
 def test_latency_is_measured_in_the_round_trip():
     brick, _, api = make(Faults(latency=0.01))
     api.open()
-    assert api.control_cycle(0).round_trip_s >= 0.03      # three reply-required telegrams
+    assert api.control_cycle(lambda _: 0).sensors.round_trip_s >= 0.03      # three reply-required telegrams
     api.close()
 
 

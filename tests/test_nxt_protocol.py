@@ -1,4 +1,6 @@
 import pytest
+
+from nxt_link.errors import InvalidRequest
 from hypothesis import given, strategies as st
 
 from nxt_link import protocol as P
@@ -23,8 +25,13 @@ def test_requests_are_byte_exact():
     assert P.keep_alive() == h("00 0D")
     assert P.get_firmware_version() == h("01 88")
     assert P.get_device_info() == h("01 9B")
-    with pytest.raises(ValueError):
+    with pytest.raises(InvalidRequest, match="power"):        # an NxtError, as every error of nxt_link
         P.set_output_state(1, 101, 0)
+    with pytest.raises(InvalidRequest, match="port"):
+        P.set_output_state(256, 0, 0)
+    from nxt_link.gyro import calibrate
+    with pytest.raises(InvalidRequest, match="2 samples"):
+        calibrate(lambda: 600, samples=1)
 
 
 def test_replies_decode():
