@@ -14,9 +14,10 @@ from fastapi.staticfiles import StaticFiles
 from . import __version__
 from .api import router, telemetry
 from .core import ServiceCore
+from .errors import install_handlers
 from .settings import Settings
 
-GIL_SWITCH_INTERVAL = 0.0002     # s; see service/loop.py
+GIL_SWITCH_INTERVAL = 0.0002     # s; see service/scheduler.py
 
 
 class BodySizeLimit:
@@ -71,6 +72,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Telemetry and tuning for a two-wheeled inverted pendulum (LEGO NXT or simulation). "
                               "Live samples on the WebSocket /ws/telemetry.")
     app.state.core = core
+    install_handlers(app)
     app.include_router(router)
     app.add_api_websocket_route("/ws/telemetry", telemetry)
     if settings.cors_origins:

@@ -4,18 +4,14 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 from sim.design import PoleSpec, closed_loop_poles_discrete, design_discrete
 from sim.gains import DiscreteGains
 from sim.params import LinearReducedModel
 from sim.poles import is_stable
 
-class UnstableChange(Exception):
-    def __init__(self, poles: list[complex]) -> None:
-        self.poles = poles
-        worst = max(abs(p) for p in poles)
-        super().__init__(f"the loop would be unstable on the current plant's model: largest |z| = {worst:.4f} "
-                         "(pass force to apply anyway)")
+from .errors import UnstableChange
 
 
 @dataclass
@@ -48,12 +44,20 @@ class ControllerState:
     def default(cls, model: LinearReducedModel, sample_time: float = 0.1, u_limit: float | None = 9.0
                 ) -> "ControllerState":
         result = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), sample_time)
+        assert isinstance(result.gains, DiscreteGains)
         state = cls(result.gains, sample_time, u_limit)
         state.design = result.as_dict()
         return state
 
-    def as_dict(self) -> dict:
-        return {**asdict(self.gains), "sample_time": self.sample_time, "u_limit": self.u_limit,
+    def set_applied_at(self, entry_id: int, k: int) -> None:
+        """The loop applied journal entry ``entry_id`` at sample ``k``."""
+        with self.lock:
+            for entry in self.journal:
+                if entry.id == entry_id:
+                    entry.k = k
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**self.gains.as_dict(), "sample_time": self.sample_time, "u_limit": self.u_limit,
                 "design": self.design}
 
     def propose(self, model: LinearReducedModel, gains: DiscreteGains, sample_time: float, force: bool) -> list[complex]:
@@ -66,7 +70,7 @@ class ControllerState:
     def commit(self, gains: DiscreteGains, sample_time: float, source: str, run_id: str | None,
                design: dict | None = None) -> JournalEntry:
         with self.lock:
-            entry = JournalEntry(len(self.journal) + 1, source, asdict(self.gains), asdict(gains),
+            entry = JournalEntry(len(self.journal) + 1, source, self.gains.as_dict(), gains.as_dict(),
                                  self.sample_time, sample_time, time.time(), run_id)
             self.gains, self.sample_time = gains, sample_time
             self.design = design

@@ -92,8 +92,11 @@ class RunStartRequest(Strict):
     phi_dot0: float = Field(0.0, ge=-5, le=5, description="initial body rate, rad/s")
     duration: float | None = Field(None, gt=0, le=3600, description="s; omitted = until stopped")
     fall_limit_deg: float = Field(45.0, ge=1, le=89, description="|phi| beyond this ends the run as a fall")
+    realtime: bool = Field(True, description="false: run a simulated plant in simulated time, as fast as it "
+                                             "integrates (needs a duration); the MCAP is recorded as for a live run")
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"phi0_deg": 0.6, "duration": 10}]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"phi0_deg": 0.6, "duration": 10}, {"duration": 30, "realtime": False}]})
 
     _f = field_validator("phi0_deg", "phi_dot0", "duration", "fall_limit_deg")(_finite)
 

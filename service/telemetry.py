@@ -3,7 +3,9 @@
 Messages: {"type": "samples", "samples": [...]}, {"type": "event", "event": {...}},
 {"type": "status", "status": {...}}, {"type": "controller", "controller": {...}}.
 
-The loop thread calls ``publish`` (a deque append: never blocks).  A pump task
+Samples arrive already serialized by the record contract (service/records.py):
+the WebSocket sends the very bytes the MCAP file records.
+The loop thread calls ``publish_sample``/``publish`` (a deque append: never blocks).  A pump task
 on the event loop drains it every 20 ms and hands each client a batch.  Each
 client has a bounded queue: when it is full the oldest message is dropped
 (counted); a client that keeps falling behind is disconnected.  A per-client
@@ -64,7 +66,12 @@ class TelemetryHub:
         self.status_provider = None
 
     # -- producer side (any thread) ----------------------------------------------
+    def publish_sample(self, t: float, text: str) -> None:
+        """One state record (its JSON) at run time ``t``."""
+        self._pending.append(("sample", (t, text)))
+
     def publish(self, kind: str, payload: dict) -> None:
+        """An event, status or controller message (a dict, serialized once for all clients)."""
         self._pending.append((kind, payload))
 
     # -- event loop side -----------------------------------------------------------
@@ -106,11 +113,12 @@ class TelemetryHub:
                             texts[key] = json.dumps({"type": kind, kind: payload})
                         client.offer(texts[key])
                         continue
-                    picked = tuple(i for i, p in enumerate(payload) if client.wants(p["t"]))
+                    picked = tuple(i for i, (t, _text) in enumerate(payload) if client.wants(t))
                     if picked:
                         key = (n, picked)
                         if key not in texts:
-                            texts[key] = json.dumps({"type": "samples", "samples": [payload[i] for i in picked]})
+                            texts[key] = '{"type": "samples", "samples": [' + \
+                                ",".join(payload[i][1] for i in picked) + "]}"
                         client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:
                     client.closed = True

@@ -32,7 +32,7 @@ def test_slow_client_is_decimated_then_dropped_and_never_waited_for(monkeypatch)
         senders = [asyncio.create_task(hub._send(c)) for c in (fast, slow)]
         hub.start()
         for k in range(300):
-            hub.publish("sample", {"k": k, "t": k * 0.01})
+            hub.publish_sample(k * 0.01, json.dumps({"k": k, "t": k * 0.01}))
             if k % 5 == 0:
                 await asyncio.sleep(0.021)          # let the pump run between bursts
         await asyncio.sleep(0.1)

@@ -323,9 +323,8 @@ async function toggleOverlay(id, on) {
   if (!on && i >= 0) overlay.splice(i, 1);
   const traces = [];
   for (const rid of overlay) {
-    const text = await api("GET", `/api/runs/${rid}/csv`);
-    const rows = text.trim().split("\n").slice(1).map((l) => l.split(","));
-    traces.push({ t: rows.map((r) => Number(r[1])), phi: rows.map((r) => Number(r[2]) * DEG) });
+    const cols = await api("GET", `/api/runs/${rid}/samples?fields=t,phi`);
+    traces.push({ t: cols.t, phi: cols.phi.map((x) => (x == null ? null : x * DEG)) });
   }
   // align the two runs on one time axis (union of instants)
   const ts = [...new Set(traces.flatMap((tr) => tr.t))].sort((a, b) => a - b);

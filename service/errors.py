@@ -1,0 +1,69 @@
+"""The service's domain errors and how HTTP shows them (registered exception handlers, Starlette's way).
+
+Routes raise or let these propagate; they never wrap calls themselves.
+- ``SimError`` (sim/) and ``Unprocessable``: 422 naming the field, in FastAPI's own shape.
+- ``UnstableChange``: 422 on ``force``, with the closed-loop poles that make it unstable.
+- ``Conflict``: 409, the request is valid but the service's state forbids it now.
+- ``NotFound``: 404.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from sim.errors import SimError
+
+
+class Conflict(Exception):
+    """The request is valid but the service's state forbids it now (409)."""
+
+
+class NotFound(Exception):
+    """No such run (404)."""
+
+
+class Unprocessable(Exception):
+    """A request the service refuses for one field (422)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field, self.message = field, message
+        super().__init__(f"{field}: {message}")
+
+
+class UnstableChange(Exception):
+    """Gains whose closed loop on the running plant's model is unstable; refused unless forced."""
+
+    def __init__(self, poles: list[complex]) -> None:
+        self.poles = poles
+        worst = max(abs(p) for p in poles)
+        super().__init__(f"the loop would be unstable on the current plant's model: largest |z| = {worst:.4f} "
+                         "(pass force to apply anyway)")
+
+
+def _detail(field: str, message: str, kind: str = "value_error", **extra: Any) -> list[dict[str, Any]]:
+    return [{"loc": ["body", field], "msg": message, "type": kind, **extra}]
+
+
+def install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(SimError)
+    async def sim_error(_request: Request, exc: SimError) -> JSONResponse:
+        return JSONResponse({"detail": _detail(exc.field, exc.message)}, 422)
+
+    @app.exception_handler(Unprocessable)
+    async def unprocessable(_request: Request, exc: Unprocessable) -> JSONResponse:
+        return JSONResponse({"detail": _detail(exc.field, exc.message)}, 422)
+
+    @app.exception_handler(UnstableChange)
+    async def unstable(_request: Request, exc: UnstableChange) -> JSONResponse:
+        poles = [[p.real, p.imag] for p in exc.poles]
+        return JSONResponse({"detail": _detail("force", str(exc), "unstable", closed_loop_poles=poles)}, 422)
+
+    @app.exception_handler(Conflict)
+    async def conflict(_request: Request, exc: Conflict) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, 409)
+
+    @app.exception_handler(NotFound)
+    async def not_found(_request: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse({"detail": f"no run {exc}"}, 404)

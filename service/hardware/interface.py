@@ -1,0 +1,50 @@
+"""The hardware interface the control loop reads and writes (ros2_control's split), and what a read returns."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+
+class HardwareError(Exception):
+    """The plant failed in a way that ends the run (link lost, refused calibration)."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        self.reason = reason
+        super().__init__(message)
+
+
+@dataclass
+class Measurement:
+    """What the controller sees at a sample: angles rad, rates rad/s."""
+
+    phi: float
+    phi_dot: float
+    theta: float
+    theta_dot: float
+    true_state: list[float] | None = None     # simulated plants only: [phi, phi_dot, theta, theta_dot]
+    gyro_raw: int | None = None
+    tacho_deg: int | None = None
+    round_trip: float | None = None           # s for the sensor telegrams, NXT plants
+
+
+class Hardware(Protocol):
+    """A plant the loop can drive: simulated, an emulated NXT, or a real one."""
+
+    kind: str                 # sim | emulated | nxt
+    sample_time: float
+    simulated_time: bool      # True: each read advances the plant one period, so simulated time works
+
+    def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
+        """Prepare a run (reset, calibrate); returns the calibration, raises HardwareError."""
+
+    def read(self) -> Measurement: ...
+
+    def write(self, u: float) -> None: ...
+
+    def motors_off(self) -> None:
+        """Stop the motors now; never raises (every exit path calls it)."""
+
+    def close(self) -> None: ...
+
+    def disturb(self, phi_dot_change: float) -> None:
+        """A push: the body rate jumps; HardwareError("not_supported") on a real robot."""

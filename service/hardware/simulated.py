@@ -1,0 +1,64 @@
+"""A sim/ plant (reduced, full or nxt fidelity) behind the hardware interface.
+
+Each read advances the plant exactly one sample period, so a run is
+deterministic, matches the offline simulation, and can run in simulated time.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+from sim.plants import make_plant
+
+from .config import PlantConfig
+from .interface import Measurement
+
+
+class SimulatedHardware:
+    kind = "sim"
+    simulated_time = True
+
+    def __init__(self, config: PlantConfig, sample_time: float) -> None:
+        self.config = config
+        self.sample_time = sample_time
+        self.plant = make_plant(config.fidelity, model=config.linear_model(), params=config.params(),
+                                input_mode=config.mode)
+        self._started = False
+        self.lock = threading.Lock()
+
+    def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
+        with self.lock:
+            self.plant.reset(phi0, phi_dot0)
+            self._started = False
+            calibration = getattr(self.plant, "calibration", None)      # only the `nxt` fidelity has a gyro
+        if calibration is None:
+            return {}
+        return {"gyro_offset": calibration[0], "gyro_noise": calibration[1]}
+
+    def read(self) -> Measurement:
+        with self.lock:
+            if self._started:
+                self.plant.advance(self.sample_time)
+            self._started = True
+            r = self.plant.read()
+            return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
+                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg)
+
+    def write(self, u: float) -> None:
+        with self.lock:
+            self.plant.write(u)
+
+    def disturb(self, phi_dot_change: float) -> None:
+        with self.lock:
+            self.plant.push(phi_dot_change)
+
+    def motors_off(self) -> None:
+        with self.lock:
+            try:
+                self.plant.write(0.0)
+            except Exception:  # noqa: BLE001 - the safety path must not raise
+                pass
+
+    def close(self) -> None:
+        self.motors_off()

@@ -1,0 +1,184 @@
+"""One run: its hardware start, control step and scheduler, its recording and telemetry, its end and summary.
+
+Everything a tick produces goes out through the record contract (service/records.py):
+each record is serialized once and the same text goes to the MCAP file and to the
+WebSocket hub.  The loop thread only hands off; it never waits for a consumer.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sim.gains import DiscreteGains
+
+from .clock import Clock, SimulatedClock, WallClock
+from .control_step import ControlStep, LoopEnd, StepConfig, Tick
+from .hardware import Hardware, PlantConfig
+from .recorder import McapRecorder
+from .records import (ControllerRecord, EventRecord, RunInfo, RunRequestInfo, StateRecord, TimingRecord, to_json)
+from .run_store import END_RECORD, START_RECORD, info_metadata
+from .run_summary import summarize
+from .scheduler import Scheduler, TickTiming
+from .telemetry import TelemetryHub
+
+MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
+
+
+@dataclass
+class RunRequest:
+    phi0: float = math.radians(0.6)
+    phi_dot0: float = 0.0
+    duration: float | None = None
+    fall_limit: float = math.radians(45.0)
+    realtime: bool = True           # False: simulated time, as fast as the plant integrates
+
+
+@dataclass
+class ControllerSnapshot:
+    gains: DiscreteGains
+    sample_time: float
+    u_limit: float | None
+
+
+class RunSession:
+    def __init__(self, run_id: str, path: Path, request: RunRequest, hardware: Hardware, plant: PlantConfig,
+                 controller: ControllerSnapshot, hub: TelemetryHub,
+                 on_finished: Callable[["RunSession"], None],
+                 on_gains_applied: Callable[[int, int], None]) -> None:
+        self.id, self.path, self.request = run_id, path, request
+        self.hw, self.plant, self.controller, self.hub = hardware, plant, controller, hub
+        self.on_finished, self.on_gains_applied = on_finished, on_gains_applied
+        self.started_at = time.time()
+        self.status = "running"
+        self.end: LoopEnd | None = None
+        self.calibration: dict[str, Any] = {}
+        self.summary: dict[str, Any] = {}
+        self.finished = threading.Event()
+        self._t: list[float] = []
+        self._phi: list[float] = []
+        self._u: list[float] = []
+        self._theta: list[float] = []
+        self.recorder: McapRecorder | None = None
+        self.step: ControlStep | None = None
+        self.scheduler: Scheduler | None = None
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float]) -> None:
+        """Calibrate (HardwareError if that fails: nothing has started), then record and run."""
+        self.calibration = self.hw.start(self.request.phi0, self.request.phi_dot0) or {}
+        c = self.controller
+        clock: Clock = WallClock() if self.request.realtime else SimulatedClock()
+        self.step = ControlStep(self.hw, c.gains, StepConfig(c.sample_time, self.request.duration, c.u_limit,
+                                                             self.request.fall_limit), on_event=self.publish_event)
+        self.scheduler = Scheduler(self.step, clock, c.sample_time, on_sample=self._on_tick, on_end=self._finish)
+        metadata = {START_RECORD: info_metadata(self.info()), **extra_metadata, "calibration": self.calibration}
+        self.recorder = McapRecorder(self.path, metadata, clock.unix_ns(), geometry=geometry,
+                                     block_when_full=not self.request.realtime)
+        self.recorder.start()
+        # announced before the first sample exists, so no client clears it away
+        self.publish_event({"type": "run_started", "k": 0, "t": 0.0, "message": f"run {self.id} started"})
+        self.scheduler.start()
+
+    def stop(self, reason: str, message: str) -> None:
+        if self.step is not None:
+            self.step.stop(reason, message)
+
+    def wait(self, timeout: float) -> bool:
+        return self.finished.wait(timeout)
+
+    def request_gains(self, gains: DiscreteGains, event: dict[str, Any]) -> None:
+        if self.step is not None:
+            self.step.request_gains(gains, event)
+
+    @property
+    def k(self) -> int:
+        return self.scheduler.k if self.scheduler is not None else 0
+
+    @property
+    def last_state(self) -> StateRecord | None:
+        tick = self.scheduler.last_tick if self.scheduler is not None else None
+        return None if tick is None else self._state(tick)
+
+    def info(self) -> RunInfo:
+        last = self.scheduler.last_tick if self.scheduler is not None else None
+        duration = self.end.t if self.end is not None else (last.t if last is not None else 0.0)
+        r = self.request
+        return RunInfo(id=self.id, status=self.status, started_at=self.started_at, duration=duration,
+                       end_reason=self.end.reason if self.end else None,
+                       end_message=self.end.message if self.end else None, plant=self.plant.as_dict(),
+                       gains=self.controller.gains.as_dict(), sample_time=self.controller.sample_time,
+                       u_limit=self.controller.u_limit,
+                       request=RunRequestInfo(phi0=r.phi0, phi_dot0=r.phi_dot0, duration=r.duration,
+                                              fall_limit=r.fall_limit, realtime=r.realtime),
+                       calibration=self.calibration, summary=self.summary, samples=len(self._t))
+
+    # -- loop thread: hand off only ---------------------------------------------------------------
+    def _state(self, tick: Tick) -> StateRecord:
+        m, true = tick.measurement, tick.measurement.true_state
+        return StateRecord(k=tick.k, t=round(tick.t, 6), phi=m.phi, phi_dot=m.phi_dot, theta=m.theta,
+                           theta_dot=m.theta_dot, u=tick.u, saturated=tick.saturated, gyro_raw=m.gyro_raw,
+                           tacho_deg=m.tacho_deg,
+                           true_phi=true[0] if true else None, true_phi_dot=true[1] if true else None,
+                           true_theta=true[2] if true else None, true_theta_dot=true[3] if true else None)
+
+    def _on_tick(self, tick: Tick, timing: TickTiming) -> None:
+        state = self._state(tick)
+        text = to_json(state)
+        self.hub.publish_sample(state.t, text)
+        phi = state.true_phi if state.true_phi is not None else state.phi
+        theta = state.true_theta if state.true_theta is not None else state.theta
+        assert self.recorder is not None
+        self.recorder.put("/pendulum/state", state.t, text, pose=(phi, theta))
+        self.recorder.put("/pendulum/timing", state.t, to_json(TimingRecord(
+            k=tick.k, t=state.t, lateness=timing.lateness, period=timing.period, compute=tick.compute,
+            missed=timing.missed, round_trip=tick.measurement.round_trip)))
+        if len(self._t) < MAX_SAMPLES_KEPT:
+            self._t.append(state.t)
+            self._phi.append(phi)
+            self._u.append(tick.u)
+            self._theta.append(theta)
+
+    def publish_event(self, event: dict[str, Any]) -> None:
+        """An event of this run to the clients and the file (any thread; hands off only)."""
+        t = float(event.get("t", 0.0))
+        k = int(event.get("k", 0))
+        self.hub.publish("event", {"run": self.id, **event})
+        if self.recorder is None:
+            return
+        if event.get("type") == "gains_changed":
+            self.recorder.put("/pendulum/controller", t, to_json(ControllerRecord(
+                k=k, t=t, q0=event["q0"], q1=event["q1"], q2=event["q2"], gamma=event["gamma"],
+                source=str(event.get("source", "")))))
+            if event.get("entry") is not None:
+                self.on_gains_applied(int(event["entry"]), k)
+        self.recorder.put("/pendulum/events", t, to_json(EventRecord(
+            k=k, t=t, type=str(event["type"]), message=str(event.get("message", event["type"])))))
+
+    def _finish(self, end: LoopEnd) -> None:
+        """Loop thread, after motors off: summary, close the file, hand the run back."""
+        self.end, self.status = end, "ending"
+        self.publish_event({"type": "run_ended", "k": end.k, "t": end.t, "message": f"{end.reason}: {end.message}"})
+        try:
+            assert self.scheduler is not None
+            r, c = self.request, self.controller
+            self.summary = summarize(self._t, self._phi, self._u, self._theta, fell=end.reason == "fell",
+                                     timing=self.scheduler.timing, priority=self.scheduler.priority,
+                                     plant=self.plant, gains=c.gains, sample_time=c.sample_time,
+                                     u_limit=c.u_limit, phi0=r.phi0, phi_dot0=r.phi_dot0, fall_limit=r.fall_limit)
+        except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
+            self.summary = {"error": f"summary failed: {exc}"}
+        rec = self.recorder
+        assert rec is not None
+        self.summary["dropped_records"] = rec.dropped
+        final = self.info().model_copy(update={"status": "ended"})
+        rec.finish({END_RECORD: info_metadata(final)})
+        if rec.failed:
+            self.summary["recording"] = rec.failed
+        self.status = "ended"
+        self.on_finished(self)
+        self.finished.set()

@@ -1,0 +1,51 @@
+"""A finished run's summary: what it measured, what the model predicted for the same run, how the loop kept time."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from sim.errors import SimError
+from sim.gains import DiscreteGains
+from sim.metrics import response_metrics
+from sim.plants import make_plant
+from sim.simulate import simulate_sampled
+
+from .hardware import PlantConfig
+from .scheduler import Timing
+
+MAX_PREDICTION_S = 60.0
+
+
+def summarize(t: list[float], phi: list[float], u: list[float], theta: list[float], *, fell: bool, timing: Timing,
+              priority: str, plant: PlantConfig, gains: DiscreteGains, sample_time: float, u_limit: float | None,
+              phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
+    """Measured metrics (true state where the plant is simulated), timing, and the prediction of the
+    same run by an offline simulation on the plant's model; equal on a deterministic simulated plant."""
+    if len(t) < 2:
+        return {"measured": None, "predicted": None}
+    measured: dict[str, Any] = dict(response_metrics(np.array(t), np.array(phi), np.array(u), np.array(theta), fell))
+    lat = np.array(timing.lateness) * 1e3
+    measured["timing"] = {"ticks": timing.ticks, "missed": timing.missed, "priority": priority,
+                          "lateness_ms_p50": float(np.percentile(lat, 50)),
+                          "lateness_ms_p99": float(np.percentile(lat, 99)), "lateness_ms_max": float(lat.max()),
+                          "compute_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}
+    return {"measured": measured,
+            "predicted": predict(t[-1], plant=plant, gains=gains, sample_time=sample_time, u_limit=u_limit,
+                                 phi0=phi0, phi_dot0=phi_dot0, fall_limit=fall_limit)}
+
+
+def predict(last_t: float, *, plant: PlantConfig, gains: DiscreteGains, sample_time: float, u_limit: float | None,
+            phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
+    try:
+        model = make_plant(plant.sim_fidelity, model=plant.linear_model(), params=plant.params(),
+                           input_mode=plant.mode)
+        duration = min(last_t + sample_time, MAX_PREDICTION_S)
+        traj = simulate_sampled(model, gains, sample_time, duration, phi0=phi0, phi_dot0=phi_dot0,
+                                u_limit=u_limit, fall_limit=fall_limit)
+    except SimError as exc:
+        return {"error": str(exc)}
+    assert traj.sample_t is not None and traj.sample_u is not None
+    # compare like with like: the prediction at the same sample instants as the measurement
+    idx = np.searchsorted(traj.t, traj.sample_t - 1e-9)
+    return dict(response_metrics(traj.sample_t, traj.phi[idx], traj.sample_u, traj.theta[idx], traj.fell))

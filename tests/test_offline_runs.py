@@ -1,0 +1,124 @@
+"""Runs in simulated time: the same loop, clock injected; whole runs in milliseconds, files as a live run's."""
+import io
+import json
+import math
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from conftest import wait_ended
+from service.clock import SimulatedClock
+from service.control_step import ControlStep, StepConfig
+from service.hardware import Hardware, NxtHardware, PlantConfig, SimulatedHardware, emulated_nxt
+from service.scheduler import Scheduler
+from sim.design import PoleSpec, design_discrete
+from sim.params import model_preset
+
+
+def messages(data: bytes) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for _schema, channel, message in make_reader(io.BytesIO(data)).iter_messages():
+        out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
+
+
+def schemas(data: bytes) -> dict[str, str]:
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    return {ch.topic: summary.schemas[ch.schema_id].data.decode() for ch in summary.channels.values()}
+
+
+def test_a_30_s_offline_run_takes_a_fraction_of_its_duration(client):
+    t0 = time.perf_counter()
+    run = client.post("/api/runs", json={"duration": 30, "realtime": False, "phi0_deg": 0.8}).json()
+    info = wait_ended(client.get, run["id"], timeout=30)
+    wall = time.perf_counter() - t0
+    print(f"30 s simulated run: {wall:.3f} s of wall time")
+    assert info["end_reason"] == "duration" and info["samples"] == 300 and info["duration"] == pytest.approx(30)
+    assert wall < 5.0             # a wall-clock run would take 30 s; measured ~0.1 s (README, issue note)
+    states = messages(client.get(f"/api/runs/{run['id']}/mcap").content)["/pendulum/state"]
+    assert [s["k"] for s in states] == list(range(300))          # every record kept, none dropped
+
+
+def test_offline_run_records_the_same_file_as_a_live_run(client):
+    body = {"duration": 1.5, "phi0_deg": 0.9}
+    live = client.post("/api/runs", json=body).json()["id"]
+    wait_ended(client.get, live)
+    offline = client.post("/api/runs", json={**body, "realtime": False}).json()["id"]
+    wait_ended(client.get, offline)
+    a, b = (client.get(f"/api/runs/{r}/mcap").content for r in (live, offline))
+    ma, mb = messages(a), messages(b)
+    assert ma["/pendulum/state"] == mb["/pendulum/state"]          # sample for sample, bit for bit
+    assert len(ma["/pendulum/state"]) == 15
+    assert [e["type"] for e in ma["/pendulum/events"]] == [e["type"] for e in mb["/pendulum/events"]]
+    def poses(tf):          # the frames without their (absolute) time stamps
+        return [[{k: v for k, v in f.items() if k != "timestamp"} for f in m["transforms"]] for m in tf]
+    assert poses(ma["/tf"]) == poses(mb["/tf"]) and len(ma["/tf"]) == 15
+    assert len(ma["/scene"]) == len(mb["/scene"]) == 1
+    assert [t["k"] for t in ma["/pendulum/timing"]] == [t["k"] for t in mb["/pendulum/timing"]]
+    assert all(t["lateness"] == 0 and t["period"] == pytest.approx(0.1) for t in mb["/pendulum/timing"])
+    assert schemas(a) == schemas(b)
+    ia, ib = (client.get(f"/api/runs/{r}").json() for r in (live, offline))
+    assert ia["summary"]["measured"]["iae"] == ib["summary"]["measured"]["iae"]
+    assert ib["request"]["realtime"] is False and ia["request"]["realtime"] is True
+
+
+@pytest.mark.parametrize("body,field", [({"realtime": False}, "duration"),
+                                        ({"realtime": False, "duration": 1, "plant": {"kind": "emulated"}},
+                                         "realtime")])
+def test_offline_runs_need_a_duration_and_a_simulated_plant(client, body, field):
+    plant_before = client.get("/api/plant").json()
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"][-1] == field
+    assert client.get("/api/plant").json() == plant_before          # refused: nothing changed
+    assert client.get("/api/status").json()["run"] is None
+
+
+class CountingHardware(SimulatedHardware):
+    """The simulated plant, counting what the loop did to it."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.reads = self.writes = self.motors_off_calls = 0
+
+    def read(self):
+        self.reads += 1
+        return super().read()
+
+    def write(self, u):
+        self.writes += 1
+        super().write(u)
+
+    def motors_off(self):
+        self.motors_off_calls += 1
+        super().motors_off()
+
+
+def test_scheduler_and_step_in_simulated_time_without_a_thread():
+    model = model_preset("table1")
+    gains = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), 0.1).gains
+    hw = CountingHardware(PlantConfig(kind="sim", fidelity="full"), 0.1)
+    hw.start(0.02, 0.0)
+    events, ticks, ends = [], [], []
+    step = ControlStep(hw, gains, StepConfig(0.1, 2.0, None, math.radians(45)), on_event=events.append)
+    step.request_gains(gains, {"type": "gains_changed", "entry": None})
+    step.request_gains(gains, {"type": "gains_changed", "entry": None})
+    scheduler = Scheduler(step, SimulatedClock(), 0.1, on_sample=lambda t, timing: ticks.append((t, timing)),
+                          on_end=ends.append)
+    scheduler.run()                                     # inline: no thread, no sleeping
+    assert [t.k for t, _ in ticks] == list(range(20)) and hw.reads == hw.writes == 20
+    assert ends[0].reason == "duration" and ends[0].t == pytest.approx(2.0)
+    assert hw.motors_off_calls == 1 and hw.plant.command == 0.0       # motors off before the end is told
+    assert [e["k"] for e in events] == [0, 1]           # two queued changes: one per sample, in order
+    assert all(timing.lateness == 0 and timing.missed == 0 for _, timing in ticks)
+    assert abs(ticks[-1][0].measurement.phi) < abs(ticks[0][0].measurement.phi)
+
+
+def test_every_plant_satisfies_the_hardware_interface():
+    members = ["start", "read", "write", "motors_off", "close", "disturb"]
+    for hw in (SimulatedHardware(PlantConfig(), 0.1), emulated_nxt(PlantConfig(kind="emulated"), 0.01),
+               NxtHardware(PlantConfig(kind="nxt"), 0.01)):
+        checked: Hardware = hw
+        assert all(callable(getattr(checked, m)) for m in members)
+        assert isinstance(checked.simulated_time, bool) and checked.kind in ("sim", "emulated", "nxt")
