@@ -7,12 +7,12 @@ WEB_STAMP := web/node_modules/.package-lock.json
 JS_STAMP := tests/js/node_modules/.package-lock.json
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test reproduce bench browser
+.PHONY: run test test-fast lint reproduce bench dist browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
 # uPlot for the dashboard, from the npm registry (nothing from a CDN at run time)
@@ -30,11 +30,25 @@ browser:
 run: $(STAMP) $(WEB_STAMP)
 	$(BIN)/nxt-balance serve --plant sim
 
-test: $(STAMP) $(WEB_STAMP) $(JS_STAMP) browser
+# ruff everywhere; mypy --strict on the numerics and the protocol, mypy's default checks on the service
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy --strict sim nxt_link
+	$(BIN)/mypy service
+
+test: lint $(WEB_STAMP) $(JS_STAMP) browser
 	$(BIN)/python -m pytest -q
+
+# the unit layer: no real servers, browsers, node or builds
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
 
 reproduce: $(STAMP)
 	$(BIN)/nxt-balance reproduce --out out/reproduce
+
+# the wheel, with the dashboard and its chart library inside
+dist: $(STAMP) $(WEB_STAMP)
+	$(BIN)/python -m build --wheel --no-isolation --outdir dist .
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sim.py

@@ -72,7 +72,7 @@ def run_case(server: Server, seconds: float, n_clients: int) -> dict:
     loop.close()
     data = httpx.get(f"{server.url}/api/runs/{run_id}/mcap").content
     periods, lateness, missed = [], [], 0
-    for _s, ch, msg in make_reader(io.BytesIO(data)).iter_messages(topics=["/pendulum/timing"]):
+    for _s, _ch, msg in make_reader(io.BytesIO(data)).iter_messages(topics=["/pendulum/timing"]):
         d = json.loads(msg.data)
         periods.append(d["period"])
         lateness.append(d["lateness"])

@@ -69,8 +69,9 @@ def bench_batch() -> None:
     phi0 = rng.uniform(-0.15, 0.15, 10_000)
     phi_dot0 = rng.uniform(-0.3, 0.3, 10_000)
     for fidelity, kw in (("full", {"params": p}), ("reduced", {"model": m})):
-        res, med, mn = timed(lambda: simulate_batch(fidelity, gains, phi0=phi0, phi_dot0=phi_dot0, duration=5.0,
-                                                    sample_time=0.1, inner_step=1e-3, **kw), 3)
+        res, med, mn = timed(lambda f=fidelity, kw=kw: simulate_batch(f, gains, phi0=phi0, phi_dot0=phi_dot0,
+                                                                      duration=5.0, sample_time=0.1,
+                                                                      inner_step=1e-3, **kw), 3)
         steps = 10_000 * 5000
         print(f"== 10,000 runs x 5 s, T0 = 0.1 s, 1 ms inner step, {fidelity} model, no output limit")
         print(f"batch kernel: median {med:6.2f} s  min {mn:6.2f} s  (target <= 3 s); "

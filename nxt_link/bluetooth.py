@@ -31,7 +31,7 @@ class BluetoothTransport:
         return self._open
 
     @classmethod
-    def connect_rfcomm(cls, address: str, channel: int = 1, timeout_s: float = 2.0) -> "BluetoothTransport":
+    def connect_rfcomm(cls, address: str, channel: int = 1, timeout_s: float = 2.0) -> BluetoothTransport:
         if not hasattr(socket, "AF_BLUETOOTH"):
             raise LinkLost("this Python has no Bluetooth socket support")
         s = socket.socket(socket.AF_BLUETOOTH, socket.SOCK_STREAM, socket.BTPROTO_RFCOMM)
@@ -92,7 +92,7 @@ class BluetoothTransport:
         return buf
 
 
-def serve_emulated_brick(sock: socket.socket, brick: "EmulatedBrick") -> None:
+def serve_emulated_brick(sock: socket.socket, brick: EmulatedBrick) -> None:
     """Answer length-prefixed telegrams from ``sock`` with ``brick`` until the peer closes (tests, demos)."""
     from .emulator import Unplugged
     try:

@@ -63,7 +63,7 @@ def volts_to_power(volts: float, battery_mv: float) -> int:
 
 T = TypeVar("T")
 
-_open_bricks: "weakref.WeakSet[Brick]" = weakref.WeakSet()
+_open_bricks: weakref.WeakSet[Brick] = weakref.WeakSet()
 
 
 @atexit.register
@@ -99,7 +99,7 @@ class Brick:
         _open_bricks.discard(self)
         self.transport.close()
 
-    def __enter__(self) -> "Brick":
+    def __enter__(self) -> Brick:
         self.open()
         return self
 

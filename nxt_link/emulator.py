@@ -23,9 +23,9 @@ import random
 import struct
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
-from collections.abc import Callable
 
 from . import protocol as P
 

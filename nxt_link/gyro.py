@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from .errors import InvalidRequest, NxtError
 

@@ -187,9 +187,10 @@ def decode_device_info(data: bytes) -> DeviceInfo:
 
 
 Decoded = OutputState | InputValues | FirmwareVersion | DeviceInfo | int | None
-DECODERS: dict[int, Callable[[bytes], Decoded]] = {GETOUTPUTSTATE: decode_output_state, GETINPUTVALUES: decode_input_values,
-            GETBATTERYLEVEL: decode_battery_level, KEEPALIVE: decode_keep_alive,
-            GETFIRMWAREVERSION: decode_firmware_version, GETDEVICEINFO: decode_device_info}
+DECODERS: dict[int, Callable[[bytes], Decoded]] = {
+    GETOUTPUTSTATE: decode_output_state, GETINPUTVALUES: decode_input_values,
+    GETBATTERYLEVEL: decode_battery_level, KEEPALIVE: decode_keep_alive,
+    GETFIRMWAREVERSION: decode_firmware_version, GETDEVICEINFO: decode_device_info}
 
 
 def decode(data: bytes, opcode: int) -> Decoded:

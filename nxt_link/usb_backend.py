@@ -14,7 +14,6 @@ import collections
 import errno
 import threading
 import time
-
 from collections.abc import Iterator
 from typing import Any
 
@@ -33,7 +32,7 @@ class _Desc:
 
 
 class _Handle:
-    def __init__(self, dev: "_EmulatedDevice") -> None:
+    def __init__(self, dev: _EmulatedDevice) -> None:
         self.dev = dev
 
 
@@ -52,7 +51,7 @@ def _no_device() -> usb.core.USBError:
     return usb.core.USBError("No such device (it may have been disconnected)", -4, errno.ENODEV)
 
 
-class EmulatedUsbBackend(usb.backend.IBackend):  # type: ignore[misc]  # pyusb is untyped
+class EmulatedUsbBackend(usb.backend.IBackend):  # type: ignore[misc, unused-ignore]  # pyusb is untyped
     """pyusb ``IBackend`` over a list of ``EmulatedBrick``s."""
 
     def __init__(self, bricks: list[EmulatedBrick]) -> None:

@@ -9,7 +9,8 @@ import math
 import secrets
 from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Path as PathParam, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, PlainTextResponse
 
 from sim.gains import DiscreteGains
@@ -19,12 +20,21 @@ from .hardware import PlantConfig
 from .records import RunInfo
 from .run_session import RunRequest
 from .run_store import RUN_ID_PATTERN
-from .schemas import (AdjustRequest, DesignRequest, DisturbRequest, GainsRequest, LimitRequest, PlantRequest,
-                      RunStartRequest, SimulateRequest, UndoRequest)
+from .schemas import (
+    AdjustRequest,
+    DesignRequest,
+    DisturbRequest,
+    GainsRequest,
+    LimitRequest,
+    PlantRequest,
+    RunStartRequest,
+    SimulateRequest,
+    UndoRequest,
+)
 
 
 def core(request: Request) -> ServiceCore:
-    return request.app.state.core        # type: ignore[no-any-return]
+    return request.app.state.core
 
 
 def require_token(request: Request) -> None:

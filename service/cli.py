@@ -103,6 +103,7 @@ def cmd_simulate(args) -> int:
 
 def cmd_reproduce(args) -> int:
     import time
+
     from service.reproduction import reproduce
     t0 = time.perf_counter()
     try:
@@ -158,6 +159,7 @@ def cmd_nxt_info(args) -> int:
 
 def cmd_nxt_gyro(args) -> int:
     import time
+
     from nxt_link.brick import Brick
     from nxt_link.errors import NxtError
     from nxt_link.gyro import GyroRate, calibrate

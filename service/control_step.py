@@ -33,7 +33,8 @@ class StepConfig:
 
 @dataclass
 class LoopEnd:
-    reason: str     # stopped | emergency_stop | shutdown | duration | fell | saturated | link_lost | deadline_misses | error
+    # stopped | emergency_stop | shutdown | duration | fell | saturated | link_lost | deadline_misses | error
+    reason: str
     message: str
     k: int
     t: float

@@ -42,9 +42,8 @@ class ControllerState:
 
     @classmethod
     def default(cls, model: LinearReducedModel, sample_time: float = 0.1, u_limit: float | None = 9.0
-                ) -> "ControllerState":
+                ) -> ControllerState:
         result = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), sample_time)
-        assert isinstance(result.gains, DiscreteGains)
         state = cls(result.gains, sample_time, u_limit)
         state.design = result.as_dict()
         return state
@@ -60,7 +59,8 @@ class ControllerState:
         return {**self.gains.as_dict(), "sample_time": self.sample_time, "u_limit": self.u_limit,
                 "design": self.design}
 
-    def propose(self, model: LinearReducedModel, gains: DiscreteGains, sample_time: float, force: bool) -> list[complex]:
+    def propose(self, model: LinearReducedModel, gains: DiscreteGains, sample_time: float,
+                force: bool) -> list[complex]:
         """Refuse (unless forced) gains whose loop on the plant's exact ZOH model is unstable."""
         poles = closed_loop_poles_discrete(model, gains, sample_time, "zoh")
         if not is_stable(poles, "discrete") and not force:

@@ -48,13 +48,10 @@ def design(body: DesignRequest) -> tuple[dict[str, Any], DiscreteGains | None]:
     if body.domain == "continuous":
         if body.apply:
             raise Unprocessable("apply", "only a discrete design can drive the loop; use domain=discrete")
-        result = design_continuous(model, spec)
-    else:
-        result = design_discrete(model, spec, body.sample_time, body.discretization)
-    out = result.as_dict()
-    out["predicted"] = predicted_metrics(result, model)
-    gains = result.gains if isinstance(result.gains, DiscreteGains) else None
-    return out, gains
+        continuous = design_continuous(model, spec)
+        return {**continuous.as_dict(), "predicted": predicted_metrics(continuous, model)}, None
+    discrete = design_discrete(model, spec, body.sample_time, body.discretization)
+    return {**discrete.as_dict(), "predicted": predicted_metrics(discrete, model)}, discrete.gains
 
 
 def preview(plant: PlantConfig, live: DiscreteGains, live_sample_time: float, live_limit: float | None,

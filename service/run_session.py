@@ -20,7 +20,7 @@ from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, LoopEnd, StepConfig, Tick
 from .hardware import Hardware, PlantConfig
 from .recorder import McapRecorder
-from .records import (ControllerRecord, EventRecord, RunInfo, RunRequestInfo, StateRecord, TimingRecord, to_json)
+from .records import ControllerRecord, EventRecord, RunInfo, RunRequestInfo, StateRecord, TimingRecord, to_json
 from .run_store import END_RECORD, START_RECORD, info_metadata
 from .run_summary import summarize
 from .scheduler import Scheduler, TickTiming
@@ -48,7 +48,7 @@ class ControllerSnapshot:
 class RunSession:
     def __init__(self, run_id: str, path: Path, request: RunRequest, hardware: Hardware, plant: PlantConfig,
                  controller: ControllerSnapshot, hub: TelemetryHub,
-                 on_finished: Callable[["RunSession"], None],
+                 on_finished: Callable[[RunSession], None],
                  on_gains_applied: Callable[[int, int], None]) -> None:
         self.id, self.path, self.request = run_id, path, request
         self.hw, self.plant, self.controller, self.hub = hardware, plant, controller, hub

@@ -86,7 +86,7 @@ class PlantRequest(Strict):
 
 
 class RunStartRequest(Strict):
-    plant: "PlantRequest | None" = Field(None, description="switch the plant first (as PUT /api/plant)")
+    plant: PlantRequest | None = Field(None, description="switch the plant first (as PUT /api/plant)")
     controller: GainsRequest | None = Field(None, description="set the gains first (as PUT /api/controller)")
     phi0_deg: float = Field(0.6, ge=-40, le=40, description="initial lean (simulated/emulated plants), degrees")
     phi_dot0: float = Field(0.0, ge=-5, le=5, description="initial body rate, rad/s")

@@ -6,6 +6,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import web
+
 PLANT_KINDS = ("sim", "emulated", "nxt")
 
 
@@ -19,10 +21,10 @@ class Settings:
     token: str | None = None            # required for mutating routes when not bound to loopback
     cors_origins: list[str] = field(default_factory=list)
     max_body_bytes: int = 64 * 1024
-    web_dir: Path = Path(__file__).resolve().parent.parent / "web"
+    web_dir: Path = web.DIR
 
     @classmethod
-    def from_env(cls, **overrides) -> "Settings":
+    def from_env(cls, **overrides) -> Settings:
         env = os.environ
         s = cls(
             plant=env.get("NXT_BALANCE_PLANT", "sim"),
@@ -32,6 +34,7 @@ class Settings:
             runs_dir=Path(env.get("NXT_BALANCE_RUNS_DIR", "runs")),
             token=env.get("NXT_BALANCE_TOKEN") or None,
             cors_origins=[o for o in env.get("NXT_BALANCE_CORS_ORIGINS", "").split(",") if o],
+            web_dir=Path(env.get("NXT_BALANCE_WEB_DIR", str(web.DIR))),
         )
         for key, value in overrides.items():
             if value is not None:

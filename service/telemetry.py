@@ -19,6 +19,8 @@ import collections
 import contextlib
 import json
 import threading
+from collections.abc import Callable
+from typing import Any
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
@@ -63,7 +65,7 @@ class TelemetryHub:
         self.clients: set[Client] = set()
         self._lock = threading.Lock()
         self._task: asyncio.Task | None = None
-        self.status_provider = None
+        self.status_provider: Callable[[], dict[str, Any]] | None = None
 
     # -- producer side (any thread) ----------------------------------------------
     def publish_sample(self, t: float, text: str) -> None:
@@ -104,11 +106,11 @@ class TelemetryHub:
                     segments[-1][1].append(payload)
                 else:
                     segments.append(("samples", [payload]) if kind == "sample" else (kind, payload))
-            texts: dict[tuple, str] = {}
+            texts: dict[tuple[object, ...], str] = {}
             for client in list(self.clients):
                 for n, (kind, payload) in enumerate(segments):
                     if kind != "samples":
-                        key = (n,)
+                        key: tuple[object, ...] = (n,)
                         if key not in texts:
                             texts[key] = json.dumps({"type": kind, kind: payload})
                         client.offer(texts[key])

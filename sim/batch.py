@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from .discretize import check_sample_time
-from .errors import ParameterError
-from .params import LinearReducedModel, PhysicalParams
 from .batch_kernel import run_batch
+from .discretize import check_sample_time
 from .dynamics import FULL_V, REDUCED
+from .errors import ParameterError
 from .gains import DiscreteGains
+from .params import LinearReducedModel, PhysicalParams
 from .simulate import DEFAULT_FALL_LIMIT, check_duration
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -29,8 +29,17 @@ from .errors import DesignError
 from .gains import ContinuousGains, DiscreteGains
 from .models import transfer_function
 from .params import LinearReducedModel
-from .poles import (as_complex_list, check_conjugate_pairs, check_count, check_stable, is_stable,
-                    poly_from_roots, s_to_z, second_order_pair)
+from .poles import (
+    PoleInput,
+    as_complex_list,
+    check_conjugate_pairs,
+    check_count,
+    check_stable,
+    is_stable,
+    poly_from_roots,
+    s_to_z,
+    second_order_pair,
+)
 
 PAPER_CONTINUOUS_EXTRA = -20.0            # eq. (51)
 PAPER_DISCRETE_EXTRA_S = -20.0            # mapped: exp(-20 T0) = 0.13534 at T0 = 0.1, eq. (63)
@@ -42,18 +51,21 @@ SINGULAR_CONDITION = 1e12
 class PoleSpec:
     """What the user asked for: explicit poles, or (zeta, wn) plus extra poles."""
 
-    poles: tuple[complex, ...] | None = None
+    poles: tuple[PoleInput, ...] | None = None
     zeta: float | None = None
     wn: float | None = None
-    extra: tuple[complex, ...] | None = None
+    extra: tuple[PoleInput, ...] | None = None
     allow_unstable: bool = False
 
 
+G = TypeVar("G", ContinuousGains, DiscreteGains)
+
+
 @dataclass
-class DesignResult:
+class DesignResult(Generic[G]):
     domain: str                      # "continuous" | "discrete"
     model: str
-    gains: ContinuousGains | DiscreteGains
+    gains: G
     desired_poles: list[complex]
     closed_loop_poles: list[complex]
     characteristic_polynomial: list[float]
@@ -104,7 +116,7 @@ def continuous_poles_from_spec(spec: PoleSpec) -> list[complex]:
     return poles
 
 
-def design_continuous(model: LinearReducedModel, spec: PoleSpec) -> DesignResult:
+def design_continuous(model: LinearReducedModel, spec: PoleSpec) -> DesignResult[ContinuousGains]:
     """Continuous PID (43) placing the three closed-loop poles, eqs. (50)-(54)."""
     desired = continuous_poles_from_spec(spec)
     pd = poly_from_roots(desired)        # [1, p2, p1, p0]
@@ -170,7 +182,7 @@ def solve_discrete_gains(dm: DiscreteModel, desired: Sequence[complex]) -> Discr
 
 
 def design_discrete(model: LinearReducedModel, spec: PoleSpec, sample_time: float = 0.1,
-                    discretization: str = "zoh") -> DesignResult:
+                    discretization: str = "zoh") -> DesignResult[DiscreteGains]:
     """Discrete PID with delay (59), placing four z-poles, eqs. (60)-(67)."""
     T = check_sample_time(sample_time)
     desired = discrete_poles_from_spec(spec, T)

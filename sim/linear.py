@@ -60,7 +60,7 @@ def discrete_response(dm: DiscreteModel, gains: DiscreteGains, phi0: float, dura
     return LinearResponse(np.arange(n + 1) * dm.sample_time, X[:, 0], X[:, 1], U)
 
 
-def predicted_metrics(result: DesignResult, model: LinearReducedModel, phi0: float = 0.01,
+def predicted_metrics(result: DesignResult[Any], model: LinearReducedModel, phi0: float = 0.01,
                       duration: float = 5.0) -> dict[str, Any]:
     """Metrics of the linear loop from phi0, plus the dominant-pair estimates."""
     if isinstance(result.gains, ContinuousGains):

@@ -13,8 +13,15 @@ import math
 
 import numpy as np
 
-from .dynamics import (REDUCED, Vector, accelerations, decoupling_force, full_accelerations, full_constants,
-                       reduced_constants)
+from .dynamics import (
+    REDUCED,
+    Vector,
+    accelerations,
+    decoupling_force,
+    full_accelerations,
+    full_constants,
+    reduced_constants,
+)
 from .params import LinearReducedModel, PhysicalParams
 
 

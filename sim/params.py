@@ -96,7 +96,7 @@ class PhysicalParams:
             "B2": -self.coupling / self.body_inertia_term,
         }
 
-    def with_changes(self, **changes: float) -> "PhysicalParams":
+    def with_changes(self, **changes: float) -> PhysicalParams:
         """A copy with some parameters changed; ``L`` and ``Jphi`` may be given directly."""
         mapped = {}
         for key, value in changes.items():

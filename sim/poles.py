@@ -29,7 +29,10 @@ def parse_poles(text: str) -> list[complex]:
     return poles
 
 
-def as_complex_list(field: str, values: Sequence[complex | float | Sequence[float]]) -> list[complex]:
+PoleInput = complex | float | Sequence[float]      # a number, or an [re, im] pair
+
+
+def as_complex_list(field: str, values: Sequence[PoleInput]) -> list[complex]:
     """Accept numbers, complex numbers or [re, im] pairs; refuse anything else."""
     out: list[complex] = []
     for i, v in enumerate(values):

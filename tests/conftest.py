@@ -1,4 +1,5 @@
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -72,9 +73,28 @@ def server(tmp_path):
     s.stop()
 
 
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+# `make test` installs Debian's chromium; without it the browser tests fail rather than skip, so a
+# missing browser can never pass silently.
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """One chromium per test module (a session-wide one would keep Playwright's event loop
+    installed in the main thread, where later tests call asyncio.run)."""
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
 @pytest.fixture
 def client(tmp_path):
     from fastapi.testclient import TestClient
+
     from service.app import create_app
     from service.settings import Settings
     app = create_app(Settings(runs_dir=tmp_path / "runs"))

@@ -41,6 +41,7 @@ def test_simulate_json(capsys):
     assert code == 0 and data["fell"] is False and data["metrics"]["settling_time"] < 3
 
 
+@pytest.mark.slow
 def test_reproduce_writes_report(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "service.cli", "reproduce", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)

@@ -3,8 +3,8 @@ import pytest
 import scipy.signal
 
 from sim.controllers import ContinuousPID, DiscretePID
-from sim.gains import ContinuousGains, DiscreteGains
 from sim.errors import DesignError
+from sim.gains import ContinuousGains, DiscreteGains
 
 G = DiscreteGains(q0=-486.915, q1=649.912, q2=-178.832, gamma=-0.040042)
 
@@ -30,7 +30,8 @@ def test_gain_change_applies_atomically_at_the_next_step():
     pid.set_gains(new)
     assert pid.gains == new
     e = 0.004
-    expected = (1 - G.gamma) * pid.state.u1 + G.gamma * pid.state.u2 + new.q0 * e + G.q1 * pid.state.e1 + G.q2 * pid.state.e2
+    s = pid.state
+    expected = (1 - G.gamma) * s.u1 + G.gamma * s.u2 + new.q0 * e + G.q1 * s.e1 + G.q2 * s.e2
     assert pid.step(e) == pytest.approx(expected)
     assert twin.step(e) != pytest.approx(expected)      # the old gains would have given another u
 

@@ -1,26 +1,36 @@
 """Browser tests: Python Playwright driving Debian's chromium against a real server."""
-import shutil
 import time
 from pathlib import Path
 
 import httpx
 import pytest
+from conftest import Server
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-# `make test` installs Debian's chromium; without it these tests fail rather than skip, so a
-# missing browser can never pass silently.
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def dashboard_server(tmp_path_factory):
+    """One real server for the module; each test starts from the default controller (``server``)."""
+    runs = tmp_path_factory.mktemp("dashboard") / "runs"
+    runs.mkdir()
+    s = Server(runs)
+    yield s
+    s.stop()
 
 
 @pytest.fixture
-def browser():
-    from playwright.sync_api import sync_playwright
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
+def server(dashboard_server):
+    url = dashboard_server.url
+    status = httpx.get(url + "/api/status").json()
+    if status["run"] is not None:
+        httpx.post(f"{url}/api/runs/{status['run']['id']}/stop")
+    httpx.put(url + "/api/plant", json={"kind": "sim", "fidelity": "full"}).raise_for_status()
+    httpx.post(url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True,
+                                          "force": True}).raise_for_status()
+    httpx.put(url + "/api/controller/limit", json={"u_limit": 9.0}).raise_for_status()
+    return dashboard_server
 
 
 @pytest.fixture
@@ -56,8 +66,9 @@ def test_run_fills_the_chart_and_moves_the_mimic(page):
     assert phi_a != phi_b
     OUTPUT.mkdir(exist_ok=True)
     page.screenshot(path=str(OUTPUT / "dashboard-mid-run.png"), full_page=True)
-    points = page.evaluate("document.querySelectorAll('#chart-phi canvas').length")
-    assert points >= 1
+    # the phi chart holds the samples received so far, drawn in degrees
+    shown = int(page.get_attribute("#chart-phi", "data-points"))
+    assert shown > 10 and shown <= int(page.text_content("#sample-count"))
     assert page.errors == []
 
 
@@ -150,3 +161,34 @@ def test_layout_at_390px(browser, server):
     OUTPUT.mkdir(exist_ok=True)
     pg.screenshot(path=str(OUTPUT / "dashboard-390px.png"), full_page=True)
     ctx.close()
+
+
+def test_without_the_npm_step_the_page_says_what_to_run_and_still_stops(browser, tmp_path):
+    """A checkout where `npm ci --prefix web` never ran: no chart library, a plain message, and
+    EMERGENCY STOP (button and Escape) still ends a run."""
+    import shutil
+    web = tmp_path / "web"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "web", web, ignore=shutil.ignore_patterns("node_modules"))
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, env={"NXT_BALANCE_WEB_DIR": str(web)})
+    try:
+        pg = browser.new_page()
+        errors = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#no-charts:not([hidden])", timeout=10000)
+        assert "npm ci --prefix web" in pg.text_content("#no-charts")
+        assert pg.evaluate("typeof uPlot") == "undefined" and errors == []
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
+            run_id = httpx.post(s.url + "/api/runs", json={}).json()["id"]
+            time.sleep(0.3)
+            press()
+            deadline = time.time() + 10
+            while httpx.get(f"{s.url}/api/runs/{run_id}").json()["status"] != "ended" and time.time() < deadline:
+                time.sleep(0.1)
+            assert httpx.get(f"{s.url}/api/runs/{run_id}").json()["end_reason"] == "emergency_stop"
+        pg.close()
+    finally:
+        s.stop()

@@ -2,18 +2,19 @@ import cmath
 import math
 
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from sim.design import PoleSpec, closed_loop_poles_discrete, design_continuous, design_discrete
-from sim.gains import DiscreteGains
 from sim.errors import SimError
+from sim.gains import DiscreteGains
 from sim.params import LinearReducedModel, model_preset
 from sim.poles import match_poles
 
 
 def assert_poles_equal(achieved, desired, rel=1e-6):
     ordered = match_poles(achieved, desired)
-    for a, d in zip(ordered, desired):
+    for a, d in zip(ordered, desired, strict=True):
         assert abs(a - d) <= rel * abs(d), (achieved, desired)
 
 
@@ -51,7 +52,8 @@ def test_closed_loop_poles_are_recomputed_not_echoed():
     """A design on one model, checked on another, gives other poles: the field is computed."""
     r = design_discrete(model_preset("table1"), PoleSpec(zeta=0.707, wn=5.0), 0.1)
     other = closed_loop_poles_discrete(model_preset("published"), r.gains, 0.1)
-    assert max(abs(a - b) for a, b in zip(sorted(other, key=abs), sorted(r.closed_loop_poles, key=abs))) > 1e-3
+    pairs = zip(sorted(other, key=abs), sorted(r.closed_loop_poles, key=abs), strict=True)
+    assert max(abs(a - b) for a, b in pairs) > 1e-3
 
 
 # ----------------------------------------------------------------------------- properties

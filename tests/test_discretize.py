@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from sim.discretize import discretize, paper_gamma, zoh_closed_form, zoh_scipy
 from sim.errors import ParameterError

@@ -4,16 +4,24 @@ import numpy as np
 import pytest
 
 from sim.errors import ParameterError
-from sim.models import (controllability_determinant, controllability_determinant_no_jphi, decoupling_input,
-                        full_dynamics, linearize, open_loop_divergence_rate, reduced_dynamics,
-                        transfer_function)
+from sim.models import (
+    controllability_determinant,
+    controllability_determinant_no_jphi,
+    decoupling_input,
+    full_dynamics,
+    linearize,
+    open_loop_divergence_rate,
+    reduced_dynamics,
+    transfer_function,
+)
 from sim.params import PhysicalParams, linear_model_from_params, model_preset, table1
 
 
 def numerical_jacobian(f, x0, eps=1e-6):
     cols = []
     for i in range(len(x0)):
-        d = np.zeros(len(x0)); d[i] = eps
+        d = np.zeros(len(x0))
+        d[i] = eps
         cols.append((f(x0 + d) - f(x0 - d)) / (2 * eps))
     return np.column_stack(cols)
 

@@ -1,10 +1,9 @@
 import pytest
-
-from nxt_link.errors import InvalidRequest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from nxt_link import protocol as P
-from nxt_link.errors import BrickStatusError, OutOfRangeError, ProtocolError, UnknownOpcodeError
+from nxt_link.errors import BrickStatusError, InvalidRequest, OutOfRangeError, ProtocolError, UnknownOpcodeError
 
 
 def h(s: str) -> bytes:

@@ -5,9 +5,9 @@ import math
 import time
 
 import pytest
+from conftest import wait_ended
 from mcap.reader import make_reader
 
-from conftest import wait_ended
 from service.clock import SimulatedClock
 from service.control_step import ControlStep, StepConfig
 from service.hardware import Hardware, NxtHardware, PlantConfig, SimulatedHardware, emulated_nxt

@@ -4,10 +4,10 @@ import json
 import time
 
 import pytest
-from mcap.stream_reader import StreamReader
-from mcap.records import Message
-
 from conftest import wait_ended as _wait_ended
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
 from sim.gains import DiscreteGains
 
 
@@ -56,7 +56,7 @@ def test_q0_plus_3_percent_is_exactly_1_03_q0(client):
 
 
 def test_gain_change_mid_run_is_visible_in_the_next_sample(client):
-    run_id = client.post("/api/runs", json={"phi0_deg": 0.6, "duration": 3}).json()["id"]
+    run_id = client.post("/api/runs", json={"phi0_deg": 0.6, "duration": 1.5}).json()["id"]
     time.sleep(0.45)
     before = DiscreteGains(**{k: client.get("/api/controller").json()[k] for k in ("q0", "q1", "q2", "gamma")})
     client.post("/api/controller/adjust", json={"gain": "q0", "percent": 3})
@@ -97,11 +97,45 @@ def test_stop_and_emergency_stop(client):
     assert wait_ended(client, run_id)["end_reason"] == "emergency_stop"
 
 
-def test_saturation_for_over_a_second_ends_the_run(client):
-    client.put("/api/controller/limit", json={"u_limit": 0.5})
-    run_id = client.post("/api/runs", json={"phi0_deg": 0.6, "fall_limit_deg": 89}).json()["id"]
-    info = wait_ended(client, run_id)
-    assert info["end_reason"] in ("saturated", "fell")
+class HeldRobot:
+    """A robot held at a fixed lean (the wheels spin freely): the output saturates and stays there."""
+
+    kind, sample_time, simulated_time = "sim", 0.1, True
+
+    def __init__(self, phi):
+        self.phi, self.written, self.off = phi, [], 0
+
+    def read(self):
+        from service.hardware import Measurement
+        return Measurement(self.phi, 0.0, 0.0, 0.0)
+
+    def write(self, u):
+        self.written.append(u)
+
+    def motors_off(self):
+        self.off += 1
+
+
+def test_saturation_for_over_a_second_ends_the_run_and_nothing_else_does():
+    import math
+
+    from service.clock import SimulatedClock
+    from service.control_step import ControlStep, StepConfig
+    from service.scheduler import Scheduler
+    g = DiscreteGains(q0=-687.45, q1=912.55, q2=-238.49, gamma=0.5006)
+    ends, robots = [], []
+    for phi, limit in ((0.01, 0.5), (0.0, 0.5)):
+        hw = HeldRobot(phi)
+        step = ControlStep(hw, g, StepConfig(0.1, 3.0, limit, math.radians(45)), on_event=lambda e: None)
+        Scheduler(step, SimulatedClock(), 0.1, on_sample=lambda *a: None, on_end=ends.append).run()
+        assert hw.off == 1
+        robots.append(hw)
+    saturated, upright = ends
+    u = robots[0].written
+    since = max(k for k, x in enumerate(u) if abs(x) < 0.5) + 1      # saturated from this sample on
+    assert saturated.reason == "saturated" and saturated.k == since + 10 and len(u) == since + 11
+    assert all(abs(x) == 0.5 for x in u[since:])
+    assert upright.reason == "duration" and len(robots[1].written) == 30    # never saturated: its full 3 s
 
 
 STATE_ROUTES = ["/api/controller", "/api/plant", "/api/controller/history", "/api/runs"]
@@ -173,7 +207,7 @@ def test_simulate_previews_without_changing_anything(client):
 
 
 def test_push_during_a_run_is_recorded(client):
-    run_id = client.post("/api/runs", json={"phi0_deg": 0, "duration": 2}).json()["id"]
+    run_id = client.post("/api/runs", json={"phi0_deg": 0, "duration": 1.2}).json()["id"]
     time.sleep(0.5)
     assert client.post("/api/plant/disturb", json={"phi_dot_change": 0.05}).status_code == 200
     wait_ended(client, run_id)
@@ -204,6 +238,7 @@ def test_body_size_is_limited(client):
 
 def test_token_required_beyond_loopback(tmp_path):
     from fastapi.testclient import TestClient
+
     from service.app import create_app
     from service.settings import Settings
     with pytest.raises(ValueError, match="NXT_BALANCE_TOKEN"):
@@ -227,7 +262,7 @@ def test_websocket_streams_samples_events_and_respects_rate(client):
     with client.websocket_connect("/ws/telemetry") as fast, client.websocket_connect("/ws/telemetry?rate=2") as slow:
         assert json.loads(fast.receive_text())["type"] == "status"
         assert json.loads(slow.receive_text())["type"] == "status"
-        client.post("/api/runs", json={"duration": 2})
+        run_id = client.post("/api/runs", json={"duration": 1}).json()["id"]
         got_fast, got_slow, kinds = [], [], set()
         deadline = time.time() + 10
         while time.time() < deadline:
@@ -244,18 +279,22 @@ def test_websocket_streams_samples_events_and_respects_rate(client):
             if msg["type"] == "event" and msg["event"]["type"] == "run_ended":
                 break
         assert {"samples", "event"} <= kinds
-        assert [s["k"] for s in got_fast] == list(range(20))
+        assert [s["k"] for s in got_fast] == list(range(10))
+        wait_ended(client, run_id)
+        # one record contract: what the WebSocket sent is what the file holds
+        assert got_fast == mcap_messages(client.get(f"/api/runs/{run_id}/mcap").content, "/pendulum/state")
         assert {"t", "k", "phi", "phi_dot", "theta", "theta_dot", "u"} <= got_fast[0].keys()
-        assert 3 <= len(got_slow) <= 5          # 2 samples/s over 2 s
+        assert 2 <= len(got_slow) <= 3          # 2 samples/s over 1 s
 
 
 def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
     from fastapi.testclient import TestClient
+
     from service.app import create_app
     from service.settings import Settings
     runs = tmp_path / "runs"
     with TestClient(create_app(Settings(runs_dir=runs))) as c:
-        run_id = c.post("/api/runs", json={"duration": 1}).json()["id"]
+        run_id = c.post("/api/runs", json={"duration": 1, "realtime": False}).json()["id"]
         wait_ended(c, run_id)
     # a crashed run: cut a finished file in half
     crashed = runs / "20260101-000000-abcdef.mcap"
@@ -304,7 +343,7 @@ def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
             raise OSError("disk full")
         return real(self, *a, **kw)
     monkeypatch.setattr(recorder.Writer, "add_message", flaky)
-    run_id = client.post("/api/runs", json={"duration": 1.5}).json()["id"]
+    run_id = client.post("/api/runs", json={"duration": 1.5, "realtime": False}).json()["id"]
     info = wait_ended(client, run_id)
     assert info["end_reason"] == "duration" and info["samples"] == 15     # the loop ran on
     assert "write failed" in info["summary"]["recording"]

@@ -6,12 +6,13 @@ import time
 
 import httpx
 import pytest
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
-from mcap.exceptions import McapError
-
 from conftest import Server
 from conftest import wait_ended as _wait_ended
+from mcap.exceptions import McapError
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
+pytestmark = pytest.mark.slow
 
 
 def wait_ended(url, run_id, timeout=20):
@@ -72,7 +73,7 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
 
 def test_kill_9_mid_run_leaves_a_readable_file(server):
     run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
-    time.sleep(3.0)
+    time.sleep(1.6)                  # past three 0.5 s flushes
     killed_at_ns = time.time_ns()
     os.kill(server.proc.pid, signal.SIGKILL)
     server.proc.wait(10)

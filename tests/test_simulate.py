@@ -2,9 +2,9 @@ import math
 
 import numpy as np
 import pytest
+import reference_models
 from scipy.integrate import solve_ivp
 
-import reference_models
 from sim.controllers import ContinuousPID
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.errors import ParameterError
@@ -42,7 +42,9 @@ def test_continuous_loop_matches_solve_ivp_on_independent_equations(fidelity, mo
     The 9 V case starts far enough out that the output saturates and the anti-windup clamp acts.
     """
     phi0 = 0.2 if limit else 0.05
-    traj = simulate_continuous(fidelity, CONT, 3.0, model=M, params=P, input_mode=mode, phi0=phi0, u_limit=limit)
+    duration = 0.5 if mode == "u" else 3.0       # the u loop is stiff: short, or the reference takes long
+    traj = simulate_continuous(fidelity, CONT, duration, model=M, params=P, input_mode=mode, phi0=phi0,
+                               u_limit=limit)
     if limit:
         assert np.max(np.abs(traj.u)) == limit
     end = float(traj.t[-1])              # the v-designed gains fed in as a force (u) fall: compare until then

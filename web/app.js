@@ -40,7 +40,13 @@ async function api(method, path, body) {
 }
 
 // ------------------------------------------------------------------ charts
+// Without the chart library (a checkout where `npm ci --prefix web` never ran) the page still
+// works: charts become no-ops and a banner says what to run; EMERGENCY STOP never depends on them.
+const CHARTS_AVAILABLE = typeof uPlot === "function";
+const NO_CHART = { setData() {}, setSize() {} };
+
 function makeChart(el, series, opts = {}) {
+  if (!CHARTS_AVAILABLE) return NO_CHART;
   const width = Math.max(240, el.clientWidth || 300);
   const data = [[], ...series.map(() => [])];
   const plot = new uPlot({
@@ -91,6 +97,7 @@ function redraw() {
   if (live.dirty) {
     live.dirty = false;
     charts.phi.setData([live.t, live.phi]);
+    $("chart-phi").dataset.points = String(live.t.length);
     charts.phidot.setData([live.t, live.phi_dot]);
     const lim = live.limit;
     const hi = live.t.map(() => (lim == null ? null : lim));
@@ -353,9 +360,10 @@ function wire() {
   document.addEventListener("keydown", (e) => { if (e.key === "Escape") emergencyStop().catch(() => {}); });
 }
 
+wire();                 // first: EMERGENCY STOP and Escape work whatever fails below
+if (!CHARTS_AVAILABLE) $("no-charts").hidden = false;
 initCharts();
 drawMimic();
-wire();
 connect();
 refreshStatus().catch(() => {});
 refreshController().catch(() => {});

@@ -61,10 +61,11 @@ def render_figures(rep: Report, out: Path) -> list[str]:
     phis = np.linspace(-0.6, 0.6, 121)
     dots = np.linspace(-3.0, 3.0, 61)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    for ax, lim in zip(axes, (None, U_LIMIT)):
-        roa = region_of_attraction("full", zoh_gains, phis, dots, params=p, u_limit=lim, sample_time=T0)
+    limits: tuple[float | None, ...] = (None, U_LIMIT)
+    for ax, limit in zip(axes, limits, strict=True):
+        roa = region_of_attraction("full", zoh_gains, phis, dots, params=p, u_limit=limit, sample_time=T0)
         ax.pcolormesh(np.degrees(phis), np.degrees(dots), roa["caught"], shading="auto", cmap="Greens")
-        ax.set_title("no limit on u" if lim is None else "|u| <= 9")
+        ax.set_title("no limit on u" if limit is None else "|u| <= 9")
         ax.set_xlabel("phi0 (deg)")
     axes[0].set_ylabel("phi_dot0 (deg/s)")
     fig.suptitle("Region of attraction: exact-ZOH design (zeta 0.707, wn 5), full model, T0 = 0.1 s")

@@ -13,10 +13,16 @@ from typing import Any
 import numpy as np
 
 from sim.batch import region_of_attraction, simulate_batch
-from sim.gains import ContinuousGains, DiscreteGains
-from sim.design import (PoleSpec, closed_loop_poles_continuous,
-                     closed_loop_poles_discrete, design_continuous, design_discrete, solve_discrete_gains)
+from sim.design import (
+    PoleSpec,
+    closed_loop_poles_continuous,
+    closed_loop_poles_discrete,
+    design_continuous,
+    design_discrete,
+    solve_discrete_gains,
+)
 from sim.discretize import discretize, zoh_scipy
+from sim.gains import ContinuousGains, DiscreteGains
 from sim.linear import continuous_response, discrete_response, predicted_metrics
 from sim.models import controllability_determinant, controllability_determinant_no_jphi
 from sim.params import linear_model_from_params, model_preset, table1
@@ -100,7 +106,7 @@ def build_report() -> Report:
     # Table 1 -----------------------------------------------------------------
     rep.add("L = H/2 (m)", "Table 1", "H/2", d["L"], True)
     rep.add("Jphi = M L^2/3 (kg m^2)", "Table 1", "M L^2/3", d["Jphi"], True)
-    rep.add("wheel inertia (kg m^2)", "Table 1", "M R^2/2 = %.3g" % d["Jw_as_printed_M_R2_over_2"], d["Jw"], False,
+    rep.add("wheel inertia (kg m^2)", "Table 1", f"M R^2/2 = {d['Jw_as_printed_M_R2_over_2']:.3g}", d["Jw"], False,
             "Table 1 writes M R^2/2 with the body mass M; a wheel's inertia is m R^2/2 with its own mass "
             "m = 0.03 kg (as in NXTway-GS). It only enters the full model's wheel term.")
 
@@ -180,9 +186,10 @@ def build_report() -> Report:
 
     # Discrete design ----------------------------------------------------------------
     zp = s_to_z(PAPER_S_POLES, T0)
+    literal_z = cmath.cos(PAPER_S_POLES[0] * T0) + 1j * cmath.sin(PAPER_S_POLES[0] * T0)
     rep.add("z1,2", "(60)", 0.659 + 0.243j, zp[0], _close(abs(0.659 + 0.243j), abs(zp[0]), 2e-3),
             "exp(s T0). The formula as printed, cos(s T0) + j sin(s T0), drops the factor exp(Re(s) T0) "
-            f"(evaluated literally it gives {cmath.cos(PAPER_S_POLES[0] * T0) + 1j * cmath.sin(PAPER_S_POLES[0] * T0):.4f}); "
+            f"(evaluated literally it gives {literal_z:.4f}); "
             "the printed number is the correct exp(s T0)")
     rep.add("extra z-pole", "(63)", 0.13534, math.exp(-20 * T0), _close(0.13534, math.exp(-20 * T0), 1e-4),
             "exp(-20 T0): the continuous design's extra pole mapped; the 4th pole 0.6 is a free choice")
@@ -283,8 +290,8 @@ def _sweeps(rep: Report, p) -> None:
     Rs = np.linspace(0.01, 0.08, 15)
     Ls = np.linspace(0.03, 0.25, 12)
     rep.sweeps["det_psi_grid"] = {"R": Rs.tolist(), "L": Ls.tolist(), "det": [
-        [controllability_determinant(linear_model_from_params(p.with_changes(R=r, L=l, Jphi=p.M * l * l / 3)))
-         for r in Rs] for l in Ls]}
+        [controllability_determinant(linear_model_from_params(p.with_changes(R=r, L=length, Jphi=p.M * length**2 / 3)))
+         for r in Rs] for length in Ls]}
     # batch: nominal gains on plants with R, L varied (full model, 9 V limit)
     RR, LL = np.meshgrid(np.linspace(0.02, 0.06, 21), np.linspace(0.04, 0.22, 19))
     Jphi = p.M * LL**2 / 3

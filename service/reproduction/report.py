@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 
 from . import figures
-from .numbers import Report, fmt, jsonable, build_report
+from .numbers import Report, build_report, fmt, jsonable
 
 
 def write_markdown(rep: Report, path: Path) -> None:
@@ -23,7 +23,7 @@ def write_markdown(rep: Report, path: Path) -> None:
         worst = s.get("max_pole_magnitude", s.get("max_real_part"))
         worst_s = "" if worst is None else (f"|z| = {worst:.4f}" if "max_pole_magnitude" in s else f"Re = {worst:.4f}")
         if "fell_at" in s:
-            worst_s = "fell at %.2f s" % s["fell_at"] if s["fell_at"] is not None else "stays up"
+            worst_s = f"fell at {s['fell_at']:.2f} s" if s["fell_at"] is not None else "stays up"
         lines.append(f"| {s['gains']} | {s['model']} | {'yes' if s['stable'] else 'NO'} | {worst_s} |")
     lines += ["", "The paper's discrete gains place the intended poles only on its own discretization "
               "(Gamma = Phi B T0). On the exact ZOH model that (37) claims to be, and on the sampled "
@@ -44,8 +44,9 @@ def write_markdown(rep: Report, path: Path) -> None:
               "|---|---|---|---|---|---|---|---|"]
     for m in rep.input_modes:
         st = "-" if m["settling_time"] is None else f"{m['settling_time']:.2f}"
+        fell = f"yes at {m['fell_at']:.2f} s" if m["fell"] else "no"
         lines.append(f"| {m['sample_time']} | {m['fidelity']} | {m['input_mode']} | {m['u_limit'] or '-'} | "
-                     f"{'yes at %.2f s' % m['fell_at'] if m['fell'] else 'no'} | {st} | "
+                     f"{fell} | {st} | "
                      f"{m['peak_abs_u']:.2f} | {m['max_abs_phi_deg']:.2f} |")
     lines += ["", "Reading: v mapped through (24) behaves like the reduced model (the decoupling is exact). "
               "Sent as a force or as volts, the output has the wrong units and scale for the plant: the "
