@@ -36,8 +36,9 @@ lint: $(STAMP)
 	$(BIN)/mypy --strict sim nxt_link
 	$(BIN)/mypy service
 
+# two workers: the real-time tests (servers, browsers) in order on one, the unit layer on the other
 test: lint $(WEB_STAMP) $(JS_STAMP) browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # the unit layer: no real servers, browsers, node or builds
 test-fast: $(STAMP)

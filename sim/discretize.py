@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from .errors import ParameterError
 from .models import linearize
@@ -88,6 +87,8 @@ def zoh_closed_form(model: LinearReducedModel, sample_time: float) -> DiscreteMo
 
 def zoh_scipy(model: LinearReducedModel, sample_time: float) -> DiscreteModel:
     """The same ZOH computed numerically by scipy (matrix exponential)."""
+    import scipy.signal  # 0.7 s to import: only this cross-check needs it
+
     T = check_sample_time(sample_time)
     A, B, C = linearize(model)
     Phi, Gamma, Cd, _D, _dt = scipy.signal.cont2discrete((A, B, C, np.zeros((1, 1))), T, method="zoh")

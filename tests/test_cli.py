@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -42,10 +40,10 @@ def test_simulate_json(capsys):
 
 
 @pytest.mark.slow
-def test_reproduce_writes_report(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "service.cli", "reproduce", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
+def test_reproduce_writes_report(tmp_path, capsys):
+    code, out, err = run(capsys, "reproduce", "--out", str(tmp_path))
+    assert code == 0, err
+    assert "numbers checked" in out
     report = json.loads((tmp_path / "report.json").read_text())
     rows = {r["quantity"]: r for r in report["rows"]}
     assert rows["kp"]["agrees"] and not rows["ki"]["agrees"]
@@ -63,3 +61,11 @@ def test_nxt_info_and_gyro_emulated(capsys):
     assert code == 0 and "1 brick(s) found" in out and "firmware 1.31" in out and "00:16:53" in out
     code, out, _ = run(capsys, "nxt", "gyro", "--emulated", "--count", "3", "--interval", "0")
     assert code == 0 and out.count("raw ") == 3 and "calibrated: offset 6" in out
+
+
+def test_reproduce_without_matplotlib_names_the_extra(tmp_path, capsys, monkeypatch):
+    from service.reproduction import figures
+    monkeypatch.setattr(figures, "available", lambda: False)
+    code, _out, err = run(capsys, "reproduce", "--out", str(tmp_path / "r"))
+    assert code == 2 and "nxt-balance[reproduce]" in err and "--no-figures" in err
+    assert not (tmp_path / "r").exists()              # refused before anything was written

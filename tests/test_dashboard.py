@@ -57,7 +57,7 @@ def test_page_loads_without_console_errors_and_works_offline(page):
 
 def test_run_fills_the_chart_and_moves_the_mimic(page):
     page.fill("#phi0", "0.8")
-    page.fill("#duration", "3")
+    page.fill("#duration", "2")
     page.click("#start")
     page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 10", timeout=10000)
     phi_a = page.get_attribute("#mimic", "data-phi")
@@ -130,7 +130,7 @@ def test_download_mcap_and_overlay_two_runs(page):
     url = page.server.url
     ids = []
     for phi0 in (0.6, 1.0):
-        rid = httpx.post(url + "/api/runs", json={"phi0_deg": phi0, "duration": 1}).json()["id"]
+        rid = httpx.post(url + "/api/runs", json={"phi0_deg": phi0, "duration": 1, "realtime": False}).json()["id"]
         while httpx.get(f"{url}/api/runs/{rid}").json()["status"] != "ended":
             time.sleep(0.1)
         ids.append(rid)

@@ -45,10 +45,11 @@ def test_the_wheel_carries_the_dashboard_and_its_chart_library(wheel):
 
 def test_installed_wheel_serves_a_working_dashboard(wheel, tmp_path, browser):
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     py = venv / "bin" / "python"
-    subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", str(wheel)],
-                   check=True, timeout=120)
+    # the project's pip installs into the fresh venv (pip itself need not be in there)
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--quiet", "--no-deps", "--no-index",
+                    str(wheel)], check=True, timeout=120)
     fresh_site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                 capture_output=True, text=True, check=True).stdout.strip()
     (Path(fresh_site) / "project_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
