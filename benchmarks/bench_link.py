@@ -1,7 +1,9 @@
 """Link benchmark (not part of the test suite): time per direct command and per
 control cycle through codec + pyusb + emulated brick, against a baseline in
 the same run (the emulator's handle() alone, no pyusb).  Target: <= 150 us per
-control cycle.
+control cycle.  The cycle timed is the service's own path: the NXT plant's
+read() (Brick.read_sensors) and write() (Brick.drive), as the loop calls them,
+and Brick.control_cycle, which makes the same two calls.
 
 Run: .venv/bin/python benchmarks/bench_link.py
 """
@@ -12,9 +14,10 @@ import time
 
 from nxt_link import protocol as P
 from nxt_link.brick import Brick
-from nxt_link.emulator import BrickConfig, EmulatedBrick
+from nxt_link.emulator import EmulatedBrick
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
+from service.hardware import NxtHardware, PlantConfig, emulated_nxt
 
 N = 5000
 
@@ -38,22 +41,27 @@ def main() -> None:
     base, _ = per_call(lambda: emu.handle(tg))
     cmd, cmd_min = per_call(brick.gyro_raw)
     write, _ = per_call(lambda: brick.set_power(10, (1,)))
-    cycle, cycle_min = per_call(lambda: brick.control_cycle(10), n=2000)
+    cycle, cycle_min = per_call(lambda: brick.control_cycle(lambda _sensors: 10), n=2000)
     brick.close()
-    paced = EmulatedBrick(config=BrickConfig(telegram_period=0.001))
-    paced_brick = Brick(UsbTransport(EmulatedUsbBackend([paced])))
-    paced_brick.open()
-    paced_cycle, _ = per_call(lambda: paced_brick.control_cycle(10), n=200)
-    paced_brick.close()
+    plant = NxtHardware(PlantConfig(kind="emulated"), 0.01, EmulatedUsbBackend([EmulatedBrick()]))
+    plant.start(0.0, 0.0)
+    service_cycle, service_min = per_call(lambda: plant.write(plant.read().phi), n=2000)
+    plant.close()
+    paced_plant = emulated_nxt(PlantConfig(kind="emulated"), 0.01)
+    paced_plant.start(0.0, 0.0)
+    paced_cycle, _ = per_call(lambda: paced_plant.write(paced_plant.read().phi), n=200)
+    paced_plant.close()
     print("== NXT link through codec + pyusb + emulated brick")
     print(f"emulator handle() alone (baseline):   {base * 1e6:7.1f} us")
     print(f"GETINPUTVALUES round trip:            {cmd * 1e6:7.1f} us (min {cmd_min * 1e6:.1f}); "
           f"{cmd / base:.1f} x baseline")
     print(f"SETOUTPUTSTATE, no reply:             {write * 1e6:7.1f} us")
-    print(f"control cycle (3 reads + 2 writes):   {cycle * 1e6:7.1f} us (min {cycle_min * 1e6:.1f}); "
+    print(f"Brick.control_cycle (3 reads + 2 writes): {cycle * 1e6:7.1f} us (min {cycle_min * 1e6:.1f}); "
           f"target <= 150 us -> {'OK' if cycle <= 150e-6 else 'over'}")
-    print(f"same cycle with the firmware's 1 telegram/ms pacing: {paced_cycle * 1e3:.2f} ms "
-          "(what the service's emulated plant uses)")
+    print(f"service NXT plant read() + write():   {service_cycle * 1e6:7.1f} us (min {service_min * 1e6:.1f}); "
+          f"{service_cycle / cycle:.2f} x control_cycle (the estimator and the motor model on top)")
+    print(f"same plant with the firmware's 1 telegram/ms pacing: {paced_cycle * 1e3:.2f} ms "
+          "(what `--plant emulated` runs)")
 
 
 if __name__ == "__main__":
