@@ -50,7 +50,7 @@ def main() -> None:
             session.wait(60)
             assert session.end is not None and session.end.reason == "duration"
 
-        def bare() -> None:
+        def bare(gains=gains, T=T) -> None:
             simulate_sampled(make_plant("full", params=table1()), gains, T, DURATION, phi0=math.radians(0.6))
 
         run_s, bare_s = timed(service_run), timed(bare)
