@@ -36,9 +36,11 @@ lint: $(STAMP)
 	$(BIN)/mypy --strict sim nxt_link
 	$(BIN)/mypy service
 
-# two workers: the real-time tests (servers, browsers) in order on one, the unit layer on the other
+# the unit layer on both cores, then the real-time tests (servers, browsers, node) alone, in order:
+# they keep wall-clock deadlines and must not share the machine with CPU-bound tests
 test: lint $(WEB_STAMP) $(JS_STAMP) browser
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -m "not slow" -n 2
+	$(BIN)/python -m pytest -q -m slow
 
 # the unit layer: no real servers, browsers, node or builds
 test-fast: $(STAMP)

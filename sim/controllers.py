@@ -15,6 +15,9 @@ import math
 import threading
 from dataclasses import dataclass
 
+import numpy as np
+
+from .balance import BalanceDesign
 from .errors import DesignError
 from .gains import ContinuousGains, DiscreteGains
 from .laws import continuous_pid, pid_with_delay, saturate
@@ -94,3 +97,55 @@ def check_gains(gains: dict[str, float]) -> None:
     for name, value in gains.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise DesignError(name, f"must be a finite number; got {value!r}")
+
+
+class BalanceController:
+    """The balancing law of sim/balance.py: state feedback on the estimated state, the wheel-angle
+    integral and the delayed commands, in volts.  ``step`` once per sample with what the host
+    measured (phi, phi_dot from the gyro, theta from the tacho); ``set_gains`` at the next step."""
+
+    def __init__(self, design: BalanceDesign, output_limit: float | None = None) -> None:
+        self._design = design
+        self._pending: BalanceDesign | None = None
+        self._lock = threading.Lock()
+        self.output_limit = output_limit
+        self.saturated = False
+        self.reset()
+
+    @property
+    def design(self) -> BalanceDesign:
+        with self._lock:
+            return self._pending or self._design
+
+    def set_design(self, design: BalanceDesign) -> None:
+        with self._lock:
+            self._pending = design
+
+    def reset(self, phi: float = 0.0) -> None:
+        est = self._design.estimator.model
+        self.x_pred = np.array([phi, 0.0, 0.0, 0.0])
+        self.xi = 0.0
+        self.history = [0.0] * max(est.lag, len(self._design.gains.k_u))    # u(k-1), u(k-2), ...
+        self.x_hat = self.x_pred.copy()
+
+    def step(self, phi: float, phi_dot: float, theta: float) -> float:
+        with self._lock:
+            if self._pending is not None:
+                self._design, self._pending = self._pending, None
+            design = self._design
+        g, est = design.gains, design.estimator
+        y = np.array([phi, phi_dot, theta])
+        self.x_hat = self.x_pred + est.M @ (y - self.x_pred[:3])
+        x = self.x_hat
+        u = -(g.k_phi * x[0] + g.k_phi_dot * x[1] + g.k_theta * x[2] + g.k_theta_dot * x[3] + g.k_i * self.xi
+              + sum(k * h for k, h in zip(g.k_u, self.history, strict=False)))
+        applied = saturate(u, self.output_limit or 0.0)
+        self.saturated = applied != u
+        m = est.model
+        newer = applied if m.lag <= 1 else self.history[m.lag - 2]       # u(k - l + 1)
+        older = self.history[m.lag - 1] if m.lag else 0.0                # u(k - l)
+        self.x_pred = m.Phi @ x + m.Gamma0[:, 0] * newer + m.Gamma1[:, 0] * older
+        self.xi += m.sample_time * theta
+        if self.history:
+            self.history = [applied, *self.history[:-1]]
+        return applied

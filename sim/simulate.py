@@ -6,20 +6,22 @@ The error is e = r - phi with r = 0 (upright), as in eq. (49).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from .balance import BalanceDesign
 from .batch_kernel import closed_loop_rhs, run_continuous
-from .controllers import DiscretePID
+from .controllers import BalanceController, DiscretePID
 from .discretize import check_sample_time
 from .dynamics import FULL_U, FULL_V, REDUCED, full_constants, reduced_constants
 from .errors import ParameterError
 from .gains import ContinuousGains, DiscreteGains
 from .metrics import response_metrics
 from .params import LinearReducedModel, PhysicalParams
-from .plants import SimPlant
+from .plants import Reading, SimPlant
 
 DEFAULT_FALL_LIMIT = math.radians(45.0)   # rad: past this the NXT body is on the floor
 MAX_DURATION = 600.0
@@ -90,10 +92,30 @@ def simulate_sampled(plant: SimPlant, gains: DiscreteGains, sample_time: float, 
     command is held in between (ZOH).  Records the true state at every inner
     step and the controller's view at every sample.
     """
+    controller = DiscretePID(gains, check_limit(u_limit))
+    return _sampled_loop(plant, lambda r: controller.step(-r.phi), sample_time, duration, phi0, phi_dot0,
+                         disturbance, fall_limit)
+
+
+def simulate_balance(plant: SimPlant, design: BalanceDesign, duration: float, *, phi0: float = 0.01,
+                     phi_dot0: float = 0.0, u_limit: float | None = None, disturbance: Disturbance | None = None,
+                     fall_limit: float = DEFAULT_FALL_LIMIT) -> Trajectory:
+    """The balancing controller (sim/balance.py) on a plant at the design's sample time; its output is
+    volts, so the plant must take volts (the `nxt` fidelity with input_mode volts)."""
+    if getattr(plant, "input_mode", None) != "volts":
+        raise ParameterError("input_mode", "the balancing controller outputs volts: use the nxt plant with "
+                                           "input_mode volts")
+    controller = BalanceController(design, check_limit(u_limit))
+    controller.reset(phi0)
+    return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta), design.gains.sample_time,
+                         duration, phi0, phi_dot0, disturbance, fall_limit)
+
+
+def _sampled_loop(plant: SimPlant, law: Callable[[Reading], float], sample_time: float, duration: float,
+                  phi0: float, phi_dot0: float, disturbance: Disturbance | None, fall_limit: float) -> Trajectory:
     T = check_sample_time(sample_time)
     duration = check_duration(duration)
     check_initial_angle(phi0)
-    controller = DiscretePID(gains, check_limit(u_limit))
     plant.reset(phi0, phi_dot0)
     n = int(round(duration / T))
     sub = max(1, int(round(T / plant.inner_step)))
@@ -111,7 +133,7 @@ def simulate_sampled(plant: SimPlant, gains: DiscreteGains, sample_time: float, 
             plant.push(disturbance.phi_dot_change)
             pushed = True
         reading = plant.read()
-        u = controller.step(-reading.phi)
+        u = law(reading)
         plant.write(u)
         s_t[k], s_u[k], s_phi[k] = k * T, u, reading.phi
         for _ in range(sub):

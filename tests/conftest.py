@@ -101,11 +101,3 @@ def client(tmp_path):
     with TestClient(app) as c:
         yield c
 
-
-def pytest_collection_modifyitems(config, items):
-    """Under xdist (`make test` runs two workers), every slow test goes to one worker, in order:
-    they start real servers and browsers and keep real time, so they must not compete with each
-    other; the unit layer runs beside them on the other core."""
-    for item in items:
-        if item.get_closest_marker("slow"):
-            item.add_marker(pytest.mark.xdist_group("real-time"))

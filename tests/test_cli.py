@@ -39,7 +39,6 @@ def test_simulate_json(capsys):
     assert code == 0 and data["fell"] is False and data["metrics"]["settling_time"] < 3
 
 
-@pytest.mark.slow
 def test_reproduce_writes_report(tmp_path, capsys):
     code, out, err = run(capsys, "reproduce", "--out", str(tmp_path))
     assert code == 0, err

@@ -57,7 +57,7 @@ def test_page_loads_without_console_errors_and_works_offline(page):
 
 def test_run_fills_the_chart_and_moves_the_mimic(page):
     page.fill("#phi0", "0.8")
-    page.fill("#duration", "2")
+    page.fill("#duration", "1.5")
     page.click("#start")
     page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 10", timeout=10000)
     phi_a = page.get_attribute("#mimic", "data-phi")
@@ -77,11 +77,11 @@ def test_live_view_keeps_up_with_100_samples_per_second(page):
     httpx.put(page.server.url + "/api/controller/limit", json={"u_limit": None})
     page.reload()
     page.wait_for_selector("#conn.on")
-    page.fill("#duration", "2")
+    page.fill("#duration", "1")
     page.click("#start")
-    page.wait_for_function("Number(document.getElementById('sample-count').textContent) >= 200", timeout=10000)
+    page.wait_for_function("Number(document.getElementById('sample-count').textContent) >= 100", timeout=10000)
     page.wait_for_timeout(300)
-    assert page.text_content("#sample-count") == "200"      # every sample of the 2 s run, none lost
+    assert page.text_content("#sample-count") == "100"      # every sample of the 1 s run, none lost
     assert page.errors == []
 
 

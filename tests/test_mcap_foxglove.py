@@ -3,10 +3,7 @@ import json
 import subprocess
 from pathlib import Path
 
-import pytest
 from conftest import wait_ended
-
-pytestmark = pytest.mark.slow          # runs node
 
 SCRIPT = Path(__file__).resolve().parent / "js" / "read_mcap.mjs"
 
