@@ -11,10 +11,14 @@ from sim.errors import SimError
 
 
 def _add_design_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--kind", choices=("pid", "balance"),
+                   help="pid: the paper's PID on the reduced model; balance: state feedback on body and wheels, "
+                        "designed on the nxt model with motors and link delay (docs/balance.md). Default: pid "
+                        "(balance for simulate --fidelity nxt)")
     p.add_argument("--domain", choices=("continuous", "discrete"), default="discrete")
     p.add_argument("--model", choices=("table1", "published"), default="table1",
                    help="table1: physics of Table 1; published: the reduced model printed in (42)")
-    p.add_argument("--sample-time", type=float, default=0.1, help="T0 in s, within [0.001, 1] (discrete)")
+    p.add_argument("--sample-time", type=float, help="T0 in s, within [0.001, 1] (default 0.1; balance 0.01)")
     p.add_argument("--discretization", choices=("zoh", "paper"), default="zoh",
                    help="zoh: exact; paper: Gamma = Phi B T0, what the paper's (37) actually used")
     p.add_argument("--poles", help='explicit poles, e.g. "-3.5+3.5j,-3.5-3.5j,-20" (s-plane) '
@@ -25,6 +29,43 @@ def _add_design_args(p: argparse.ArgumentParser) -> None:
                    help="extra poles: one s-plane value (continuous, default -20) or two z-plane "
                         "values (discrete, default exp(-20 T0) and 0.6)")
     p.add_argument("--allow-unstable", action="store_true", help="place poles outside the stable region anyway")
+    b = p.add_argument_group("balance controller (--kind balance)")
+    b.add_argument("--delay", type=float, default=0.003, help="s from reading the sensors to the motors (0.003)")
+    b.add_argument("--weight", action="append", default=[], metavar="STATE=VALUE",
+                   help="LQR weight of a state: phi, phi_dot, theta, theta_dot, theta_integral (repeatable)")
+    b.add_argument("--r", type=float, default=2e3, help="LQR weight of u^2, 1/V^2 (2000)")
+
+
+def _kind(args) -> str:
+    if args.kind is not None:
+        return args.kind
+    return "balance" if getattr(args, "fidelity", None) == "nxt" else "pid"
+
+
+def _balance_design(args):
+    from sim.balance import design_lqr, design_poles
+    from sim.params import table1
+    from sim.poles import parse_poles
+    T = 0.01 if args.sample_time is None else args.sample_time
+    if args.poles:
+        return design_poles(table1(), parse_poles(args.poles), T, args.delay, allow_unstable=args.allow_unstable)
+    weights = {}
+    for item in args.weight:
+        name, _, value = item.partition("=")
+        try:
+            weights[name.strip()] = float(value)
+        except ValueError:
+            raise SimError("weight", f"{item!r} is not STATE=NUMBER") from None
+    return design_lqr(table1(), T, args.delay, weights, args.r)
+
+
+def _print_balance(d) -> None:
+    out = d.as_dict()
+    print(f"balance controller ({d.method}) on the nxt model, T0 = {d.gains.sample_time} s, "
+          f"delay {d.gains.delay * 1e3:g} ms")
+    for k, v in d.gains.as_dict().items():
+        print(f"  {k:12s} = {v:.6g}")
+    print(f"  closed-loop |z| max {out['max_pole_magnitude']:.5f} (controller and estimator); stable: {d.stable}")
 
 
 def _spec(args):
@@ -44,13 +85,21 @@ def _design(args):
     if args.domain == "continuous":
         result = design_continuous(model, spec)
     else:
-        result = design_discrete(model, spec, args.sample_time, args.discretization)
+        result = design_discrete(model, spec, 0.1 if args.sample_time is None else args.sample_time,
+                                 args.discretization)
     return result
 
 
 def cmd_design(args) -> int:
     from sim.linear import predicted_metrics
     from sim.params import model_preset
+    if _kind(args) == "balance":
+        d = _balance_design(args)
+        if args.json:
+            print(json.dumps(d.as_dict()))
+        else:
+            _print_balance(d)
+        return 0
     result = _design(args)
     out = result.as_dict()
     out["predicted"] = predicted_metrics(result, model_preset(args.model))
@@ -73,6 +122,8 @@ def cmd_simulate(args) -> int:
     from sim.params import model_preset, table1
     from sim.plants import make_plant
     from sim.simulate import Disturbance, simulate_continuous, simulate_sampled
+    if _kind(args) == "balance":
+        return _simulate_balance(args)
     result = _design(args)
     model = model_preset(args.model)
     params = table1() if args.model == "table1" else None
@@ -98,6 +149,39 @@ def cmd_simulate(args) -> int:
         print(f"{args.fidelity} plant, {result.domain} PID, phi0 = {args.phi0_deg} deg, {args.duration} s")
         for k, v in traj.metrics.items():
             print(f"  {k}: {v}")
+    return 0
+
+
+def _simulate_balance(args) -> int:
+    import numpy as np
+
+    from sim.balance import offset_tracking_alpha
+    from sim.params import table1
+    from sim.plants import NxtConfig, make_plant
+    from sim.simulate import Disturbance, simulate_balance
+    if args.fidelity != "nxt":
+        raise SimError("fidelity", "the balancing controller drives motors in volts: use --fidelity nxt")
+    if args.input_mode not in (None, "volts"):
+        raise SimError("input_mode", "the balancing controller outputs volts")
+    d = _balance_design(args)
+    plant = make_plant("nxt", params=table1(), input_mode="volts",
+                       nxt_config=NxtConfig(gyro_drift_alpha=offset_tracking_alpha(d.gains.sample_time)))
+    dist = Disturbance(args.push_at, args.push) if args.push else None
+    traj = simulate_balance(plant, d, args.duration, phi0=math.radians(args.phi0_deg), u_limit=args.u_limit,
+                            disturbance=dist)
+    settled = traj.t >= min(2.0, traj.t[-1])
+    summary = {"fell": traj.fell, "fell_at": traj.fell_at,
+               "max_abs_phi_deg_after_2s": float(np.degrees(np.max(np.abs(traj.phi[settled])))),
+               "max_wheel_travel_m": float(np.max(np.abs(traj.theta)) * table1().R),
+               "peak_abs_u_volts": float(np.max(np.abs(traj.sample_u))) if traj.sample_u is not None else None}
+    if args.json:
+        print(json.dumps({"design": d.as_dict(), "metrics": traj.metrics, **summary}))
+        return 0
+    _print_balance(d)
+    print(f"nxt plant (volts), phi0 = {args.phi0_deg} deg, {args.duration} s"
+          + (f", push {args.push:+g} rad/s at {args.push_at:g} s" if args.push else ""))
+    for k, v in summary.items():
+        print(f"  {k}: {v}")
     return 0
 
 

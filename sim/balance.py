@@ -54,6 +54,13 @@ DEFAULT_NOISE = {"acceleration": 2.0, "phi": 0.002, "phi_dot": math.radians(0.5)
 # R = 1e3 per wheel), in this module's state order, one input driving both wheels: R = 2e3.
 DEFAULT_Q = {"phi": 6e5, "phi_dot": 1.0, "theta": 1.0, "theta_dot": 1.0, "theta_integral": 4e2}
 DEFAULT_R = 2e3
+OFFSET_TRACKING_TIME_CONSTANT = 4.0   # s: YY's gyro drift filter, a = 0.999 per 4 ms
+
+
+def offset_tracking_alpha(sample_time: float) -> float:
+    """The slow low-pass of the gyro offset that working balancers run (offset <- a offset + (1 - a) raw),
+    at this sample time with NXTway-GS's time constant."""
+    return float(0.999 ** (sample_time / 0.004))
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,15 @@ import scipy.linalg
 import scipy.signal
 
 from sim import dynamics
-from sim.balance import augment, closed_loop_poles, design_lqr, design_poles, discretize_with_delay, nxt_linear_model
+from sim.balance import (
+    augment,
+    closed_loop_poles,
+    design_lqr,
+    design_poles,
+    discretize_with_delay,
+    nxt_linear_model,
+    offset_tracking_alpha,
+)
 from sim.design import PoleSpec, design_discrete
 from sim.errors import SimError
 from sim.params import linear_model_from_params, table1
@@ -102,7 +110,7 @@ def test_bad_design_requests_name_the_field(call, field):
 
 def nxt(seed=0, **config):
     return make_plant("nxt", params=P, input_mode="volts",
-                      nxt_config=NxtConfig(seed=seed, gyro_drift_alpha=0.999 ** 2.5, **config))
+                      nxt_config=NxtConfig(seed=seed, gyro_drift_alpha=offset_tracking_alpha(0.01), **config))
 
 
 @pytest.mark.parametrize("seed", [0, 1])

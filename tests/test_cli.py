@@ -68,3 +68,18 @@ def test_reproduce_without_matplotlib_names_the_extra(tmp_path, capsys, monkeypa
     code, _out, err = run(capsys, "reproduce", "--out", str(tmp_path / "r"))
     assert code == 2 and "nxt-balance[reproduce]" in err and "--no-figures" in err
     assert not (tmp_path / "r").exists()              # refused before anything was written
+
+
+def test_design_and_simulate_the_balancing_controller(capsys):
+    code, out, _ = run(capsys, "design", "--kind", "balance", "--json")
+    d = json.loads(out)
+    assert code == 0 and d["kind"] == "balance" and d["stable"] and d["sample_time"] == 0.01
+    assert {"k_phi", "k_phi_dot", "k_theta", "k_theta_dot", "k_i", "k_u1"} <= d.keys()
+    # on the nxt fidelity the balancing controller is the default
+    code, out, _ = run(capsys, "simulate", "--fidelity", "nxt", "--duration", "10", "--phi0-deg", "2", "--json")
+    s = json.loads(out)
+    assert code == 0 and not s["fell"] and s["max_abs_phi_deg_after_2s"] < 2 and s["max_wheel_travel_m"] < 0.3
+    code, _, err = run(capsys, "simulate", "--kind", "balance", "--fidelity", "full", "--duration", "1")
+    assert code == 2 and "fidelity" in err
+    code, _, err = run(capsys, "design", "--kind", "balance", "--weight", "phi=-1")
+    assert code == 2 and "weights.phi" in err
