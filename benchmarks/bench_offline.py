@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from service.core import ServiceCore
-from service.run_session import RunRequest
+from service.records import RunRequest
 from service.settings import Settings
 from sim.design import PoleSpec, design_discrete
 from sim.params import model_preset, table1

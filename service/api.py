@@ -17,8 +17,7 @@ from sim.gains import DiscreteGains
 
 from .core import ServiceCore
 from .hardware import PlantConfig
-from .records import RunInfo
-from .run_session import RunRequest
+from .records import RunInfo, RunRequest
 from .run_store import RUN_ID_PATTERN
 from .schemas import (
     AdjustRequest,
@@ -147,8 +146,8 @@ def start_run(body: RunStartRequest | None = None, c: ServiceCore = Depends(core
     if body.controller is not None:
         g = body.controller
         gains = (DiscreteGains(g.q0, g.q1, g.q2, g.gamma), g.sample_time or c.controller.sample_time, g.force)
-    request = RunRequest(math.radians(body.phi0_deg), body.phi_dot0, body.duration, math.radians(body.fall_limit_deg),
-                         body.realtime)
+    request = RunRequest(phi0=math.radians(body.phi0_deg), phi_dot0=body.phi_dot0, duration=body.duration,
+                         fall_limit=math.radians(body.fall_limit_deg), realtime=body.realtime)
     return c.start_run(request, _plant(body.plant) if body.plant is not None else None, gains)
 
 

@@ -19,8 +19,8 @@ from . import __version__, modeling
 from .controller_state import ControllerState, JournalEntry
 from .errors import Conflict, NotFound, Unprocessable
 from .hardware import Hardware, HardwareError, PlantConfig, make_hardware
-from .records import RunInfo
-from .run_session import ControllerSnapshot, RunRequest, RunSession
+from .records import RunInfo, RunRequest
+from .run_session import ControllerSnapshot, RunSession
 from .run_store import RunStore
 from .schemas import DesignRequest, SimulateRequest
 from .settings import Settings

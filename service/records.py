@@ -8,6 +8,7 @@ Conventions: SI units and radians; phi > 0 leans forward, theta > 0 rolls forwar
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -70,11 +71,15 @@ class ControllerRecord(Record):
     source: str = Field(description="design | adjust | put | undo")
 
 
-class RunRequestInfo(BaseModel):
-    phi0: float = Field(description="initial lean, rad")
-    phi_dot0: float = Field(description="initial body rate, rad/s")
+class RunRequest(BaseModel):
+    """What a run was asked to do, in SI units (the REST body takes degrees)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    phi0: float = Field(math.radians(0.6), description="initial lean, rad")
+    phi_dot0: float = Field(0.0, description="initial body rate, rad/s")
     duration: float | None = Field(None, description="s; null = until stopped")
-    fall_limit: float = Field(description="rad")
+    fall_limit: float = Field(math.radians(45.0), description="rad")
     realtime: bool = Field(True, description="false: simulated time, as fast as the machine goes")
 
 
@@ -93,7 +98,7 @@ class RunInfo(BaseModel):
     gains: dict[str, float] | None = None
     sample_time: float | None = None
     u_limit: float | None = None
-    request: RunRequestInfo | None = None
+    request: RunRequest | None = None
     calibration: dict[str, Any] = Field(default_factory=dict)
     summary: dict[str, Any] = Field(default_factory=dict)
     samples: int = 0

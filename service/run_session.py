@@ -6,7 +6,6 @@ WebSocket hub.  The loop thread only hands off; it never waits for a consumer.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -20,22 +19,13 @@ from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, LoopEnd, StepConfig, Tick
 from .hardware import Hardware, PlantConfig
 from .recorder import McapRecorder
-from .records import ControllerRecord, EventRecord, RunInfo, RunRequestInfo, StateRecord, TimingRecord, to_json
+from .records import ControllerRecord, EventRecord, RunInfo, RunRequest, StateRecord, TimingRecord, to_json
 from .run_store import END_RECORD, START_RECORD, info_metadata
 from .run_summary import summarize
 from .scheduler import Scheduler, TickTiming
 from .telemetry import TelemetryHub
 
 MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
-
-
-@dataclass
-class RunRequest:
-    phi0: float = math.radians(0.6)
-    phi_dot0: float = 0.0
-    duration: float | None = None
-    fall_limit: float = math.radians(45.0)
-    realtime: bool = True           # False: simulated time, as fast as the plant integrates
 
 
 @dataclass
@@ -107,14 +97,12 @@ class RunSession:
     def info(self) -> RunInfo:
         last = self.scheduler.last_tick if self.scheduler is not None else None
         duration = self.end.t if self.end is not None else (last.t if last is not None else 0.0)
-        r = self.request
         return RunInfo(id=self.id, status=self.status, started_at=self.started_at, duration=duration,
                        end_reason=self.end.reason if self.end else None,
                        end_message=self.end.message if self.end else None, plant=self.plant.as_dict(),
                        gains=self.controller.gains.as_dict(), sample_time=self.controller.sample_time,
                        u_limit=self.controller.u_limit,
-                       request=RunRequestInfo(phi0=r.phi0, phi_dot0=r.phi_dot0, duration=r.duration,
-                                              fall_limit=r.fall_limit, realtime=r.realtime),
+                       request=self.request,
                        calibration=self.calibration, summary=self.summary, samples=len(self._t))
 
     # -- loop thread: hand off only ---------------------------------------------------------------
