@@ -32,6 +32,8 @@ class StateRecord(Record):
     saturated: bool = Field(description="the output limit clipped u")
     gyro_raw: int | None = Field(None, description="HiTechnic gyro counts (NXT plants)")
     tacho_deg: int | None = Field(None, description="mean wheel tacho, whole degrees (NXT plants)")
+    gyro_offset: float | None = Field(None, description="gyro offset as tracked by the slow low-pass, counts "
+                                                        "(NXT plants)")
     true_phi: float | None = Field(None, description="simulated plants: the true state")
     true_phi_dot: float | None = None
     true_theta: float | None = None

@@ -122,3 +122,30 @@ def test_every_plant_satisfies_the_hardware_interface():
         checked: Hardware = hw
         assert all(callable(getattr(checked, m)) for m in members)
         assert isinstance(checked.simulated_time, bool) and checked.kind in ("sim", "emulated", "nxt")
+
+
+def test_nxt_plants_track_the_gyro_offset_and_report_it():
+    """The offset wanders; NXT plants follow it with the balancers' slow low-pass, sample by sample."""
+    hw = emulated_nxt(PlantConfig(kind="emulated"), 0.01)
+    try:
+        hw.start(0.0, 0.0)
+        hw.physics.held = True                           # someone holds the robot still
+        calibrated = hw.read().gyro_offset
+        assert calibrated == pytest.approx(600, abs=3)
+        hw.emulated.gyro_offset += 6.0                   # the sensor warms up: +6 counts at rest
+        for _ in range(150):
+            m = hw.read()
+            hw.write(0.0)
+        moved = m.gyro_offset - calibrated
+        expected = 6.0 * (1 - 0.999 ** (0.01 / 0.004 * 151))     # a first-order step response
+        assert moved == pytest.approx(expected, abs=1.0) and 1.0 < moved < 6.0
+    finally:
+        hw.close()
+
+
+def test_offset_estimate_is_in_the_state_records(client):
+    client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"})
+    run = client.post("/api/runs", json={"duration": 0.5, "realtime": False, "phi0_deg": 0}).json()
+    wait_ended(client.get, run["id"])
+    states = messages(client.get(f"/api/runs/{run['id']}/mcap").content)["/pendulum/state"]
+    assert all(abs(s["gyro_offset"] - 600) < 3 for s in states) and all("gyro_raw" in s for s in states)

@@ -25,6 +25,7 @@ class Measurement:
     gyro_raw: int | None = None
     tacho_deg: int | None = None
     round_trip: float | None = None           # s for the sensor telegrams, NXT plants
+    gyro_offset: float | None = None          # counts: the tracked gyro offset, NXT plants
 
 
 class Hardware(Protocol):

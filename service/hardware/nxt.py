@@ -21,6 +21,7 @@ from nxt_link.emulator import EmulatedBrick
 from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
+from sim.balance import offset_tracking_alpha
 from sim.motor import voltage_for_wheel_acceleration
 from sim.params import table1
 from sim.sensors import GyroEstimator, NxtStateEstimator
@@ -64,7 +65,9 @@ class NxtHardware:
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
-        gyro = GyroEstimator()
+        # the offset wanders with temperature and battery: track it with the slow low-pass of working
+        # balancers (NXTway-GS: a = 0.999 per 4 ms, a 4 s time constant), from the calibrated value on
+        gyro = GyroEstimator(drift_alpha=offset_tracking_alpha(self.sample_time))
         gyro.offset, gyro.noise = cal.offset, cal.noise
         gyro.phi = phi0               # the person holding the robot knows its angle
         self.estimator = NxtStateEstimator(gyro)
@@ -85,7 +88,8 @@ class NxtHardware:
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
         true = [float(v) for v in self.physics.x] if self.physics is not None else None
-        return Measurement(phi, rate, theta, theta_dot, true, sensors.gyro_raw, tacho, sensors.round_trip_s)
+        return Measurement(phi, rate, theta, theta_dot, true, sensors.gyro_raw, tacho, sensors.round_trip_s,
+                           self.estimator.gyro.offset)
 
     def write(self, u: float) -> None:
         volts = u if self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)

@@ -9,7 +9,8 @@ import math
 import threading
 from typing import Any
 
-from sim.plants import make_plant
+from sim.balance import offset_tracking_alpha
+from sim.plants import NxtConfig, NxtPlant, make_plant
 
 from .config import PlantConfig
 from .interface import Measurement
@@ -22,8 +23,10 @@ class SimulatedHardware:
     def __init__(self, config: PlantConfig, sample_time: float) -> None:
         self.config = config
         self.sample_time = sample_time
+        # an `nxt` plant tracks its gyro offset as the NXT plants do (service/hardware/nxt.py)
+        nxt = NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)) if config.fidelity == "nxt" else None
         self.plant = make_plant(config.fidelity, model=config.linear_model(), params=config.params(),
-                                input_mode=config.mode)
+                                input_mode=config.mode, nxt_config=nxt)
         self._started = False
         self.lock = threading.Lock()
 
@@ -42,8 +45,9 @@ class SimulatedHardware:
                 self.plant.advance(self.sample_time)
             self._started = True
             r = self.plant.read()
+            offset = self.plant.estimator.offset if isinstance(self.plant, NxtPlant) else None
             return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
-                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg)
+                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset)
 
     def write(self, u: float) -> None:
         with self.lock:
