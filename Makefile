@@ -58,3 +58,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_link.py
 	$(BIN)/python benchmarks/bench_loop.py
 	$(BIN)/python benchmarks/bench_offline.py
+	$(BIN)/python benchmarks/bench_robustness.py

@@ -185,6 +185,26 @@ def _simulate_balance(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    from sim import robustness
+    if args.kind != "balance":
+        raise SimError("kind", "the robustness estimate runs the balancing controller (--kind balance)")
+    d = _balance_design(args)
+    r = robustness.estimate(d, runs=args.runs, duration=args.duration, seed=args.seed)
+    if args.json:
+        print(json.dumps({"design": d.as_dict(), "robustness": r.as_dict()}))
+        return 0
+    _print_balance(d)
+    s = r.spread
+    print(f"{r.runs} Monte Carlo runs x {r.duration:g} s on the nxt physics (battery {s.battery_mv[0]:g}-"
+          f"{s.battery_mv[1]:g} mV, M and L +-{s.mass_and_length:.0%}, delay {s.delay_factor[0]:g}-"
+          f"{s.delay_factor[1]:g} x, gyro offset +-{s.offset_error_counts:g} count, noise {s.noise_counts[0]:g}-"
+          f"{s.noise_counts[1]:g} counts, start within +-{s.phi0_deg:g} deg):")
+    print(f"  stayed up: {r.stayed_up:.1%}")
+    print(f"  p95 max |phi| after 2 s: {r.p95_abs_phi_deg:.3f} deg;  p95 wheel travel: {r.p95_travel_m:.3f} m")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     import time
 
@@ -293,6 +313,14 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--csv", help="write the trajectory to this CSV file")
     simulate.add_argument("--json", action="store_true")
     simulate.set_defaults(func=cmd_simulate)
+
+    robust = sub.add_parser("robustness", help="Monte Carlo estimate of a balancing design on the nxt physics")
+    _add_design_args(robust)
+    robust.add_argument("--runs", type=int, default=1000)
+    robust.add_argument("--duration", type=float, default=30.0, help="s per run")
+    robust.add_argument("--seed", type=int, default=0)
+    robust.add_argument("--json", action="store_true")
+    robust.set_defaults(func=cmd_robustness, kind="balance")
 
     nxt = sub.add_parser("nxt", help="talk to an NXT brick over USB")
     nxt_sub = nxt.add_subparsers(dest="nxt_command", required=True)

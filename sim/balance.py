@@ -95,6 +95,11 @@ class BalanceGains:
         out.update({f"k_u{j + 1}": v for j, v in enumerate(self.k_u)})
         return out
 
+    def law_vector(self) -> Matrix:
+        """K as sim/laws.py's ``balance_law`` takes it: [k_phi, k_phi_dot, k_theta, k_theta_dot, k_i, k_u1, ...]."""
+        return np.array([self.k_phi, self.k_phi_dot, self.k_theta, self.k_theta_dot, self.k_i, *self.k_u],
+                        dtype=np.float64)
+
     def vector(self) -> Matrix:
         """K in the order of ``augment``'s state: [phi, phi_dot, theta, theta_dot, xi, u(k-l) .. u(k-1)]."""
         return np.array([self.k_phi, self.k_phi_dot, self.k_theta, self.k_theta_dot, self.k_i,
@@ -272,7 +277,11 @@ def design_lqr(p: PhysicalParams, sample_time: float = DEFAULT_SAMPLE_TIME, dela
     model = discretize_with_delay(*nxt_linear_model(p), sample_time, delay)
     Pa, Ga = augment(model)
     Q = np.diag([q[n] for n in DEFAULT_Q] + [0.0] * model.lag)
-    K, _S, poles = control.dlqr(Pa, Ga, Q, np.array([[r]]))
+    try:
+        K, _S, poles = control.dlqr(Pa, Ga, Q, np.array([[r]]))
+    except (np.linalg.LinAlgError, ValueError, control.ControlArgument) as exc:
+        raise DesignError("weights", f"the LQR problem has no stabilizing solution ({exc}); every state the "
+                                     "loop must hold (theta, theta_integral) needs a weight > 0") from exc
     return _finish(_gains_from_vector(K, model), design_estimator(model, noise), "lqr", None,
                    [complex(z) for z in poles], p, {**q, "r": r})
 

@@ -20,7 +20,7 @@ import numpy as np
 from .balance import BalanceDesign
 from .errors import DesignError
 from .gains import ContinuousGains, DiscreteGains
-from .laws import continuous_pid, pid_with_delay, saturate
+from .laws import balance_law, continuous_pid, pid_with_delay, saturate
 
 
 @dataclass
@@ -100,9 +100,10 @@ def check_gains(gains: dict[str, float]) -> None:
 
 
 class BalanceController:
-    """The balancing law of sim/balance.py: state feedback on the estimated state, the wheel-angle
-    integral and the delayed commands, in volts.  ``step`` once per sample with what the host
-    measured (phi, phi_dot from the gyro, theta from the tacho); ``set_gains`` at the next step."""
+    """The balancing law (sim/laws.py ``balance_law``; design: sim/balance.py): state feedback on the
+    estimated state, the wheel-angle integral and the delayed commands, in volts.  ``step`` once per
+    sample with what the host measured (phi, phi_dot from the gyro, theta from the tacho);
+    ``set_design`` takes effect at the next step."""
 
     def __init__(self, design: BalanceDesign, output_limit: float | None = None) -> None:
         self._design = design
@@ -122,30 +123,27 @@ class BalanceController:
             self._pending = design
 
     def reset(self, phi: float = 0.0) -> None:
-        est = self._design.estimator.model
-        self.x_pred = np.array([phi, 0.0, 0.0, 0.0])
-        self.xi = 0.0
-        self.history = [0.0] * max(est.lag, len(self._design.gains.k_u))    # u(k-1), u(k-2), ...
-        self.x_hat = self.x_pred.copy()
+        lag = self._design.estimator.model.lag
+        self.estimate = np.array([phi, 0.0, 0.0, 0.0, 0.0])          # [x_pred (4), xi]
+        self.history = np.zeros(max(lag, len(self._design.gains.k_u), 1))   # u(k-1), u(k-2), ...
+        self._arrays(self._design)
+
+    def _arrays(self, design: BalanceDesign) -> None:
+        m = design.estimator.model
+        need = max(m.lag, len(design.gains.k_u), 1)
+        if self.history.size < need:          # a new design that remembers more commands
+            self.history = np.concatenate([self.history, np.zeros(need - self.history.size)])
+        self._law = (design.gains.law_vector(), np.ascontiguousarray(design.estimator.M),
+                     np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(), m.lag,
+                     m.sample_time)
 
     def step(self, phi: float, phi_dot: float, theta: float) -> float:
         with self._lock:
             if self._pending is not None:
                 self._design, self._pending = self._pending, None
-            design = self._design
-        g, est = design.gains, design.estimator
-        y = np.array([phi, phi_dot, theta])
-        self.x_hat = self.x_pred + est.M @ (y - self.x_pred[:3])
-        x = self.x_hat
-        u = -(g.k_phi * x[0] + g.k_phi_dot * x[1] + g.k_theta * x[2] + g.k_theta_dot * x[3] + g.k_i * self.xi
-              + sum(k * h for k, h in zip(g.k_u, self.history, strict=False)))
-        applied = saturate(u, self.output_limit or 0.0)
+                self._arrays(self._design)
+        K, M, Phi, g0, g1, lag, T = self._law
+        applied, u = balance_law(K, M, Phi, g0, g1, lag, T, self.output_limit or 0.0, self.estimate, self.history,
+                                 phi, phi_dot, theta)
         self.saturated = applied != u
-        m = est.model
-        newer = applied if m.lag <= 1 else self.history[m.lag - 2]       # u(k - l + 1)
-        older = self.history[m.lag - 1] if m.lag else 0.0                # u(k - l)
-        self.x_pred = m.Phi @ x + m.Gamma0[:, 0] * newer + m.Gamma1[:, 0] * older
-        self.xi += m.sample_time * theta
-        if self.history:
-            self.history = [applied, *self.history[:-1]]
-        return applied
+        return float(applied)

@@ -21,6 +21,7 @@ the error over 3 s is below 1e-9 rad (tests/test_simulate.py).
 """
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
@@ -155,7 +156,9 @@ class NxtPlant(SimPlant):
         self.state_estimator = NxtStateEstimator(self.estimator)
         self.applied_volts = 0.0
         self.power = 0
-        self._pending: tuple[float, float] | None = None   # (time it lands, volts)
+        # commands on their way, in order: (time it lands, volts); with a delay over one period
+        # there are several, and the link delivers every one of them
+        self._pending: collections.deque[tuple[float, float]] = collections.deque()
         self._last_reading: Reading | None = None
 
     def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
@@ -181,7 +184,7 @@ class NxtPlant(SimPlant):
             theta_dot = 0.0 if math.isnan(r.theta_dot) else r.theta_dot
             volts = dynamics.nxt_volts_for_wheel_acceleration(self.constants, r.phi, r.phi_dot, theta_dot, command)
         self.power, volts_q = self.quantize(volts)
-        self._pending = (self.t + self.config.link_delay, volts_q)
+        self._pending.append((self.t + self.config.link_delay, volts_q))
 
     def read(self) -> Reading:
         phi, phi_dot, theta, _ = self.x
@@ -194,13 +197,15 @@ class NxtPlant(SimPlant):
     def advance(self, duration: float) -> None:
         """Integrate; a pending command lands at the first inner step at or after its arrival."""
         end = self.t + duration
-        if self._pending is not None:
-            steps_before = max(0, math.ceil((self._pending[0] - self.t - 1e-12) / self.inner_step))
-            before = steps_before * self.inner_step
-            if before < duration - 1e-12:          # it lands within this interval
-                if before > 0:
-                    super().advance(before)
-                self.applied_volts, self._pending = self._pending[1], None
+        while self._pending:
+            lands, volts = self._pending[0]
+            before = max(0, math.ceil((lands - self.t - 1e-12) / self.inner_step)) * self.inner_step
+            if before >= end - self.t - 1e-12:     # it lands in a later interval
+                break
+            if before > 0:
+                super().advance(before)
+            self.applied_volts = volts
+            self._pending.popleft()
         if end - self.t > 1e-12:
             super().advance(end - self.t)
         self.t = end

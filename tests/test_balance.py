@@ -101,6 +101,7 @@ def test_pole_placement_achieves_every_requested_pole():
     (lambda: design_lqr(P, r=0.0), "r"),
     (lambda: design_lqr(P, delay=1.0), "delay"),
     (lambda: design_lqr(P, noise={"theta": 0.0}), "noise.theta"),
+    (lambda: design_lqr(P, weights={"theta": 0.0, "theta_integral": 0.0}), "weights"),
 ])
 def test_bad_design_requests_name_the_field(call, field):
     with pytest.raises(SimError) as exc:
@@ -147,3 +148,41 @@ def test_a_mismatched_delay_is_seen_by_the_stability_check():
     assert nominal < 1 and late > nominal
     g = dataclasses.replace(d.gains, k_phi=-d.gains.k_phi)             # pushing the wrong way
     assert max(abs(z) for z in closed_loop_poles(P, g, d.estimator)) > 1
+
+
+def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant():
+    """One copy of the physics: with the noise off, kernel and NxtPlant + BalanceController agree to 1e-9."""
+    from sim import robustness
+    from sim.sensors import GyroConfig
+    d = design_lqr(P)
+    for phi0, delay in ((math.radians(2), 0.003), (math.radians(-1), 0.0), (math.radians(1), 0.017)):
+        design = d if delay == 0.003 else design_lqr(P, delay=delay)
+        plant = make_plant("nxt", params=P, input_mode="volts", nxt_config=NxtConfig(
+            link_delay=delay, gyro=GyroConfig(noise_counts=0, drift_counts_per_sqrt_s=0),
+            gyro_drift_alpha=offset_tracking_alpha(0.01)))
+        tr = simulate_balance(plant, design, 5.0, phi0=phi0)
+        conditions = {"plant": dynamics.nxt_constants(P)[None, :], "v_max": np.array([plant.v_max]),
+                      "delay": np.array([delay]), "offset_error": np.zeros(1), "gyro_noise": np.zeros(1),
+                      "gyro_drift": np.zeros(1), "phi0": np.array([phi0]), "seeds": np.zeros(1)}
+        fell, max_phi, max_theta, final = robustness.run(design, conditions, 5.0)
+        assert not tr.fell and not np.isfinite(fell[0])
+        np.testing.assert_allclose(final[0], [tr.phi[-1], tr.phi_dot[-1], tr.theta[-1], tr.theta_dot[-1]],
+                                   rtol=1e-9, atol=1e-9)
+        ends = slice(10, None, 10)                   # the state at the end of every sample (1 ms inner steps)
+        assert max_theta[0] == pytest.approx(np.abs(tr.theta[ends]).max(), rel=1e-9, abs=1e-12)
+        t_end, phi_end = tr.t[ends], tr.phi[ends]
+        assert max_phi[0] == pytest.approx(np.abs(phi_end[t_end > 2.0 + 1e-9]).max(), rel=1e-9)
+
+
+def test_robustness_estimate_of_the_default_design_and_of_a_poor_one():
+    from sim import robustness
+    good = robustness.estimate(design_lqr(P), runs=60, duration=10.0, seed=1)
+    assert good.stayed_up >= 0.95 and good.p95_abs_phi_deg < 2 and good.p95_travel_m < 0.3
+    # the same design with a tenth of its lean feedback (linearly unstable, |z| 1.01): it falls
+    d = design_lqr(P)
+    weak = dataclasses.replace(d, gains=dataclasses.replace(d.gains, k_phi=0.1 * d.gains.k_phi))
+    assert max(abs(z) for z in closed_loop_poles(P, weak.gains, weak.estimator)) > 1
+    assert robustness.estimate(weak, runs=60, duration=10.0, seed=1).stayed_up < 0.5
+    with pytest.raises(SimError) as exc:
+        robustness.estimate(design_lqr(P), runs=0)
+    assert exc.value.field == "runs"

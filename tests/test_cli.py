@@ -83,3 +83,11 @@ def test_design_and_simulate_the_balancing_controller(capsys):
     assert code == 2 and "fidelity" in err
     code, _, err = run(capsys, "design", "--kind", "balance", "--weight", "phi=-1")
     assert code == 2 and "weights.phi" in err
+
+
+def test_robustness_command(capsys):
+    code, out, _ = run(capsys, "robustness", "--runs", "20", "--duration", "5", "--json")
+    r = json.loads(out)["robustness"]
+    assert code == 0 and r["runs"] == 20 and r["stayed_up"] >= 0.95 and r["spread"]["battery_mv"] == [7000, 8400]
+    code, _, err = run(capsys, "robustness", "--kind", "pid", "--runs", "2")
+    assert code == 2 and "kind" in err
