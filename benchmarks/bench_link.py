@@ -14,7 +14,7 @@ import time
 
 from nxt_link import protocol as P
 from nxt_link.brick import Brick
-from nxt_link.emulator import EmulatedBrick
+from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
 from service.hardware import NxtHardware, PlantConfig, emulated_nxt
@@ -43,6 +43,15 @@ def main() -> None:
     write, _ = per_call(lambda: brick.set_power(10, (1,)))
     cycle, cycle_min = per_call(lambda: brick.control_cycle(lambda _sensors: 10), n=2000)
     brick.close()
+    five = Brick(UsbTransport(EmulatedUsbBackend([EmulatedBrick()])), fast_cycle=False)
+    five.open()
+    five_cycle, _ = per_call(lambda: five.control_cycle(lambda _sensors: 10), n=2000)
+    five.close()
+    paced_five = Brick(UsbTransport(EmulatedUsbBackend([EmulatedBrick(config=BrickConfig(telegram_period=0.001))])),
+                       fast_cycle=False)
+    paced_five.open()
+    paced_five_cycle, _ = per_call(lambda: paced_five.control_cycle(lambda _sensors: 10), n=200)
+    paced_five.close()
     plant = NxtHardware(PlantConfig(kind="emulated"), 0.01, EmulatedUsbBackend([EmulatedBrick()]))
     plant.start(0.0, 0.0)
     service_cycle, service_min = per_call(lambda: plant.write(plant.read().phi), n=2000)
@@ -56,12 +65,14 @@ def main() -> None:
     print(f"GETINPUTVALUES round trip:            {cmd * 1e6:7.1f} us (min {cmd_min * 1e6:.1f}); "
           f"{cmd / base:.1f} x baseline")
     print(f"SETOUTPUTSTATE, no reply:             {write * 1e6:7.1f} us")
-    print(f"Brick.control_cycle (3 reads + 2 writes): {cycle * 1e6:7.1f} us (min {cycle_min * 1e6:.1f}); "
-          f"target <= 150 us -> {'OK' if cycle <= 150e-6 else 'over'}")
+    print(f"Brick.control_cycle (2 reads + 1 write to all ports): {cycle * 1e6:7.1f} us "
+          f"(min {cycle_min * 1e6:.1f}); target <= 150 us -> {'OK' if cycle <= 150e-6 else 'over'}")
+    print(f"the five-telegram cycle (3 reads + 2 writes):         {five_cycle * 1e6:7.1f} us; "
+          f"{five_cycle / cycle:.2f} x")
     print(f"service NXT plant read() + write():   {service_cycle * 1e6:7.1f} us (min {service_min * 1e6:.1f}); "
           f"{service_cycle / cycle:.2f} x control_cycle (the estimator and the motor model on top)")
     print(f"same plant with the firmware's 1 telegram/ms pacing: {paced_cycle * 1e3:.2f} ms "
-          "(what `--plant emulated` runs)")
+          f"(what `--plant emulated` runs); the five-telegram cycle paced: {paced_five_cycle * 1e3:.2f} ms")
 
 
 if __name__ == "__main__":

@@ -33,12 +33,17 @@ class HandshakeInfo:
 
 @dataclass
 class SensorSnapshot:
-    """One reading of the balancing sensors: gyro counts and both tachos (whole degrees)."""
+    """One reading of the balancing sensors: gyro counts and the tacho(s), whole degrees."""
 
     gyro_raw: int
     tacho_right: int
-    tacho_left: int
+    tacho_left: int | None   # None when only one wheel is read (the fast cycle)
     round_trip_s: float      # time from the first request to the last reply
+
+    @property
+    def tacho(self) -> int:
+        """The wheel angle the balancer uses: the mean of both tachos, or the one read."""
+        return self.tacho_right if self.tacho_left is None else (self.tacho_right + self.tacho_left) // 2
 
 
 @dataclass
@@ -74,10 +79,14 @@ def _stop_all_at_exit() -> None:
 
 class Brick:
     def __init__(self, transport: Transport, gyro_port: int = GYRO_PORT,
-                 wheel_ports: tuple[int, int] = (RIGHT_WHEEL, LEFT_WHEEL)) -> None:
+                 wheel_ports: tuple[int, int] = (RIGHT_WHEEL, LEFT_WHEEL), fast_cycle: bool = True) -> None:
+        """``fast_cycle``: the balancing cycle reads one tacho and drives with one telegram to all
+        output ports, three telegrams instead of five (the firmware handles one per ms).  It assumes
+        the NXTway-GS wiring: wheels on B and C, nothing on A (port A gets the same power)."""
         self.transport = transport
         self.gyro_port = gyro_port
         self.wheel_ports = wheel_ports
+        self.fast_cycle = fast_cycle
         self.battery_mv: int | None = None
         self.last_round_trip: float | None = None
 
@@ -181,21 +190,27 @@ class Brick:
 
     # -- the balancing cycle: read -> (the caller's update) -> write ------------------------
     def read_sensors(self) -> SensorSnapshot:
-        """Gyro and both tachos: three reply-required telegrams, lock-step."""
+        """Gyro and the tacho(s): two reply-required telegrams (three without ``fast_cycle``), lock-step.
+        Both wheels get the same command, so one tacho gives theta for the 2-D balancing model."""
         t0 = time.perf_counter()
         raw = self.gyro_raw()
         right = self.tacho(self.wheel_ports[0])
-        left = self.tacho(self.wheel_ports[1])
+        left = None if self.fast_cycle else self.tacho(self.wheel_ports[1])
         snapshot = SensorSnapshot(raw, right, left, time.perf_counter() - t0)
         self.last_round_trip = snapshot.round_trip_s
         return snapshot
 
     def drive(self, power: int) -> None:
-        """Both wheels at ``power`` (whole percent PWM): reply-less telegrams."""
-        self.set_power(power)
+        """Both wheels at ``power`` (whole percent PWM), reply-less: one telegram to all output ports
+        with ``fast_cycle`` (the firmware applies it to A, B and C alike), else one per wheel."""
+        if self.fast_cycle:
+            self.set_power(power, (P.PORT_ALL,))
+        else:
+            self.set_power(power)
 
     def control_cycle(self, power_for: Callable[[SensorSnapshot], int]) -> CycleResult:
-        """One read -> update -> write cycle: what the service's NXT plant does every sample."""
+        """One read -> update -> write cycle: what the service's NXT plant does every sample
+        (3 telegrams with ``fast_cycle``: GETINPUTVALUES, GETOUTPUTSTATE, SETOUTPUTSTATE to all ports)."""
         t0 = time.perf_counter()
         sensors = self.read_sensors()
         power = power_for(sensors)

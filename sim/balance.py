@@ -45,7 +45,7 @@ Matrix = NDArray[np.float64]
 
 STATE = ("phi", "phi_dot", "theta", "theta_dot")
 DEFAULT_SAMPLE_TIME = 0.01          # s: a USB host cycle (five telegrams at one per ms fit inside)
-DEFAULT_DELAY = 0.003               # s: sensors read -> motor command applied (three telegrams)
+DEFAULT_DELAY = 0.003               # s: sensors read -> motor command applied (2-3 telegrams at 1 per ms)
 # estimator noise (standard deviations): process = unmodelled accelerations; sensors = gyro-integrated
 # phi, the gyro's +-0.5 count (deg/s), a whole-degree tacho (1 deg / sqrt 12)
 DEFAULT_NOISE = {"acceleration": 2.0, "phi": 0.002, "phi_dot": math.radians(0.5),

@@ -119,7 +119,7 @@ def test_unplug_at_a_time_and_reconnect():
 def test_latency_is_measured_in_the_round_trip():
     brick, _, api = make(Faults(latency=0.01))
     api.open()
-    assert api.control_cycle(lambda _: 0).sensors.round_trip_s >= 0.03      # three reply-required telegrams
+    assert api.control_cycle(lambda _: 0).sensors.round_trip_s >= 0.02      # two reply-required telegrams
     api.close()
 
 
@@ -227,3 +227,22 @@ def test_interpreter_exit_leaves_motors_off(tmp_path):
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60,
                          cwd=Path(__file__).resolve().parent.parent).stdout
     assert "running 90.0" in out and "motors_off True" in out
+
+
+@pytest.mark.parametrize("fast,telegrams", [(True, 3), (False, 5)])
+def test_the_balancing_cycle_uses_as_few_telegrams_as_the_firmware_allows(fast, telegrams):
+    brick = EmulatedBrick()
+    api = Brick(UsbTransport(EmulatedUsbBackend([brick])), fast_cycle=fast)
+    api.open()
+    before = len(brick.log)
+    cycle = api.control_cycle(lambda _sensors: 40)
+    sent = brick.log[before:]
+    assert len(sent) == telegrams
+    assert [t[1] for t in sent[:2]] == [P.GETINPUTVALUES, P.GETOUTPUTSTATE]
+    assert brick.motor_duty(P.PORT_B) == brick.motor_duty(P.PORT_C) == 40
+    if fast:
+        assert sent[-1][:3] == bytes([P.DIRECT_NO_REPLY, P.SETOUTPUTSTATE, P.PORT_ALL])   # one write, no reply
+        assert cycle.sensors.tacho_left is None and cycle.sensors.tacho == cycle.sensors.tacho_right
+    else:
+        assert cycle.sensors.tacho_left is not None
+    api.close()

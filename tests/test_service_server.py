@@ -67,8 +67,8 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
             rtts = [json.loads(m.data)["round_trip"] for _, _, m in make_reader(f).iter_messages(
                 topics=["/pendulum/timing"])]
         # the link's round trip, measured every cycle: never below the firmware's pacing of one telegram
-        # per ms (three reads), typically far inside the period (its spread is machine load: a benchmark's job)
-        assert len(rtts) == len(states) and all(x >= 0.002 for x in rtts)
+        # per ms (two reads), typically far inside the period (its spread is machine load: a benchmark's job)
+        assert len(rtts) == len(states) and all(x >= 0.001 for x in rtts)
         assert sorted(rtts)[len(rtts) // 2] < 0.01
     finally:
         s.stop()

@@ -1,8 +1,8 @@
 """An NXT brick through nxt_link: phi integrated from the gyro, theta from the tachos.
 
 Each sample is the brick's control cycle split at the controller: ``read`` is
-``Brick.read_sensors`` (gyro and both tachos), ``write`` is ``Brick.drive``
-(both wheels), the same calls ``Brick.control_cycle`` makes and
+``Brick.read_sensors`` (gyro and a tacho), ``write`` is ``Brick.drive`` (one
+telegram to all output ports), the same calls ``Brick.control_cycle`` makes and
 benchmarks/bench_link.py times.  With an EmulatedBrick behind the emulated
 pyusb backend it runs on the `nxt` physics of sim/ in wall-clock time; with
 the default backend it talks to a real NXT.
@@ -83,7 +83,7 @@ class NxtHardware:
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
-        tacho = (sensors.tacho_right + sensors.tacho_left) // 2
+        tacho = sensors.tacho
         phi, rate, theta, theta_dot = self.estimator.update(time.perf_counter(), sensors.gyro_raw, tacho)
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
