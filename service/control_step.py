@@ -14,12 +14,24 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from sim.controllers import DiscretePID
+from sim.balance import BalanceDesign
+from sim.controllers import BalanceController, DiscretePID
 from sim.gains import DiscreteGains
 
 from .hardware import Hardware, Measurement
 
 SATURATION_LIMIT_S = 1.0
+
+# what a run is controlled by: the paper's PID gains, or a balancing design (its output is volts)
+Law = DiscreteGains | BalanceDesign
+
+
+def law_kind(law: Law) -> str:
+    return "balance" if isinstance(law, BalanceDesign) else "pid"
+
+
+def law_gains(law: Law) -> dict[str, float]:
+    return law.gains.as_dict() if isinstance(law, BalanceDesign) else law.as_dict()
 
 
 @dataclass
@@ -53,24 +65,38 @@ class Tick:
 
 
 class ControlStep:
-    """The discrete law (68) between a hardware interface's read and write."""
+    """The live law between a hardware interface's read and write: the PID (68) on -phi, or the
+    balancing controller on phi, phi_dot and theta."""
 
-    def __init__(self, hardware: Hardware, gains: DiscreteGains, config: StepConfig,
-                 on_event: Callable[[dict[str, Any]], None]) -> None:
+    def __init__(self, hardware: Hardware, law: Law, config: StepConfig,
+                 on_event: Callable[[dict[str, Any]], None], phi0: float = 0.0) -> None:
         self.hw = hardware
         self.config = config
-        self.controller = DiscretePID(gains, config.u_limit)
+        self.controller: DiscretePID | BalanceController
+        if isinstance(law, BalanceDesign):
+            self.controller = BalanceController(law, config.u_limit)
+            self.controller.reset(phi0)
+        else:
+            self.controller = DiscretePID(law, config.u_limit)
         self.on_event = on_event
-        self._pending: collections.deque[tuple[DiscreteGains, dict[str, Any]]] = collections.deque()
+        self._pending: collections.deque[tuple[Law, dict[str, Any]]] = collections.deque()
         self._lock = threading.Lock()
         self._stop: tuple[str, str] | None = None
         self._saturated_since: float | None = None
 
     # -- requests from other threads ---------------------------------------------
-    def request_gains(self, gains: DiscreteGains, event: dict[str, Any]) -> None:
-        """Queued; each change takes effect at its own sample boundary, in order."""
+    def request_gains(self, law: Law, event: dict[str, Any]) -> None:
+        """Queued; each change takes effect at its own sample boundary, in order.  The kind stays the
+        run's (the facade refuses a switch of kind during a run)."""
+        if law_kind(law) != law_kind(self.law):
+            raise ValueError("a run keeps its kind of controller")
         with self._lock:
-            self._pending.append((gains, event))
+            self._pending.append((law, event))
+
+    @property
+    def law(self) -> Law:
+        c = self.controller
+        return c.design if isinstance(c, BalanceController) else c.gains
 
     def stop(self, reason: str, message: str) -> None:
         self._stop = (reason, message)
@@ -88,7 +114,9 @@ class ControlStep:
         self._apply_pending(k, t)
         started = now()
         reading = self.hw.read()                         # read
-        u = self.controller.step(-reading.phi)           # update: e = 0 - phi
+        c = self.controller                              # update
+        u = c.step(reading.phi, reading.phi_dot, reading.theta) if isinstance(c, BalanceController) \
+            else c.step(-reading.phi)                    # (the PID's error is 0 - phi)
         self.hw.write(u)                                 # write
         return Tick(k, t, reading, u, self.controller.saturated, now() - started)
 
@@ -110,6 +138,10 @@ class ControlStep:
         with self._lock:
             pending = self._pending.popleft() if self._pending else None
         if pending is not None:
-            gains, event = pending
-            self.controller.set_gains(gains)
+            law, event = pending
+            c = self.controller
+            if isinstance(c, BalanceController) and isinstance(law, BalanceDesign):
+                c.set_design(law)
+            elif isinstance(c, DiscretePID) and isinstance(law, DiscreteGains):
+                c.set_gains(law)
             self.on_event({**event, "k": k, "t": t})

@@ -8,16 +8,18 @@ its session's finish, which the loop runs after it has turned the motors off.
 """
 from __future__ import annotations
 
+import dataclasses
 import threading
 from typing import Any
 
+from sim.balance import BalanceDesign, design_lqr, scaled
 from sim.gains import DiscreteGains
 from sim.params import table1
 from sim.warmup import warm_up
 
 from . import __version__, modeling
 from .controller_state import ControllerState, JournalEntry
-from .errors import Conflict, NotFound, Unprocessable
+from .errors import Conflict, NotFound, Unprocessable, UnstableChange
 from .hardware import Hardware, HardwareError, PlantConfig, make_hardware
 from .records import RunInfo, RunRequest
 from .run_session import ControllerSnapshot, RunSession
@@ -40,7 +42,9 @@ class ServiceCore:
         kind = settings.plant
         self.plant_config = PlantConfig(kind=kind, fidelity=settings.fidelity if kind == "sim" else "nxt")
         sample_time, u_limit = (0.1, PAPER_U_LIMIT) if kind == "sim" else (0.01, None)
-        self.controller = ControllerState.default(self.plant_config.linear_model(), sample_time, u_limit)
+        balance = self._default_balance() if self.plant_config.sim_fidelity == "nxt" else None
+        self.controller = ControllerState.default(self.plant_config.linear_model(), sample_time,
+                                                  None if balance else u_limit, balance)
         self.hardware: Hardware | None = None
         self.active: RunSession | None = None
         self.store.rebuild_index()
@@ -49,7 +53,14 @@ class ServiceCore:
     def plant_info(self) -> dict[str, Any]:
         return self.plant_config.as_dict()
 
+    @staticmethod
+    def _default_balance() -> BalanceDesign:
+        """What NXT plants start with: the balancing controller's default LQR design (docs/balance.md)."""
+        return design_lqr(table1())
+
     def set_plant(self, config: PlantConfig) -> dict[str, Any]:
+        """A new plant starts with its own default controller: the balancing controller on the `nxt`
+        physics (emulated, real, or simulated at that fidelity), the paper's PID elsewhere."""
         with self.lock:
             if self.active is not None:
                 raise Conflict("the plant can only be changed while no run is active")
@@ -58,30 +69,49 @@ class ServiceCore:
                 self.hardware.close()
                 self.hardware = None
             self.plant_config = config
-            # on an NXT the motor voltage is limited by the battery in the plant itself
-            self.controller.u_limit = PAPER_U_LIMIT if config.kind == "sim" else None
+            c = self.controller
+            if config.sim_fidelity == "nxt" and c.kind != "balance":
+                c.commit_balance(self._default_balance(), "plant", None)
+            elif config.sim_fidelity != "nxt" and c.kind == "balance":
+                c.commit(c.gains, 0.1 if config.kind == "sim" else 0.01, "plant", None)
+            # the +-9 bound is the paper's on the designed v; on an NXT the battery limits the volts
+            c.u_limit = PAPER_U_LIMIT if config.kind == "sim" and c.kind == "pid" else None
             return self.plant_info()
 
     def _ensure_hardware(self) -> Hardware:
-        if self.hardware is None or self.hardware.sample_time != self.controller.sample_time:
-            if self.hardware is not None:
-                self.hardware.close()
-            self.hardware = make_hardware(self.plant_config, self.controller.sample_time)
-        return self.hardware
+        """The plant's hardware at the controller's period; the balancing controller writes volts."""
+        config = self.plant_config
+        if self.controller.kind == "balance":
+            config = dataclasses.replace(config, input_mode="volts")
+        hw = self.hardware
+        if hw is None or hw.sample_time != self.controller.sample_time or hw.config != config:
+            if hw is not None:
+                hw.close()
+            self.hardware = hw = make_hardware(config, self.controller.sample_time)
+        return hw
 
     # -- model, design, preview -------------------------------------------------------------------
     def model_info(self) -> dict[str, Any]:
         return modeling.model_info(self.plant_config, self.controller.sample_time)
 
     def design(self, body: DesignRequest) -> dict[str, Any]:
+        if body.kind == "balance":
+            out, balance = modeling.design_balance(body, self.plant_config)
+            if body.apply:
+                out["applied"] = self.change_balance(balance, "design", body.force).as_dict()
+            return out
         out, gains = modeling.design(body)
         if body.apply:
             assert gains is not None           # modeling refuses apply for continuous designs
-            out["applied"] = self.change_gains(gains, body.sample_time, "design", body.force, out).as_dict()
+            T = 0.1 if body.sample_time is None else body.sample_time
+            out["applied"] = self.change_gains(gains, T, "design", body.force, out).as_dict()
         return out
 
     def simulate(self, body: SimulateRequest) -> dict[str, Any]:
         c = self.controller
+        given = [k for k in ("q0", "q1", "q2", "gamma") if getattr(body, k) is not None]
+        if c.kind == "balance" and c.balance is not None and not given:
+            return modeling.preview_balance(self.plant_config, c.balance, c.u_limit, body)
         return modeling.preview(self.plant_config, c.gains, c.sample_time, c.u_limit, body)
 
     # -- controller -----------------------------------------------------------------------------
@@ -93,8 +123,10 @@ class ServiceCore:
 
     def change_gains(self, gains: DiscreteGains, sample_time: float, source: str, force: bool,
                      design: dict[str, Any] | None = None) -> JournalEntry:
+        """New PID gains (the kind becomes pid), checked on the reduced model at this period."""
         with self.lock:
             run = self.active
+            self._same_kind_during_run("pid")
             if run is not None and abs(sample_time - run.controller.sample_time) > 1e-12:
                 raise Conflict(f"sample_time {sample_time} differs from the running loop's "
                                f"{run.controller.sample_time} s; stop the run to change the period")
@@ -107,18 +139,56 @@ class ServiceCore:
                 self.hub.publish("controller", {"entry": entry.as_dict()})
             return entry
 
-    def adjust(self, gain: str, percent: float, force: bool) -> JournalEntry:
-        """One gain times (1 + percent/100), the paper's 3 % change of q0 as one call."""
+    def change_balance(self, balance: BalanceDesign, source: str, force: bool) -> JournalEntry:
+        """A new balancing design (the kind becomes balance), checked on the loop it will run in:
+        the nxt model with motors, delay and estimator."""
         with self.lock:
-            current = self.controller.gains.as_dict()
+            if self.plant_config.sim_fidelity != "nxt":
+                raise Unprocessable("kind", "the balancing controller drives the motors in volts: it needs an "
+                                            "NXT plant (emulated, nxt, or sim at fidelity nxt)")
+            run = self.active
+            self._same_kind_during_run("balance")
+            T = balance.gains.sample_time
+            if run is not None and abs(T - run.controller.sample_time) > 1e-12:
+                raise Conflict(f"sample_time {T} differs from the running loop's {run.controller.sample_time} s; "
+                               "stop the run to change the period")
+            if not balance.stable and not force:
+                raise UnstableChange(balance.closed_loop_poles)
+            entry = self.controller.commit_balance(balance, source, run.id if run else None)
+            if run is not None:
+                run.request_gains(balance, {"type": "gains_changed", "entry": entry.id, "source": source,
+                                            "kind": "balance", **balance.gains.as_dict()})
+            else:
+                self.hub.publish("controller", {"entry": entry.as_dict()})
+            return entry
+
+    def _same_kind_during_run(self, kind: str) -> None:
+        run = self.active
+        if run is not None and run.controller.kind != kind:
+            raise Conflict(f"the run is controlled by the {run.controller.kind} controller; stop it to switch "
+                           f"to the {kind} controller")
+
+    def adjust(self, gain: str, percent: float, force: bool) -> JournalEntry:
+        """One gain of the live controller times (1 + percent/100): the paper's 3 % change of q0 as one call."""
+        with self.lock:
+            c = self.controller
+            if c.kind == "balance" and c.balance is not None:
+                params = self.plant_config.params() or table1()
+                return self.change_balance(scaled(c.balance, gain, 1 + percent / 100.0, params), "adjust", force)
+            current = c.gains.as_dict()
+            if gain not in current:
+                raise Unprocessable("gain", f"the PID has no gain {gain!r}; its gains are {', '.join(current)}")
             current[gain] = current[gain] * (1 + percent / 100.0)
-            return self.change_gains(DiscreteGains(**current), self.controller.sample_time, "adjust", force)
+            return self.change_gains(DiscreteGains(**current), c.sample_time, "adjust", force)
 
     def undo(self, force: bool) -> JournalEntry:
         with self.lock:
             target = self.controller.undo_target()
             if target is None:
                 raise Conflict("there is no change to undo")
+            if target.kind_before == "balance":
+                assert target.design_before is not None
+                return self.change_balance(target.design_before, "undo", force)
             return self.change_gains(DiscreteGains(**target.before), target.sample_time_before, "undo", force)
 
     # -- runs -----------------------------------------------------------------------------------
@@ -147,9 +217,10 @@ class ServiceCore:
                 self.change_gains(gains[0], gains[1], "put", gains[2])
             hw = self._ensure_hardware()
             c = self.controller
+            law = c.balance if c.kind == "balance" and c.balance is not None else c.gains
             run_id = self.store.new_id()
             session = RunSession(run_id, self.store.path(run_id), request, hw, self.plant_config,
-                                 ControllerSnapshot(c.gains, c.sample_time, c.u_limit), self.hub,
+                                 ControllerSnapshot(law, c.sample_time, c.u_limit), self.hub,
                                  on_finished=self._run_finished, on_gains_applied=c.set_applied_at)
             geometry = self.plant_config.params() or table1()
             try:
@@ -163,7 +234,8 @@ class ServiceCore:
         linear = self.plant_config.linear_model()
         meta: dict[str, dict[str, Any]] = {
             "software": {"name": "nxt-balance", "version": __version__},
-            "controller": {**self.controller.gains.as_dict(), "design": self.controller.design},
+            "controller": {"kind": self.controller.kind, **self.controller.live_gains,
+                           "design": self.controller.design},
             "model": {"preset": self.plant_config.model, "a21": linear.a21, "b2": linear.b2}}
         params = self.plant_config.params()
         if params is not None:

@@ -5,14 +5,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from sim.balance import BalanceDesign, design_lqr, design_poles, offset_tracking_alpha
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.discretize import discretize
 from sim.gains import DiscreteGains
 from sim.linear import predicted_metrics
 from sim.models import controllability_determinant, controllability_matrix, transfer_function
-from sim.params import model_preset
-from sim.plants import make_plant
-from sim.simulate import Disturbance, simulate_sampled
+from sim.params import model_preset, table1
+from sim.plants import NxtConfig, make_plant
+from sim.simulate import Disturbance, simulate_balance, simulate_sampled
 
 from .errors import Unprocessable
 from .hardware import PlantConfig
@@ -50,8 +51,35 @@ def design(body: DesignRequest) -> tuple[dict[str, Any], DiscreteGains | None]:
             raise Unprocessable("apply", "only a discrete design can drive the loop; use domain=discrete")
         continuous = design_continuous(model, spec)
         return {**continuous.as_dict(), "predicted": predicted_metrics(continuous, model)}, None
-    discrete = design_discrete(model, spec, body.sample_time, body.discretization)
+    discrete = design_discrete(model, spec, 0.1 if body.sample_time is None else body.sample_time,
+                               body.discretization)
     return {**discrete.as_dict(), "predicted": predicted_metrics(discrete, model)}, discrete.gains
+
+
+def design_balance(body: DesignRequest, plant: PlantConfig) -> tuple[dict[str, Any], BalanceDesign]:
+    """The balancing controller on the plant's physical model: LQR, or every pole placed."""
+    params = plant.params()
+    if params is None:
+        raise Unprocessable("model", "the balancing controller needs the physical parameters (model table1)")
+    T = 0.01 if body.sample_time is None else body.sample_time
+    if body.poles is not None:
+        d = design_poles(params, list(body.poles), T, body.delay, allow_unstable=body.allow_unstable)
+    else:
+        d = design_lqr(params, T, body.delay, body.weights, body.r)
+    return d.as_dict(), d
+
+
+def preview_balance(plant: PlantConfig, design: BalanceDesign, limit: float | None,
+                    body: SimulateRequest) -> dict[str, Any]:
+    """The live balancing controller simulated offline on the `nxt` physics (volts, offset tracked)."""
+    T = design.gains.sample_time
+    model = make_plant("nxt", params=plant.params() or table1(), input_mode="volts",
+                       nxt_config=NxtConfig(gyro_drift_alpha=offset_tracking_alpha(T)))
+    dist = Disturbance(body.push_at if body.push_at is not None else 1.0, body.push) if body.push else None
+    traj = simulate_balance(model, design, body.duration, phi0=math.radians(body.phi0_deg),
+                            u_limit=limit if body.use_u_limit else None, disturbance=dist)
+    return {"kind": "balance", "gains": design.gains.as_dict(), "sample_time": T, "fidelity": "nxt",
+            "u_limit": limit, **traj.as_dict(max_points=1000)}
 
 
 def preview(plant: PlantConfig, live: DiscreteGains, live_sample_time: float, live_limit: float | None,

@@ -62,15 +62,23 @@ class EventRecord(Record):
 
 
 class ControllerRecord(Record):
-    """/pendulum/controller: gains in force from sample k on."""
+    """/pendulum/controller: gains in force from sample k on (the PID's or the balancing controller's)."""
 
     k: int
     t: float
-    q0: float
-    q1: float
-    q2: float
-    gamma: float
+    kind: str = Field("pid", description="pid | balance")
     source: str = Field(description="design | adjust | put | undo")
+    q0: float | None = None
+    q1: float | None = None
+    q2: float | None = None
+    gamma: float | None = None
+    k_phi: float | None = None
+    k_phi_dot: float | None = None
+    k_theta: float | None = None
+    k_theta_dot: float | None = None
+    k_i: float | None = None
+    k_u1: float | None = None
+    k_u2: float | None = None
 
 
 class RunRequest(BaseModel):

@@ -13,10 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sim.gains import DiscreteGains
-
 from .clock import Clock, SimulatedClock, WallClock
-from .control_step import ControlStep, LoopEnd, StepConfig, Tick
+from .control_step import ControlStep, Law, LoopEnd, StepConfig, Tick, law_gains, law_kind
 from .hardware import Hardware, PlantConfig
 from .recorder import McapRecorder
 from .records import ControllerRecord, EventRecord, RunInfo, RunRequest, StateRecord, TimingRecord, to_json
@@ -30,9 +28,13 @@ MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
 
 @dataclass
 class ControllerSnapshot:
-    gains: DiscreteGains
+    law: Law                        # PID gains or a balancing design
     sample_time: float
     u_limit: float | None
+
+    @property
+    def kind(self) -> str:
+        return law_kind(self.law)
 
 
 class RunSession:
@@ -63,8 +65,9 @@ class RunSession:
         self.calibration = self.hw.start(self.request.phi0, self.request.phi_dot0) or {}
         c = self.controller
         clock: Clock = WallClock() if self.request.realtime else SimulatedClock()
-        self.step = ControlStep(self.hw, c.gains, StepConfig(c.sample_time, self.request.duration, c.u_limit,
-                                                             self.request.fall_limit), on_event=self.publish_event)
+        self.step = ControlStep(self.hw, c.law, StepConfig(c.sample_time, self.request.duration, c.u_limit,
+                                                           self.request.fall_limit), on_event=self.publish_event,
+                                phi0=self.request.phi0)
         self.scheduler = Scheduler(self.step, clock, c.sample_time, on_sample=self._on_tick, on_end=self._finish)
         metadata = {START_RECORD: info_metadata(self.info()), **extra_metadata, "calibration": self.calibration}
         self.recorder = McapRecorder(self.path, metadata, clock.unix_ns(), geometry=geometry,
@@ -81,9 +84,9 @@ class RunSession:
     def wait(self, timeout: float) -> bool:
         return self.finished.wait(timeout)
 
-    def request_gains(self, gains: DiscreteGains, event: dict[str, Any]) -> None:
+    def request_gains(self, law: Law, event: dict[str, Any]) -> None:
         if self.step is not None:
-            self.step.request_gains(gains, event)
+            self.step.request_gains(law, event)
 
     @property
     def k(self) -> int:
@@ -100,7 +103,7 @@ class RunSession:
         return RunInfo(id=self.id, status=self.status, started_at=self.started_at, duration=duration,
                        end_reason=self.end.reason if self.end else None,
                        end_message=self.end.message if self.end else None, plant=self.plant.as_dict(),
-                       gains=self.controller.gains.as_dict(), sample_time=self.controller.sample_time,
+                       gains=law_gains(self.controller.law), sample_time=self.controller.sample_time,
                        u_limit=self.controller.u_limit,
                        request=self.request,
                        calibration=self.calibration, summary=self.summary, samples=len(self._t))
@@ -139,9 +142,10 @@ class RunSession:
         if self.recorder is None:
             return
         if event.get("type") == "gains_changed":
+            gains = {name: event[name] for name in ControllerRecord.model_fields if name in event
+                     and name not in ("k", "t", "kind", "source")}
             self.recorder.put("/pendulum/controller", t, to_json(ControllerRecord(
-                k=k, t=t, q0=event["q0"], q1=event["q1"], q2=event["q2"], gamma=event["gamma"],
-                source=str(event.get("source", "")))))
+                k=k, t=t, kind=str(event.get("kind", "pid")), source=str(event.get("source", "")), **gains)))
             if event.get("entry") is not None:
                 self.on_gains_applied(int(event["entry"]), k)
         self.recorder.put("/pendulum/events", t, to_json(EventRecord(
@@ -156,7 +160,7 @@ class RunSession:
             r, c = self.request, self.controller
             self.summary = summarize(self._t, self._phi, self._u, self._theta, fell=end.reason == "fell",
                                      timing=self.scheduler.timing, priority=self.scheduler.priority,
-                                     plant=self.plant, gains=c.gains, sample_time=c.sample_time,
+                                     plant=self.plant, law=c.law, sample_time=c.sample_time,
                                      u_limit=c.u_limit, phi0=r.phi0, phi_dot0=r.phi_dot0, fall_limit=r.fall_limit)
         except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
             self.summary = {"error": f"summary failed: {exc}"}

@@ -5,11 +5,12 @@ from typing import Any
 
 import numpy as np
 
+from sim.balance import BalanceDesign, offset_tracking_alpha
 from sim.errors import SimError
 from sim.gains import DiscreteGains
 from sim.metrics import response_metrics
-from sim.plants import make_plant
-from sim.simulate import simulate_sampled
+from sim.plants import NxtConfig, make_plant
+from sim.simulate import simulate_balance, simulate_sampled
 
 from .hardware import PlantConfig
 from .scheduler import Timing
@@ -18,7 +19,8 @@ MAX_PREDICTION_S = 60.0
 
 
 def summarize(t: list[float], phi: list[float], u: list[float], theta: list[float], *, fell: bool, timing: Timing,
-              priority: str, plant: PlantConfig, gains: DiscreteGains, sample_time: float, u_limit: float | None,
+              priority: str, plant: PlantConfig, law: DiscreteGains | BalanceDesign, sample_time: float,
+              u_limit: float | None,
               phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
     """Measured metrics (true state where the plant is simulated), timing, and the prediction of the
     same run by an offline simulation on the plant's model; equal on a deterministic simulated plant."""
@@ -31,18 +33,26 @@ def summarize(t: list[float], phi: list[float], u: list[float], theta: list[floa
                           "lateness_ms_p99": float(np.percentile(lat, 99)), "lateness_ms_max": float(lat.max()),
                           "compute_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}
     return {"measured": measured,
-            "predicted": predict(t[-1], plant=plant, gains=gains, sample_time=sample_time, u_limit=u_limit,
+            "predicted": predict(t[-1], plant=plant, law=law, sample_time=sample_time, u_limit=u_limit,
                                  phi0=phi0, phi_dot0=phi_dot0, fall_limit=fall_limit)}
 
 
-def predict(last_t: float, *, plant: PlantConfig, gains: DiscreteGains, sample_time: float, u_limit: float | None,
-            phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
+def predict(last_t: float, *, plant: PlantConfig, law: DiscreteGains | BalanceDesign, sample_time: float,
+            u_limit: float | None, phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
     try:
-        model = make_plant(plant.sim_fidelity, model=plant.linear_model(), params=plant.params(),
-                           input_mode=plant.mode)
         duration = min(last_t + sample_time, MAX_PREDICTION_S)
-        traj = simulate_sampled(model, gains, sample_time, duration, phi0=phi0, phi_dot0=phi_dot0,
-                                u_limit=u_limit, fall_limit=fall_limit)
+        if isinstance(law, BalanceDesign):        # volts into the nxt physics, offset tracked as the plants do
+            model = make_plant("nxt", params=plant.params(), input_mode="volts",
+                               nxt_config=NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)))
+            traj = simulate_balance(model, law, duration, phi0=phi0, phi_dot0=phi_dot0, u_limit=u_limit,
+                                    fall_limit=fall_limit)
+        else:
+            nxt = NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)) \
+                if plant.sim_fidelity == "nxt" else None
+            model = make_plant(plant.sim_fidelity, model=plant.linear_model(), params=plant.params(),
+                               input_mode=plant.mode, nxt_config=nxt)
+            traj = simulate_sampled(model, law, sample_time, duration, phi0=phi0, phi_dot0=phi_dot0,
+                                    u_limit=u_limit, fall_limit=fall_limit)
     except SimError as exc:
         return {"error": str(exc)}
     assert traj.sample_t is not None and traj.sample_u is not None

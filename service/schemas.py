@@ -23,9 +23,16 @@ PoleValue = float | tuple[float, float]
 
 
 class DesignRequest(Strict):
+    kind: Literal["pid", "balance"] = Field("pid", description="pid: the paper's PID on the reduced model; "
+                                            "balance: state feedback on body and wheels on the nxt model "
+                                            "with motors and link delay (docs/balance.md)")
     domain: Literal["continuous", "discrete"] = "discrete"
     model: Literal["table1", "published"] = "table1"
-    sample_time: float = Field(0.1, ge=0.001, le=1.0, description="T0, s")
+    sample_time: float | None = Field(None, ge=0.001, le=1.0, description="T0, s (default 0.1; balance 0.01)")
+    delay: float = Field(0.003, ge=0, le=0.05, description="balance: s from reading the sensors to the motors")
+    weights: dict[str, float] | None = Field(None, description="balance LQR: Q's diagonal by state name "
+                                             "(phi, phi_dot, theta, theta_dot, theta_integral)")
+    r: float = Field(2e3, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2")
     discretization: Literal["zoh", "paper"] = "zoh"
     poles: list[PoleValue] | None = Field(None, min_length=1, max_length=8,
                                           description="numbers or [re, im] pairs; 3 s-plane or 4 z-plane poles")
@@ -40,7 +47,7 @@ class DesignRequest(Strict):
         {"domain": "discrete", "model": "table1", "zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True},
         {"domain": "continuous", "model": "published", "poles": [[-3.535, 3.536], [-3.535, -3.536], -20]}]})
 
-    _f = field_validator("sample_time", "zeta", "wn")(_finite)
+    _f = field_validator("sample_time", "zeta", "wn", "delay", "r")(_finite)
 
 
 class GainsRequest(Strict):
@@ -58,7 +65,8 @@ class GainsRequest(Strict):
 
 
 class AdjustRequest(Strict):
-    gain: Literal["q0", "q1", "q2", "gamma"]
+    gain: Literal["q0", "q1", "q2", "gamma", "k_phi", "k_phi_dot", "k_theta", "k_theta_dot", "k_i", "k_u1",
+                  "k_u2"] = Field(..., description="a gain of the live controller's kind")
     percent: float = Field(..., ge=-50, le=50, description="relative change, %")
     force: bool = False
 

@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from .config import PlantConfig
 
 
 class HardwareError(Exception):
@@ -32,6 +35,7 @@ class Hardware(Protocol):
     """A plant the loop can drive: simulated, an emulated NXT, or a real one."""
 
     kind: str                 # sim | emulated | nxt
+    config: PlantConfig       # what it was built for (input_mode: how write()'s u reaches the motors)
     sample_time: float
     simulated_time: bool      # True: each read advances the plant one period, so simulated time works
 

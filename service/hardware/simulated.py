@@ -42,7 +42,11 @@ class SimulatedHardware:
     def read(self) -> Measurement:
         with self.lock:
             if self._started:
-                self.plant.advance(self.sample_time)
+                # in inner steps, as sim.simulate's sampled loop does: the very same plant calls (and
+                # random draws), so a run equals its offline prediction
+                inner = self.plant.inner_step
+                for _ in range(max(1, int(round(self.sample_time / inner)))):
+                    self.plant.advance(inner)
             self._started = True
             r = self.plant.read()
             offset = self.plant.estimator.offset if isinstance(self.plant, NxtPlant) else None

@@ -1,0 +1,100 @@
+"""The balancing controller in the service: the default on NXT plants, designed, tuned and undone over REST."""
+import io
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+from conftest import wait_ended
+from fastapi.testclient import TestClient
+from mcap.reader import make_reader
+
+from service.app import create_app
+from service.settings import Settings
+
+
+def topic(data: bytes, name: str) -> list[dict]:
+    return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[name])]
+
+
+@pytest.fixture
+def emulated(tmp_path):
+    with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path / "runs"))) as c:
+        yield c
+
+
+def test_nxt_plants_start_with_the_balancing_controller(emulated, client):
+    c = emulated.get("/api/controller").json()
+    assert c["kind"] == "balance" and c["sample_time"] == 0.01 and c["u_limit"] is None
+    assert {"k_phi", "k_phi_dot", "k_theta", "k_theta_dot", "k_i", "k_u1"} <= c.keys()
+    assert c["design"]["stable"] and c["design"]["estimator_poles"]
+    # the simulated plant keeps the paper's PID; switching it to the nxt fidelity brings the balancer
+    assert client.get("/api/controller").json()["kind"] == "pid"
+    client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"})
+    assert client.get("/api/controller").json()["kind"] == "balance"
+    assert client.get("/api/controller/history").json()[-1]["source"] == "plant"
+    client.put("/api/plant", json={"kind": "sim", "fidelity": "full"})
+    back = client.get("/api/controller").json()
+    assert back["kind"] == "pid" and back["u_limit"] == 9.0 and "q0" in back
+
+
+def test_a_30_s_run_on_the_nxt_physics_stays_up_and_in_place(client):
+    client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"})
+    run = client.post("/api/runs", json={"duration": 30, "realtime": False, "phi0_deg": 2}).json()
+    info = wait_ended(client.get, run["id"], timeout=30)
+    assert info["end_reason"] == "duration" and info["samples"] == 3000
+    states = topic(client.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
+    phi = np.degrees([abs(s["true_phi"]) for s in states if s["t"] > 2])
+    travel = max(abs(s["true_theta"]) for s in states) * 0.04
+    assert phi.max() < 2.0 and travel < 0.3 and max(abs(s["u"]) for s in states) < 8
+    measured, predicted = info["summary"]["measured"], info["summary"]["predicted"]
+    assert measured["iae"] == pytest.approx(predicted["iae"], rel=1e-9)      # the same physics, predicted
+    assert info["gains"]["k_phi"] == client.get("/api/controller").json()["k_phi"]
+
+
+def test_any_gain_of_the_balancer_adjusts_by_percent_and_undoes(emulated):
+    before = emulated.get("/api/controller").json()
+    r = emulated.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 3})
+    assert r.status_code == 200 and r.json()["k_phi"] == pytest.approx(before["k_phi"] * 1.03, rel=1e-15)
+    entry = emulated.get("/api/controller/history").json()[-1]
+    assert entry["kind_after"] == "balance" and entry["after"]["k_phi"] == r.json()["k_phi"]
+    assert emulated.post("/api/controller/adjust", json={"gain": "k_u1", "percent": -10}).status_code == 200
+    emulated.post("/api/controller/undo")
+    emulated.post("/api/controller/undo")
+    assert emulated.get("/api/controller").json()["k_phi"] == before["k_phi"]
+    r = emulated.post("/api/controller/adjust", json={"gain": "q0", "percent": 3})
+    assert r.status_code == 422 and "gain" in r.json()["detail"][0]["loc"]
+
+
+def test_design_the_balancer_over_rest(emulated, client):
+    r = emulated.post("/api/design", json={"kind": "balance", "weights": {"phi": 1e6}, "apply": True})
+    assert r.status_code == 200 and r.json()["stable"] and r.json()["weights"]["phi"] == 1e6
+    assert emulated.get("/api/controller").json()["k_phi"] == r.json()["k_phi"]
+    r = emulated.post("/api/design", json={"kind": "balance", "poles": [0.95, 0.9, [0.85, 0.1], [0.85, -0.1],
+                                                                          0.6, 0.2]})
+    assert r.status_code == 200 and r.json()["method"] == "poles"
+    for body, field in (({"kind": "balance", "weights": {"phi": -1}}, "weights.phi"),
+                        ({"kind": "balance", "poles": [0.9, 0.8]}, "poles")):
+        r = emulated.post("/api/design", json=body)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == field
+    # on a plant without motors the balancer has nothing to drive
+    r = client.post("/api/design", json={"kind": "balance", "apply": True})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "kind"
+    assert client.get("/api/controller").json()["kind"] == "pid"
+
+
+def test_tuning_mid_run_is_recorded_and_switching_kind_mid_run_is_refused(emulated):
+    run = emulated.post("/api/runs", json={"duration": 1.0, "phi0_deg": 1}).json()
+    time.sleep(0.4)
+    k_phi = emulated.get("/api/controller").json()["k_phi"]
+    assert emulated.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 3}).status_code == 200
+    r = emulated.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+    assert r.status_code == 409 and "stop it" in r.json()["detail"]
+    info = wait_ended(emulated.get, run["id"])
+    assert info["end_reason"] == "duration"
+    changes = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/controller")
+    assert len(changes) == 1 and changes[0]["kind"] == "balance"
+    assert changes[0]["k_phi"] == pytest.approx(k_phi * 1.03) and changes[0]["k"] > 0
+    states = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
+    assert max(abs(s["true_phi"]) for s in states) < math.radians(5)      # the emulated robot stayed up
