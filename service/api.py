@@ -26,6 +26,7 @@ from .schemas import (
     GainsRequest,
     LimitRequest,
     PlantRequest,
+    RobustnessRequest,
     RunStartRequest,
     SimulateRequest,
     UndoRequest,
@@ -131,6 +132,13 @@ def history(c: ServiceCore = Depends(core)) -> list[dict[str, Any]]:
 @router.post("/controller/undo", dependencies=mutating, summary="Go back one change")
 def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return _with_entry(c, c.undo(body.force if body else False))
+
+
+@router.post("/robustness", dependencies=mutating,
+             summary="Monte Carlo robustness of the live balancing design (fraction up, p95 |phi|, p95 travel)")
+async def robustness(body: RobustnessRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    body = body or RobustnessRequest()
+    return await asyncio.to_thread(c.robustness, body.runs, body.duration, body.seed)
 
 
 @router.post("/simulate", summary="Offline prediction of a candidate design on the current plant's model")

@@ -47,6 +47,7 @@ class ServiceCore:
                                                   None if balance else u_limit, balance)
         self.hardware: Hardware | None = None
         self.active: RunSession | None = None
+        self.measured_delay: float | None = None     # s, median read-to-write of the last NXT run
         self.store.rebuild_index()
 
     # -- plant ----------------------------------------------------------------------------------
@@ -96,7 +97,7 @@ class ServiceCore:
 
     def design(self, body: DesignRequest) -> dict[str, Any]:
         if body.kind == "balance":
-            out, balance = modeling.design_balance(body, self.plant_config)
+            out, balance = modeling.design_balance(body, self.plant_config, self.measured_delay)
             if body.apply:
                 out["applied"] = self.change_balance(balance, "design", body.force).as_dict()
             return out
@@ -106,6 +107,19 @@ class ServiceCore:
             T = 0.1 if body.sample_time is None else body.sample_time
             out["applied"] = self.change_gains(gains, T, "design", body.force, out).as_dict()
         return out
+
+    def robustness(self, runs: int, duration: float, seed: int) -> dict[str, Any]:
+        """Monte Carlo estimate of the live balancing design on the nxt physics (sim/robustness.py)."""
+        from sim import robustness
+        with self.lock:
+            c = self.controller
+            if c.kind != "balance" or c.balance is None:
+                raise Conflict("the robustness estimate runs the balancing controller; the live one is the PID")
+            if self.active is not None:
+                raise Conflict("the estimate takes both cores for seconds: not while a run keeps its deadlines")
+            design = c.balance
+        return {"design": design.as_dict(),
+                "robustness": robustness.estimate(design, runs=runs, duration=duration, seed=seed).as_dict()}
 
     def simulate(self, body: SimulateRequest) -> dict[str, Any]:
         c = self.controller
@@ -249,6 +263,9 @@ class ServiceCore:
             self.store.put(session.info())
             if self.active is session:
                 self.active = None
+            timing = session.scheduler.timing if session.scheduler is not None else None
+            if session.plant.kind in ("emulated", "nxt") and timing is not None and timing.compute:
+                self.measured_delay = sorted(timing.compute)[len(timing.compute) // 2]
         self.hub.publish("status", self.status())
 
     def stop_run(self, run_id: str, emergency: bool = False) -> RunInfo:
@@ -329,7 +346,7 @@ class ServiceCore:
                 timing = {"ticks": tm.ticks, "missed": tm.missed,
                           "lateness_ms_p99_recent": recent[min(len(recent) - 1, int(0.99 * len(recent)))] * 1e3}
         return {"plant": self.plant_info(), "run": run.info().model_dump() if run else None,
-                "controller": self.controller.as_dict(),
+                "controller": self.controller.as_dict(), "measured_delay": self.measured_delay,
                 "last_sample": last.model_dump(exclude_none=True) if last else None, "timing": timing,
                 "clients": len(self.hub.clients)}
 

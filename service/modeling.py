@@ -56,17 +56,25 @@ def design(body: DesignRequest) -> tuple[dict[str, Any], DiscreteGains | None]:
     return {**discrete.as_dict(), "predicted": predicted_metrics(discrete, model)}, discrete.gains
 
 
-def design_balance(body: DesignRequest, plant: PlantConfig) -> tuple[dict[str, Any], BalanceDesign]:
-    """The balancing controller on the plant's physical model: LQR, or every pole placed."""
+def design_balance(body: DesignRequest, plant: PlantConfig,
+                   measured_delay: float | None) -> tuple[dict[str, Any], BalanceDesign]:
+    """The balancing controller on the plant's physical model: LQR, or every pole placed; with
+    delay "measured", at the read-to-write latency the last NXT run measured."""
     params = plant.params()
     if params is None:
         raise Unprocessable("model", "the balancing controller needs the physical parameters (model table1)")
     T = 0.01 if body.sample_time is None else body.sample_time
-    if body.poles is not None:
-        d = design_poles(params, list(body.poles), T, body.delay, allow_unstable=body.allow_unstable)
+    if body.delay == "measured":
+        if measured_delay is None:
+            raise Unprocessable("delay", "no delay measured yet: run on an NXT plant (emulated or real) first")
+        delay = measured_delay
     else:
-        d = design_lqr(params, T, body.delay, body.weights, body.r)
-    return d.as_dict(), d
+        delay = float(body.delay)
+    if body.poles is not None:
+        d = design_poles(params, list(body.poles), T, delay, allow_unstable=body.allow_unstable)
+    else:
+        d = design_lqr(params, T, delay, body.weights, body.r)
+    return {**d.as_dict(), "delay_source": "measured" if body.delay == "measured" else "given"}, d
 
 
 def preview_balance(plant: PlantConfig, design: BalanceDesign, limit: float | None,

@@ -47,7 +47,8 @@ class TimingRecord(Record):
     t: float
     lateness: float = Field(description="s the tick started after its deadline")
     period: float = Field(description="s since the previous tick started")
-    compute: float = Field(description="s from read to the end of write")
+    compute: float = Field(description="s from the start of read to the end of write: on NXT plants the "
+                                       "read-to-write latency of the link (sensor telegrams to motor telegram)")
     missed: int = Field(description="deadlines missed so far in the run")
     round_trip: float | None = Field(None, description="s for the sensor telegrams (NXT plants)")
 

@@ -31,7 +31,11 @@ def summarize(t: list[float], phi: list[float], u: list[float], theta: list[floa
     measured["timing"] = {"ticks": timing.ticks, "missed": timing.missed, "priority": priority,
                           "lateness_ms_p50": float(np.percentile(lat, 50)),
                           "lateness_ms_p99": float(np.percentile(lat, 99)), "lateness_ms_max": float(lat.max()),
-                          "compute_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}
+                          "compute_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99)),
+                          # on NXT plants read -> write spans the sensor telegrams to the motor telegram:
+                          # the delay the balancing design assumes (a design can take it: delay "measured")
+                          "read_to_write_ms_p50": float(np.percentile(np.array(timing.compute) * 1e3, 50)),
+                          "read_to_write_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}
     return {"measured": measured,
             "predicted": predict(t[-1], plant=plant, law=law, sample_time=sample_time, u_limit=u_limit,
                                  phi0=phi0, phi_dot0=phi_dot0, fall_limit=fall_limit)}

@@ -29,7 +29,9 @@ class DesignRequest(Strict):
     domain: Literal["continuous", "discrete"] = "discrete"
     model: Literal["table1", "published"] = "table1"
     sample_time: float | None = Field(None, ge=0.001, le=1.0, description="T0, s (default 0.1; balance 0.01)")
-    delay: float = Field(0.003, ge=0, le=0.05, description="balance: s from reading the sensors to the motors")
+    delay: float | Literal["measured"] = Field(0.003, description="balance: s from reading the sensors to the "
+                                               "motors, within [0, 0.05]; \"measured\": the median read-to-write "
+                                               "latency of the last run on an NXT plant")
     weights: dict[str, float] | None = Field(None, description="balance LQR: Q's diagonal by state name "
                                              "(phi, phi_dot, theta, theta_dot, theta_integral)")
     r: float = Field(2e3, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2")
@@ -47,7 +49,14 @@ class DesignRequest(Strict):
         {"domain": "discrete", "model": "table1", "zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True},
         {"domain": "continuous", "model": "published", "poles": [[-3.535, 3.536], [-3.535, -3.536], -20]}]})
 
-    _f = field_validator("sample_time", "zeta", "wn", "delay", "r")(_finite)
+    _f = field_validator("sample_time", "zeta", "wn", "r")(_finite)
+
+    @field_validator("delay")
+    @classmethod
+    def _delay(cls, v: float | str) -> float | str:
+        if isinstance(v, float | int) and not (math.isfinite(v) and 0 <= v <= 0.05):
+            raise ValueError("must be within [0, 0.05] s, or \"measured\"")
+        return v
 
 
 class GainsRequest(Strict):
@@ -107,6 +116,12 @@ class RunStartRequest(Strict):
         {"phi0_deg": 0.6, "duration": 10}, {"duration": 30, "realtime": False}]})
 
     _f = field_validator("phi0_deg", "phi_dot0", "duration", "fall_limit_deg")(_finite)
+
+
+class RobustnessRequest(Strict):
+    runs: int = Field(1000, ge=1, le=5000, description="Monte Carlo runs")
+    duration: float = Field(30.0, gt=0, le=60, description="s per run")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
 
 
 class DisturbRequest(Strict):

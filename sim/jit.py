@@ -24,5 +24,6 @@ def compiled(fn: F) -> F:
 
 
 def compiled_parallel(fn: F) -> F:
-    """As ``compiled``, with ``prange`` loops spread over the cores."""
-    return cast(F, numba.njit(cache=True, parallel=True, error_model="numpy")(fn))
+    """As ``compiled``, with ``prange`` loops spread over the cores, and without the GIL (a service
+    thread running a batch leaves the interpreter to the others)."""
+    return cast(F, numba.njit(cache=True, parallel=True, nogil=True, error_model="numpy")(fn))

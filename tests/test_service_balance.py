@@ -98,3 +98,27 @@ def test_tuning_mid_run_is_recorded_and_switching_kind_mid_run_is_refused(emulat
     assert changes[0]["k_phi"] == pytest.approx(k_phi * 1.03) and changes[0]["k"] > 0
     states = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
     assert max(abs(s["true_phi"]) for s in states) < math.radians(5)      # the emulated robot stayed up
+
+
+def test_a_design_can_take_the_measured_read_to_write_delay(emulated):
+    r = emulated.post("/api/design", json={"kind": "balance", "delay": "measured"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "delay"        # nothing measured yet
+    run = emulated.post("/api/runs", json={"duration": 0.5}).json()
+    info = wait_ended(emulated.get, run["id"])
+    timing = info["summary"]["measured"]["timing"]
+    measured = emulated.get("/api/status").json()["measured_delay"]
+    # two paced sensor telegrams and the motor telegram: at least 2 ms, as the summary reports it
+    assert 0.002 <= measured < 0.01 and timing["read_to_write_ms_p50"] == pytest.approx(measured * 1e3, rel=0.2)
+    r = emulated.post("/api/design", json={"kind": "balance", "delay": "measured"})
+    assert r.status_code == 200 and r.json()["delay"] == measured and r.json()["delay_source"] == "measured"
+    assert emulated.post("/api/design", json={"kind": "balance", "delay": 0.5}).status_code == 422
+
+
+def test_robustness_of_the_live_design_over_rest(emulated, client):
+    r = emulated.post("/api/robustness", json={"runs": 40, "duration": 5})
+    body = r.json()
+    assert r.status_code == 200 and body["robustness"]["runs"] == 40 and body["robustness"]["stayed_up"] >= 0.95
+    assert body["design"]["k_phi"] == emulated.get("/api/controller").json()["k_phi"]
+    assert client.post("/api/robustness", json={"runs": 5}).status_code == 409        # the PID is live there
+    r = emulated.post("/api/robustness", json={"runs": 0})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "runs"
