@@ -50,7 +50,10 @@ def test_reproduce_writes_report(tmp_path, capsys):
     assert all(r["explanation"] for r in report["rows"] if not r["agrees"])
     zoh = [s for s in report["stability"] if s["gains"] == "discrete (64)-(67)" and "exact ZOH" in s["model"]]
     assert zoh and not any(s["stable"] for s in zoh)
-    for name in ("figure4.png", "figure5.png", "figure6.png", "region_of_attraction.png"):
+    pid, balance = report["on_the_robot"]
+    assert pid["fell_at"] is not None and pid["stayed_up_30s"] < 0.5          # the paper's PID on the robot
+    assert balance["fell_at"] is None and balance["stayed_up_30s"] >= 0.95 and balance["max_wheel_travel_m"] < 0.3
+    for name in ("figure4.png", "figure5.png", "figure6.png", "region_of_attraction.png", "on_the_robot.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| quantity |" in (tmp_path / "report.md").read_text()
 

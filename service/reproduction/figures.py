@@ -73,6 +73,25 @@ def render_figures(rep: Report, out: Path) -> list[str]:
     fig.savefig(out / "region_of_attraction.png", dpi=110)
     plt.close(fig)
     names.append("region_of_attraction.png")
+    # the robot: 60 s on the nxt physics, a push at 30 s
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for label, tr in data["robot"].items():
+        axes[0].plot(tr.t, np.degrees(tr.phi), lw=0.8, label=label + (f" (falls at {tr.fell_at:.1f} s)"
+                                                                      if tr.fell else ""))
+        axes[1].plot(tr.t, tr.theta * p.R, lw=0.8, label=label)
+    axes[0].set_ylabel("phi (deg)")
+    axes[0].set_ylim(-10, 10)
+    axes[1].set_ylabel("wheel travel R theta (m)")
+    axes[1].set_xlabel("t (s)")
+    for ax in axes:
+        ax.axvline(30.0, color="grey", ls=":", lw=0.8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("On the robot (nxt physics, T0 = 10 ms): 2 deg start, 0.3 rad/s push at 30 s")
+    fig.tight_layout()
+    fig.savefig(out / "on_the_robot.png", dpi=110)
+    plt.close(fig)
+    names.append("on_the_robot.png")
     return names
 
 

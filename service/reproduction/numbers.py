@@ -61,6 +61,7 @@ class Report:
     sweeps: dict = field(default_factory=dict)
     figures: list[str] = field(default_factory=list)
     input_modes: list[dict] = field(default_factory=list)
+    on_the_robot: list[dict] = field(default_factory=list)
     figures_data: dict[str, Any] = field(default_factory=dict)
 
     def add(self, *args, **kwargs) -> None:
@@ -233,7 +234,8 @@ def build_report() -> Report:
     _stability_checks(rep, pub, t1, z, pg, p)
     _sweeps(rep, p)
     _input_modes(rep, p, t1)
-    rep.figures_data = {"cont": resp_c, "disc": resp_d, "pub": pub, "t1": t1, "p": p}
+    robot = _on_the_robot(rep, p, t1)
+    rep.figures_data = {"cont": resp_c, "disc": resp_d, "pub": pub, "t1": t1, "p": p, "robot": robot}
     return rep
 
 
@@ -318,3 +320,43 @@ def _input_modes(rep: Report, p, t1) -> None:
                                     "max_abs_phi_deg": math.degrees(float(np.max(np.abs(tr.phi))))})
 
 
+
+
+# --------------------------------------------------------------------------- on the robot
+ROBOT_T0 = 0.01
+ROBOT_PUSH = (30.0, 0.3)            # s, rad/s
+
+
+def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
+    """The paper's PID and the balancing controller on the `nxt` physics (motors, sensors, link delay):
+    60 s from a 2 deg lean with a push at 30 s, and how often each stays up for 30 s."""
+    from sim.balance import design_lqr, offset_tracking_alpha
+    from sim.plants import NxtConfig
+    from sim.robustness import estimate
+    from sim.simulate import Disturbance, simulate_balance
+    push = Disturbance(*ROBOT_PUSH)
+    alpha = offset_tracking_alpha(ROBOT_T0)
+    pid = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0), sample_time=ROBOT_T0).gains
+    balance = design_lqr(p)
+    runs = {
+        "paper's PID (v through the motor model)": simulate_sampled(
+            make_plant("nxt", params=p, input_mode="v", nxt_config=NxtConfig(gyro_drift_alpha=alpha)), pid,
+            ROBOT_T0, 60.0, phi0=math.radians(2), disturbance=push),
+        "balancing controller (LQR + estimator)": simulate_balance(
+            make_plant("nxt", params=p, input_mode="volts", nxt_config=NxtConfig(gyro_drift_alpha=alpha)),
+            balance, 60.0, phi0=math.radians(2), disturbance=push),
+    }
+    # the PID step by step over 20 noise seeds (the batch kernel runs the balancer only)
+    pid_up = sum(not simulate_sampled(
+        make_plant("nxt", params=p, input_mode="v", nxt_config=NxtConfig(seed=seed, gyro_drift_alpha=alpha)),
+        pid, ROBOT_T0, 30.0, phi0=math.radians(1)).fell for seed in range(20)) / 20
+    balance_up = estimate(balance, runs=1000, duration=30.0).stayed_up
+    for (label, tr), up, over in zip(runs.items(), (pid_up, balance_up),
+                                     ("20 noise seeds", "1,000 robots over the robustness spread"), strict=True):
+        settled = (tr.t > 2.0) & (tr.t < ROBOT_PUSH[0])
+        rep.on_the_robot.append({
+            "controller": label, "fell_at": tr.fell_at,
+            "p95_abs_phi_deg": float(np.percentile(np.degrees(np.abs(tr.phi[settled])), 95)) if settled.any()
+            else None,
+            "max_wheel_travel_m": float(np.max(np.abs(tr.theta)) * p.R), "stayed_up_30s": up, "over": over})
+    return runs

@@ -53,6 +53,14 @@ def write_markdown(rep: Report, path: Path) -> None:
               "loop the poles were placed for does not exist, and at T0 = 0.1 s the robot falls. The NXT "
               "motor is close to a velocity source (mechanical time constant ~25 ms), so a voltage held for "
               "0.1 s does not hold an acceleration; at T0 = 0.01 s the v-through-motor-model mode balances.", "",
+              "## The paper's controller on the robot", "",
+              "The `nxt` physics (two DC motors, quantized gyro and tacho, 3 ms link delay, T0 = 10 ms), 60 s from "
+              "a 2 deg lean with a 0.3 rad/s push at 30 s. The paper's PID acts on phi alone: the wheels run away "
+              "until the motors saturate. The balancing controller (docs/balance.md) feeds back the wheels too.", "",
+              "| controller | falls at | p95 abs(phi) 2-30 s (deg) | max wheel travel (m) | stays up 30 s | over |",
+              "|---|---|---|---|---|---|",
+              *[_robot_row(r) for r in rep.on_the_robot],
+              "",
               "## Region of attraction", "",
               f"Exact-ZOH design on the full model, phi_dot0 = 0: caught up to "
               f"{rep.sweeps.get('roa_max_abs_phi0_deg_nolimit', float('nan')):.2f} deg without a limit, "
@@ -60,6 +68,13 @@ def write_markdown(rep: Report, path: Path) -> None:
               "## Figures", ""]
     lines += [f"![{f}]({f})" for f in rep.figures]
     path.write_text("\n".join(lines) + "\n")
+
+
+def _robot_row(r: dict) -> str:
+    fell = "-" if r["fell_at"] is None else f"{r['fell_at']:.2f} s"
+    phi = "-" if r["p95_abs_phi_deg"] is None else f"{r['p95_abs_phi_deg']:.3f}"
+    return (f"| {r['controller']} | {fell} | {phi} | {r['max_wheel_travel_m']:.3f} | {r['stayed_up_30s']:.0%} | "
+            f"{r['over']} |")
 
 
 def reproduce(out_dir: str | Path, with_figures: bool = True) -> Report:
@@ -76,6 +91,7 @@ def reproduce(out_dir: str | Path, with_figures: bool = True) -> Report:
         "stability": jsonable(rep.stability),
         "sweeps": jsonable(rep.sweeps),
         "input_modes": jsonable(rep.input_modes),
+        "on_the_robot": jsonable(rep.on_the_robot),
         "figures": rep.figures,
     }, indent=2))
     return rep
