@@ -12,7 +12,7 @@ import dataclasses
 import threading
 from typing import Any
 
-from sim.balance import BalanceDesign, design_lqr, scaled
+from sim.balance import DEFAULT_DELAY, BalanceDesign, design_lqr, pid_closed_loop_poles, scaled
 from sim.gains import DiscreteGains
 from sim.params import table1
 from sim.warmup import warm_up
@@ -144,7 +144,7 @@ class ServiceCore:
             if run is not None and abs(sample_time - run.controller.sample_time) > 1e-12:
                 raise Conflict(f"sample_time {sample_time} differs from the running loop's "
                                f"{run.controller.sample_time} s; stop the run to change the period")
-            self.controller.propose(self.plant_config.linear_model(), gains, sample_time, force)
+            self._check_pid(self.plant_config, gains, sample_time, force)
             entry = self.controller.commit(gains, sample_time, source, run.id if run else None, design)
             if run is not None:
                 run.request_gains(gains, {"type": "gains_changed", "entry": entry.id, "source": source,
@@ -152,6 +152,18 @@ class ServiceCore:
             else:
                 self.hub.publish("controller", {"entry": entry.as_dict()})
             return entry
+
+    def _check_pid(self, plant: PlantConfig, gains: DiscreteGains, sample_time: float, force: bool) -> None:
+        """Refuse (unless forced) PID gains whose loop on the plant that runs is unstable: the reduced
+        model on simulated plants, the motor-driven nxt model with the link delay on NXT physics."""
+        if plant.sim_fidelity != "nxt":
+            self.controller.propose(plant.linear_model(), gains, sample_time, force)
+            return
+        delay = self.measured_delay if plant.kind != "sim" and self.measured_delay is not None else DEFAULT_DELAY
+        poles = pid_closed_loop_poles(plant.params() or table1(), gains.q0, gains.q1, gains.q2, gains.gamma,
+                                      sample_time, delay, output_in_volts=plant.mode == "volts")
+        if not force and max(abs(z) for z in poles) >= 1.0:
+            raise UnstableChange(poles)
 
     def change_balance(self, balance: BalanceDesign, source: str, force: bool) -> JournalEntry:
         """A new balancing design (the kind becomes balance), checked on the loop it will run in:
@@ -217,7 +229,7 @@ class ServiceCore:
             if plant is not None:
                 plant.validate()
             if gains is not None:
-                self.controller.propose(target.linear_model(), gains[0], gains[1], gains[2])
+                self._check_pid(target, *gains)
             if not request.realtime:
                 if request.duration is None:
                     raise Unprocessable("duration", "an offline run (realtime false) needs a duration")

@@ -311,7 +311,7 @@ def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
 
 def test_emulated_unplug_ends_the_run_with_its_reason(client):
     assert client.put("/api/plant", json={"kind": "emulated"}).status_code == 200
-    client.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+    assert client.get("/api/controller").json()["kind"] == "balance"         # the emulated robot's default
     run_id = client.post("/api/runs", json={"duration": 5}).json()["id"]
     hw = client.app.state.core.hardware
     time.sleep(0.5)

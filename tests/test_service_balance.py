@@ -122,3 +122,16 @@ def test_robustness_of_the_live_design_over_rest(emulated, client):
     assert client.post("/api/robustness", json={"runs": 5}).status_code == 409        # the PID is live there
     r = emulated.post("/api/robustness", json={"runs": 0})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "runs"
+
+
+def test_the_papers_pid_on_an_nxt_plant_is_checked_on_the_loop_that_runs(emulated, client):
+    """On the nxt physics the PID's loop (motor model, delay) has the wheels' modes on the unit circle
+    or beyond: refused unless forced, where the reduced model would have called it stable."""
+    body = {"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True}
+    r = emulated.post("/api/design", json=body)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "force"
+    assert max(abs(complex(*z)) for z in r.json()["detail"][0]["closed_loop_poles"]) >= 1.0
+    assert emulated.get("/api/controller").json()["kind"] == "balance"            # nothing changed
+    r = emulated.post("/api/design", json={**body, "force": True})
+    assert r.status_code == 200 and emulated.get("/api/controller").json()["kind"] == "pid"
+    assert client.post("/api/design", json=body).status_code == 200               # the full model: stable

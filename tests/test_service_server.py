@@ -50,8 +50,7 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
     s = Server(runs, plant="emulated")
     try:
         assert httpx.get(s.url + "/api/plant").json()["kind"] == "emulated"
-        r = httpx.post(s.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
-        assert r.status_code == 200
+        assert httpx.get(s.url + "/api/controller").json()["kind"] == "balance"      # nothing else set
         run = httpx.post(s.url + "/api/runs", json={"phi0_deg": 0.6, "duration": 1}).json()
         assert run["calibration"]["gyro_offset"] == pytest.approx(600, abs=5)
         info = wait_ended(s.url, run["id"])
@@ -61,7 +60,7 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
         (tmp_path / "run.mcap").write_bytes(data)
         states = stream_states(tmp_path / "run.mcap")
         assert all(isinstance(st["gyro_raw"], int) for _, st in states)
-        assert max(abs(st["phi"]) for _, st in states) < 0.2
+        assert max(abs(st["true_phi"]) for _, st in states) < 0.05                 # balanced
         from mcap.reader import make_reader
         with open(tmp_path / "run.mcap", "rb") as f:
             rtts = [json.loads(m.data)["round_trip"] for _, _, m in make_reader(f).iter_messages(
