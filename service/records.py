@@ -34,6 +34,8 @@ class StateRecord(Record):
     tacho_deg: int | None = Field(None, description="mean wheel tacho, whole degrees (NXT plants)")
     gyro_offset: float | None = Field(None, description="gyro offset as tracked by the slow low-pass, counts "
                                                         "(NXT plants)")
+    read_to_write: float | None = Field(None, description="s from the first sensor telegram to the motor "
+                                                          "telegram of this sample (NXT plants)")
     true_phi: float | None = Field(None, description="simulated plants: the true state")
     true_phi_dot: float | None = None
     true_theta: float | None = None

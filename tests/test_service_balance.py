@@ -111,6 +111,10 @@ def test_a_design_can_take_the_measured_read_to_write_delay(emulated):
     assert 0.002 <= measured < 0.01 and timing["read_to_write_ms_p50"] == pytest.approx(measured * 1e3, rel=0.2)
     r = emulated.post("/api/design", json={"kind": "balance", "delay": "measured"})
     assert r.status_code == 200 and r.json()["delay"] == measured and r.json()["delay_source"] == "measured"
+    # measured every sample, and sent with it (WebSocket and MCAP alike)
+    states = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
+    latencies = sorted(s["read_to_write"] for s in states)
+    assert len(latencies) == info["samples"] and latencies[len(latencies) // 2] == pytest.approx(measured, rel=0.05)
     assert emulated.post("/api/design", json={"kind": "balance", "delay": 0.5}).status_code == 422
 
 
