@@ -137,7 +137,7 @@ class ServiceCore:
 
     def change_gains(self, gains: DiscreteGains, sample_time: float, source: str, force: bool,
                      design: dict[str, Any] | None = None) -> JournalEntry:
-        """New PID gains (the kind becomes pid), checked on the reduced model at this period."""
+        """New PID gains (the kind becomes pid), checked on the loop that runs (``_check_pid``)."""
         with self.lock:
             run = self.active
             self._same_kind_during_run("pid")
