@@ -62,6 +62,7 @@ class Tick:
     u: float
     saturated: bool
     compute: float                  # s from the start of read to the end of write
+    volts: float | None = None      # the motor voltage commanded (NXT plants)
 
 
 class ControlStep:
@@ -79,6 +80,7 @@ class ControlStep:
         else:
             self.controller = DiscretePID(law, config.u_limit)
         self.on_event = on_event
+        self._switch_to: Law | None = None       # a change of kind, taken over at the next reading
         self._pending: collections.deque[tuple[Law, dict[str, Any]]] = collections.deque()
         self._lock = threading.Lock()
         self._stop: tuple[str, str] | None = None
@@ -86,10 +88,8 @@ class ControlStep:
 
     # -- requests from other threads ---------------------------------------------
     def request_gains(self, law: Law, event: dict[str, Any]) -> None:
-        """Queued; each change takes effect at its own sample boundary, in order.  The kind stays the
-        run's (the facade refuses a switch of kind during a run)."""
-        if law_kind(law) != law_kind(self.law):
-            raise ValueError("a run keeps its kind of controller")
+        """Queued; each change takes effect at its own sample boundary, in order; a change of kind
+        takes over bumplessly (``_switch``)."""
         with self._lock:
             self._pending.append((law, event))
 
@@ -114,11 +114,14 @@ class ControlStep:
         self._apply_pending(k, t)
         started = now()
         reading = self.hw.read()                         # read
+        if self._switch_to is not None:
+            self._switch(self._switch_to, reading)
+            self._switch_to = None
         c = self.controller                              # update
         u = c.step(reading.phi, reading.phi_dot, reading.theta) if isinstance(c, BalanceController) \
             else c.step(-reading.phi)                    # (the PID's error is 0 - phi)
-        self.hw.write(u)                                 # write
-        return Tick(k, t, reading, u, self.controller.saturated, now() - started)
+        self.hw.write(u, volts=isinstance(c, BalanceController))   # write: the balancer's u is volts
+        return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts)
 
     def after(self, tick: Tick) -> LoopEnd | None:
         """End conditions, judged on what the controller saw."""
@@ -144,4 +147,32 @@ class ControlStep:
                 c.set_design(law)
             elif isinstance(c, DiscretePID) and isinstance(law, DiscreteGains):
                 c.set_gains(law)
+            else:
+                self._switch_to = law
             self.on_event({**event, "k": k, "t": t})
+
+    def _switch(self, law: Law, m: Measurement) -> None:
+        """A change of kind mid-run, without a bump in the motor voltage: the new controller takes over at
+        this reading from the voltage the motors have now, so its first output continues from it."""
+        volts = self.hw.last_volts
+        if volts is None:                         # no motors to carry over: start the new law fresh
+            self.controller = BalanceController(law, self.config.u_limit) if isinstance(law, BalanceDesign) \
+                else DiscretePID(law, self.config.u_limit)
+            return
+        if isinstance(law, BalanceDesign):
+            balance = BalanceController(law, self.config.u_limit)
+            balance.take_over(m.phi, m.phi_dot, m.theta, m.theta_dot, volts)
+            self.controller = balance
+        else:
+            pid = DiscretePID(law, self.config.u_limit)
+            # the PID's u is what the plant's input mode reads: v (a wheel acceleration) or volts; the
+            # wheel acceleration the voltage gives is taken at the balancer's estimate of the state (the
+            # tacho's differenced theta_dot is +-1.7 rad/s of quantization at 10 ms)
+            state = m
+            c = self.controller
+            if isinstance(c, BalanceController):
+                x = c.estimate
+                state = Measurement(float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+            u = volts if self.hw.config.mode == "volts" else self.hw.wheel_acceleration(volts, state)
+            pid.take_over(-m.phi, u)
+            self.controller = pid

@@ -8,7 +8,6 @@ its session's finish, which the loop runs after it has turned the motors off.
 """
 from __future__ import annotations
 
-import dataclasses
 import threading
 from typing import Any
 
@@ -81,9 +80,7 @@ class ServiceCore:
 
     def _ensure_hardware(self) -> Hardware:
         """The plant's hardware at the controller's period; the balancing controller writes volts."""
-        config = self.plant_config
-        if self.controller.kind == "balance":
-            config = dataclasses.replace(config, input_mode="volts")
+        config = self.plant_config           # the balancer writes volts through any input mode
         hw = self.hardware
         if hw is None or hw.sample_time != self.controller.sample_time or hw.config != config:
             if hw is not None:
@@ -140,7 +137,6 @@ class ServiceCore:
         """New PID gains (the kind becomes pid), checked on the loop that runs (``_check_pid``)."""
         with self.lock:
             run = self.active
-            self._same_kind_during_run("pid")
             if run is not None and abs(sample_time - run.controller.sample_time) > 1e-12:
                 raise Conflict(f"sample_time {sample_time} differs from the running loop's "
                                f"{run.controller.sample_time} s; stop the run to change the period")
@@ -173,7 +169,6 @@ class ServiceCore:
                 raise Unprocessable("kind", "the balancing controller drives the motors in volts: it needs an "
                                             "NXT plant (emulated, nxt, or sim at fidelity nxt)")
             run = self.active
-            self._same_kind_during_run("balance")
             T = balance.gains.sample_time
             if run is not None and abs(T - run.controller.sample_time) > 1e-12:
                 raise Conflict(f"sample_time {T} differs from the running loop's {run.controller.sample_time} s; "
@@ -187,12 +182,6 @@ class ServiceCore:
             else:
                 self.hub.publish("controller", {"entry": entry.as_dict()})
             return entry
-
-    def _same_kind_during_run(self, kind: str) -> None:
-        run = self.active
-        if run is not None and run.controller.kind != kind:
-            raise Conflict(f"the run is controlled by the {run.controller.kind} controller; stop it to switch "
-                           f"to the {kind} controller")
 
     def adjust(self, gain: str, percent: float, force: bool) -> JournalEntry:
         """One gain of the live controller times (1 + percent/100): the paper's 3 % change of q0 as one call."""

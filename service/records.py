@@ -36,6 +36,8 @@ class StateRecord(Record):
                                                         "(NXT plants)")
     read_to_write: float | None = Field(None, description="s from the first sensor telegram to the motor "
                                                           "telegram of this sample (NXT plants)")
+    volts: float | None = Field(None, description="motor voltage commanded, V (NXT plants: u itself for the "
+                                                  "balancing controller, u through the motor model for the PID)")
     true_phi: float | None = Field(None, description="simulated plants: the true state")
     true_phi_dot: float | None = None
     true_theta: float | None = None

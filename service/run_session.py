@@ -114,7 +114,7 @@ class RunSession:
         return StateRecord(k=tick.k, t=round(tick.t, 6), phi=m.phi, phi_dot=m.phi_dot, theta=m.theta,
                            theta_dot=m.theta_dot, u=tick.u, saturated=tick.saturated, gyro_raw=m.gyro_raw,
                            tacho_deg=m.tacho_deg, gyro_offset=m.gyro_offset,
-                           read_to_write=tick.compute if m.round_trip is not None else None,
+                           read_to_write=tick.compute if m.round_trip is not None else None, volts=tick.volts,
                            true_phi=true[0] if true else None, true_phi_dot=true[1] if true else None,
                            true_theta=true[2] if true else None, true_theta_dot=true[3] if true else None)
 

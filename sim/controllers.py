@@ -58,6 +58,11 @@ class DiscretePID:
         self.state = DiscretePIDState()
         self.saturated = False
 
+    def take_over(self, e: float, u: float) -> None:
+        """Start from a running loop without a bump: as if u had been applied at error e for a while
+        (in velocity form the next output is then u plus only this sample's change of error)."""
+        self.state = DiscretePIDState(u1=u, u2=u, e1=e, e2=e)
+
     def step(self, e: float) -> float:
         with self._lock:
             if self._pending is not None:
@@ -127,6 +132,17 @@ class BalanceController:
         self.estimate = np.array([phi, 0.0, 0.0, 0.0, 0.0])          # [x_pred (4), xi]
         self.history = np.zeros(max(lag, len(self._design.gains.k_u), 1))   # u(k-1), u(k-2), ...
         self._arrays(self._design)
+
+    def take_over(self, phi: float, phi_dot: float, theta: float, theta_dot: float, volts: float) -> None:
+        """Start from a running robot without a bump: the estimate at the measured state, the command
+        history at the voltage now applied, and xi such that the first output is that voltage."""
+        self.reset(phi)
+        self.estimate[:4] = [phi, phi_dot, theta, theta_dot]
+        self.history[:] = volts
+        g = self._design.gains
+        feedback = (g.k_phi * phi + g.k_phi_dot * phi_dot + g.k_theta * theta + g.k_theta_dot * theta_dot
+                    + sum(k * volts for k in g.k_u))
+        self.estimate[4] = (-volts - feedback) / g.k_i if g.k_i else 0.0
 
     def _arrays(self, design: BalanceDesign) -> None:
         m = design.estimator.model

@@ -155,6 +155,7 @@ class NxtPlant(SimPlant):
                                        self.config.gyro_drift_alpha)
         self.state_estimator = NxtStateEstimator(self.estimator)
         self.applied_volts = 0.0
+        self.last_volts = 0.0
         self.power = 0
         # commands on their way, in order: (time it lands, volts); with a delay over one period
         # there are several, and the link delivers every one of them
@@ -175,16 +176,24 @@ class NxtPlant(SimPlant):
         power = int(max(-100, min(100, round(100.0 * volts / self.v_max))))
         return power, power / 100.0 * self.v_max
 
-    def write(self, command: float) -> None:
+    def write(self, command: float, in_volts: bool = False) -> None:
+        """The command as the plant's input mode reads it, or as volts when ``in_volts`` (the
+        balancing controller's output, whatever the mode)."""
         self.command = float(command)
-        if self.input_mode == "volts":
+        if in_volts or self.input_mode == "volts":
             volts = command
         else:   # model inverse from what the sensors say, not from the true state
             r = self._last_reading or self.read()
             theta_dot = 0.0 if math.isnan(r.theta_dot) else r.theta_dot
             volts = dynamics.nxt_volts_for_wheel_acceleration(self.constants, r.phi, r.phi_dot, theta_dot, command)
         self.power, volts_q = self.quantize(volts)
+        self.last_volts = volts_q
         self._pending.append((self.t + self.config.link_delay, volts_q))
+
+    def wheel_acceleration(self, volts: float, r: Reading) -> float:
+        """theta_ddot that ``volts`` gives at the state the sensors report (the motor model forward)."""
+        theta_dot = 0.0 if math.isnan(r.theta_dot) else r.theta_dot
+        return float(dynamics.nxt_accelerations(self.constants, r.phi, r.phi_dot, theta_dot, volts)[1])
 
     def read(self) -> Reading:
         phi, phi_dot, theta, _ = self.x

@@ -86,9 +86,9 @@ class CountingHardware(SimulatedHardware):
         self.reads += 1
         return super().read()
 
-    def write(self, u):
+    def write(self, u, volts=False):
         self.writes += 1
-        super().write(u)
+        super().write(u, volts)
 
     def motors_off(self):
         self.motors_off_calls += 1

@@ -100,7 +100,7 @@ def test_stop_and_emergency_stop(client):
 class HeldRobot:
     """A robot held at a fixed lean (the wheels spin freely): the output saturates and stays there."""
 
-    kind, sample_time, simulated_time = "sim", 0.1, True
+    kind, sample_time, simulated_time, last_volts = "sim", 0.1, True, None
 
     def __init__(self, phi):
         self.phi, self.written, self.off = phi, [], 0
@@ -109,7 +109,7 @@ class HeldRobot:
         from service.hardware import Measurement
         return Measurement(self.phi, 0.0, 0.0, 0.0)
 
-    def write(self, u):
+    def write(self, u, volts=False):
         self.written.append(u)
 
     def motors_off(self):

@@ -84,20 +84,30 @@ def test_design_the_balancer_over_rest(emulated, client):
     assert client.get("/api/controller").json()["kind"] == "pid"
 
 
-def test_tuning_mid_run_is_recorded_and_switching_kind_mid_run_is_refused(emulated):
-    run = emulated.post("/api/runs", json={"duration": 1.0, "phi0_deg": 1}).json()
+def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
+    run = emulated.post("/api/runs", json={"duration": 1.6, "phi0_deg": 1}).json()
     time.sleep(0.4)
     k_phi = emulated.get("/api/controller").json()["k_phi"]
     assert emulated.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 3}).status_code == 200
-    r = emulated.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
-    assert r.status_code == 409 and "stop it" in r.json()["detail"]
+    time.sleep(0.3)
+    pid = {"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True}
+    assert emulated.post("/api/design", json=pid).status_code == 422              # unstable on the robot...
+    assert emulated.post("/api/design", json={**pid, "force": True}).status_code == 200     # ...unless forced
+    time.sleep(0.3)
+    assert emulated.post("/api/design", json={"kind": "balance", "apply": True}).status_code == 200
     info = wait_ended(emulated.get, run["id"])
     assert info["end_reason"] == "duration"
-    changes = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/controller")
-    assert len(changes) == 1 and changes[0]["kind"] == "balance"
-    assert changes[0]["k_phi"] == pytest.approx(k_phi * 1.03) and changes[0]["k"] > 0
-    states = topic(emulated.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
-    assert max(abs(s["true_phi"]) for s in states) < math.radians(5)      # the emulated robot stayed up
+    data = emulated.get(f"/api/runs/{run['id']}/mcap").content
+    changes = topic(data, "/pendulum/controller")
+    assert [c["kind"] for c in changes] == ["balance", "pid", "balance"]
+    assert changes[0]["k_phi"] == pytest.approx(k_phi * 1.03) and "q0" in changes[1] and changes[0]["k"] > 0
+    states = {s["k"]: s for s in topic(data, "/pendulum/state")}
+    for change in changes[1:]:          # the motor voltage does not jump where the kind changes
+        k = change["k"]
+        assert abs(states[k]["volts"] - states[k - 1]["volts"]) < 1.0, (k, states[k - 1], states[k])
+    # 0.3 s of the PID lets the robot lean a few degrees (it does not balance it); the balancer takes it back
+    assert max(abs(s["true_phi"]) for s in states.values()) < math.radians(15)
+    assert abs(states[max(states)]["true_phi"]) < math.radians(2)
 
 
 def test_a_design_can_take_the_measured_read_to_write_delay(emulated):

@@ -44,7 +44,15 @@ class Hardware(Protocol):
 
     def read(self) -> Measurement: ...
 
-    def write(self, u: float) -> None: ...
+    def write(self, u: float, volts: bool = False) -> None:
+        """u as the plant's input mode reads it (v or volts), or as motor volts when ``volts``."""
+
+    @property
+    def last_volts(self) -> float | None:
+        """The motor voltage last commanded (None where there are no motors)."""
+
+    def wheel_acceleration(self, volts: float, m: Measurement) -> float:
+        """theta_ddot that ``volts`` gives at measured state m (NXT plants; for a bumpless switch)."""
 
     def motors_off(self) -> None:
         """Stop the motors now; never raises (every exit path calls it)."""

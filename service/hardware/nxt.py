@@ -16,13 +16,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nxt_link.brick import Brick, volts_to_power
+from nxt_link.brick import Brick, max_motor_voltage, volts_to_power
 from nxt_link.emulator import EmulatedBrick
 from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
 from sim.balance import offset_tracking_alpha
-from sim.motor import voltage_for_wheel_acceleration
+from sim.motor import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.params import table1
 from sim.sensors import GyroEstimator, NxtStateEstimator
 
@@ -49,6 +49,7 @@ class NxtHardware:
         self._state = np.zeros(4)
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
+        self._last_volts = 0.0
         self.lock = threading.Lock()
 
     def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
@@ -88,16 +89,26 @@ class NxtHardware:
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
         true = [float(v) for v in self.physics.x] if self.physics is not None else None
-        return Measurement(phi, rate, theta, theta_dot, true, sensors.gyro_raw, tacho, sensors.round_trip_s,
-                           self.estimator.gyro.offset)
+        return Measurement(phi, rate, theta, theta_dot, true, sensors.gyro_raw, tacho,
+                           round_trip=sensors.round_trip_s, gyro_offset=self.estimator.gyro.offset)
 
-    def write(self, u: float) -> None:
-        volts = u if self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
+    def write(self, u: float, volts: bool = False) -> None:
+        v = u if volts or self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
+        power = volts_to_power(v, self.brick.battery_mv or 8000)
+        self._last_volts = power / 100.0 * max_motor_voltage(self.brick.battery_mv or 8000)
         try:
-            self.brick.drive(volts_to_power(volts, self.brick.battery_mv or 8000))
+            self.brick.drive(power)
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
+
+    @property
+    def last_volts(self) -> float | None:
+        return self._last_volts
+
+    def wheel_acceleration(self, volts: float, m: Measurement) -> float:
+        state = np.array([m.phi, m.phi_dot, m.theta, m.theta_dot])
+        return float(nxt_dynamics(state, volts, self.params)[3])
 
     def disturb(self, phi_dot_change: float) -> None:
         if self.physics is None or self.emulated is None:

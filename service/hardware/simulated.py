@@ -10,10 +10,10 @@ import threading
 from typing import Any
 
 from sim.balance import offset_tracking_alpha
-from sim.plants import NxtConfig, NxtPlant, make_plant
+from sim.plants import NxtConfig, NxtPlant, Reading, make_plant
 
 from .config import PlantConfig
-from .interface import Measurement
+from .interface import HardwareError, Measurement
 
 
 class SimulatedHardware:
@@ -53,9 +53,23 @@ class SimulatedHardware:
             return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
                                [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset)
 
-    def write(self, u: float) -> None:
+    def write(self, u: float, volts: bool = False) -> None:
         with self.lock:
-            self.plant.write(u)
+            if volts:
+                if not isinstance(self.plant, NxtPlant):
+                    raise HardwareError("not_supported", "volts need a plant with motors (fidelity nxt)")
+                self.plant.write(u, in_volts=True)
+            else:
+                self.plant.write(u)
+
+    @property
+    def last_volts(self) -> float | None:
+        return self.plant.last_volts if isinstance(self.plant, NxtPlant) else None
+
+    def wheel_acceleration(self, volts: float, m: Measurement) -> float:
+        if not isinstance(self.plant, NxtPlant):
+            raise HardwareError("not_supported", "no motors in this plant")
+        return self.plant.wheel_acceleration(volts, Reading(m.phi, m.phi_dot, m.theta, m.theta_dot))
 
     def disturb(self, phi_dot_change: float) -> None:
         with self.lock:
