@@ -93,11 +93,6 @@ class ControlStep:
         with self._lock:
             self._pending.append((law, event))
 
-    @property
-    def law(self) -> Law:
-        c = self.controller
-        return c.design if isinstance(c, BalanceController) else c.gains
-
     def stop(self, reason: str, message: str) -> None:
         self._stop = (reason, message)
 
