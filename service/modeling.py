@@ -5,14 +5,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sim.balance import BalanceDesign, design_lqr, design_poles, offset_tracking_alpha
+from sim.balance import BalanceDesign, design_lqr, design_poles
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.discretize import discretize
 from sim.gains import DiscreteGains
 from sim.linear import predicted_metrics
 from sim.models import controllability_determinant, controllability_matrix, transfer_function
-from sim.params import model_preset, table1
-from sim.plants import NxtConfig, make_plant
+from sim.params import model_preset
 from sim.simulate import Disturbance, simulate_balance, simulate_sampled
 
 from .errors import Unprocessable
@@ -81,8 +80,7 @@ def preview_balance(plant: PlantConfig, design: BalanceDesign, limit: float | No
                     body: SimulateRequest) -> dict[str, Any]:
     """The live balancing controller simulated offline on the `nxt` physics (volts, offset tracked)."""
     T = design.gains.sample_time
-    model = make_plant("nxt", params=plant.params() or table1(), input_mode="volts",
-                       nxt_config=NxtConfig(gyro_drift_alpha=offset_tracking_alpha(T)))
+    model = plant.sim_plant(T, "nxt", "volts")
     dist = Disturbance(body.push_at if body.push_at is not None else 1.0, body.push) if body.push else None
     traj = simulate_balance(model, design, body.duration, phi0=math.radians(body.phi0_deg),
                             u_limit=limit if body.use_u_limit else None, disturbance=dist)
@@ -101,8 +99,7 @@ def preview(plant: PlantConfig, live: DiscreteGains, live_sample_time: float, li
     fidelity = body.fidelity or plant.sim_fidelity
     T = body.sample_time or live_sample_time
     limit = (body.u_limit or live_limit) if body.use_u_limit else None
-    model = make_plant(fidelity, model=plant.linear_model(), params=plant.params(),
-                       input_mode=body.input_mode or (plant.mode if fidelity != "reduced" else "v"))
+    model = plant.sim_plant(T, fidelity, body.input_mode)
     dist = Disturbance(body.push_at if body.push_at is not None else 1.0, body.push) if body.push else None
     traj = simulate_sampled(model, DiscreteGains(**g), T, body.duration, phi0=math.radians(body.phi0_deg),
                             u_limit=limit, disturbance=dist)

@@ -5,11 +5,10 @@ from typing import Any
 
 import numpy as np
 
-from sim.balance import BalanceDesign, offset_tracking_alpha
+from sim.balance import BalanceDesign
 from sim.errors import SimError
 from sim.gains import DiscreteGains
 from sim.metrics import response_metrics
-from sim.plants import NxtConfig, make_plant
 from sim.simulate import simulate_balance, simulate_sampled
 
 from .hardware import PlantConfig
@@ -45,18 +44,12 @@ def predict(last_t: float, *, plant: PlantConfig, law: DiscreteGains | BalanceDe
             u_limit: float | None, phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
     try:
         duration = min(last_t + sample_time, MAX_PREDICTION_S)
-        if isinstance(law, BalanceDesign):        # volts into the nxt physics, offset tracked as the plants do
-            model = make_plant("nxt", params=plant.params(), input_mode="volts",
-                               nxt_config=NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)))
-            traj = simulate_balance(model, law, duration, phi0=phi0, phi_dot0=phi_dot0, u_limit=u_limit,
-                                    fall_limit=fall_limit)
+        if isinstance(law, BalanceDesign):        # the balancer's u is volts into the nxt physics
+            traj = simulate_balance(plant.sim_plant(sample_time, "nxt", "volts"), law, duration, phi0=phi0,
+                                    phi_dot0=phi_dot0, u_limit=u_limit, fall_limit=fall_limit)
         else:
-            nxt = NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)) \
-                if plant.sim_fidelity == "nxt" else None
-            model = make_plant(plant.sim_fidelity, model=plant.linear_model(), params=plant.params(),
-                               input_mode=plant.mode, nxt_config=nxt)
-            traj = simulate_sampled(model, law, sample_time, duration, phi0=phi0, phi_dot0=phi_dot0,
-                                    u_limit=u_limit, fall_limit=fall_limit)
+            traj = simulate_sampled(plant.sim_plant(sample_time), law, sample_time, duration, phi0=phi0,
+                                    phi_dot0=phi_dot0, u_limit=u_limit, fall_limit=fall_limit)
     except SimError as exc:
         return {"error": str(exc)}
     assert traj.sample_t is not None and traj.sample_u is not None

@@ -84,6 +84,7 @@ def test_design_the_balancer_over_rest(emulated, client):
     assert client.get("/api/controller").json()["kind"] == "pid"
 
 
+@pytest.mark.slow          # wall-clock: the emulated robot keeps its deadlines only on a quiet machine
 def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
     run = emulated.post("/api/runs", json={"duration": 1.6, "phi0_deg": 1}).json()
     time.sleep(0.4)
@@ -104,7 +105,8 @@ def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
     states = {s["k"]: s for s in topic(data, "/pendulum/state")}
     for change in changes[1:]:          # the motor voltage does not jump where the kind changes
         k = change["k"]
-        assert abs(states[k]["volts"] - states[k - 1]["volts"]) < 1.0, (k, states[k - 1], states[k])
+        before = max(j for j in states if j < k)          # the sample before (a missed deadline skips k)
+        assert abs(states[k]["volts"] - states[before]["volts"]) < 1.0, (k, states[before], states[k])
     # 0.3 s of the PID lets the robot lean a few degrees (it does not balance it); the balancer takes it back
     assert max(abs(s["true_phi"]) for s in states.values()) < math.radians(15)
     assert abs(states[max(states)]["true_phi"]) < math.radians(2)

@@ -9,8 +9,7 @@ import math
 import threading
 from typing import Any
 
-from sim.balance import offset_tracking_alpha
-from sim.plants import NxtConfig, NxtPlant, Reading, make_plant
+from sim.plants import NxtPlant, Reading
 
 from .config import PlantConfig
 from .interface import HardwareError, Measurement
@@ -23,10 +22,7 @@ class SimulatedHardware:
     def __init__(self, config: PlantConfig, sample_time: float) -> None:
         self.config = config
         self.sample_time = sample_time
-        # an `nxt` plant tracks its gyro offset as the NXT plants do (service/hardware/nxt.py)
-        nxt = NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)) if config.fidelity == "nxt" else None
-        self.plant = make_plant(config.fidelity, model=config.linear_model(), params=config.params(),
-                                input_mode=config.mode, nxt_config=nxt)
+        self.plant = config.sim_plant(sample_time)
         self._started = False
         self.lock = threading.Lock()
 
