@@ -18,6 +18,7 @@ bench with free-spinning wheels.
 """
 from __future__ import annotations
 
+import collections
 import math
 import random
 import struct
@@ -134,6 +135,9 @@ REQUEST_LENGTH = {P.PLAYTONE: 6, P.SETOUTPUTSTATE: 12, P.SETINPUTMODE: 5, P.GETO
                   P.GETBATTERYLEVEL: 2, 0x0C: 2, P.KEEPALIVE: 2, 0x21: 3}
 
 
+LOG_KEPT = 100_000      # telegrams; a list would grow by 300 a second for as long as a run lasts
+
+
 class Unplugged(Exception):
     """Raised by the emulator once it has been unplugged."""
 
@@ -157,7 +161,7 @@ class EmulatedBrick:
         self._last_handled = -1.0
         self.unplugged = False
         self.lock = threading.Lock()
-        self.log: list[bytes] = []
+        self.log: collections.deque[bytes] = collections.deque(maxlen=LOG_KEPT)   # newest telegrams
 
     # -- time and physics ---------------------------------------------------
     def now(self) -> float:

@@ -47,6 +47,7 @@ class ServiceCore:
         self.hardware: Hardware | None = None
         self.active: RunSession | None = None
         self.measured_delay: float | None = None     # s, median read-to-write of the last NXT run
+        self.estops = 0            # emergency stops so far: a start they interrupt must not go on
         self.store.rebuild_index()
 
     # -- plant ----------------------------------------------------------------------------------
@@ -238,8 +239,10 @@ class ServiceCore:
                                  ControllerSnapshot(law, c.sample_time, c.u_limit), self.hub,
                                  on_finished=self._run_finished, on_gains_applied=c.set_applied_at)
             geometry = self.plant_config.params() or table1()
+            estops = self.estops
             try:
-                session.start(self._run_metadata(), (geometry.R, geometry.L))
+                session.start(self._run_metadata(), (geometry.R, geometry.L),
+                              cancelled=lambda: self.estops != estops)
             except HardwareError as exc:
                 raise Conflict(str(exc)) from exc
             self.active = session
@@ -278,6 +281,10 @@ class ServiceCore:
         return self._stop(run, emergency)
 
     def emergency_stop(self) -> dict[str, Any]:
+        """Motors off now, from the caller's thread (no lock: never waits for a start or a request);
+        final: the hardware drops every later write until a new run starts, and a start the stop
+        interrupts (calibrating) is cancelled."""
+        self.estops += 1
         run = self.active
         if self.hardware is not None:
             self.hardware.motors_off()           # at once, from this thread, before the loop notices

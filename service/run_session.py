@@ -15,7 +15,7 @@ from typing import Any
 
 from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, Law, LoopEnd, StepConfig, Tick, law_gains, law_kind
-from .hardware import Hardware, PlantConfig
+from .hardware import Hardware, HardwareError, PlantConfig
 from .recorder import McapRecorder
 from .records import ControllerRecord, EventRecord, RunInfo, RunRequest, StateRecord, TimingRecord, to_json
 from .run_store import END_RECORD, START_RECORD, info_metadata
@@ -60,9 +60,14 @@ class RunSession:
         self.scheduler: Scheduler | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
-    def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float]) -> None:
-        """Calibrate (HardwareError if that fails: nothing has started), then record and run."""
+    def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
+              cancelled: Callable[[], bool] = lambda: False) -> None:
+        """Calibrate (HardwareError if that fails: nothing has started), then record and run.
+        ``cancelled`` is asked after calibrating: an emergency stop meanwhile ends the start there."""
         self.calibration = self.hw.start(self.request.phi0, self.request.phi_dot0) or {}
+        if cancelled():
+            self.hw.motors_off()
+            raise HardwareError("emergency_stop", "an emergency stop arrived while the run was starting")
         c = self.controller
         clock: Clock = WallClock() if self.request.realtime else SimulatedClock()
         self.step = ControlStep(self.hw, c.law, StepConfig(c.sample_time, self.request.duration, c.u_limit,

@@ -236,7 +236,7 @@ def test_the_balancing_cycle_uses_as_few_telegrams_as_the_firmware_allows(fast, 
     api.open()
     before = len(brick.log)
     cycle = api.control_cycle(lambda _sensors: 40)
-    sent = brick.log[before:]
+    sent = list(brick.log)[before:]
     assert len(sent) == telegrams
     assert [t[1] for t in sent[:2]] == [P.GETINPUTVALUES, P.GETOUTPUTSTATE]
     assert brick.motor_duty(P.PORT_B) == brick.motor_duty(P.PORT_C) == 40

@@ -50,7 +50,11 @@ class NxtHardware:
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
         self._last_volts = 0.0
-        self.lock = threading.Lock()
+        # the loop reads and writes from its thread, an emergency stop turns the motors off from another:
+        # one lock orders them on the link, and ``_halted`` (set by motors_off, cleared by start) makes
+        # the stop final: a write the loop computed before the stop never reaches the brick after it
+        self.lock = threading.RLock()
+        self._halted = True
 
     def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
         try:
@@ -76,11 +80,14 @@ class NxtHardware:
                             "battery_mv": self.brick.battery_mv}
         if self.physics is not None:
             self.physics.held = False
+        with self.lock:
+            self._halted = False
         return self.calibration
 
     def read(self) -> Measurement:
         try:
-            sensors = self.brick.read_sensors()
+            with self.lock:
+                sensors = self.brick.read_sensors()
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
@@ -95,9 +102,12 @@ class NxtHardware:
     def write(self, u: float, volts: bool = False) -> None:
         v = u if volts or self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
         power = volts_to_power(v, self.brick.battery_mv or 8000)
-        self._last_volts = power / 100.0 * max_motor_voltage(self.brick.battery_mv or 8000)
         try:
-            self.brick.drive(power)
+            with self.lock:
+                if self._halted:
+                    return
+                self._last_volts = power / 100.0 * max_motor_voltage(self.brick.battery_mv or 8000)
+                self.brick.drive(power)
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
@@ -117,7 +127,10 @@ class NxtHardware:
             self.physics.x = self.physics.x + np.array([0.0, phi_dot_change, 0.0, 0.0])
 
     def motors_off(self) -> None:
-        self.brick.motors_off_quietly()
+        with self.lock:
+            self._halted = True
+            self._last_volts = 0.0
+            self.brick.motors_off_quietly()
         if self.physics is not None:
             self.physics.held = True
 

@@ -25,11 +25,13 @@ class SimulatedHardware:
         self.plant = config.sim_plant(sample_time)
         self._started = False
         self.lock = threading.Lock()
+        self._halted = True               # as NxtHardware: no write after motors_off until the next start
 
     def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
         with self.lock:
             self.plant.reset(phi0, phi_dot0)
             self._started = False
+            self._halted = False
             calibration = getattr(self.plant, "calibration", None)      # only the `nxt` fidelity has a gyro
         if calibration is None:
             return {}
@@ -51,6 +53,8 @@ class SimulatedHardware:
 
     def write(self, u: float, volts: bool = False) -> None:
         with self.lock:
+            if self._halted:
+                return
             if volts:
                 if not isinstance(self.plant, NxtPlant):
                     raise HardwareError("not_supported", "volts need a plant with motors (fidelity nxt)")
@@ -73,8 +77,13 @@ class SimulatedHardware:
 
     def motors_off(self) -> None:
         with self.lock:
+            self._halted = True
             try:
-                self.plant.write(0.0)
+                # motors off is 0 V where there are motors (0 in v mode would still drive them)
+                if isinstance(self.plant, NxtPlant):
+                    self.plant.write(0.0, in_volts=True)
+                else:
+                    self.plant.write(0.0)
             except Exception:  # noqa: BLE001 - the safety path must not raise
                 pass
 
