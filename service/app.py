@@ -4,6 +4,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import sys
+import threading
 from pathlib import Path
 
 from fastapi import FastAPI
@@ -85,6 +86,35 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
+SIGNAL_STOP_TIMEOUT = 1.2       # s a signal waits for the run to finish its file before uvicorn goes on
+GRACEFUL_CLOSE_TIMEOUT = 0.5    # s uvicorn then waits for clients before cancelling their tasks
+
+
+def _server_class():
+    import uvicorn
+
+    class SafeServer(uvicorn.Server):
+        """uvicorn's server, except that a signal stops the run and the motors first.
+
+        uvicorn's own order is: stop accepting, wait for every connection to close, then the lifespan
+        shutdown; a client that never finishes a request would keep the loop driving the plant with
+        REST already closed.  Here the run ends (motors off, file complete) before anything waits on
+        a client, and the wait for clients is bounded (``timeout_graceful_shutdown``).
+        """
+
+        core: ServiceCore
+
+        def handle_exit(self, sig, frame) -> None:
+            if not self.should_exit:
+                # in a thread: the signal may interrupt the main thread while it holds a lock the run needs
+                stopper = threading.Thread(target=self.core.shutdown, name="stop-on-signal", daemon=True)
+                stopper.start()
+                stopper.join(SIGNAL_STOP_TIMEOUT)
+            super().handle_exit(sig, frame)
+
+    return SafeServer
+
+
 def run_server(args) -> int:
     import uvicorn
     try:
@@ -94,5 +124,9 @@ def run_server(args) -> int:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", ws_per_message_deflate=False)
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info",
+                            ws_per_message_deflate=False, timeout_graceful_shutdown=GRACEFUL_CLOSE_TIMEOUT)
+    server = _server_class()(config)
+    server.core = app.state.core
+    server.run()
     return 0

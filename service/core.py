@@ -48,6 +48,7 @@ class ServiceCore:
         self.active: RunSession | None = None
         self.measured_delay: float | None = None     # s, median read-to-write of the last NXT run
         self.estops = 0            # emergency stops so far: a start they interrupt must not go on
+        self.closing = False       # set by shutdown: no run starts after it
         self.store.rebuild_index()
 
     # -- plant ----------------------------------------------------------------------------------
@@ -213,6 +214,8 @@ class ServiceCore:
         """Start a run, optionally on another plant and with other gains (as PUT /api/plant and
         PUT /api/controller would), all checked before anything changes."""
         with self.lock:
+            if self.closing:
+                raise Conflict("the service is shutting down")
             if self.active is not None:
                 raise Conflict(f"run {self.active.id} is active; stop it first")
             target = plant or self.plant_config
@@ -358,13 +361,15 @@ class ServiceCore:
                 "last_sample": last.model_dump(exclude_none=True) if last else None, "timing": timing,
                 "clients": len(self.hub.clients)}
 
-    def shutdown(self) -> None:
+    def shutdown(self, timeout: float = 5.0) -> None:
+        """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
+        self.closing = True
         run = self.active
         if self.hardware is not None:
             self.hardware.motors_off()
         if run is not None:
             run.stop("shutdown", "the service is shutting down")
-            run.wait(10)
+            run.wait(timeout)
         if self.hardware is not None:
             self.hardware.close()
 

@@ -27,6 +27,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 PUMP_INTERVAL = 0.02
 CLIENT_QUEUE = 64
 DROP_LIMIT = 500          # messages dropped in a row before the client is cut off
+CLOSE_TIMEOUT = 0.5       # s a close may wait on a client
 
 
 class Client:
@@ -38,6 +39,7 @@ class Client:
         self.dropped = 0
         self.dropped_in_a_row = 0
         self.closed = False
+        self.sender: asyncio.Task | None = None
 
     def wants(self, t: float) -> bool:
         if self.rate is None:
@@ -65,6 +67,7 @@ class TelemetryHub:
         self.clients: set[Client] = set()
         self._lock = threading.Lock()
         self._task: asyncio.Task | None = None
+        self._closing: set[asyncio.Task] = set()
         self.status_provider: Callable[[], dict[str, Any]] | None = None
 
     # -- producer side (any thread) ----------------------------------------------
@@ -81,13 +84,24 @@ class TelemetryHub:
         self._task = asyncio.get_running_loop().create_task(self._pump())
 
     async def stop(self) -> None:
+        """Close every client, all at once and for at most CLOSE_TIMEOUT: a client that does not read
+        cannot hold the shutdown."""
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-        for c in list(self.clients):
-            with contextlib.suppress(Exception):
-                await c.ws.close(code=1001)
+        closing = [self._cut_off(c, 1001, "the service is shutting down") for c in list(self.clients)]
+        if closing:
+            await asyncio.gather(*closing)
+
+    async def _cut_off(self, client: Client, code: int, reason: str) -> None:
+        """Disconnect a client without waiting on it for more than CLOSE_TIMEOUT."""
+        client.closed = True
+        self.clients.discard(client)
+        if client.sender is not None:
+            client.sender.cancel()
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(client.ws.close(code=code, reason=reason), CLOSE_TIMEOUT)
 
     async def _pump(self) -> None:
         while True:
@@ -123,22 +137,28 @@ class TelemetryHub:
                                 ",".join(payload[i][1] for i in picked) + "]}"
                         client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:
-                    client.closed = True
-                    self.clients.discard(client)
-                    with contextlib.suppress(Exception):
-                        await client.ws.close(code=1008, reason="too slow: dropped")
+                    # never awaited here: closing a client that does not read can take as long as it likes,
+                    # and the pump serves everyone else
+                    task = asyncio.get_running_loop().create_task(self._cut_off(client, 1008, "too slow: dropped"))
+                    self._closing.add(task)
+                    task.add_done_callback(self._closing.discard)
 
     async def serve(self, ws: WebSocket, rate: float | None) -> None:
         client = Client(ws, rate)
         self.clients.add(client)
-        sender = asyncio.create_task(self._send(client))
+        sender = client.sender = asyncio.create_task(self._send(client))
         try:
             if self.status_provider is not None:
                 await ws.send_text(json.dumps({"type": "status", "status": self.status_provider()}))
             while True:
-                text = await ws.receive_text()          # clients may change their rate
-                with contextlib.suppress(ValueError, TypeError, KeyError):
-                    msg = json.loads(text)
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                text = message.get("text")
+                if text is None:                        # a binary frame: nothing we read comes as bytes
+                    continue
+                with contextlib.suppress(ValueError, TypeError, KeyError, AttributeError):
+                    msg = json.loads(text)              # clients may change their rate
                     if "rate" in msg:
                         client.rate = _check_rate(msg["rate"])
         except (WebSocketDisconnect, RuntimeError):

@@ -5,14 +5,22 @@ same scenarios at full size and prints a table.
 """
 from __future__ import annotations
 
+import base64
+import os
 import random
+import signal
+import socket
+import subprocess
 import time
 
+import httpx
 import pytest
+from conftest import wait_ended
 
 from nxt_link import protocol as P
 from nxt_link.brick import ALL_COAST
 from service.core import ServiceCore
+from service.mcap_files import is_complete, read_metadata
 from service.records import RunRequest
 from service.settings import Settings
 
@@ -42,3 +50,64 @@ def test_no_write_reaches_the_brick_after_an_emergency_stop_returns(tmp_path):
     finally:
         core.shutdown()
     assert late == []
+
+
+def _silent_websocket(port: int, path: str = "/ws/telemetry") -> socket.socket:
+    """A client that completes the WebSocket handshake and then never reads, nor answers a close."""
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)      # before connect: the window stays small
+    s.connect(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        reply += s.recv(1)                   # the handshake only, byte by byte: nothing after it is read
+    assert reply.startswith(b"HTTP/1.1 101"), reply
+    return s
+
+
+def _half_sent_request(port: int) -> socket.socket:
+    """A client that sends a request's headers and never its body: the request stays in flight."""
+    s = socket.create_connection(("127.0.0.1", port))
+    s.sendall(f"POST /api/simulate HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+              "Content-Length: 1000\r\n\r\n{".encode())
+    return s
+
+
+@pytest.mark.slow
+def test_sigterm_with_ten_silent_clients_and_a_half_sent_request_exits_in_2_s_with_the_motors_off(server):
+    # at T0 = 1 ms the samples fill the silent clients' socket buffers within a second or two
+    design = {"zeta": 0.707, "wn": 5, "sample_time": 0.001, "apply": True}
+    assert httpx.post(server.url + "/api/design", json=design).status_code == 200
+    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
+    clients = [_silent_websocket(server.port) for _ in range(10)]
+    clients.append(_half_sent_request(server.port))
+    time.sleep(3.0)
+    sent = time.monotonic()
+    server.proc.send_signal(signal.SIGTERM)
+    try:
+        server.proc.wait(5)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the service did not exit within 5 s of SIGTERM")
+    took = time.monotonic() - sent
+    for c in clients:
+        c.close()
+    print(f"exit took {took:.2f} s")
+    assert took < 2.0, f"exit took {took:.2f} s"
+    path = server.runs_dir / f"{run_id}.mcap"
+    assert is_complete(path)
+    summary = read_metadata(path)["summary"]
+    assert summary["end_reason"] == "shutdown"       # the loop ended, and ends with motors_off (scheduler)
+
+
+def test_a_binary_websocket_frame_is_ignored_and_the_stream_goes_on(client):
+    with client.websocket_connect("/ws/telemetry") as ws:
+        assert ws.receive_json()["type"] == "status"
+        ws.send_bytes(b"\x00\xff binary")
+        ws.send_text('{"rate": 5}')
+        run_id = client.post("/api/runs", json={"duration": 0.5}).json()["id"]
+        kinds = set()
+        while "samples" not in kinds:
+            kinds.add(ws.receive_json()["type"])
+    assert wait_ended(client.get, run_id)["end_reason"] == "duration"
