@@ -5,11 +5,11 @@ Errors travel as exceptions to the handlers of service/errors.py.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
-import secrets
 from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi import APIRouter, Depends, Query, Request, WebSocket
 from fastapi import Path as PathParam
 from fastapi.responses import FileResponse, PlainTextResponse
 
@@ -31,24 +31,15 @@ from .schemas import (
     SimulateRequest,
     UndoRequest,
 )
+from .security import bearer, openapi_responses, token_matches
 
 
 def core(request: Request) -> ServiceCore:
     return request.app.state.core
 
 
-def require_token(request: Request) -> None:
-    """Mutating routes: when bound beyond loopback, a bearer token is required."""
-    settings = request.app.state.core.settings
-    if settings.token is None:
-        return
-    given = request.headers.get("authorization", "").removeprefix("Bearer ").strip()
-    if not secrets.compare_digest(given, settings.token):
-        raise HTTPException(401, "a valid token is required: Authorization: Bearer <token>")
-
-
-router = APIRouter(prefix="/api")
-mutating = [Depends(require_token)]
+# Host, Origin, content type and token are checked before any route by service/security.py
+router = APIRouter(prefix="/api", responses=openapi_responses())
 RunId = PathParam(..., pattern=RUN_ID_PATTERN, description="e.g. 20261213-101500-a1b2c3")
 
 
@@ -81,7 +72,7 @@ def _nxt_found() -> bool:
         return False
 
 
-@router.put("/plant", dependencies=mutating, summary="Change the plant (only while no run is active)")
+@router.put("/plant", summary="Change the plant (only while no run is active)")
 def put_plant(body: PlantRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.set_plant(_plant(body))
 
@@ -91,13 +82,13 @@ def get_model(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.model_info()
 
 
-@router.post("/plant/disturb", dependencies=mutating, summary="A push: the body rate jumps (simulated plants)")
+@router.post("/plant/disturb", summary="A push: the body rate jumps (simulated plants)")
 def disturb(body: DisturbRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.disturb(body.phi_dot_change)
 
 
 # -------------------------------------------------------------------------- design and controller
-@router.post("/design", dependencies=mutating, summary="PID by pole placement; apply=true makes it live")
+@router.post("/design", summary="PID by pole placement; apply=true makes it live")
 def design(body: DesignRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.design(body)
 
@@ -107,19 +98,19 @@ def get_controller(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.controller.as_dict()
 
 
-@router.put("/controller", dependencies=mutating, summary="Set the gains explicitly")
+@router.put("/controller", summary="Set the gains explicitly")
 def put_controller(body: GainsRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     gains = DiscreteGains(body.q0, body.q1, body.q2, body.gamma)
     return _with_entry(c, c.change_gains(gains, body.sample_time or c.controller.sample_time, "put", body.force))
 
 
-@router.put("/controller/limit", dependencies=mutating, summary="Set the output limit (between runs)")
+@router.put("/controller/limit", summary="Set the output limit (between runs)")
 def put_limit(body: LimitRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     c.set_u_limit(body.u_limit)
     return c.controller.as_dict()
 
 
-@router.post("/controller/adjust", dependencies=mutating, summary="Change one gain by a percentage (q0 +3%)")
+@router.post("/controller/adjust", summary="Change one gain by a percentage (q0 +3%)")
 def adjust(body: AdjustRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return _with_entry(c, c.adjust(body.gain, body.percent, body.force))
 
@@ -129,12 +120,12 @@ def history(c: ServiceCore = Depends(core)) -> list[dict[str, Any]]:
     return [e.as_dict() for e in c.controller.journal]
 
 
-@router.post("/controller/undo", dependencies=mutating, summary="Go back one change")
+@router.post("/controller/undo", summary="Go back one change")
 def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return _with_entry(c, c.undo(body.force if body else False))
 
 
-@router.post("/robustness", dependencies=mutating,
+@router.post("/robustness",
              summary="Monte Carlo robustness of the live balancing design (fraction up, p95 |phi|, p95 travel)")
 async def robustness(body: RobustnessRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     body = body or RobustnessRequest()
@@ -147,7 +138,7 @@ def simulate(body: SimulateRequest, c: ServiceCore = Depends(core)) -> dict[str,
 
 
 # -------------------------------------------------------------------------- runs
-@router.post("/runs", dependencies=mutating, status_code=201, response_model=RunInfo, summary="Start a run")
+@router.post("/runs", status_code=201, response_model=RunInfo, summary="Start a run")
 def start_run(body: RunStartRequest | None = None, c: ServiceCore = Depends(core)) -> RunInfo:
     body = body or RunStartRequest()
     gains = None
@@ -169,12 +160,12 @@ def get_run(run_id: str = RunId, c: ServiceCore = Depends(core)) -> RunInfo:
     return c.run_info(run_id)
 
 
-@router.post("/runs/{run_id}/stop", dependencies=mutating, response_model=RunInfo, summary="Stop a run (motors off)")
+@router.post("/runs/{run_id}/stop", response_model=RunInfo, summary="Stop a run (motors off)")
 async def stop_run(run_id: str = RunId, c: ServiceCore = Depends(core)) -> RunInfo:
     return await asyncio.to_thread(c.stop_run, run_id)
 
 
-@router.post("/estop", dependencies=mutating, summary="Emergency stop: motors off now, end the run")
+@router.post("/estop", summary="Emergency stop: motors off now, end the run")
 async def estop(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return await asyncio.to_thread(c.emergency_stop)
 
@@ -199,11 +190,28 @@ def run_samples(run_id: str = RunId, fields: str = Query("t,phi", description="c
 
 
 # -------------------------------------------------------------------------- telemetry
-async def telemetry(websocket: WebSocket, rate: float | None = Query(None, ge=0.1, le=1000),
-                    token: str | None = Query(None)) -> None:
+AUTH_TIMEOUT = 5.0       # s a client has to send its token as the first message
+
+
+async def telemetry(websocket: WebSocket, rate: float | None = Query(None, ge=0.1, le=1000)) -> None:
+    """Beyond loopback the token comes in an ``Authorization: Bearer`` header or, from a browser (which
+    cannot set headers on a WebSocket), as the first message ``{"type": "auth", "token": "..."}``."""
     c: ServiceCore = websocket.app.state.core
-    if c.settings.token is not None and not secrets.compare_digest(token or "", c.settings.token):
-        await websocket.close(code=1008)
-        return
+    token = c.settings.token
+    if token is not None and token_matches(bearer(websocket.headers), token):
+        token = None
     await websocket.accept()
+    if token is not None and not await _first_message_authenticates(websocket, token):
+        await websocket.close(code=1008, reason="a valid token is required")
+        return
     await c.hub.serve(websocket, rate)
+
+
+async def _first_message_authenticates(websocket: WebSocket, token: str) -> bool:
+    try:
+        message = await asyncio.wait_for(websocket.receive(), AUTH_TIMEOUT)
+        body = json.loads(message.get("text") or "null")
+        return isinstance(body, dict) and body.get("type") == "auth" and isinstance(body.get("token"), str) \
+            and token_matches(body["token"], token)
+    except (TimeoutError, ValueError, RuntimeError):
+        return False

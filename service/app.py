@@ -16,6 +16,7 @@ from . import __version__
 from .api import router, telemetry
 from .core import ServiceCore
 from .errors import install_handlers
+from .security import BrowserGuard
 from .settings import Settings
 
 GIL_SWITCH_INTERVAL = 0.0002     # s; see service/scheduler.py
@@ -80,6 +81,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["*"])
     app.add_middleware(BodySizeLimit, limit=settings.max_body_bytes)
+    app.add_middleware(BrowserGuard, settings=settings)       # outermost: before CORS, limits and routes
     web = Path(settings.web_dir)
     if web.is_dir():
         app.mount("/", StaticFiles(directory=web, html=True), name="web")

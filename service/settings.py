@@ -18,8 +18,9 @@ class Settings:
     host: str = "127.0.0.1"
     port: int = 8000
     runs_dir: Path = Path("runs")
-    token: str | None = None            # required for mutating routes when not bound to loopback
-    cors_origins: list[str] = field(default_factory=list)
+    token: str | None = None            # required on every /api route and the WebSocket beyond loopback
+    cors_origins: list[str] = field(default_factory=list)     # also the origins allowed to change state
+    allowed_hosts: list[str] = field(default_factory=list)    # Host names beyond loopback ("*": any)
     max_body_bytes: int = 64 * 1024
     web_dir: Path = web.DIR
 
@@ -34,6 +35,7 @@ class Settings:
             runs_dir=Path(env.get("NXT_BALANCE_RUNS_DIR", "runs")),
             token=env.get("NXT_BALANCE_TOKEN") or None,
             cors_origins=[o for o in env.get("NXT_BALANCE_CORS_ORIGINS", "").split(",") if o],
+            allowed_hosts=[h.strip() for h in env.get("NXT_BALANCE_ALLOWED_HOSTS", "").split(",") if h.strip()],
             web_dir=Path(env.get("NXT_BALANCE_WEB_DIR", str(web.DIR))),
         )
         for key, value in overrides.items():
@@ -47,7 +49,7 @@ class Settings:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
         if not self.is_loopback and not self.token:
             raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
-                             "mutating routes and the WebSocket require it")
+                             "every /api route and the WebSocket require it")
 
     @property
     def is_loopback(self) -> bool:

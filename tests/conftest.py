@@ -13,6 +13,7 @@ import pytest
 warnings.filterwarnings("ignore", message=".*httpx2.*")
 
 ROOT = Path(__file__).resolve().parent.parent
+LOOPBACK = "http://127.0.0.1"      # TestClient's base URL: its default Host "testserver" is not served
 
 
 def wait_ended(get, run_id, timeout=20):
@@ -97,7 +98,8 @@ def client(tmp_path):
 
     from service.app import create_app
     from service.settings import Settings
-    app = create_app(Settings(runs_dir=tmp_path / "runs"))
-    with TestClient(app) as c:
+    # TestClient's WebSocket Host is always "testserver"
+    app = create_app(Settings(runs_dir=tmp_path / "runs", allowed_hosts=["testserver"]))
+    with TestClient(app, base_url=LOOPBACK) as c:
         yield c
 

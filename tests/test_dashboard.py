@@ -25,7 +25,7 @@ def server(dashboard_server):
     url = dashboard_server.url
     status = httpx.get(url + "/api/status").json()
     if status["run"] is not None:
-        httpx.post(f"{url}/api/runs/{status['run']['id']}/stop")
+        httpx.post(f"{url}/api/runs/{status['run']['id']}/stop", json={})
     httpx.put(url + "/api/plant", json={"kind": "sim", "fidelity": "full"}).raise_for_status()
     httpx.post(url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True,
                                           "force": True}).raise_for_status()

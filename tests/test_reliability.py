@@ -111,3 +111,56 @@ def test_a_binary_websocket_frame_is_ignored_and_the_stream_goes_on(client):
         while "samples" not in kinds:
             kinds.add(ws.receive_json()["type"])
     assert wait_ended(client.get, run_id)["end_reason"] == "duration"
+
+
+EVIL = "http://evil.example"
+
+
+def test_cross_site_simple_requests_cannot_drive_the_robot(client):
+    """A page on another origin may send text/plain and form bodies without a preflight."""
+    for headers, body in (({"content-type": "text/plain", "origin": EVIL}, '{"duration": 5}'),
+                          ({"content-type": "text/plain"}, '{"duration": 5}'),
+                          ({"content-type": "application/x-www-form-urlencoded", "origin": EVIL}, "duration=5"),
+                          ({"content-type": "application/json", "origin": EVIL}, '{"duration": 5}'),
+                          ({"origin": "null"}, "")):
+        r = client.post("/api/runs", content=body, headers=headers)
+        assert r.status_code in (403, 415), (headers, r.status_code)
+        assert "Origin" in r.json()["detail"] or "Content-Type" in r.json()["detail"]
+    assert client.get("/api/status").json()["run"] is None              # nothing started
+    for path in ("/api/estop", "/api/controller/undo"):
+        assert client.post(path, headers={"origin": EVIL}, json={}).status_code == 403
+        assert client.post(path).status_code == 415                       # no type, no custom header
+    assert client.post("/api/estop", headers={"x-nxt-balance": "1"}).status_code == 200
+    own = client.post("/api/controller/adjust", json={"gain": "q0", "percent": 1},
+                      headers={"origin": "http://127.0.0.1"})            # the dashboard's own origin
+    assert own.status_code == 200
+
+
+def test_foreign_host_headers_are_refused_dns_rebinding(client):
+    for method in ("get", "post"):
+        r = getattr(client, method)("/api/status", headers={"host": "rebind.evil.example"})
+        assert r.status_code == 400 and "Host" in r.json()["detail"]
+    assert client.get("/", headers={"host": "rebind.evil.example"}).status_code == 400
+    assert client.get("/api/status", headers={"host": "localhost:8000"}).status_code == 200
+
+
+def test_the_websocket_checks_origin(client):
+    from starlette.websockets import WebSocketDisconnect
+    with pytest.raises(WebSocketDisconnect):
+        with client.websocket_connect("/ws/telemetry", headers={"origin": EVIL}) as ws:
+            ws.receive_text()
+    with client.websocket_connect("/ws/telemetry", headers={"origin": "http://testserver"}) as ws:
+        assert ws.receive_json()["type"] == "status"
+
+
+def test_configured_origins_and_hosts_are_allowed(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    settings = Settings(runs_dir=tmp_path, cors_origins=["http://dash.example:3000"], allowed_hosts=["robot.lan"])
+    with TestClient(create_app(settings), base_url="http://robot.lan:8000") as c:
+        assert c.get("/api/status").status_code == 200
+        r = c.post("/api/controller/adjust", json={"gain": "q0", "percent": 1},
+                   headers={"origin": "http://dash.example:3000"})
+        assert r.status_code == 200
+        assert c.post("/api/controller/undo", json={}, headers={"origin": EVIL}).status_code == 403

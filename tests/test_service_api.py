@@ -4,6 +4,7 @@ import json
 import time
 
 import pytest
+from conftest import LOOPBACK
 from conftest import wait_ended as _wait_ended
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
@@ -52,7 +53,7 @@ def test_q0_plus_3_percent_is_exactly_1_03_q0(client):
     assert r.json()["q0"] == q0 * 1.03
     hist = client.get("/api/controller/history").json()
     assert hist[-1]["before"]["q0"] == q0 and hist[-1]["after"]["q0"] == q0 * 1.03
-    assert client.post("/api/controller/undo").json()["q0"] == q0
+    assert client.post("/api/controller/undo", json={}).json()["q0"] == q0
 
 
 def test_gain_change_mid_run_is_visible_in_the_next_sample(client):
@@ -89,11 +90,11 @@ def test_stop_and_emergency_stop(client):
     run_id = client.post("/api/runs", json={}).json()["id"]
     time.sleep(0.3)
     assert client.post("/api/runs", json={}).status_code == 409      # one run at a time
-    info = client.post(f"/api/runs/{run_id}/stop").json()
+    info = client.post(f"/api/runs/{run_id}/stop", json={}).json()
     assert info["end_reason"] == "stopped"
     run_id = client.post("/api/runs", json={}).json()["id"]
     time.sleep(0.2)
-    client.post("/api/estop")
+    client.post("/api/estop", json={})
     assert wait_ended(client, run_id)["end_reason"] == "emergency_stop"
 
 
@@ -220,7 +221,7 @@ def test_push_during_a_run_is_recorded(client):
 def test_plant_change_refused_during_a_run(client):
     run_id = client.post("/api/runs", json={}).json()["id"]
     assert client.put("/api/plant", json={"kind": "sim", "fidelity": "reduced"}).status_code == 409
-    client.post(f"/api/runs/{run_id}/stop")
+    client.post(f"/api/runs/{run_id}/stop", json={})
     assert client.put("/api/plant", json={"kind": "sim", "fidelity": "reduced"}).json()["fidelity"] == "reduced"
 
 
@@ -236,25 +237,35 @@ def test_body_size_is_limited(client):
     assert r.status_code == 413
 
 
-def test_token_required_beyond_loopback(tmp_path):
+def test_token_required_beyond_loopback_on_every_route_and_the_websocket(tmp_path):
     from fastapi.testclient import TestClient
+    from starlette.websockets import WebSocketDisconnect
 
     from service.app import create_app
     from service.settings import Settings
     with pytest.raises(ValueError, match="NXT_BALANCE_TOKEN"):
         Settings(host="0.0.0.0", runs_dir=tmp_path).validate()
-    app = create_app(Settings(host="0.0.0.0", token="s3cret", runs_dir=tmp_path))
-    with TestClient(app) as c:
-        assert c.get("/api/controller").status_code == 200
+    app = create_app(Settings(host="0.0.0.0", token="s3cret", runs_dir=tmp_path, allowed_hosts=["testserver"]))
+    auth = {"authorization": "Bearer s3cret"}
+    with TestClient(app, base_url=LOOPBACK) as c:
+        for method, path in (("get", "/api/status"), ("get", "/api/runs"), ("get", "/api/controller/history")):
+            assert getattr(c, method)(path).status_code == 401, path       # reads too, beyond loopback
+            assert getattr(c, method)(path, headers=auth).status_code == 200
+        assert c.post("/api/simulate", json={}).status_code == 401
         assert c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3}).status_code == 401
-        ok = c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3},
-                    headers={"authorization": "Bearer s3cret"})
+        ok = c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3}, headers=auth)
         assert ok.status_code == 200
-        from starlette.websockets import WebSocketDisconnect
+        wrong = c.get("/api/status", headers={"authorization": "Bearer t\u00f6ken".encode()})
+        assert wrong.status_code == 401                                    # non-ASCII: refused, not a 500
+        assert c.get("/").status_code == 200                               # the page loads, to ask for it
         with pytest.raises(WebSocketDisconnect):
             with c.websocket_connect("/ws/telemetry") as ws:
+                ws.send_text('{"type": "auth", "token": "wrong"}')
                 ws.receive_text()
-        with c.websocket_connect("/ws/telemetry?token=s3cret") as ws:
+        with c.websocket_connect("/ws/telemetry", headers=auth) as ws:      # a header, from scripts
+            assert json.loads(ws.receive_text())["type"] == "status"
+        with c.websocket_connect("/ws/telemetry") as ws:                    # the first message, from browsers
+            ws.send_text('{"type": "auth", "token": "s3cret"}')
             assert json.loads(ws.receive_text())["type"] == "status"
 
 
@@ -293,14 +304,14 @@ def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
     from service.app import create_app
     from service.settings import Settings
     runs = tmp_path / "runs"
-    with TestClient(create_app(Settings(runs_dir=runs))) as c:
+    with TestClient(create_app(Settings(runs_dir=runs)), base_url=LOOPBACK) as c:
         run_id = c.post("/api/runs", json={"duration": 1, "realtime": False}).json()["id"]
         wait_ended(c, run_id)
     # a crashed run: cut a finished file in half
     crashed = runs / "20260101-000000-abcdef.mcap"
     data = (runs / f"{run_id}.mcap").read_bytes()
     crashed.write_bytes(data[: len(data) // 2])
-    with TestClient(create_app(Settings(runs_dir=runs))) as c:
+    with TestClient(create_app(Settings(runs_dir=runs)), base_url=LOOPBACK) as c:
         listed = {r["id"]: r for r in c.get("/api/runs").json()}
         assert listed[run_id]["end_reason"] == "duration"
         assert listed["20260101-000000-abcdef"]["end_reason"] == "crashed"

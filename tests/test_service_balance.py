@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import wait_ended
+from conftest import LOOPBACK, wait_ended
 from fastapi.testclient import TestClient
 from mcap.reader import make_reader
 
@@ -20,7 +20,7 @@ def topic(data: bytes, name: str) -> list[dict]:
 
 @pytest.fixture
 def emulated(tmp_path):
-    with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path / "runs"))) as c:
+    with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path / "runs")), base_url=LOOPBACK) as c:
         yield c
 
 
@@ -60,8 +60,8 @@ def test_any_gain_of_the_balancer_adjusts_by_percent_and_undoes(emulated):
     entry = emulated.get("/api/controller/history").json()[-1]
     assert entry["kind_after"] == "balance" and entry["after"]["k_phi"] == r.json()["k_phi"]
     assert emulated.post("/api/controller/adjust", json={"gain": "k_u1", "percent": -10}).status_code == 200
-    emulated.post("/api/controller/undo")
-    emulated.post("/api/controller/undo")
+    emulated.post("/api/controller/undo", json={})
+    emulated.post("/api/controller/undo", json={})
     assert emulated.get("/api/controller").json()["k_phi"] == before["k_phi"]
     r = emulated.post("/api/controller/adjust", json={"gain": "q0", "percent": 3})
     assert r.status_code == 422 and "gain" in r.json()["detail"][0]["loc"]

@@ -23,8 +23,9 @@ function showError(text) {
 async function api(method, path, body) {
   let res;
   try {
-    res = await fetch(path, { method, headers: body ? { "content-type": "application/json" } : {},
-                              body: body ? JSON.stringify(body) : undefined });
+    // always JSON: the service refuses state changes of any other type (a cross-site form could send those)
+    res = await fetch(path, { method, headers: method === "GET" ? {} : { "content-type": "application/json" },
+                              body: method === "GET" ? undefined : JSON.stringify(body || {}) });
   } catch (e) {
     showError(`Cannot reach the service (${e.message}).`);
     throw e;
