@@ -127,7 +127,8 @@ def run_server(args) -> int:
         return 2
     app = create_app(settings)
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info",
-                            ws_per_message_deflate=False, timeout_graceful_shutdown=GRACEFUL_CLOSE_TIMEOUT)
+                            ws_per_message_deflate=False,
+                            timeout_graceful_shutdown=GRACEFUL_CLOSE_TIMEOUT)  # type: ignore[arg-type]  # a float works (asyncio.timeout); typed int
     server = _server_class()(config)
     server.core = app.state.core
     server.run()
