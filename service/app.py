@@ -9,13 +9,12 @@ from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from . import __version__
 from .api import router, telemetry
 from .core import ServiceCore
-from .errors import install_handlers
+from .errors import FiniteJSONResponse, install_handlers
 from .security import BrowserGuard
 from .settings import Settings
 
@@ -23,7 +22,11 @@ GIL_SWITCH_INTERVAL = 0.0002     # s; see service/scheduler.py
 
 
 class BodySizeLimit:
-    """Refuse request bodies over ``limit`` bytes (413), counted as they arrive."""
+    """Refuse request bodies over ``limit`` bytes with 413, declared or chunked.
+
+    The body is read here (it is small by definition) and replayed to the app, so an oversized
+    chunked body is answered 413 before any route sees it (raising mid-read gave FastAPI's 400).
+    """
 
     def __init__(self, app, limit: int) -> None:
         self.app, self.limit = app, limit
@@ -33,25 +36,33 @@ class BodySizeLimit:
             return await self.app(scope, receive, send)
         declared = dict(scope.get("headers") or []).get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
-            return await JSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
+            return await self._refuse(scope, receive, send)
+        chunks: list[bytes] = []
         seen = 0
-
-        async def counted():
-            nonlocal seen
+        while True:
             message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.limit:
-                    raise _TooLarge()
-            return message
-        try:
-            await self.app(scope, counted, send)
-        except _TooLarge:
-            await JSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
+            if message["type"] != "http.request":          # the client went away
+                return None
+            chunk = message.get("body", b"")
+            seen += len(chunk)
+            if seen > self.limit:
+                return await self._refuse(scope, receive, send)
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        replayed = False
 
+        async def replay():
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()                        # after the body: wait for a disconnect
+        return await self.app(scope, replay, send)
 
-class _TooLarge(Exception):
-    pass
+    async def _refuse(self, scope, receive, send):
+        await FiniteJSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -71,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await core.hub.stop()
 
     app = FastAPI(title="nxt-balance", version=__version__, lifespan=lifespan,
+                  default_response_class=FiniteJSONResponse,
                   description="Telemetry and tuning for a two-wheeled inverted pendulum (LEGO NXT or simulation). "
                               "Live samples on the WebSocket /ws/telemetry.")
     app.state.core = core

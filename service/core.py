@@ -27,6 +27,7 @@ from .schemas import DesignRequest, SimulateRequest
 from .settings import Settings
 from .telemetry import TelemetryHub
 
+MAX_OFFLINE_SAMPLES = 360_000   # one hour at 10 ms: a few seconds of computing
 PAPER_U_LIMIT = 9.0        # the paper's bound on the designed output (v) on simulated plants
 
 
@@ -67,6 +68,8 @@ class ServiceCore:
             if self.active is not None:
                 raise Conflict("the plant can only be changed while no run is active")
             config.validate()
+            if config.as_dict() == self.plant_config.as_dict() and config.extra == self.plant_config.extra:
+                return self.plant_info()          # the same plant: keep its controller and output limit
             if self.hardware is not None:
                 self.hardware.close()
                 self.hardware = None
@@ -226,6 +229,11 @@ class ServiceCore:
             if not request.realtime:
                 if request.duration is None:
                     raise Unprocessable("duration", "an offline run (realtime false) needs a duration")
+                samples = request.duration / self.controller.sample_time
+                if samples > MAX_OFFLINE_SAMPLES:
+                    raise Unprocessable("duration", f"an offline run is limited to {MAX_OFFLINE_SAMPLES} samples "
+                                                    f"(it computes in the service's process); {request.duration} s "
+                                                    f"at T0 = {self.controller.sample_time} s is {samples:.0f}")
                 if target.kind != "sim":
                     raise Unprocessable("realtime", f"the {target.kind} plant keeps wall-clock time; "
                                                     "offline runs need a simulated plant")

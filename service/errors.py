@@ -8,9 +8,13 @@ Routes raise or let these propagate; they never wrap calls themselves.
 """
 from __future__ import annotations
 
+import json
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from sim.errors import SimError
@@ -42,11 +46,39 @@ class UnstableChange(Exception):
                          "(pass force to apply anyway)")
 
 
+def finite_json(value: Any) -> Any:
+    """``value`` with every non-finite float as null: JSON has no NaN or infinity, and a strict encoder
+    raises on them (a 500).  Applied to every response and every validation error."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
+
+
+class FiniteJSONResponse(JSONResponse):
+    """The service's JSON: NaN and infinities (a diverging prediction, a 1e308 gain) become null."""
+
+    def render(self, content: Any) -> bytes:
+        try:
+            return json.dumps(content, ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode()
+        except ValueError:                     # only when something is not finite: sanitize, then encode
+            return json.dumps(finite_json(content), ensure_ascii=False, allow_nan=False,
+                              separators=(",", ":")).encode()
+
+
 def _detail(field: str, message: str, kind: str = "value_error", **extra: Any) -> list[dict[str, Any]]:
     return [{"loc": ["body", field], "msg": message, "type": kind, **extra}]
 
 
 def install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own handler echoes the input, and a NaN or 1e999 in it made that echo a 500
+        return FiniteJSONResponse({"detail": jsonable_encoder(exc.errors())}, 422)
+
     @app.exception_handler(SimError)
     async def sim_error(_request: Request, exc: SimError) -> JSONResponse:
         return JSONResponse({"detail": _detail(exc.field, exc.message)}, 422)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -10,7 +10,9 @@ Number = float
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Every request body: unknown fields refused; no coercion (true is not 1.0, "5" is not 5); NaN and
+    infinities refused (JSON has no such numbers, but Python's parser reads NaN, Infinity and 1e999)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
 def _finite(v):
@@ -19,7 +21,8 @@ def _finite(v):
     return v
 
 
-PoleValue = float | tuple[float, float]
+# a number or an [re, im] pair (a list: strict validation of parsed JSON refuses a list as a tuple)
+PoleValue = float | Annotated[list[float], Field(min_length=2, max_length=2)]
 
 
 class DesignRequest(Strict):

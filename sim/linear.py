@@ -75,6 +75,7 @@ def predicted_metrics(result: DesignResult[Any], model: LinearReducedModel, phi0
     m["diverges"] = bool(diverged)
     m["phi0"] = phi0
     if result.zeta is not None and result.wn is not None and 0 < result.zeta < 1:
-        m["dominant_settling_time_2pct"] = 4.0 / (result.zeta * result.wn)
+        decay = result.zeta * result.wn        # 1/s; underflows to 0 for zeta, wn near 1e-300
+        m["dominant_settling_time_2pct"] = 4.0 / decay if decay > 0 else None   # no decay, no settling
         m["dominant_overshoot"] = float(np.exp(-np.pi * result.zeta / np.sqrt(1 - result.zeta**2)))
     return m

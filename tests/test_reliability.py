@@ -164,3 +164,55 @@ def test_configured_origins_and_hosts_are_allowed(tmp_path):
                    headers={"origin": "http://dash.example:3000"})
         assert r.status_code == 200
         assert c.post("/api/controller/undo", json={}, headers={"origin": EVIL}).status_code == 403
+
+
+@pytest.mark.parametrize("body", ['{"u_limit": NaN}', '{"u_limit": Infinity}', '{"u_limit": 1e999}',
+                                  '{"u_limit": -Infinity}'])
+def test_non_finite_literals_are_a_422_naming_the_field(client, body):
+    r = client.put("/api/controller/limit", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "u_limit"]
+
+
+def test_no_coercion_true_is_not_a_number(client):
+    before = client.get("/api/controller").json()["u_limit"]
+    r = client.put("/api/controller/limit", json={"u_limit": True})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "u_limit"]
+    assert client.put("/api/controller", json={"q0": "1", "q1": 1, "q2": 1, "gamma": 0}).status_code == 422
+    assert client.get("/api/controller").json()["u_limit"] == before             # nothing changed
+
+
+def test_designs_and_previews_at_the_edges_of_floating_point_answer_without_a_500(client):
+    tiny = client.post("/api/design", json={"zeta": 1e-300, "wn": 1e-300, "sample_time": 0.001,
+                                            "allow_unstable": True})
+    assert tiny.status_code in (200, 422), tiny.text
+    huge = client.post("/api/simulate", json={"q0": 1e308, "q1": -1e308, "q2": 1e308, "gamma": 0.5})
+    assert huge.status_code == 200, huge.text
+    assert "NaN" not in huge.text and "Infinity" not in huge.text                 # valid JSON: null
+
+
+def test_a_chunked_body_over_the_limit_is_a_413(client):
+    def chunks():
+        for _ in range(80):
+            yield b" " * 1024
+    r = client.post("/api/design", content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "65536 bytes" in r.text
+
+
+def test_put_plant_with_the_same_plant_keeps_the_output_limit(client):
+    assert client.put("/api/controller/limit", json={"u_limit": 3.0}).status_code == 200
+    plant = client.get("/api/plant").json()
+    same = {k: plant[k] for k in ("kind", "fidelity", "model", "input_mode")}
+    assert client.put("/api/plant", json=same).status_code == 200
+    assert client.get("/api/controller").json()["u_limit"] == 3.0
+
+
+def test_an_offline_run_is_bounded(client):
+    """It computes in the service's process: an hour at 1 ms (3.6 million samples) is refused."""
+    assert client.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.001, "apply": True}).is_success
+    r = client.post("/api/runs", json={"duration": 3600, "realtime": False})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "duration"]
+    assert "360000 samples" in r.json()["detail"][0]["msg"]
+    r = client.post("/api/runs", json={"duration": 1, "realtime": False})
+    assert r.status_code == 201
+    assert wait_ended(client.get, r.json()["id"])["end_reason"] == "duration"
