@@ -18,8 +18,9 @@ from sim.warmup import warm_up
 
 from . import __version__, modeling
 from .controller_state import ControllerState, JournalEntry
-from .errors import Conflict, NotFound, Unprocessable, UnstableChange
+from .errors import Conflict, NotFound, StorageFailure, Unprocessable, UnstableChange
 from .hardware import Hardware, HardwareError, PlantConfig, make_hardware
+from .recorder import RecordingError
 from .records import RunInfo, RunRequest
 from .run_session import ControllerSnapshot, RunSession
 from .run_store import RunStore
@@ -256,6 +257,9 @@ class ServiceCore:
                               cancelled=lambda: self.estops != estops)
             except HardwareError as exc:
                 raise Conflict(str(exc)) from exc
+            except RecordingError as exc:
+                raise StorageFailure(f"{exc}; the run did not start (set --runs-dir or NXT_BALANCE_RUNS_DIR "
+                                     "to a writable directory with free space)") from exc
             self.active = session
             return session.info()
 
@@ -338,19 +342,25 @@ class ServiceCore:
         return sorted(known.values(), key=lambda r: r.id, reverse=True)
 
     def finished_run_path(self, run_id: str) -> str:
-        """The file of a finished run (409 while it is still recording)."""
+        """The file of a finished run: 409 while it is still recording or when it is damaged, 404 when
+        there is none (the recording failed before writing it)."""
         info = self.run_info(run_id)
-        if info.status != "ended":
+        if info.status in ("running", "ending"):
             raise Conflict("the run is still recording; stop it to download its file")
-        return str(self.store.path(run_id))
+        path = self.store.path(run_id)
+        if not path.exists():
+            raise NotFound(run_id, f"run {run_id} has no file: {info.recording_error or 'it was removed'}")
+        if info.status == "unreadable":
+            raise Conflict(f"the file of run {run_id} is damaged: {info.end_message}")
+        return str(path)
 
     def csv_export(self, run_id: str) -> str:
         self.finished_run_path(run_id)
-        return self.store.csv(run_id)
+        return self.store.read(run_id, self.store.csv)
 
     def series(self, run_id: str, fields: list[str], max_points: int) -> dict[str, list[Any]]:
         self.finished_run_path(run_id)
-        return self.store.series(run_id, fields, max_points)
+        return self.store.read(run_id, lambda rid: self.store.series(rid, fields, max_points))
 
     # -- status and shutdown ------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:

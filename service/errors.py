@@ -5,6 +5,7 @@ Routes raise or let these propagate; they never wrap calls themselves.
 - ``UnstableChange``: 422 on ``force``, with the closed-loop poles that make it unstable.
 - ``Conflict``: 409, the request is valid but the service's state forbids it now.
 - ``NotFound``: 404.
+- ``StorageFailure``: 507, the runs directory cannot take a recording.
 """
 from __future__ import annotations
 
@@ -25,7 +26,15 @@ class Conflict(Exception):
 
 
 class NotFound(Exception):
-    """No such run (404)."""
+    """No such run, or no file for it (404)."""
+
+    def __init__(self, run_id: str, message: str | None = None) -> None:
+        self.message = message or f"no run {run_id}"
+        super().__init__(run_id)
+
+
+class StorageFailure(Exception):
+    """The runs directory cannot take a recording (507): read-only, full, missing."""
 
 
 class Unprocessable(Exception):
@@ -98,4 +107,8 @@ def install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(NotFound)
     async def not_found(_request: Request, exc: NotFound) -> JSONResponse:
-        return JSONResponse({"detail": f"no run {exc}"}, 404)
+        return JSONResponse({"detail": exc.message}, 404)
+
+    @app.exception_handler(StorageFailure)
+    async def storage(_request: Request, exc: StorageFailure) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, 507)

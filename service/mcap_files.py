@@ -1,6 +1,7 @@
 """Reading recorded runs back, and repairing the file a crash left (MCAP)."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -10,8 +11,8 @@ from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import Writer
 
 CHUNK_SIZE = 64 * 1024
@@ -36,10 +37,44 @@ def is_complete(path: Path) -> bool:
         return False
 
 
+def damage(path: Path) -> str | None:
+    """Why a complete-looking file cannot be trusted (a flipped bit in a chunk or the data section),
+    or None.  Chunk CRCs are checked by decompressing each chunk (C code: ~0.3 s per 100 MB), the
+    records are not parsed."""
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
+                if isinstance(record, Chunk):
+                    get_chunk_data_stream(record, validate_crc=True)
+    except (OSError, McapError, struct.error, ValueError, UnicodeDecodeError, EOFError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # noqa: BLE001 - a decompressor's own error on a damaged chunk
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+class RepairFailed(Exception):
+    """The file could not be rewritten (disk full, read-only): the original is left as it was."""
+
+
 def repair(path: Path, extra_metadata: dict[str, dict] | None = None) -> int:
-    """Rewrite the readable prefix of an unfinished file as a complete, indexed one. Returns messages kept."""
+    """Rewrite the readable prefix of an unfinished file as a complete, indexed one. Returns messages kept.
+
+    Written to a temporary file and moved over the original only when complete: a failure (ENOSPC)
+    removes the temporary file, leaves the original untouched and raises ``RepairFailed``."""
     path = Path(path)
     tmp = path.with_suffix(".repair.tmp")
+    try:
+        kept = _rewrite(path, tmp, extra_metadata)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise RepairFailed(f"could not repair {path.name}: {exc}") from exc
+    return kept
+
+
+def _rewrite(path: Path, tmp: Path, extra_metadata: dict[str, dict] | None) -> int:
     kept = 0
     smap, cmap = {0: 0}, {}
     with open(path, "rb") as src, open(tmp, "wb") as out:
@@ -63,7 +98,8 @@ def repair(path: Path, extra_metadata: dict[str, dict] | None = None) -> int:
         for name, data in (extra_metadata or {}).items():
             w.add_metadata(name, str_map(data))
         w.finish()
-    os.replace(tmp, path)
+        out.flush()
+        os.fsync(out.fileno())          # on disk before it replaces the original
     return kept
 
 
@@ -75,6 +111,6 @@ def read_metadata(path: Path) -> dict[str, dict[str, str]]:
 def read_messages(path: Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """(topic, log_time_ns, decoded dict) in log-time order."""
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)          # a flipped bit raises, never reads as data
         for _schema, channel, message in reader.iter_messages(topics=topics):
             yield channel.topic, message.log_time, json.loads(message.data)

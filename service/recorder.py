@@ -11,18 +11,20 @@ complete one by ``repair``).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from mcap.writer import Writer
 
 from . import foxglove
-from .mcap_files import CHUNK_SIZE, LIBRARY, repair, str_map
+from .mcap_files import CHUNK_SIZE, LIBRARY, RepairFailed, repair, str_map
 from .records import CHANNELS, mcap_schema
 
 FLUSH_INTERVAL = 0.5
@@ -38,17 +40,24 @@ def _check_time(ns: int) -> int:
     return ns
 
 
+class RecordingError(Exception):
+    """The run's file could not be opened: the run does not start (nothing would keep its data)."""
+
+
 class McapRecorder:
     """Owns one file and one writer thread.
 
-    ``put`` never blocks a live run: when the queue is full, records are dropped
-    (counted).  An offline run (simulated time, no deadline to keep) passes
-    ``block_when_full`` so that its file holds every record.
+    ``start`` opens the file in the caller's thread (a runs dir that cannot be written is an error
+    there and then, not a silent empty run).  ``put`` never blocks a live run: when the queue is
+    full, records are dropped (counted).  An offline run (simulated time, no deadline to keep) passes
+    ``block_when_full`` so that its file holds every record.  A failure later (disk full, I/O error)
+    ends the file, calls ``on_failure`` once, and never reaches the loop; ``finish`` waits at most
+    ``timeout`` whatever the writer is doing.
     """
 
     def __init__(self, path: Path, metadata: dict[str, dict[str, Any]], t0_unix_ns: int, max_queue: int = 20000,
                  fsync: bool = False, geometry: tuple[float, float] | None = None,
-                 block_when_full: bool = False) -> None:
+                 block_when_full: bool = False, on_failure: Callable[[str], None] | None = None) -> None:
         self.path = Path(path)
         self.t0 = t0_unix_ns
         self.queue: queue.Queue[tuple[str, float, str, tuple[float, float] | None] | None] = queue.Queue(max_queue)
@@ -57,78 +66,106 @@ class McapRecorder:
         self.written = 0
         self.failed: str | None = None
         self.fsync = fsync
+        self.on_failure = on_failure
         self._metadata = metadata
         self._seq: dict[str, int] = {}
         self._thread = threading.Thread(target=self._run, name=f"mcap-{self.path.stem}", daemon=True)
-        self._started = threading.Event()
+        self._finishing = threading.Event()
         self._final_metadata: dict[str, dict[str, Any]] = {}
         self.geometry = geometry              # (R, L): also write Foxglove's /tf and /scene
         self._last_viz_t: float | None = None
+        self._stream: BinaryIO | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
 
     def start(self) -> None:
+        """Open the file and write its header, schemas and start metadata; RecordingError if that fails."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._stream = open(self.path, "wb")
+            self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE)
+            self._writer.start(profile="", library=LIBRARY)
+            schemas = {topic: (name, mcap_schema(name, model)) for topic, (name, model) in CHANNELS.items()}
+            if self.geometry:
+                schemas.update(foxglove.SCHEMAS)
+            for topic, (name, schema) in schemas.items():
+                sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+                self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                                      schema_id=sid)
+            for name, data in self._metadata.items():
+                self._writer.add_metadata(name, str_map(data))
+            self._flush(self._writer, self._stream)
+        except OSError as exc:
+            if self._stream is not None:
+                with contextlib.suppress(OSError):
+                    self._stream.close()
+                with contextlib.suppress(OSError):
+                    self.path.unlink()
+            raise RecordingError(f"cannot record to {self.path.parent}: {exc.strerror or exc}") from exc
         self._thread.start()
-        self._started.wait(5)
 
     def put(self, topic: str, t: float, text: str, pose: tuple[float, float] | None = None) -> None:
         """One serialized record at run time ``t`` s; ``pose`` = (phi, theta) drives /tf."""
+        if self.failed is not None:
+            return                              # the file has ended: nothing more to keep
         item = (topic, t, text, pose)
         if self.block_when_full:
-            self.queue.put(item)
+            while self._thread.is_alive():
+                try:
+                    self.queue.put(item, timeout=0.1)
+                    return
+                except queue.Full:
+                    continue
             return
         try:
             self.queue.put_nowait(item)
         except queue.Full:
             self.dropped += 1
 
-    def finish(self, metadata: dict[str, dict[str, Any]] | None = None, timeout: float = 10.0) -> None:
+    def finish(self, metadata: dict[str, dict[str, Any]] | None = None, timeout: float = 3.0) -> None:
+        """Write the end metadata and close the file; returns within ``timeout`` s whatever happens."""
         self._final_metadata = metadata or {}
-        self.queue.put(None)
+        self._finishing.set()
+        with contextlib.suppress(queue.Full):
+            self.queue.put_nowait(None)         # when full, the writer sees _finishing once it drained
         self._thread.join(timeout)
+        if self._thread.is_alive():
+            self._fail(f"the writer did not finish within {timeout} s (a stalled disk?)")
+
+    def _fail(self, message: str) -> None:
+        if self.failed is None:
+            self.failed = message
+            if self.on_failure is not None:
+                with contextlib.suppress(Exception):
+                    self.on_failure(message)
 
     # -- writer thread ---------------------------------------------------------------
     def _run(self) -> None:
-        channels: dict[str, int] = {}
-        stream: BinaryIO | None = None
-        writer: Writer | None = None
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            stream = open(self.path, "wb")
-            writer = Writer(stream, chunk_size=CHUNK_SIZE)
-            writer.start(profile="", library=LIBRARY)
-            schemas = {topic: (name, mcap_schema(name, model)) for topic, (name, model) in CHANNELS.items()}
-            if self.geometry:
-                schemas.update(foxglove.SCHEMAS)
-            for topic, (name, schema) in schemas.items():
-                sid = writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-                channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            for name, data in self._metadata.items():
-                writer.add_metadata(name, str_map(data))
-            self._flush(writer, stream)
-        except Exception as exc:  # noqa: BLE001
-            self.failed = f"could not start the recording: {exc}"
-        self._started.set()
+        writer, stream, channels = self._writer, self._stream, self._channels
+        assert writer is not None and stream is not None
         last_flush = time.monotonic()
         while True:
             try:
                 item = self.queue.get(timeout=FLUSH_INTERVAL / 2)
             except queue.Empty:
+                if self._finishing.is_set():
+                    break
                 item = ...          # type: ignore[assignment]  # a tick of the flush clock
             if item is None:
                 break
-            if item is not ... and self.failed is None and writer is not None:
+            if item is not ... and self.failed is None:
                 topic, t, text, pose = item
                 self._write(writer, channels, topic, t, text)
                 if pose is not None and self.geometry and self.failed is None:
                     self._visualize(writer, channels, t, pose)
-            if self.failed is None and writer is not None and stream is not None \
-                    and time.monotonic() - last_flush >= FLUSH_INTERVAL:
+            if self.failed is None and time.monotonic() - last_flush >= FLUSH_INTERVAL:
                 try:
                     self._flush(writer, stream)
                 except Exception as exc:  # noqa: BLE001
-                    self.failed = f"flush failed: {exc}"
+                    self._fail(f"flush failed: {exc}")
                 last_flush = time.monotonic()
         try:
-            if self.failed is None and writer is not None and stream is not None:
+            if self.failed is None:
                 writer.flush()                 # the last messages first: the end record comes after all of them
                 for name, data in self._final_metadata.items():
                     writer.add_metadata(name, str_map(data))
@@ -137,15 +174,15 @@ class McapRecorder:
                 if self.fsync:
                     os.fsync(stream.fileno())
         except Exception as exc:  # noqa: BLE001
-            self.failed = f"finish failed: {exc}"
+            self._fail(f"finish failed: {exc}")
         finally:
-            if stream is not None:
-                try:
-                    stream.close()
-                except OSError:
-                    pass
+            with contextlib.suppress(OSError):
+                stream.close()
         if self.failed is not None and self.path.exists():
-            repair(self.path, extra_metadata=self._final_metadata)
+            try:
+                repair(self.path, extra_metadata=self._final_metadata)
+            except RepairFailed as exc:
+                self.failed += f"; {exc}"
 
     def _write(self, writer: Writer, channels: dict[str, int], topic: str, t: float, text: str) -> None:
         try:
@@ -158,7 +195,7 @@ class McapRecorder:
         except (RecordError, ValueError, KeyError):
             self.dropped += 1          # refused before the writer saw it: the file is intact
         except Exception as exc:  # noqa: BLE001 - a disk error: end this file, never the loop
-            self.failed = f"write failed: {exc}"
+            self._fail(f"write failed: {exc}")
 
     def _visualize(self, writer: Writer, channels: dict[str, int], t: float, pose: tuple[float, float]) -> None:
         if self._last_viz_t is not None and t - self._last_viz_t < 1.0 / foxglove.VIZ_RATE:

@@ -117,6 +117,9 @@ class RunInfo(BaseModel):
     calibration: dict[str, Any] = Field(default_factory=dict)
     summary: dict[str, Any] = Field(default_factory=dict)
     samples: int = 0
+    recording: Literal["ok", "failed"] = Field("ok", description="failed: the file ended early (see "
+                                                "recording_error); what it holds is readable up to there")
+    recording_error: str | None = None
 
 
 # --------------------------------------------------------------------------- derived forms

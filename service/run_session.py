@@ -16,7 +16,7 @@ from typing import Any
 from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, Law, LoopEnd, StepConfig, Tick, law_gains, law_kind
 from .hardware import Hardware, HardwareError, PlantConfig
-from .recorder import McapRecorder
+from .recorder import McapRecorder, RecordingError
 from .records import ControllerRecord, EventRecord, RunInfo, RunRequest, StateRecord, TimingRecord, to_json
 from .run_store import END_RECORD, START_RECORD, info_metadata
 from .run_summary import summarize
@@ -76,8 +76,12 @@ class RunSession:
         self.scheduler = Scheduler(self.step, clock, c.sample_time, on_sample=self._on_tick, on_end=self._finish)
         metadata = {START_RECORD: info_metadata(self.info()), **extra_metadata, "calibration": self.calibration}
         self.recorder = McapRecorder(self.path, metadata, clock.unix_ns(), geometry=geometry,
-                                     block_when_full=not self.request.realtime)
-        self.recorder.start()
+                                     block_when_full=not self.request.realtime, on_failure=self._recording_failed)
+        try:
+            self.recorder.start()
+        except RecordingError:
+            self.hw.motors_off()
+            raise
         # announced before the first sample exists, so no client clears it away
         self.publish_event({"type": "run_started", "k": 0, "t": 0.0, "message": f"run {self.id} started"})
         self.scheduler.start()
@@ -111,7 +115,9 @@ class RunSession:
                        gains=law_gains(self.controller.law), sample_time=self.controller.sample_time,
                        u_limit=self.controller.u_limit,
                        request=self.request,
-                       calibration=self.calibration, summary=self.summary, samples=len(self._t))
+                       calibration=self.calibration, summary=self.summary, samples=len(self._t),
+                       recording="failed" if self.recorder is not None and self.recorder.failed else "ok",
+                       recording_error=self.recorder.failed if self.recorder is not None else None)
 
     # -- loop thread: hand off only ---------------------------------------------------------------
     def _state(self, tick: Tick) -> StateRecord:
@@ -157,6 +163,12 @@ class RunSession:
         self.recorder.put("/pendulum/events", t, to_json(EventRecord(
             k=k, t=t, type=str(event["type"]), message=str(event.get("message", event["type"])))))
 
+    def _recording_failed(self, message: str) -> None:
+        """Writer thread: the file ended early; the run goes on (the loop never waits on a disk)."""
+        k = self.k
+        self.hub.publish("event", {"run": self.id, "type": "recording_failed", "k": k,
+                                   "t": k * self.controller.sample_time, "message": f"recording stopped: {message}"})
+
     def _finish(self, end: LoopEnd) -> None:
         """Loop thread, after motors off: summary, close the file, hand the run back."""
         self.end, self.status = end, "ending"
@@ -176,7 +188,7 @@ class RunSession:
         final = self.info().model_copy(update={"status": "ended"})
         rec.finish({END_RECORD: info_metadata(final)})
         if rec.failed:
-            self.summary["recording"] = rec.failed
+            self.summary["recording_error"] = rec.failed
         self.status = "ended"
         self.on_finished(self)
         self.finished.set()

@@ -8,24 +8,27 @@ run a crash interrupted: it is repaired into a complete file and listed as
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import re
 import secrets
 import threading
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-from .errors import NotFound, Unprocessable
-from .mcap_files import is_complete, read_messages, read_metadata, repair
+from .errors import Conflict, NotFound, Unprocessable
+from .mcap_files import damage, is_complete, read_messages, read_metadata, repair
 from .records import RunInfo, StateRecord, csv_columns
 
 RUN_ID = re.compile(r"^[0-9]{8}-[0-9]{6}-[0-9a-f]{6}$")
 RUN_ID_PATTERN = RUN_ID.pattern
 START_RECORD, END_RECORD, CRASH_RECORD = "run", "summary", "crash"
 CRASH_MESSAGE = "the service stopped without finishing this run; the file was repaired at start-up"
+T = TypeVar("T")
 _TEXT_FIELDS = {"id", "status", "end_reason", "end_message"}   # stored raw, not as JSON
 
 
@@ -59,7 +62,10 @@ def info_from_metadata(run_id: str, meta: dict[str, dict[str, str]]) -> RunInfo:
 class RunStore:
     def __init__(self, runs_dir: Path) -> None:
         self.dir = Path(runs_dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
+        # a directory that cannot be made is not fatal: the service serves, and each start says why
+        # it cannot record (507) until the directory is fixed
+        with contextlib.suppress(OSError):
+            self.dir.mkdir(parents=True, exist_ok=True)
         self._runs: dict[str, RunInfo] = {}
         self._lock = threading.Lock()
 
@@ -96,10 +102,32 @@ class RunStore:
             try:
                 if not is_complete(path):
                     repair(path, {CRASH_RECORD: {"message": CRASH_MESSAGE}})
+                damaged = damage(path)
+                if damaged is not None:
+                    raise ValueError(f"the file fails its checksums ({damaged})")
                 info = info_from_metadata(run_id, read_metadata(path))
             except Exception as exc:  # noqa: BLE001 - one bad file must not stop the service
-                info = RunInfo(id=run_id, status="unreadable", end_reason="unreadable", end_message=str(exc))
+                info = self._unreadable(run_id, str(exc))
             self.put(info)
+
+    @staticmethod
+    def _unreadable(run_id: str, message: str) -> RunInfo:
+        return RunInfo(id=run_id, status="unreadable", end_reason="unreadable", end_message=message)
+
+    def read(self, run_id: str, export: Callable[[str], T]) -> T:
+        """An export of a finished run's file; a file that turns out damaged is listed unreadable and
+        answered 409 (its index entry said ended until this read found the damage)."""
+        try:
+            return export(run_id)
+        except Unprocessable:
+            raise
+        except Exception as exc:  # noqa: BLE001 - bit flips, truncation: the file, not the service
+            message = f"{type(exc).__name__}: {exc}"
+            with self._lock:
+                known = self._runs.get(run_id)
+                self._runs[run_id] = known.model_copy(update={"status": "unreadable", "end_message": message}) \
+                    if known is not None else self._unreadable(run_id, message)
+            raise Conflict(f"the file of run {run_id} is damaged: {message}") from exc
 
     # -- exports --------------------------------------------------------------------------------
     def csv(self, run_id: str) -> str:

@@ -112,4 +112,5 @@ def openapi_responses() -> dict[int | str, dict[str, Any]]:
             409: detail("the service's state forbids it now (a run is active, or not)"),
             413: detail("request body over the limit"),
             415: detail("a state-changing request that is not application/json"),
-            422: detail("a field out of its limits; the message names it")}
+            422: detail("a field out of its limits; the message names it"),
+            507: detail("the runs directory cannot take a recording (read-only, full)")}

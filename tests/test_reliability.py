@@ -6,16 +6,19 @@ same scenarios at full size and prints a table.
 from __future__ import annotations
 
 import base64
+import errno
+import io
 import os
 import random
 import signal
 import socket
 import subprocess
+import threading
 import time
 
 import httpx
 import pytest
-from conftest import wait_ended
+from conftest import LOOPBACK, wait_ended
 
 from nxt_link import protocol as P
 from nxt_link.brick import ALL_COAST
@@ -216,3 +219,125 @@ def test_an_offline_run_is_bounded(client):
     r = client.post("/api/runs", json={"duration": 1, "realtime": False})
     assert r.status_code == 201
     assert wait_ended(client.get, r.json()["id"])["end_reason"] == "duration"
+
+
+# ------------------------------------------------------------------------------------------ recording
+class FillingDisk(io.FileIO):
+    """A disk that is full ``full_after`` s after the file was opened (or past ``room`` bytes): then every
+    write fails with ENOSPC."""
+
+    room = 1 << 30
+    full_after = 1e9
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.opened = time.monotonic()
+
+    def write(self, data):
+        if self.tell() + len(data) > self.room or time.monotonic() - self.opened > self.full_after:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return super().write(data)
+
+
+class StalledDisk(io.FileIO):
+    """A disk that stops answering after the header (a hung NFS mount): writes block until released."""
+
+    release = threading.Event()
+
+    def write(self, data):
+        if self.tell() > 0:
+            self.release.wait()
+        return super().write(data)
+
+
+def _opener(cls):
+    """open() for writing onto such a disk, buffered as open(path, "wb") is."""
+    return lambda path, mode="r", *a, **k: io.BufferedWriter(cls(path, mode.replace("b", "") or "r"))
+
+
+def test_a_runs_dir_that_cannot_be_written_refuses_the_start_at_once_and_stays_usable(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the runs directory should be")
+    with TestClient(create_app(Settings(runs_dir=blocker / "runs")), base_url=LOOPBACK) as c:
+        for _ in range(2):                                 # refused each time: no wedge, no 409 after
+            started = time.monotonic()
+            r = c.post("/api/runs", json={"duration": 1})
+            assert r.status_code == 507, r.text
+            assert "cannot record" in r.json()["detail"] and "runs" in r.json()["detail"]
+            assert time.monotonic() - started < 1.0
+        assert c.get("/api/status").json()["run"] is None
+        assert c.get("/api/runs").json() == []
+
+
+def test_a_disk_that_fills_mid_run_ends_the_file_not_the_run(client, monkeypatch):
+    from service import recorder
+    monkeypatch.setattr(recorder, "open", _opener(FillingDisk), raising=False)
+    monkeypatch.setattr(FillingDisk, "full_after", 1.0)
+    with client.websocket_connect("/ws/telemetry") as ws:
+        assert ws.receive_json()["type"] == "status"
+        run_id = client.post("/api/runs", json={"duration": 3}).json()["id"]
+        events = []
+        while "run_ended" not in [e.get("type") for e in events]:
+            msg = ws.receive_json()
+            if msg["type"] == "event":
+                events.append(msg["event"])
+        info = wait_ended(client.get, run_id)
+    assert info["end_reason"] == "duration"                 # the run went on to its end
+    assert info["recording"] == "failed" and "No space left" in info["recording_error"]
+    assert "recording_error" in info["summary"]
+    types = [e["type"] for e in events]
+    assert "recording_failed" in types and types.index("recording_failed") < types.index("run_ended")   # mid-run
+    listed = {r["id"]: r for r in client.get("/api/runs").json()}[run_id]
+    assert listed["recording"] == "failed"
+    path = client.app.state.core.store.path(run_id)
+    assert is_complete(path)                                # repaired: readable up to where it ended
+    assert not list(path.parent.glob("*.tmp"))
+    assert client.get(f"/api/runs/{run_id}/csv").status_code == 200
+
+
+def test_a_stalled_disk_never_blocks_finishing_nor_the_next_start(client, monkeypatch):
+    from service import recorder
+    monkeypatch.setattr(recorder, "open", _opener(StalledDisk), raising=False)
+    StalledDisk.release.clear()
+    try:
+        run_id = client.post("/api/runs", json={"duration": 0.5}).json()["id"]
+        info = wait_ended(client.get, run_id, timeout=10)
+        assert info["end_reason"] == "duration"
+        assert info["recording"] == "failed" and "did not finish" in info["recording_error"]
+        monkeypatch.undo()
+        assert client.post("/api/runs", json={"duration": 0.2}).status_code == 201   # not wedged in "ending"
+    finally:
+        StalledDisk.release.set()
+
+
+def test_repair_on_a_full_disk_leaves_no_temporary_file_and_the_original_intact(tmp_path, monkeypatch):
+    from service import mcap_files
+    path = tmp_path / "20261213-000000-abcdef.mcap"
+    path.write_bytes(mcap_files.MAGIC + b"\x01" * 100)       # an unfinished file
+    before = path.read_bytes()
+    monkeypatch.setattr(FillingDisk, "room", 10)
+    writing = _opener(FillingDisk)
+    monkeypatch.setattr(mcap_files, "open", lambda p, mode="r", *a, **k: open(p, mode) if "r" in mode
+                        else writing(p, mode), raising=False)
+    with pytest.raises(mcap_files.RepairFailed, match="No space left"):
+        mcap_files.repair(path)
+    assert path.read_bytes() == before and list(tmp_path.iterdir()) == [path]
+
+
+def test_a_bit_flipped_file_with_an_intact_footer_is_listed_unreadable_and_answers_409(client):
+    run_id = client.post("/api/runs", json={"duration": 5, "realtime": False}).json()["id"]
+    wait_ended(client.get, run_id)
+    path = client.app.state.core.store.path(run_id)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3] ^= 0x10                              # inside a chunk; the footer is untouched
+    path.write_bytes(bytes(data))
+    assert is_complete(path)
+    assert client.get(f"/api/runs/{run_id}/csv").status_code == 409      # found on reading: 409, not 500
+    assert client.get(f"/api/runs/{run_id}").json()["status"] == "unreadable"
+    store = client.app.state.core.store
+    store.rebuild_index()                                     # and at start-up, before anyone reads it
+    assert store.get(run_id).status == "unreadable"
+    assert client.get(f"/api/runs/{run_id}/mcap").status_code == 409

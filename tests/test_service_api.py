@@ -357,7 +357,7 @@ def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
     run_id = client.post("/api/runs", json={"duration": 1.5, "realtime": False}).json()["id"]
     info = wait_ended(client, run_id)
     assert info["end_reason"] == "duration" and info["samples"] == 15     # the loop ran on
-    assert "write failed" in info["summary"]["recording"]
+    assert info["recording"] == "failed" and "write failed" in info["summary"]["recording_error"]
     from mcap.reader import make_reader
     data = client.get(f"/api/runs/{run_id}/mcap").content
     assert make_reader(io.BytesIO(data)).get_summary() is not None        # salvaged into a complete file
