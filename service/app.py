@@ -143,5 +143,7 @@ def run_server(args) -> int:
                             timeout_graceful_shutdown=GRACEFUL_CLOSE_TIMEOUT)  # type: ignore[arg-type]  # a float works (asyncio.timeout); typed int
     server = _server_class()(config)
     server.core = app.state.core
+    # the process that isolates previews during runs: started now, not on the first preview mid-run
+    threading.Thread(target=server.core.compute.prestart, name="compute-prestart", daemon=True).start()
     server.run()
     return 0

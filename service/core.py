@@ -17,6 +17,7 @@ from sim.params import table1
 from sim.warmup import warm_up
 
 from . import __version__, modeling
+from .compute_pool import ComputePool
 from .controller_state import ControllerState, JournalEntry
 from .errors import Conflict, NotFound, StorageFailure, Unprocessable, UnstableChange
 from .hardware import Hardware, HardwareError, PlantConfig, make_hardware
@@ -38,6 +39,7 @@ class ServiceCore:
         warm_up()                        # compiled plant and law code loaded before any run's first tick
         self.store = RunStore(settings.runs_dir)
         self.hub = TelemetryHub()
+        self.compute = ComputePool()
         self.hub.status_provider = self.status
         self.lock = threading.RLock()
         kind = settings.plant
@@ -99,12 +101,15 @@ class ServiceCore:
         return modeling.model_info(self.plant_config, self.controller.sample_time)
 
     def design(self, body: DesignRequest) -> dict[str, Any]:
+        """Computed in the compute process while a run is active (service/compute_pool.py)."""
+        isolate = self.active is not None
         if body.kind == "balance":
-            out, balance = modeling.design_balance(body, self.plant_config, self.measured_delay)
+            out, balance = self.compute.run(isolate, modeling.design_balance, body, self.plant_config,
+                                            self.measured_delay)
             if body.apply:
                 out["applied"] = self.change_balance(balance, "design", body.force).as_dict()
             return out
-        out, gains = modeling.design(body)
+        out, gains = self.compute.run(isolate, modeling.design, body)
         if body.apply:
             assert gains is not None           # modeling refuses apply for continuous designs
             T = 0.1 if body.sample_time is None else body.sample_time
@@ -125,11 +130,14 @@ class ServiceCore:
                 "robustness": robustness.estimate(design, runs=runs, duration=duration, seed=seed).as_dict()}
 
     def simulate(self, body: SimulateRequest) -> dict[str, Any]:
+        """Computed in the compute process while a run is active (service/compute_pool.py)."""
         c = self.controller
+        isolate = self.active is not None
         given = [k for k in ("q0", "q1", "q2", "gamma") if getattr(body, k) is not None]
         if c.kind == "balance" and c.balance is not None and not given:
-            return modeling.preview_balance(self.plant_config, c.balance, c.u_limit, body)
-        return modeling.preview(self.plant_config, c.gains, c.sample_time, c.u_limit, body)
+            return self.compute.run(isolate, modeling.preview_balance, self.plant_config, c.balance, c.u_limit, body)
+        return self.compute.run(isolate, modeling.preview, self.plant_config, c.gains, c.sample_time, c.u_limit,
+                                body)
 
     # -- controller -----------------------------------------------------------------------------
     def set_u_limit(self, u_limit: float | None) -> None:
@@ -390,6 +398,7 @@ class ServiceCore:
             run.wait(timeout)
         if self.hardware is not None:
             self.hardware.close()
+        self.compute.close()
 
 
 __all__ = ["Conflict", "NotFound", "RunRequest", "ServiceCore"]

@@ -20,6 +20,8 @@ from fastapi.responses import JSONResponse
 
 from sim.errors import SimError
 
+from .compute_pool import Busy
+
 
 class Conflict(Exception):
     """The request is valid but the service's state forbids it now (409)."""
@@ -44,13 +46,16 @@ class Unprocessable(Exception):
         self.field, self.message = field, message
         super().__init__(f"{field}: {message}")
 
+    def __reduce__(self) -> tuple[type[Unprocessable], tuple[str, str]]:
+        return type(self), (self.field, self.message)     # raised in the compute process, re-raised here
+
 
 class UnstableChange(Exception):
     """Gains whose closed loop on the running plant's model is unstable; refused unless forced."""
 
     def __init__(self, poles: list[complex]) -> None:
         self.poles = poles
-        worst = max(abs(p) for p in poles)
+        worst = max(abs(p) for p in poles) if poles else 0.0
         super().__init__(f"the loop would be unstable on the current plant's model: largest |z| = {worst:.4f} "
                          "(pass force to apply anyway)")
 
@@ -108,6 +113,10 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(NotFound)
     async def not_found(_request: Request, exc: NotFound) -> JSONResponse:
         return JSONResponse({"detail": exc.message}, 404)
+
+    @app.exception_handler(Busy)
+    async def busy(_request: Request, exc: Busy) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, 429, headers={"retry-after": "1"})
 
     @app.exception_handler(StorageFailure)
     async def storage(_request: Request, exc: StorageFailure) -> JSONResponse:

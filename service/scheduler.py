@@ -29,7 +29,9 @@ from .clock import Clock
 from .control_step import ControlStep, LoopEnd, Tick
 from .hardware import HardwareError
 
-MISSED_STREAK_LIMIT = 10
+# Missed deadlines in a row that end a run, as time, not ticks: ten ticks were 20 ms at T0 = 2 ms (one
+# GIL stall ended a run) and a second at 0.1 s.  100 ms without control is what the robot survives.
+MISSED_TIME_LIMIT = 0.1     # s
 MAX_TIMING_KEPT = 1_000_000
 
 
@@ -51,12 +53,12 @@ class Timing:
 class Scheduler:
     def __init__(self, step: ControlStep, clock: Clock, sample_time: float,
                  on_sample: Callable[[Tick, TickTiming], None], on_end: Callable[[LoopEnd], None],
-                 missed_streak_limit: int = MISSED_STREAK_LIMIT) -> None:
+                 missed_time_limit: float = MISSED_TIME_LIMIT) -> None:
         self.step = step
         self.clock = clock
         self.sample_time = sample_time
         self.on_sample, self.on_end = on_sample, on_end
-        self.missed_streak_limit = missed_streak_limit
+        self.missed_time_limit = missed_time_limit
         self.thread = threading.Thread(target=self.run, name="control-loop", daemon=True)
         self.timing = Timing()
         self.k = 0
@@ -89,6 +91,7 @@ class Scheduler:
         t_start = deadline = self.clock.now()
         previous_start: float | None = None
         missed_streak = 0
+        late_since: float | None = None       # start of the first tick of a streak of overruns
         try:
             while True:
                 self.clock.sleep_until(deadline)
@@ -116,11 +119,13 @@ class Scheduler:
                     missed_streak += skipped
                     deadline += skipped * T
                     self.k += skipped
-                    if missed_streak >= self.missed_streak_limit:
-                        end = LoopEnd("deadline_misses", f"{missed_streak} deadlines missed in a row", self.k, t)
+                    late_since = started if late_since is None else late_since
+                    if now - late_since > self.missed_time_limit:
+                        end = LoopEnd("deadline_misses", f"{missed_streak} deadlines missed in a row "
+                                      f"({(now - late_since) * 1e3:.0f} ms late)", self.k, t)
                         break
                 else:
-                    missed_streak = 0
+                    missed_streak, late_since = 0, None
         except HardwareError as exc:
             end = LoopEnd(exc.reason, str(exc), self.k, self.clock.now() - t_start)
         except Exception as exc:  # noqa: BLE001 - any crash must still stop the motors and end the run
@@ -128,7 +133,12 @@ class Scheduler:
         finally:
             self.step.hw.motors_off()
             self.end = end or LoopEnd("error", "loop ended unexpectedly", self.k, 0.0)
-            self.on_end(self.end)
+            try:
+                self.on_end(self.end)
+            finally:
+                # frozen objects are never collected: without this every finished run (its samples, its
+                # reference cycles) stayed in memory for good, ~350 MB per hour at 500 Hz
+                gc.unfreeze()
 
     def _account(self, tick: Tick, timing: TickTiming) -> None:
         tm = self.timing

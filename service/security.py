@@ -113,4 +113,5 @@ def openapi_responses() -> dict[int | str, dict[str, Any]]:
             413: detail("request body over the limit"),
             415: detail("a state-changing request that is not application/json"),
             422: detail("a field out of its limits; the message names it"),
+            429: detail("too many computations in flight; retry"),
             507: detail("the runs directory cannot take a recording (read-only, full)")}

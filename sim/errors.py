@@ -10,6 +10,10 @@ class SimError(ValueError):
         self.message = message
         super().__init__(f"{field}: {message}")
 
+    def __reduce__(self) -> tuple[type[SimError], tuple[str, str]]:
+        # rebuilt from both fields (a design computed in another process raises it in this one)
+        return type(self), (self.field, self.message)
+
 
 class ParameterError(SimError):
     """A physical or model parameter is out of range."""
