@@ -117,6 +117,8 @@ class RunInfo(BaseModel):
     calibration: dict[str, Any] = Field(default_factory=dict)
     summary: dict[str, Any] = Field(default_factory=dict)
     samples: int = 0
+    gain_changes: list[dict[str, Any]] = Field(default_factory=list, description="every change applied during "
+                                               "the run: sample k, time t, journal entry, source, kind, gains")
     recording: Literal["ok", "failed"] = Field("ok", description="failed: the file ended early (see "
                                                 "recording_error); what it holds is readable up to there")
     recording_error: str | None = None

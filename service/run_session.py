@@ -55,6 +55,7 @@ class RunSession:
         self._phi: list[float] = []
         self._u: list[float] = []
         self._theta: list[float] = []
+        self.gain_changes: list[dict[str, Any]] = []      # as applied, in order (the run's gain history)
         self.recorder: McapRecorder | None = None
         self.step: ControlStep | None = None
         self.scheduler: Scheduler | None = None
@@ -116,6 +117,7 @@ class RunSession:
                        u_limit=self.controller.u_limit,
                        request=self.request,
                        calibration=self.calibration, summary=self.summary, samples=len(self._t),
+                       gain_changes=list(self.gain_changes),
                        recording="failed" if self.recorder is not None and self.recorder.failed else "ok",
                        recording_error=self.recorder.failed if self.recorder is not None else None)
 
@@ -151,11 +153,14 @@ class RunSession:
         t = float(event.get("t", 0.0))
         k = int(event.get("k", 0))
         self.hub.publish("event", {"run": self.id, **event})
-        if self.recorder is None:
-            return
         if event.get("type") == "gains_changed":
             gains = {name: event[name] for name in ControllerRecord.model_fields if name in event
                      and name not in ("k", "t", "kind", "source")}
+            self.gain_changes.append({"k": k, "t": t, "entry": event.get("entry"), "source": event.get("source"),
+                                      "kind": event.get("kind", "pid"), **gains})
+        if self.recorder is None:
+            return
+        if event.get("type") == "gains_changed":
             self.recorder.put("/pendulum/controller", t, to_json(ControllerRecord(
                 k=k, t=t, kind=str(event.get("kind", "pid")), source=str(event.get("source", "")), **gains)))
             if event.get("entry") is not None:
@@ -179,7 +184,8 @@ class RunSession:
             self.summary = summarize(self._t, self._phi, self._u, self._theta, fell=end.reason == "fell",
                                      timing=self.scheduler.timing, priority=self.scheduler.priority,
                                      plant=self.plant, law=c.law, sample_time=c.sample_time,
-                                     u_limit=c.u_limit, phi0=r.phi0, phi_dot0=r.phi_dot0, fall_limit=r.fall_limit)
+                                     u_limit=c.u_limit, phi0=r.phi0, phi_dot0=r.phi_dot0, fall_limit=r.fall_limit,
+                                     gain_changes=self.gain_changes)
         except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
             self.summary = {"error": f"summary failed: {exc}"}
         rec = self.recorder

@@ -20,9 +20,11 @@ MAX_PREDICTION_S = 60.0
 def summarize(t: list[float], phi: list[float], u: list[float], theta: list[float], *, fell: bool, timing: Timing,
               priority: str, plant: PlantConfig, law: DiscreteGains | BalanceDesign, sample_time: float,
               u_limit: float | None,
-              phi0: float, phi_dot0: float, fall_limit: float) -> dict[str, Any]:
+              phi0: float, phi_dot0: float, fall_limit: float,
+              gain_changes: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """Measured metrics (true state where the plant is simulated), timing, and the prediction of the
-    same run by an offline simulation on the plant's model; equal on a deterministic simulated plant."""
+    same run by an offline simulation on the plant's model; equal on a deterministic simulated plant.
+    The prediction runs the start gains throughout: a run whose gains changed says so."""
     if len(t) < 2:
         return {"measured": None, "predicted": None}
     measured: dict[str, Any] = dict(response_metrics(np.array(t), np.array(phi), np.array(u), np.array(theta), fell))
@@ -35,9 +37,15 @@ def summarize(t: list[float], phi: list[float], u: list[float], theta: list[floa
                           # the delay the balancing design assumes (a design can take it: delay "measured")
                           "read_to_write_ms_p50": float(np.percentile(np.array(timing.compute) * 1e3, 50)),
                           "read_to_write_ms_p99": float(np.percentile(np.array(timing.compute) * 1e3, 99))}
-    return {"measured": measured,
-            "predicted": predict(t[-1], plant=plant, law=law, sample_time=sample_time, u_limit=u_limit,
-                                 phi0=phi0, phi_dot0=phi_dot0, fall_limit=fall_limit)}
+    predicted = predict(t[-1], plant=plant, law=law, sample_time=sample_time, u_limit=u_limit,
+                        phi0=phi0, phi_dot0=phi_dot0, fall_limit=fall_limit)
+    changes = gain_changes or []
+    predicted["gains"] = {"kind": "balance" if isinstance(law, BalanceDesign) else "pid",
+                          **(law.gains.as_dict() if isinstance(law, BalanceDesign) else law.as_dict())}
+    if changes:
+        predicted["note"] = (f"predicted with the start gains throughout; the run changed them {len(changes)} "
+                             f"time(s), first at k = {changes[0]['k']} (gain_changes)")
+    return {"measured": measured, "predicted": predicted, "gain_changes": changes}
 
 
 def predict(last_t: float, *, plant: PlantConfig, law: DiscreteGains | BalanceDesign, sample_time: float,

@@ -22,9 +22,13 @@ from conftest import LOOPBACK, wait_ended
 
 from nxt_link import protocol as P
 from nxt_link.brick import ALL_COAST
+from service.clock import SimulatedClock
+from service.control_step import LoopEnd, Tick
 from service.core import ServiceCore
+from service.hardware import Measurement
 from service.mcap_files import is_complete, read_metadata
 from service.records import RunRequest
+from service.scheduler import Scheduler
 from service.settings import Settings
 
 
@@ -341,3 +345,98 @@ def test_a_bit_flipped_file_with_an_intact_footer_is_listed_unreadable_and_answe
     store.rebuild_index()                                     # and at start-up, before anyone reads it
     assert store.get(run_id).status == "unreadable"
     assert client.get(f"/api/runs/{run_id}/mcap").status_code == 409
+
+
+# ------------------------------------------------------------------------------------------ loop isolation
+class StallingStep:
+    """A control step whose tick ``stall_at`` takes ``stall`` s of the clock (a GIL wait, a page fault)."""
+
+    def __init__(self, clock: SimulatedClock, stall_at: int, stall: float, ticks: int) -> None:
+        self.clock, self.stall_at, self.stall, self.ticks = clock, stall_at, stall, ticks
+        self.hw = type("Hw", (), {"motors_off": lambda self: None})()
+
+    def before(self, k, t):
+        return LoopEnd("duration", "done", k, t) if k >= self.ticks else None
+
+    def tick(self, k, t, now):
+        if k == self.stall_at:
+            self.clock._t += self.stall
+        return Tick(k, t, Measurement(0.0, 0.0, 0.0, 0.0), 0.0, False, 0.0)
+
+    def after(self, tick):
+        return None
+
+
+@pytest.mark.parametrize("sample_time,stall,ends", [(0.002, 0.020, False), (0.002, 0.150, True),
+                                                    (0.1, 0.150, True), (0.1, 0.05, False)])
+def test_the_missed_deadline_limit_is_time_without_control_not_a_tick_count(sample_time, stall, ends):
+    """Ten ticks in a row ended a run after one 20 ms stall at T0 = 2 ms; 100 ms is the limit now."""
+    clock = SimulatedClock()
+    ended: list[LoopEnd] = []
+    scheduler = Scheduler(StallingStep(clock, 5, stall, 200), clock, sample_time, on_sample=lambda *a: None,
+                          on_end=ended.append)
+    scheduler.run()
+    assert (ended[0].reason == "deadline_misses") is ends, ended[0]
+
+
+def test_previews_during_a_run_are_computed_in_another_process_and_bounded(tmp_path):
+    import concurrent.futures
+
+    from service.compute_pool import Busy
+    from service.modeling import preview
+    from service.schemas import SimulateRequest
+    core = ServiceCore(Settings(runs_dir=tmp_path))
+    try:
+        body = SimulateRequest(duration=2.0)
+        here = core.simulate(body)                                 # no run: computed in place
+        assert core.compute._executor is None
+        core.start_run(RunRequest(phi0=0.01, duration=30))
+        isolated = core.simulate(body)                             # during the run: in the worker process
+        assert core.compute._executor is not None
+        pid = core.compute._executor.submit(os.getpid).result(30)
+        assert pid != os.getpid()
+        assert isolated["phi"] == here["phi"]                      # the same computation, elsewhere
+        c = core.controller
+        with concurrent.futures.ThreadPoolExecutor(6) as pool:     # six at once: two compute, four are refused
+            calls = [pool.submit(core.compute.run, True, preview, core.plant_config, c.gains, c.sample_time,
+                                 c.u_limit, SimulateRequest(duration=30.0)) for _ in range(6)]
+            outcomes = [type(f.exception()).__name__ if f.exception() else "ok" for f in calls]
+        assert outcomes.count("ok") >= 2 and outcomes.count(Busy.__name__) >= 1, outcomes
+        assert set(outcomes) <= {"ok", Busy.__name__}
+    finally:
+        core.shutdown()
+
+
+# ------------------------------------------------------------------------------------------ memory, history
+def test_a_finished_run_is_freed(tmp_path):
+    """gc.freeze() at each run start pinned the previous run (its samples, its cycles) for good."""
+    import gc
+    import weakref
+    core = ServiceCore(Settings(runs_dir=tmp_path))
+    try:
+        core.start_run(RunRequest(phi0=0.01, duration=0.3))
+        first = weakref.ref(core.active)
+        assert first() is not None and first().wait(5)
+        core.start_run(RunRequest(phi0=0.01, duration=0.3))     # freezes what is alive at its start
+        assert core.active.wait(5)
+        gc.collect()
+        assert first() is None, gc.get_referrers(first())[:3]
+    finally:
+        core.shutdown()
+
+
+def test_the_gain_history_of_a_run_is_in_its_info_metadata_and_summary(client):
+    run_id = client.post("/api/runs", json={"duration": 1.0}).json()["id"]
+    for percent in (3, -2):
+        assert client.post("/api/controller/adjust", json={"gain": "q0", "percent": percent}).status_code == 200
+        time.sleep(0.25)
+    info = wait_ended(client.get, run_id)
+    changes = info["gain_changes"]
+    assert [c["source"] for c in changes] == ["adjust", "adjust"]
+    assert changes[0]["k"] < changes[1]["k"]
+    journal = client.get("/api/controller/history").json()[-2:]
+    assert [c["q0"] for c in changes] == [e["after"]["q0"] for e in journal]
+    assert info["summary"]["gain_changes"] == changes
+    assert "start gains" in info["summary"]["predicted"]["note"]
+    meta = read_metadata(client.app.state.core.store.path(run_id))
+    assert '"adjust"' in meta["summary"]["gain_changes"]
