@@ -16,6 +16,7 @@ from fastapi.responses import FileResponse, PlainTextResponse
 from sim.gains import DiscreteGains
 
 from .core import ServiceCore
+from .faults import FaultSpec
 from .hardware import PlantConfig
 from .records import RunInfo, RunRequest
 from .run_store import RUN_ID_PATTERN
@@ -75,6 +76,17 @@ def _nxt_found() -> bool:
 @router.put("/plant", summary="Change the plant (only while no run is active)")
 def put_plant(body: PlantRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.set_plant(_plant(body))
+
+
+@router.get("/plant/faults", summary="Faults injected into the emulated brick")
+def get_faults(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.get_faults()
+
+
+@router.put("/plant/faults", summary="Inject faults into the emulated brick (latency, dropped, corrupt or "
+                                     "wrong-status replies, unplug); {} clears them")
+def put_faults(body: FaultSpec, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.set_faults(body)
 
 
 @router.get("/model", summary="The current plant's model, discretization and controllability")

@@ -133,7 +133,7 @@ def run_server(args) -> int:
     import uvicorn
     try:
         settings = Settings.from_env(plant=args.plant, host=args.host, port=args.port,
-                                     runs_dir=getattr(args, "runs_dir", None))
+                                     runs_dir=getattr(args, "runs_dir", None), faults=getattr(args, "fault", []))
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2

@@ -293,6 +293,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--runs-dir", default=None, help="where runs are kept (default ./runs)")
+    serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
+                       help="emulated plant: inject a fault into the brick, e.g. latency=0.004, unplug_at=5 (s after "
+                            "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "
+                            "corrupt_next_replies=1, wrong_status_next=32, drop_reply_every=50 (repeatable; also "
+                            "PUT /api/plant/faults)")
     serve.set_defaults(func=cmd_serve)
 
     design = sub.add_parser("design", help="PID by pole placement")

@@ -16,7 +16,7 @@ from sim.gains import DiscreteGains
 from sim.params import table1
 from sim.warmup import warm_up
 
-from . import __version__, modeling
+from . import __version__, faults, modeling
 from .compute_pool import ComputePool
 from .controller_state import ControllerState, JournalEntry
 from .errors import Conflict, NotFound, StorageFailure, Unprocessable, UnstableChange
@@ -53,6 +53,7 @@ class ServiceCore:
         self.measured_delay: float | None = None     # s, median read-to-write of the last NXT run
         self.estops = 0            # emergency stops so far: a start they interrupt must not go on
         self.closing = False       # set by shutdown: no run starts after it
+        self.faults = faults.parse_cli(settings.faults)   # for the emulated brick (service/faults.py)
         self.store.rebuild_index()
 
     # -- plant ----------------------------------------------------------------------------------
@@ -85,6 +86,26 @@ class ServiceCore:
             # the +-9 bound is the paper's on the designed v; on an NXT the battery limits the volts
             c.u_limit = PAPER_U_LIMIT if config.kind == "sim" and c.kind == "pid" else None
             return self.plant_info()
+
+    def get_faults(self) -> dict[str, Any]:
+        return {"plant": self.plant_config.kind, **self.faults.model_dump()}
+
+    def set_faults(self, spec: faults.FaultSpec) -> dict[str, Any]:
+        """Faults for the emulated brick: applied at once during a run, else at the next start; an empty
+        spec clears them (and plugs the brick back in)."""
+        with self.lock:
+            if self.plant_config.kind != "emulated":
+                raise Conflict(f"faults are injected into the emulated brick; the plant is {self.plant_config.kind} "
+                               "(PUT /api/plant {\"kind\": \"emulated\"} first)")
+            self.faults = spec
+            brick = getattr(self.hardware, "emulated", None)
+            if brick is not None and (self.active is not None or not spec.active()):
+                faults.apply(spec, brick)
+            if self.active is not None:
+                self.active.publish_event({"type": "faults", "k": self.active.k,
+                                           "t": self.active.k * self.active.controller.sample_time,
+                                           "message": f"faults injected: {spec.model_dump(exclude_defaults=True)}"})
+            return self.get_faults()
 
     def _ensure_hardware(self) -> Hardware:
         """The plant's hardware at the controller's period; the balancing controller writes volts."""
@@ -252,6 +273,9 @@ class ServiceCore:
             if gains is not None:
                 self.change_gains(gains[0], gains[1], "put", gains[2])
             hw = self._ensure_hardware()
+            brick = getattr(hw, "emulated", None)
+            if brick is not None:
+                faults.apply(self.faults, brick)        # times and counts from this start
             c = self.controller
             law = c.balance if c.kind == "balance" and c.balance is not None else c.gains
             run_id = self.store.new_id()

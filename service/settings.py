@@ -23,6 +23,7 @@ class Settings:
     allowed_hosts: list[str] = field(default_factory=list)    # Host names beyond loopback ("*": any)
     max_body_bytes: int = 64 * 1024
     web_dir: Path = web.DIR
+    faults: list[str] = field(default_factory=list)          # emulated plant: NAME=VALUE (service/faults.py)
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:
@@ -39,7 +40,7 @@ class Settings:
             web_dir=Path(env.get("NXT_BALANCE_WEB_DIR", str(web.DIR))),
         )
         for key, value in overrides.items():
-            if value is not None:
+            if value is not None and value != []:
                 setattr(s, key, Path(value) if key == "runs_dir" else value)
         s.validate()
         return s
@@ -47,6 +48,12 @@ class Settings:
     def validate(self) -> None:
         if self.plant not in PLANT_KINDS:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
+        if self.faults:
+            from .faults import parse_cli
+            if self.plant != "emulated":
+                raise ValueError(f"--fault needs --plant emulated (faults are injected into the emulated brick); "
+                                 f"the plant is {self.plant}")
+            parse_cli(self.faults)
         if not self.is_loopback and not self.token:
             raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
                              "every /api route and the WebSocket require it")

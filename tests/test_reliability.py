@@ -440,3 +440,41 @@ def test_the_gain_history_of_a_run_is_in_its_info_metadata_and_summary(client):
     assert "start gains" in info["summary"]["predicted"]["note"]
     meta = read_metadata(client.app.state.core.store.path(run_id))
     assert '"adjust"' in meta["summary"]["gain_changes"]
+
+
+# ------------------------------------------------------------------------------------------ fault injection
+def test_faults_are_for_the_emulated_brick_and_validated(client):
+    r = client.put("/api/plant/faults", json={"latency": 0.004})
+    assert r.status_code == 409 and "emulated" in r.json()["detail"]
+    assert client.put("/api/plant", json={"kind": "emulated"}).status_code == 200
+    r = client.put("/api/plant/faults", json={"latency": 5})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "latency"]
+    assert client.put("/api/plant/faults", json={"unplug_at": 0.5}).json()["unplug_at"] == 0.5
+    assert client.get("/api/plant/faults").json()["unplug_at"] == 0.5
+
+
+def test_fault_flags_of_serve_are_checked():
+    from service.faults import parse_cli
+    assert parse_cli(["latency=0.004", "unplug_after=100"]).unplug_after == 100
+    for bad, message in ((["bogus=1"], "NAME one of"), (["latency=fast"], "not a number"),
+                         (["latency=9"], "latency")):
+        with pytest.raises(ValueError, match=message):
+            parse_cli(bad)
+    with pytest.raises(ValueError, match="--plant emulated"):
+        Settings(plant="sim", faults=["latency=0.001"]).validate()
+
+
+@pytest.mark.slow
+def test_an_unplug_rehearsed_on_the_emulated_brick_ends_the_run_as_link_lost_then_clears(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
+        assert c.put("/api/plant/faults", json={"unplug_at": 0.5}).status_code == 200
+        run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 5}).json()["id"]
+        info = wait_ended(c.get, run_id)
+        assert info["end_reason"] == "link_lost"
+        assert 0.2 < info["duration"] < 0.8                    # at the time asked (after calibrating)
+        assert c.put("/api/plant/faults", json={}).status_code == 200         # plugged back in
+        run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 0.5}).json()["id"]
+        assert wait_ended(c.get, run_id)["end_reason"] == "duration"
