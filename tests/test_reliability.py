@@ -26,7 +26,7 @@ from service.clock import SimulatedClock
 from service.control_step import LoopEnd, Tick
 from service.core import ServiceCore
 from service.hardware import Measurement
-from service.mcap_files import is_complete, read_metadata
+from service.mcap_files import is_complete, read_messages, read_metadata
 from service.records import RunRequest
 from service.scheduler import Scheduler
 from service.settings import Settings
@@ -478,3 +478,44 @@ def test_an_unplug_rehearsed_on_the_emulated_brick_ends_the_run_as_link_lost_the
         assert c.put("/api/plant/faults", json={}).status_code == 200         # plugged back in
         run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 0.5}).json()["id"]
         assert wait_ended(c.get, run_id)["end_reason"] == "duration"
+
+
+# ------------------------------------------------------------------------------------------ gain changes
+def test_concurrent_adjusts_lose_no_increment(client):
+    import concurrent.futures
+    q0 = client.get("/api/controller").json()["q0"]
+    journal = len(client.get("/api/controller/history").json())
+    with concurrent.futures.ThreadPoolExecutor(8) as pool:
+        # 20 up and 20 down: the product is the same in any order, and the loop stays stable throughout
+        codes = list(pool.map(lambda i: client.post("/api/controller/adjust", json={
+            "gain": "q0", "percent": 0.5 if i % 2 else -0.5}).status_code, range(40)))
+    assert codes == [200] * 40
+    assert client.get("/api/controller").json()["q0"] == pytest.approx(q0 * (1.005 * 0.995) ** 20, rel=1e-12)
+    assert len(client.get("/api/controller/history").json()) == journal + 40
+
+
+def test_changes_within_one_period_are_each_applied_at_their_own_sample_in_order(client):
+    run_id = client.post("/api/runs", json={"duration": 3.0}).json()["id"]
+    time.sleep(0.3)
+    for i in range(8):                                    # all within one 0.1 s period (+-1 %: stays stable)
+        r = client.post("/api/controller/adjust", json={"gain": "q0", "percent": 1 if i % 2 else -1})
+        assert r.status_code == 200, r.text
+    info = wait_ended(client.get, run_id)
+    ks = [c["k"] for c in info["gain_changes"]]
+    assert len(ks) == 8 and ks == sorted(set(ks))          # eight distinct samples, in order
+    entries = client.get("/api/controller/history").json()[-8:]
+    assert [e["k"] for e in entries] == ks                 # the journal says where each took effect
+    controller = [m for _t, _ns, m in read_messages(client.app.state.core.store.path(run_id),
+                                                    ["/pendulum/controller"])]
+    assert [m["q0"] for m in controller] == [e["after"]["q0"] for e in entries]
+
+
+def test_a_refused_run_start_changes_neither_plant_nor_gains(client):
+    before_plant, before_gains = client.get("/api/plant").json(), client.get("/api/controller").json()
+    unstable = {"q0": 1.0, "q1": 1.0, "q2": 1.0, "gamma": 0.0}
+    r = client.post("/api/runs", json={"plant": {"kind": "sim", "fidelity": "reduced"}, "controller": unstable})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "force"]
+    r = client.post("/api/runs", json={"plant": {"kind": "emulated"}, "duration": 5, "realtime": False})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "realtime"]
+    assert client.get("/api/plant").json() == before_plant
+    assert client.get("/api/controller").json() == before_gains
