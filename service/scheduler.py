@@ -69,7 +69,9 @@ class Scheduler:
 
     def start(self) -> None:
         # Objects alive now (the app, numpy, the plant) never need collecting: freezing them
-        # keeps the collector's pauses short while the loop runs.
+        # keeps the collector's pauses short while the loop runs.  Collect first: garbage frozen
+        # here (the previous run's cycles, still uncollected) would never be freed.
+        gc.collect()
         gc.freeze()
         self.thread.start()
 

@@ -410,17 +410,16 @@ def test_previews_during_a_run_are_computed_in_another_process_and_bounded(tmp_p
 # ------------------------------------------------------------------------------------------ memory, history
 def test_a_finished_run_is_freed(tmp_path):
     """gc.freeze() at each run start pinned the previous run (its samples, its cycles) for good."""
-    import gc
     import weakref
     core = ServiceCore(Settings(runs_dir=tmp_path))
     try:
         core.start_run(RunRequest(phi0=0.01, duration=0.3))
         first = weakref.ref(core.active)
         assert first() is not None and first().wait(5)
-        core.start_run(RunRequest(phi0=0.01, duration=0.3))     # freezes what is alive at its start
-        assert core.active.wait(5)
-        gc.collect()
-        assert first() is None, gc.get_referrers(first())[:3]
+        for _ in range(2):                                       # each start freezes what is alive then
+            core.start_run(RunRequest(phi0=0.01, duration=0.3))
+            assert core.active.wait(5)
+        assert first() is None, gc.get_referrers(first())[:3]    # no explicit collect: the runs' own
     finally:
         core.shutdown()
 
