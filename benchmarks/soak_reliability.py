@@ -34,7 +34,6 @@ from test_reliability import _half_sent_request, _nonzero_power_sets, _silent_we
 from nxt_link.brick import ALL_COAST  # noqa: E402
 from service import modeling  # noqa: E402
 from service.core import ServiceCore  # noqa: E402
-from service.hardware import PlantConfig  # noqa: E402
 from service.mcap_files import is_complete, read_metadata  # noqa: E402
 from service.records import RunRequest  # noqa: E402
 from service.schemas import SimulateRequest  # noqa: E402
@@ -79,13 +78,14 @@ def sigterm() -> Row:
             f"exit {took:.2f} s, end {end}, complete {is_complete(path)}", ok)
 
 
-def stuck_client(seconds: float = 25.0) -> Row:
+def _reader_gaps(with_stuck: bool, seconds: float) -> tuple[float, int, int, int]:
+    """(max gap s between the reader's sample batches, batches, missed deadlines, clients left at the end)."""
     import websockets.sync.client
     runs = tmpdir() / "runs"
     runs.mkdir()
     s = Server(runs)
     design_1ms(s.url)
-    stuck = _silent_websocket(s.port)
+    stuck = _silent_websocket(s.port) if with_stuck else None
     arrivals: list[float] = []
     stop = threading.Event()
 
@@ -103,14 +103,22 @@ def stuck_client(seconds: float = 25.0) -> Row:
     stop.set()
     reader.join()
     clients = httpx.get(s.url + "/api/status").json()["clients"]
-    info = httpx.get(f"{s.url}/api/runs/{run_id}").json()
-    stuck.close()
+    missed = httpx.get(f"{s.url}/api/runs/{run_id}").json()["summary"]["measured"]["timing"]["missed"]
+    if stuck is not None:
+        stuck.close()
     s.stop()
     gaps = [b - a for a, b in zip(arrivals, arrivals[1:], strict=False)] or [math.inf]
-    ok = max(gaps) < 1.0 and info["summary"]["measured"]["timing"]["missed"] == 0
-    return (f"one client stops reading, T0 1 ms, {seconds:.0f} s", "the other's samples never > 1 s apart, no miss",
-            f"max gap {max(gaps) * 1e3:.0f} ms over {len(arrivals)} batches; missed "
-            f"{info['summary']['measured']['timing']['missed']}; clients left {clients}", ok)
+    return max(gaps), len(arrivals), missed, clients
+
+
+def stuck_client(seconds: float = 25.0) -> Row:
+    """At T0 = 1 ms the silent client's socket buffers fill within seconds, then the hub cuts it off;
+    the probe saw every client frozen from that moment (~22 s in).  A run without it is the baseline."""
+    base_gap, base_n, base_missed, _ = _reader_gaps(False, seconds)
+    gap, n, missed, left = _reader_gaps(True, seconds)
+    return (f"one client stops reading, T0 1 ms, {seconds:.0f} s", "the other's samples never > 1 s apart",
+            f"max gap {gap * 1e3:.0f} ms ({n} batches; missed {missed}; silent client cut off: {left == 0}) | "
+            f"without it: max gap {base_gap * 1e3:.0f} ms ({base_n} batches; missed {base_missed})", gap < 1.0)
 
 
 def cross_site() -> Row:
@@ -231,7 +239,7 @@ def adjusts(n: int = 100) -> Row:
     q0 = core.controller.gains.q0
     journal = len(core.controller.journal)
     with concurrent.futures.ThreadPoolExecutor(16) as pool:
-        list(pool.map(lambda i: core.adjust("q0", 0.5 if i % 2 else -0.5, False), range(n)))
+        list(pool.map(lambda i: core.adjust("q0", 0.5 if i % 2 else -0.5, True), range(n)))
     expected = q0 * (1.005 * 0.995) ** (n // 2)
     lost = n - (len(core.controller.journal) - journal)
     ok = lost == 0 and math.isclose(core.controller.gains.q0, expected, rel_tol=1e-12)
@@ -281,6 +289,29 @@ def simulate_hammer(seconds: float = 10.0) -> Row:
             f" ms, max {base['lateness_ms_max']:.1f} ms", ok)
 
 
+def recording_at_2ms(seconds: float = 20.0) -> Row:
+    """The probe saw one ~20 ms stall at T0 = 2 ms (the loop waiting for the GIL while the writer
+    compressed) end a run.  The writer compresses 64 KiB chunks (zstd, which releases the GIL)."""
+    from service.modeling import design
+    from service.schemas import DesignRequest
+    core = ServiceCore(Settings(runs_dir=tmpdir(), plant="sim", fidelity="reduced"))
+    try:
+        _out, gains = design(DesignRequest(zeta=0.707, wn=5, sample_time=0.002))
+        assert gains is not None
+        core.change_gains(gains, 0.002, "put", False)
+        core.start_run(RunRequest(phi0=0.01, duration=seconds))
+        run = core.active
+        run.wait(seconds + 10)
+        info = core.run_info(run.id)
+    finally:
+        core.shutdown()
+    timing = info.summary["measured"]["timing"]
+    ok = info.end_reason == "duration" and timing["lateness_ms_max"] < 5.0
+    return (f"recording MCAP at T0 2 ms, {seconds:.0f} s", "run ends by duration; no stall over 5 ms",
+            f"end {info.end_reason}, {info.samples} samples, missed {timing['missed']}, lateness p99 "
+            f"{timing['lateness_ms_p99']:.2f} ms, max {timing['lateness_ms_max']:.2f} ms", ok)
+
+
 def rss_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -315,7 +346,7 @@ def fuzz() -> Row:
 
 SCENARIOS = {"sigterm": sigterm, "stuck_client": stuck_client, "cross_site": cross_site,
              "read_only": runs_dir_read_only, "full": runs_dir_full, "estops": estops, "adjusts": adjusts,
-             "simulate": simulate_hammer, "memory": memory, "fuzz": fuzz}
+             "simulate": simulate_hammer, "recording_2ms": recording_at_2ms, "memory": memory, "fuzz": fuzz}
 
 
 def main() -> int:

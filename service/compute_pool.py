@@ -1,4 +1,4 @@
-"""CPU-heavy requests (previews, designs with predicted responses) away from the control loop.
+"""CPU-heavy requests (previews: seconds of a run simulated offline) away from the control loop.
 
 The loop is a thread of the service's process (service/scheduler.py): anything else that computes in
 that process in pure Python takes the GIL from it (``POST /api/simulate`` during a run at T0 = 10 ms

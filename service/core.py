@@ -122,8 +122,10 @@ class ServiceCore:
         return modeling.model_info(self.plant_config, self.controller.sample_time)
 
     def design(self, body: DesignRequest) -> dict[str, Any]:
-        """Computed in the compute process while a run is active (service/compute_pool.py)."""
-        isolate = self.active is not None
+        """Computed here, counted among the computations in flight (service/compute_pool.py): a design
+        takes 2-5 ms (30 ms for a PID at T0 = 1 ms, its predicted response), in slices the loop
+        preempts at the switch interval; a preview takes hundreds of ms and goes to the worker."""
+        isolate = False
         if body.kind == "balance":
             out, balance = self.compute.run(isolate, modeling.design_balance, body, self.plant_config,
                                             self.measured_delay)

@@ -419,7 +419,7 @@ def test_a_finished_run_is_freed(tmp_path):
         for _ in range(2):                                       # each start freezes what is alive then
             core.start_run(RunRequest(phi0=0.01, duration=0.3))
             assert core.active.wait(5)
-        assert first() is None, gc.get_referrers(first())[:3]    # no explicit collect: the runs' own
+        assert first() is None                                   # no explicit collect: the runs' own
     finally:
         core.shutdown()
 
@@ -469,11 +469,12 @@ def test_an_unplug_rehearsed_on_the_emulated_brick_ends_the_run_as_link_lost_the
 
     from service.app import create_app
     with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
-        assert c.put("/api/plant/faults", json={"unplug_at": 0.5}).status_code == 200
         run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 5}).json()["id"]
+        time.sleep(0.3)
+        assert c.put("/api/plant/faults", json={"unplug_at": 0.3}).status_code == 200   # during the run: now
         info = wait_ended(c.get, run_id)
         assert info["end_reason"] == "link_lost"
-        assert 0.2 < info["duration"] < 0.8                    # at the time asked (after calibrating)
+        assert 0.5 < info["duration"] < 1.5                    # 0.3 s in, then 0.3 s later
         assert c.put("/api/plant/faults", json={}).status_code == 200         # plugged back in
         run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 0.5}).json()["id"]
         assert wait_ended(c.get, run_id)["end_reason"] == "duration"
@@ -485,9 +486,10 @@ def test_concurrent_adjusts_lose_no_increment(client):
     q0 = client.get("/api/controller").json()["q0"]
     journal = len(client.get("/api/controller/history").json())
     with concurrent.futures.ThreadPoolExecutor(8) as pool:
-        # 20 up and 20 down: the product is the same in any order, and the loop stays stable throughout
+        # 20 up and 20 down: the product is the same in any order (forced: the PID's margin in q0 is
+        # under 1 %, and some orders pass through unstable gains on the way)
         codes = list(pool.map(lambda i: client.post("/api/controller/adjust", json={
-            "gain": "q0", "percent": 0.5 if i % 2 else -0.5}).status_code, range(40)))
+            "gain": "q0", "percent": 0.5 if i % 2 else -0.5, "force": True}).status_code, range(40)))
     assert codes == [200] * 40
     assert client.get("/api/controller").json()["q0"] == pytest.approx(q0 * (1.005 * 0.995) ** 20, rel=1e-12)
     assert len(client.get("/api/controller/history").json()) == journal + 40
