@@ -520,3 +520,11 @@ def test_a_refused_run_start_changes_neither_plant_nor_gains(client):
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "realtime"]
     assert client.get("/api/plant").json() == before_plant
     assert client.get("/api/controller").json() == before_gains
+
+
+def test_the_openapi_schema_documents_the_refusals(client):
+    spec = client.get("/openapi.json").json()
+    responses = spec["paths"]["/api/runs"]["post"]["responses"]
+    for code in ("400", "401", "403", "404", "409", "413", "415", "422", "429", "507"):
+        assert code in responses, code
+    assert "/api/plant/faults" in spec["paths"]
