@@ -7,7 +7,7 @@ WEB_STAMP := web/node_modules/.package-lock.json
 JS_STAMP := tests/js/node_modules/.package-lock.json
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test test-fast lint reproduce bench dist browser
+.PHONY: run test test-fast lint reproduce bench soak dist browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -60,3 +60,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_offline.py
 	$(BIN)/python benchmarks/bench_robustness.py
 	$(BIN)/python benchmarks/bench_balance_emulated.py
+
+# every safety scenario of issue 12 at full size (~4 min): a table of expected vs observed
+soak: $(STAMP)
+	$(BIN)/python benchmarks/soak_reliability.py
