@@ -12,7 +12,6 @@ complete one by ``repair``).
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import queue
 import threading
@@ -23,9 +22,8 @@ from typing import Any, BinaryIO
 
 from mcap.writer import Writer
 
-from . import foxglove
+from .channels import ENCODING, SCHEMA_ENCODING, channel_schemas, schema_bytes
 from .mcap_files import CHUNK_SIZE, LIBRARY, RepairFailed, repair, str_map
-from .records import CHANNELS, mcap_schema
 
 FLUSH_INTERVAL = 0.5
 
@@ -56,11 +54,11 @@ class McapRecorder:
     """
 
     def __init__(self, path: Path, metadata: dict[str, dict[str, Any]], t0_unix_ns: int, max_queue: int = 20000,
-                 fsync: bool = False, geometry: tuple[float, float] | None = None,
+                 fsync: bool = False, visual: bool = True,
                  block_when_full: bool = False, on_failure: Callable[[str], None] | None = None) -> None:
         self.path = Path(path)
         self.t0 = t0_unix_ns
-        self.queue: queue.Queue[tuple[str, float, str, tuple[float, float] | None] | None] = queue.Queue(max_queue)
+        self.queue: queue.Queue[tuple[str, float, str] | None] = queue.Queue(max_queue)
         self.block_when_full = block_when_full
         self.dropped = 0
         self.written = 0
@@ -72,8 +70,7 @@ class McapRecorder:
         self._thread = threading.Thread(target=self._run, name=f"mcap-{self.path.stem}", daemon=True)
         self._finishing = threading.Event()
         self._final_metadata: dict[str, dict[str, Any]] = {}
-        self.geometry = geometry              # (R, L): also write Foxglove's /tf and /scene
-        self._last_viz_t: float | None = None
+        self.visual = visual                  # also register Foxglove's /tf and /scene
         self._stream: BinaryIO | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
@@ -85,12 +82,9 @@ class McapRecorder:
             self._stream = open(self.path, "wb")
             self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE)
             self._writer.start(profile="", library=LIBRARY)
-            schemas = {topic: (name, mcap_schema(name, model)) for topic, (name, model) in CHANNELS.items()}
-            if self.geometry:
-                schemas.update(foxglove.SCHEMAS)
-            for topic, (name, schema) in schemas.items():
-                sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-                self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
+            for topic, (name, schema) in channel_schemas(self.visual).items():
+                sid = self._writer.register_schema(name=name, encoding=SCHEMA_ENCODING, data=schema_bytes(schema))
+                self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding=ENCODING,
                                                                       schema_id=sid)
             for name, data in self._metadata.items():
                 self._writer.add_metadata(name, str_map(data))
@@ -104,11 +98,11 @@ class McapRecorder:
             raise RecordingError(f"cannot record to {self.path.parent}: {exc.strerror or exc}") from exc
         self._thread.start()
 
-    def put(self, topic: str, t: float, text: str, pose: tuple[float, float] | None = None) -> None:
-        """One serialized record at run time ``t`` s; ``pose`` = (phi, theta) drives /tf."""
+    def put(self, topic: str, t: float, text: str) -> None:
+        """One serialized record at run time ``t`` s."""
         if self.failed is not None:
             return                              # the file has ended: nothing more to keep
-        item = (topic, t, text, pose)
+        item = (topic, t, text)
         if self.block_when_full:
             while self._thread.is_alive():
                 try:
@@ -154,10 +148,8 @@ class McapRecorder:
             if item is None:
                 break
             if item is not ... and self.failed is None:
-                topic, t, text, pose = item
+                topic, t, text = item
                 self._write(writer, channels, topic, t, text)
-                if pose is not None and self.geometry and self.failed is None:
-                    self._visualize(writer, channels, t, pose)
             if self.failed is None and time.monotonic() - last_flush >= FLUSH_INTERVAL:
                 try:
                     self._flush(writer, stream)
@@ -196,18 +188,6 @@ class McapRecorder:
             self.dropped += 1          # refused before the writer saw it: the file is intact
         except Exception as exc:  # noqa: BLE001 - a disk error: end this file, never the loop
             self._fail(f"write failed: {exc}")
-
-    def _visualize(self, writer: Writer, channels: dict[str, int], t: float, pose: tuple[float, float]) -> None:
-        if self._last_viz_t is not None and t - self._last_viz_t < 1.0 / foxglove.VIZ_RATE:
-            return
-        assert self.geometry is not None
-        R, L = self.geometry
-        ns = self.t0 + max(0, int(round(t * 1e9)))
-        if self._last_viz_t is None:
-            self._write(writer, channels, "/scene", t, json.dumps(foxglove.scene(ns, R, L)))
-        self._last_viz_t = t
-        phi, theta = pose
-        self._write(writer, channels, "/tf", t, json.dumps(foxglove.transforms(ns, phi, theta, R)))
 
     def _flush(self, writer: Writer, stream: BinaryIO) -> None:
         writer.flush()

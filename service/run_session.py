@@ -6,13 +6,15 @@ WebSocket hub.  The loop thread only hands off; it never waits for a consumer.
 """
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
+from . import foxglove
 from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, Law, LoopEnd, StepConfig, Tick, law_gains, law_kind
 from .hardware import Hardware, HardwareError, PlantConfig
@@ -24,6 +26,17 @@ from .scheduler import Scheduler, TickTiming
 from .telemetry import TelemetryHub
 
 MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
+SCENE_REPEAT_S = 1.0               # /scene again every second: a viewer that joins mid-run sees the robot
+
+
+class RecordSink(Protocol):
+    """Where a run's records go: the MCAP recorder, the Foxglove live server.  Hands off, never blocks."""
+
+    def put(self, topic: str, t: float, text: str) -> None: ...
+
+
+# given the run's start (unix ns), the sinks besides the file that take its records
+SinkFactory = Callable[[int], list[RecordSink]]
 
 
 @dataclass
@@ -41,7 +54,7 @@ class RunSession:
     def __init__(self, run_id: str, path: Path, request: RunRequest, hardware: Hardware, plant: PlantConfig,
                  controller: ControllerSnapshot, hub: TelemetryHub,
                  on_finished: Callable[[RunSession], None],
-                 on_gains_applied: Callable[[int, int], None]) -> None:
+                 on_gains_applied: Callable[[int, int], None], more_sinks: SinkFactory | None = None) -> None:
         self.id, self.path, self.request = run_id, path, request
         self.hw, self.plant, self.controller, self.hub = hardware, plant, controller, hub
         self.on_finished, self.on_gains_applied = on_finished, on_gains_applied
@@ -57,6 +70,12 @@ class RunSession:
         self._theta: list[float] = []
         self.gain_changes: list[dict[str, Any]] = []      # as applied, in order (the run's gain history)
         self.recorder: McapRecorder | None = None
+        self.more_sinks = more_sinks
+        self.sinks: list[RecordSink] = []
+        self.geometry: tuple[float, float] | None = None      # (R, L) for /tf and /scene
+        self.t0_ns = 0
+        self._last_tf_t: float | None = None
+        self._last_scene_t: float | None = None
         self.step: ControlStep | None = None
         self.scheduler: Scheduler | None = None
 
@@ -76,13 +95,15 @@ class RunSession:
                                 phi0=self.request.phi0)
         self.scheduler = Scheduler(self.step, clock, c.sample_time, on_sample=self._on_tick, on_end=self._finish)
         metadata = {START_RECORD: info_metadata(self.info()), **extra_metadata, "calibration": self.calibration}
-        self.recorder = McapRecorder(self.path, metadata, clock.unix_ns(), geometry=geometry,
+        self.geometry, self.t0_ns = geometry, clock.unix_ns()
+        self.recorder = McapRecorder(self.path, metadata, self.t0_ns, visual=True,
                                      block_when_full=not self.request.realtime, on_failure=self._recording_failed)
         try:
             self.recorder.start()
         except RecordingError:
             self.hw.motors_off()
             raise
+        self.sinks = [self.recorder, *(self.more_sinks(self.t0_ns) if self.more_sinks is not None else [])]
         # announced before the first sample exists, so no client clears it away
         self.publish_event({"type": "run_started", "k": 0, "t": 0.0, "message": f"run {self.id} started"})
         self.scheduler.start()
@@ -137,19 +158,36 @@ class RunSession:
         self.hub.publish_sample(state.t, text)
         phi = state.true_phi if state.true_phi is not None else state.phi
         theta = state.true_theta if state.true_theta is not None else state.theta
-        assert self.recorder is not None
-        self.recorder.put("/pendulum/state", state.t, text, pose=(phi, theta))
-        self.recorder.put("/pendulum/timing", state.t, to_json(TimingRecord(
+        self._emit("/pendulum/state", state.t, text)
+        self._emit("/pendulum/timing", state.t, to_json(TimingRecord(
             k=tick.k, t=state.t, lateness=timing.lateness, period=timing.period, compute=tick.compute,
             missed=timing.missed, round_trip=tick.measurement.round_trip)))
+        self._visualize(state.t, phi, theta)
         if len(self._t) < MAX_SAMPLES_KEPT:
             self._t.append(state.t)
             self._phi.append(phi)
             self._u.append(tick.u)
             self._theta.append(theta)
 
+    def _emit(self, topic: str, t: float, text: str) -> None:
+        """One record to every sink: the same text in the file and on the live server."""
+        for sink in self.sinks:
+            sink.put(topic, t, text)
+
+    def _visualize(self, t: float, phi: float, theta: float) -> None:
+        """Foxglove's 3D view: /tf at most VIZ_RATE a second, /scene at the start and every second."""
+        if self.geometry is None or (self._last_tf_t is not None and t - self._last_tf_t < 1.0 / foxglove.VIZ_RATE):
+            return
+        R, L = self.geometry
+        ns = self.t0_ns + max(0, int(round(t * 1e9)))
+        if self._last_scene_t is None or t - self._last_scene_t >= SCENE_REPEAT_S - 1e-9:
+            self._last_scene_t = t
+            self._emit("/scene", t, json.dumps(foxglove.scene(ns, R, L)))
+        self._last_tf_t = t
+        self._emit("/tf", t, json.dumps(foxglove.transforms(ns, phi, theta, R)))
+
     def publish_event(self, event: dict[str, Any]) -> None:
-        """An event of this run to the clients and the file (any thread; hands off only)."""
+        """An event of this run to the clients and the sinks (any thread; hands off only)."""
         t = float(event.get("t", 0.0))
         k = int(event.get("k", 0))
         self.hub.publish("event", {"run": self.id, **event})
@@ -158,14 +196,11 @@ class RunSession:
                      and name not in ("k", "t", "kind", "source")}
             self.gain_changes.append({"k": k, "t": t, "entry": event.get("entry"), "source": event.get("source"),
                                       "kind": event.get("kind", "pid"), **gains})
-        if self.recorder is None:
-            return
-        if event.get("type") == "gains_changed":
-            self.recorder.put("/pendulum/controller", t, to_json(ControllerRecord(
+            self._emit("/pendulum/controller", t, to_json(ControllerRecord(
                 k=k, t=t, kind=str(event.get("kind", "pid")), source=str(event.get("source", "")), **gains)))
             if event.get("entry") is not None:
                 self.on_gains_applied(int(event["entry"]), k)
-        self.recorder.put("/pendulum/events", t, to_json(EventRecord(
+        self._emit("/pendulum/events", t, to_json(EventRecord(
             k=k, t=t, type=str(event["type"]), message=str(event.get("message", event["type"])))))
 
     def _recording_failed(self, message: str) -> None:

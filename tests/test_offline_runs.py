@@ -54,7 +54,7 @@ def test_offline_run_records_the_same_file_as_a_live_run(client):
     def poses(tf):          # the frames without their (absolute) time stamps
         return [[{k: v for k, v in f.items() if k != "timestamp"} for f in m["transforms"]] for m in tf]
     assert poses(ma["/tf"]) == poses(mb["/tf"]) and len(ma["/tf"]) == 15
-    assert len(ma["/scene"]) == len(mb["/scene"]) == 1
+    assert len(ma["/scene"]) == len(mb["/scene"]) == 2             # at the start, then every second
     assert [t["k"] for t in ma["/pendulum/timing"]] == [t["k"] for t in mb["/pendulum/timing"]]
     assert all(t["lateness"] == 0 and t["period"] == pytest.approx(0.1) for t in mb["/pendulum/timing"])
     assert schemas(a) == schemas(b)

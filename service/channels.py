@@ -1,0 +1,29 @@
+"""Every channel a run publishes, with its schema: one definition for every sink (MCAP file, Foxglove live).
+
+The pendulum channels' schemas come from the record contract (service/records.py), the 3D
+channels' from service/foxglove.py.  The messages themselves are produced once, by the run
+(service/run_session.py), and handed to each sink as the same text.
+"""
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from . import foxglove
+from .records import CHANNELS, mcap_schema
+
+ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+
+
+def channel_schemas(visual: bool = True) -> dict[str, tuple[str, dict[str, Any]]]:
+    """topic -> (schema name, JSON Schema); with ``visual``, Foxglove's /tf and /scene too."""
+    out = {topic: (name, mcap_schema(name, model)) for topic, (name, model) in CHANNELS.items()}
+    if visual:
+        out.update(foxglove.SCHEMAS)
+    return out
+
+
+def schema_bytes(schema: dict[str, Any]) -> bytes:
+    """The schema as both sinks store it (the same bytes in the file and on the wire)."""
+    return json.dumps(schema).encode()
