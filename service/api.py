@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 from typing import Any
 
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
@@ -15,10 +14,10 @@ from fastapi.responses import FileResponse, PlainTextResponse
 
 from sim.gains import DiscreteGains
 
+from . import commands
 from .core import ServiceCore
 from .faults import FaultSpec
-from .hardware import PlantConfig
-from .records import RunInfo, RunRequest
+from .records import RunInfo
 from .run_store import RUN_ID_PATTERN
 from .schemas import (
     AdjustRequest,
@@ -44,15 +43,6 @@ router = APIRouter(prefix="/api", responses=openapi_responses())
 RunId = PathParam(..., pattern=RUN_ID_PATTERN, description="e.g. 20261213-101500-a1b2c3")
 
 
-def _plant(body: PlantRequest) -> PlantConfig:
-    return PlantConfig(kind=body.kind, fidelity=body.fidelity if body.kind == "sim" else "nxt", model=body.model,
-                       input_mode=body.input_mode)
-
-
-def _with_entry(c: ServiceCore, entry: Any) -> dict[str, Any]:
-    return {**c.controller.as_dict(), "applied": entry.as_dict()}
-
-
 @router.get("/status", summary="Plant, active run, controller, last sample, loop timing")
 def status(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.status()
@@ -75,7 +65,7 @@ def _nxt_found() -> bool:
 
 @router.put("/plant", summary="Change the plant (only while no run is active)")
 def put_plant(body: PlantRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.set_plant(_plant(body))
+    return c.set_plant(commands.plant_config(body))
 
 
 @router.get("/plant/faults", summary="Faults injected into the emulated brick")
@@ -102,7 +92,7 @@ def disturb(body: DisturbRequest, c: ServiceCore = Depends(core)) -> dict[str, A
 # -------------------------------------------------------------------------- design and controller
 @router.post("/design", summary="PID by pole placement; apply=true makes it live")
 def design(body: DesignRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.design(body)
+    return commands.design(c, body)
 
 
 @router.get("/controller", summary="The live controller")
@@ -113,7 +103,8 @@ def get_controller(c: ServiceCore = Depends(core)) -> dict[str, Any]:
 @router.put("/controller", summary="Set the gains explicitly")
 def put_controller(body: GainsRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     gains = DiscreteGains(body.q0, body.q1, body.q2, body.gamma)
-    return _with_entry(c, c.change_gains(gains, body.sample_time or c.controller.sample_time, "put", body.force))
+    entry = c.change_gains(gains, body.sample_time or c.controller.sample_time, "put", body.force)
+    return commands.with_entry(c, entry)
 
 
 @router.put("/controller/limit", summary="Set the output limit (between runs)")
@@ -124,7 +115,7 @@ def put_limit(body: LimitRequest, c: ServiceCore = Depends(core)) -> dict[str, A
 
 @router.post("/controller/adjust", summary="Change one gain by a percentage (q0 +3%)")
 def adjust(body: AdjustRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return _with_entry(c, c.adjust(body.gain, body.percent, body.force))
+    return commands.adjust(c, body)
 
 
 @router.get("/controller/history", summary="Every gain change: before, after, when, which sample")
@@ -134,7 +125,7 @@ def history(c: ServiceCore = Depends(core)) -> list[dict[str, Any]]:
 
 @router.post("/controller/undo", summary="Go back one change")
 def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return _with_entry(c, c.undo(body.force if body else False))
+    return commands.with_entry(c, c.undo(body.force if body else False))
 
 
 @router.post("/robustness",
@@ -152,14 +143,7 @@ def simulate(body: SimulateRequest, c: ServiceCore = Depends(core)) -> dict[str,
 # -------------------------------------------------------------------------- runs
 @router.post("/runs", status_code=201, response_model=RunInfo, summary="Start a run")
 def start_run(body: RunStartRequest | None = None, c: ServiceCore = Depends(core)) -> RunInfo:
-    body = body or RunStartRequest()
-    gains = None
-    if body.controller is not None:
-        g = body.controller
-        gains = (DiscreteGains(g.q0, g.q1, g.q2, g.gamma), g.sample_time or c.controller.sample_time, g.force)
-    request = RunRequest(phi0=math.radians(body.phi0_deg), phi_dot0=body.phi_dot0, duration=body.duration,
-                         fall_limit=math.radians(body.fall_limit_deg), realtime=body.realtime)
-    return c.start_run(request, _plant(body.plant) if body.plant is not None else None, gains)
+    return commands.start_run(c, body or RunStartRequest())
 
 
 @router.get("/runs", response_model=list[RunInfo], summary="All runs, newest first")

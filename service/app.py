@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import logging
 import sys
 import threading
 from pathlib import Path
@@ -19,6 +20,7 @@ from .security import BrowserGuard
 from .settings import Settings
 
 GIL_SWITCH_INTERVAL = 0.0002     # s; see service/scheduler.py
+log = logging.getLogger("nxt_balance")
 
 
 class BodySizeLimit:
@@ -65,6 +67,26 @@ class BodySizeLimit:
         await FiniteJSONResponse({"detail": f"request body over {self.limit} bytes"}, 413)(scope, receive, send)
 
 
+def _start_foxglove(core: ServiceCore, settings: Settings):
+    """The Foxglove live server, or None when off or when it cannot start (the service serves on)."""
+    if not settings.foxglove_port:
+        return None
+    from .foxglove_live import FoxgloveLive
+    live = FoxgloveLive(core, settings.foxglove_host, settings.foxglove_port, settings.foxglove_control)
+    try:
+        port = live.start()
+    except Exception as exc:  # noqa: BLE001 - a viewer's port must not keep the robot's service down
+        log.error("Foxglove live server not started on %s:%s: %s", settings.foxglove_host, settings.foxglove_port,
+                  exc)
+        error = {"error": str(exc)}
+        core.extras["foxglove"] = lambda: error
+        return None
+    core.extras["foxglove"] = live.info
+    log.info("Foxglove live on ws://%s:%s (open it in Foxglove: README 'Open in Foxglove')",
+             settings.foxglove_host, port)
+    return live
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     settings.validate()
@@ -75,10 +97,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         core.hub.start()
+        live = _start_foxglove(core, settings)
         try:
             yield
         finally:
             core.shutdown()
+            if live is not None:
+                live.stop()
             await core.hub.stop()
 
     app = FastAPI(title="nxt-balance", version=__version__, lifespan=lifespan,
@@ -133,7 +158,10 @@ def run_server(args) -> int:
     import uvicorn
     try:
         settings = Settings.from_env(plant=args.plant, host=args.host, port=args.port,
-                                     runs_dir=getattr(args, "runs_dir", None), faults=getattr(args, "fault", []))
+                                     runs_dir=getattr(args, "runs_dir", None), faults=getattr(args, "fault", []),
+                                     foxglove_port=getattr(args, "foxglove_port", None),
+                                     foxglove_host=getattr(args, "foxglove_host", None),
+                                     foxglove_control=getattr(args, "foxglove_control", None))
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2

@@ -293,6 +293,14 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--runs-dir", default=None, help="where runs are kept (default ./runs)")
+    serve.add_argument("--foxglove-port", type=int, default=None,
+                       help="Foxglove live server port (default 8765; 0 = off); see README 'Open in Foxglove'")
+    serve.add_argument("--foxglove-host", default=None,
+                       help="where the Foxglove server listens (default 127.0.0.1 even when --host is not "
+                            "loopback: it has no authentication)")
+    serve.add_argument("--foxglove-control", action=argparse.BooleanOptionalAction, default=None,
+                       help="let Foxglove set parameters and start runs (default: yes on sim and emulated "
+                            "plants, no on the real robot); stop and emergency stop are always offered")
     serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
                        help="emulated plant: inject a fault into the brick, e.g. latency=0.004, unplug_at=5 (s after "
                             "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "

@@ -60,8 +60,11 @@ class ComputePool:
         finally:
             self._slots.release()
 
-    def close(self) -> None:
+    def close(self, timeout: float = 1.0) -> None:
+        """Stop the worker; waits at most ``timeout`` s (a preview still computing is abandoned)."""
         with self._lock:
-            if self._executor is not None:
-                self._executor.shutdown(wait=False, cancel_futures=True)
-                self._executor = None
+            executor, self._executor = self._executor, None
+        if executor is not None:
+            closer = threading.Thread(target=executor.shutdown, kwargs={"cancel_futures": True}, daemon=True)
+            closer.start()
+            closer.join(timeout)

@@ -8,7 +8,9 @@ its session's finish, which the loop runs after it has turned the motors off.
 """
 from __future__ import annotations
 
+import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from sim.balance import DEFAULT_DELAY, BalanceDesign, design_lqr, pid_closed_loop_poles, scaled
@@ -23,7 +25,7 @@ from .errors import Conflict, NotFound, StorageFailure, Unprocessable, UnstableC
 from .hardware import Hardware, HardwareError, PlantConfig, make_hardware
 from .recorder import RecordingError
 from .records import RunInfo, RunRequest
-from .run_session import ControllerSnapshot, RunSession
+from .run_session import ControllerSnapshot, RecordSink, RunSession, SinkFactory
 from .run_store import RunStore
 from .schemas import DesignRequest, SimulateRequest
 from .settings import Settings
@@ -54,6 +56,11 @@ class ServiceCore:
         self.estops = 0            # emergency stops so far: a start they interrupt must not go on
         self.closing = False       # set by shutdown: no run starts after it
         self.faults = faults.parse_cli(settings.faults)   # for the emulated brick (service/faults.py)
+        # front ends beyond REST (Foxglove live): more sinks for each run's records, and who to tell when
+        # the live controller changed
+        self.sink_factories: list[SinkFactory] = []
+        self.controller_listeners: list[Callable[[], None]] = []
+        self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
         self.store.rebuild_index()
 
     # -- plant ----------------------------------------------------------------------------------
@@ -85,7 +92,8 @@ class ServiceCore:
                 c.commit(c.gains, 0.1 if config.kind == "sim" else 0.01, "plant", None)
             # the +-9 bound is the paper's on the designed v; on an NXT the battery limits the volts
             c.u_limit = PAPER_U_LIMIT if config.kind == "sim" and c.kind == "pid" else None
-            return self.plant_info()
+        self._controller_changed()
+        return self.plant_info()
 
     def get_faults(self) -> dict[str, Any]:
         return {"plant": self.plant_config.kind, **self.faults.model_dump()}
@@ -168,6 +176,14 @@ class ServiceCore:
             if self.active is not None:
                 raise Conflict("the output limit can only be changed while no run is active")
             self.controller.u_limit = u_limit
+        self._controller_changed()
+
+    def _controller_changed(self) -> None:
+        for listener in self.controller_listeners:
+            try:
+                listener()
+            except Exception:  # noqa: BLE001 - a front end's failure is not the change's
+                pass
 
     def change_gains(self, gains: DiscreteGains, sample_time: float, source: str, force: bool,
                      design: dict[str, Any] | None = None) -> JournalEntry:
@@ -184,7 +200,8 @@ class ServiceCore:
                                           **gains.as_dict()})
             else:
                 self.hub.publish("controller", {"entry": entry.as_dict()})
-            return entry
+        self._controller_changed()
+        return entry
 
     def _check_pid(self, plant: PlantConfig, gains: DiscreteGains, sample_time: float, force: bool) -> None:
         """Refuse (unless forced) PID gains whose loop on the plant that runs is unstable: the reduced
@@ -218,20 +235,43 @@ class ServiceCore:
                                             "kind": "balance", **balance.gains.as_dict()})
             else:
                 self.hub.publish("controller", {"entry": entry.as_dict()})
-            return entry
+        self._controller_changed()
+        return entry
 
-    def adjust(self, gain: str, percent: float, force: bool) -> JournalEntry:
+    def adjust(self, gain: str, percent: float, force: bool, source: str = "adjust") -> JournalEntry:
         """One gain of the live controller times (1 + percent/100): the paper's 3 % change of q0 as one call."""
         with self.lock:
             c = self.controller
             if c.kind == "balance" and c.balance is not None:
                 params = self.plant_config.params() or table1()
-                return self.change_balance(scaled(c.balance, gain, 1 + percent / 100.0, params), "adjust", force)
+                return self.change_balance(scaled(c.balance, gain, 1 + percent / 100.0, params), source, force)
             current = c.gains.as_dict()
             if gain not in current:
                 raise Unprocessable("gain", f"the PID has no gain {gain!r}; its gains are {', '.join(current)}")
             current[gain] = current[gain] * (1 + percent / 100.0)
-            return self.change_gains(DiscreteGains(**current), c.sample_time, "adjust", force)
+            return self.change_gains(DiscreteGains(**current), c.sample_time, source, force)
+
+    def set_gain(self, gain: str, value: float, force: bool, source: str) -> JournalEntry:
+        """One gain of the live controller set to ``value`` (Foxglove's Parameters panel), by the same
+        checks and journal as every other change; the PID's gain exactly, the balancer's by scaling
+        its design (sim.balance.scaled) as adjust does."""
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise Unprocessable(gain, f"must be a finite number; got {value!r}")
+        with self.lock:
+            c = self.controller
+            current = c.live_gains
+            if gain not in current:
+                raise Unprocessable(gain, f"the live {c.kind} controller has no gain {gain!r}; its gains are "
+                                          f"{', '.join(current)}")
+            if c.kind == "balance" and c.balance is not None:
+                if current[gain] == 0.0:
+                    raise Unprocessable(gain, "is 0 in the live design: scale another gain, or redesign")
+                params = self.plant_config.params() or table1()
+                return self.change_balance(scaled(c.balance, gain, float(value) / current[gain], params), source,
+                                           force)
+            pid = c.gains.as_dict()
+            pid[gain] = float(value)
+            return self.change_gains(DiscreteGains(**pid), c.sample_time, source, force)
 
     def undo(self, force: bool) -> JournalEntry:
         with self.lock:
@@ -283,7 +323,8 @@ class ServiceCore:
             run_id = self.store.new_id()
             session = RunSession(run_id, self.store.path(run_id), request, hw, self.plant_config,
                                  ControllerSnapshot(law, c.sample_time, c.u_limit), self.hub,
-                                 on_finished=self._run_finished, on_gains_applied=c.set_applied_at)
+                                 on_finished=self._run_finished, on_gains_applied=c.set_applied_at,
+                                 more_sinks=self._more_sinks)
             geometry = self.plant_config.params() or table1()
             estops = self.estops
             try:
@@ -296,6 +337,9 @@ class ServiceCore:
                                      "to a writable directory with free space)") from exc
             self.active = session
             return session.info()
+
+    def _more_sinks(self, t0_ns: int) -> list[RecordSink]:
+        return [sink for factory in self.sink_factories for sink in factory(t0_ns)]
 
     def _run_metadata(self) -> dict[str, dict[str, Any]]:
         linear = self.plant_config.linear_model()
@@ -411,7 +455,7 @@ class ServiceCore:
         return {"plant": self.plant_info(), "run": run.info().model_dump() if run else None,
                 "controller": self.controller.as_dict(), "measured_delay": self.measured_delay,
                 "last_sample": last.model_dump(exclude_none=True) if last else None, "timing": timing,
-                "clients": len(self.hub.clients)}
+                "clients": len(self.hub.clients), **{name: show() for name, show in self.extras.items()}}
 
     def shutdown(self, timeout: float = 5.0) -> None:
         """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""

@@ -24,6 +24,9 @@ class Settings:
     max_body_bytes: int = 64 * 1024
     web_dir: Path = web.DIR
     faults: list[str] = field(default_factory=list)          # emulated plant: NAME=VALUE (service/faults.py)
+    foxglove_port: int = 0                                   # Foxglove live server (0 = off; serve: 8765)
+    foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
+    foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:
@@ -38,6 +41,9 @@ class Settings:
             cors_origins=[o for o in env.get("NXT_BALANCE_CORS_ORIGINS", "").split(",") if o],
             allowed_hosts=[h.strip() for h in env.get("NXT_BALANCE_ALLOWED_HOSTS", "").split(",") if h.strip()],
             web_dir=Path(env.get("NXT_BALANCE_WEB_DIR", str(web.DIR))),
+            foxglove_port=int(env.get("NXT_BALANCE_FOXGLOVE_PORT", "8765")),
+            foxglove_host=env.get("NXT_BALANCE_FOXGLOVE_HOST", "127.0.0.1"),
+            foxglove_control={"1": True, "0": False}.get(env.get("NXT_BALANCE_FOXGLOVE_CONTROL", "")),
         )
         for key, value in overrides.items():
             if value is not None and value != []:
@@ -48,6 +54,8 @@ class Settings:
     def validate(self) -> None:
         if self.plant not in PLANT_KINDS:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
+        if not 0 <= self.foxglove_port <= 65535:
+            raise ValueError(f"foxglove port must be within [0, 65535] (0 = off); got {self.foxglove_port}")
         if self.faults:
             from .faults import parse_cli
             if self.plant != "emulated":

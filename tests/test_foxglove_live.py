@@ -1,0 +1,152 @@
+"""Foxglove live (issue 10): a protocol client against a real `nxt-balance serve` with its Foxglove server.
+
+The client (tests/foxglove_client.py) speaks foxglove.sdk.v1 as the Foxglove app does; the server is
+foxglove-sdk's.  Real processes and wall-clock runs: these are `slow` tests.
+"""
+from __future__ import annotations
+
+import json
+
+import httpx
+import pytest
+from conftest import Server, free_port, wait_ended
+from foxglove_client import FoxgloveClient
+from mcap.reader import make_reader
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def live(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    port = free_port()
+    server = Server(runs, foxglove_port=port)
+    client = FoxgloveClient(f"ws://127.0.0.1:{port}")
+    client.pump_for(0.3)                                  # services and parameters are advertised after
+    yield server, client
+    client.close()
+    server.stop()
+
+
+def _mcap(server: Server, run_id: str):
+    data = httpx.get(f"{server.url}/api/runs/{run_id}/mcap").content
+    import io
+    reader = make_reader(io.BytesIO(data))
+    schemas = {ch.topic: (reader.get_summary().schemas[ch.schema_id], ch)
+               for ch in reader.get_summary().channels.values()}
+    messages: dict[str, list] = {}
+    for _schema, channel, message in reader.iter_messages():
+        messages.setdefault(channel.topic, []).append(message)
+    return schemas, messages
+
+
+def test_live_channels_are_the_mcap_channels_and_carry_every_sample_at_10_ms(live):
+    server, client = live
+    # the simulated `nxt` fidelity runs the balancing controller at T0 = 10 ms
+    assert httpx.put(server.url + "/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
+    subs = {topic: client.subscribe(topic) for topic in client.channels}
+    client.pump_for(0.3)
+    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 1, "duration": 5}).json()["id"]
+    info = wait_ended(lambda p: httpx.get(server.url + p), run_id)
+    client.pump_for(0.5)
+    schemas, recorded = _mcap(server, run_id)
+
+    # the same channels, schemas and encodings as the file
+    assert set(client.channels) == set(schemas)
+    for topic, advertised in client.channels.items():
+        schema, channel = schemas[topic]
+        assert advertised["encoding"] == channel.message_encoding == "json"
+        assert advertised["schemaName"] == schema.name
+        assert json.loads(advertised["schema"]) == json.loads(schema.data)
+        assert advertised.get("schemaEncoding", "jsonschema") == schema.encoding
+
+    # >= 95 % of the state samples, in order, the very bytes and log times the file holds
+    live_state = client.received("/pendulum/state")
+    file_state = {m.log_time: m.data for m in recorded["/pendulum/state"]}
+    assert len(file_state) == info["samples"] >= 490
+    assert len(live_state) >= 0.95 * len(file_state), (len(live_state), len(file_state))
+    ks = [m.json()["k"] for m in live_state]
+    assert ks == sorted(ks) and len(set(ks)) == len(ks)
+    assert all(file_state[m.log_time] == m.payload for m in live_state)
+    for topic in ("/tf", "/scene", "/pendulum/timing", "/pendulum/events"):
+        assert client.received(topic), topic
+        file_msgs = {m.log_time: m.data for m in recorded[topic]}
+        assert all(file_msgs.get(m.log_time) == m.payload for m in client.received(topic)), topic
+    assert subs
+
+
+def test_set_parameters_changes_the_live_gain_exactly_with_a_journal_entry_and_refuses_unstable(live):
+    server, client = live
+    params = client.get_parameters()
+    assert params["controller.kind"] == "pid" and {"q0", "q1", "q2", "gamma", "sample_time", "u_limit"} <= set(params)
+    client.subscribe_parameter_updates(list(params))
+    run_id = httpx.post(server.url + "/api/runs", json={"duration": 3}).json()["id"]
+    client.pump_for(0.3)
+    target = params["q0"] * 1.002                                    # a small, stable step
+    after = client.set_parameters({"q0": target})
+    assert after["q0"] == target
+    assert httpx.get(server.url + "/api/controller").json()["q0"] == target
+    entry = httpx.get(server.url + "/api/controller/history").json()[-1]
+    assert entry["source"] == "foxglove" and entry["after"]["q0"] == target and entry["run_id"] == run_id
+
+    unstable = params["q0"] * 1.5
+    before = len(httpx.get(server.url + "/api/controller/history").json())
+    after = client.set_parameters({"q0": unstable})
+    assert after["q0"] == target                                     # refused: nothing changed
+    assert len(httpx.get(server.url + "/api/controller/history").json()) == before
+    assert client.statuses[-1]["level"] == 2 and "unstable" in client.statuses[-1]["message"]
+
+    forced = client.set_parameters({"force": True, "q0": unstable})  # as REST's force
+    assert forced["q0"] == unstable and forced["force"] is False     # a force is good for one change
+    info = wait_ended(lambda p: httpx.get(server.url + p), run_id)
+    assert [c["source"] for c in info["gain_changes"]] == ["foxglove", "foxglove"]
+    journal = httpx.get(server.url + "/api/controller/history").json()
+    assert journal[-1]["k"] is not None and journal[-2]["k"] < journal[-1]["k"]    # applied at their samples
+    undone = httpx.post(server.url + "/api/controller/undo", json={"force": True}).json()
+    assert undone["q0"] == target                                    # undo covers it like any change
+    client.pump_for(0.5)                                             # REST changes reach the panel too
+    assert client.parameter_updates()[-1]["q0"] == target
+
+
+def test_services_start_adjust_design_stop_with_the_rest_validation(live):
+    server, client = live
+    assert set(client.services) == {"start_run", "stop", "emergency_stop", "adjust", "design"}
+    status, message = client.call("adjust", {"gain": "q0", "percent": 99})
+    assert status == "error" and "percent" in message and "50" in message
+    status, message = client.call("start_run", {"duration": -1})
+    assert status == "error" and "duration" in message
+    status, run = client.call("start_run", {"duration": 10})
+    assert status == "ok" and run["status"] == "running"
+    status, busy = client.call("start_run", {})
+    assert status == "error" and "active" in busy
+    status, adjusted = client.call("adjust", {"gain": "q0", "percent": 0.2})
+    assert status == "ok" and adjusted["applied"]["source"] == "foxglove"
+    status, ended = client.call("stop")
+    assert status == "ok" and ended["end_reason"] == "stopped"
+    status, designed = client.call("design", {"zeta": 0.8, "wn": 5, "sample_time": 0.1, "apply": True})
+    assert status == "ok" and designed["applied"]["source"] == "design"
+    status, _ = client.call("start_run", {"duration": 10})
+    status, stopped = client.call("emergency_stop")
+    assert status == "ok" and stopped["end_reason"] == "emergency_stop"
+
+
+def test_on_the_real_robot_foxglove_may_stop_but_not_drive(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    port = free_port()
+    server = Server(runs, plant="nxt", foxglove_port=port)
+    client = FoxgloveClient(f"ws://127.0.0.1:{port}")
+    try:
+        client.pump_for(0.3)
+        before = client.get_parameters()
+        gain = next(k for k in before if k.startswith("k_"))
+        after = client.set_parameters({gain: before[gain] * 1.01})
+        assert after[gain] == before[gain] and "--foxglove-control" in client.statuses[-1]["message"]
+        status, message = client.call("start_run", {"duration": 1})
+        assert status == "error" and "--foxglove-control" in message
+        assert client.call("emergency_stop")[0] == "ok"
+        assert httpx.get(server.url + "/api/status").json()["foxglove"]["control"] is False
+    finally:
+        client.close()
+        server.stop()
