@@ -222,6 +222,18 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_foxglove_layout(args) -> int:
+    from service.foxglove_layout import layout_json
+    text = layout_json()
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out}: import it in Foxglove (Layouts > Import from file)")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def cmd_serve(args) -> int:
     from service.app import run_server
     return run_server(args)
@@ -307,6 +319,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "corrupt_next_replies=1, wrong_status_next=32, drop_reply_every=50 (repeatable; also "
                             "PUT /api/plant/faults)")
     serve.set_defaults(func=cmd_serve)
+
+    fl = sub.add_parser("foxglove-layout", help="print (or --out write) the Foxglove layout for live and recorded runs")
+    fl.add_argument("--out", help="file to write (default: standard output)")
+    fl.set_defaults(func=cmd_foxglove_layout)
 
     design = sub.add_parser("design", help="PID by pole placement")
     _add_design_args(design)

@@ -1,9 +1,9 @@
-"""Foxglove 3D view of the robot in the recording: /tf transforms and a /scene of boxes.
+"""Foxglove's well-known channels of a run: the 3D view (/tf transforms, a /scene of boxes) and /log.
 
 Conventions: ../shared/reference/mcap-and-foxglove.md, section 4.4 (well-known
 schema names, {sec, nsec} times).  Frames: world -> axle (x = R theta, at
 wheel height) -> body (pitched by phi about y; phi > 0 leans toward +x).
-Written by the recorder thread at most 30 times a second.
+/tf goes out at most 30 times a second; /log carries each event for Foxglove's Log panel.
 """
 from __future__ import annotations
 
@@ -37,6 +37,28 @@ SCHEMAS = {
                 "cubes": {"type": "array", "items": _PRIMITIVE},
                 "cylinders": {"type": "array", "items": _PRIMITIVE}}}}}}),
 }
+
+
+SCHEMAS["/log"] = ("foxglove.Log", {
+    "type": "object", "title": "foxglove.Log",
+    "properties": {"timestamp": _TIME, "level": {"type": "integer"}, "message": {"type": "string"},
+                   "name": {"type": "string"}, "file": {"type": "string"}, "line": {"type": "integer"}}})
+
+INFO, WARNING, ERROR = 2, 3, 4          # foxglove.Log levels (1 DEBUG ... 5 FATAL)
+# run ends that mean something went wrong, and events that deserve a look
+_ERROR_ENDS = {"fell", "saturated", "link_lost", "deadline_misses", "error", "calibration_failed"}
+_WARNING_EVENTS = {"recording_failed": ERROR, "push": WARNING, "faults": WARNING}
+
+
+def log_level(event_type: str, reason: str | None = None) -> int:
+    if event_type == "run_ended" and reason is not None:
+        return ERROR if reason in _ERROR_ENDS else WARNING if reason in ("emergency_stop", "shutdown") else INFO
+    return _WARNING_EVENTS.get(event_type, INFO)
+
+
+def log(ns: int, level: int, message: str, name: str) -> dict:
+    """One foxglove.Log entry."""
+    return {"timestamp": _stamp(ns), "level": level, "message": message, "name": name, "file": "", "line": 0}
 
 
 def _stamp(ns: int) -> dict:

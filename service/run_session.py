@@ -200,8 +200,11 @@ class RunSession:
                 k=k, t=t, kind=str(event.get("kind", "pid")), source=str(event.get("source", "")), **gains)))
             if event.get("entry") is not None:
                 self.on_gains_applied(int(event["entry"]), k)
-        self._emit("/pendulum/events", t, to_json(EventRecord(
-            k=k, t=t, type=str(event["type"]), message=str(event.get("message", event["type"])))))
+        message = str(event.get("message", event["type"]))
+        self._emit("/pendulum/events", t, to_json(EventRecord(k=k, t=t, type=str(event["type"]), message=message)))
+        level = foxglove.log_level(str(event["type"]), event.get("reason"))
+        self._emit("/log", t, json.dumps(foxglove.log(self.t0_ns + max(0, int(round(t * 1e9))), level,
+                                                      f"[{event['type']}] {message}", f"run {self.id}")))
 
     def _recording_failed(self, message: str) -> None:
         """Writer thread: the file ended early; the run goes on (the loop never waits on a disk)."""
@@ -212,7 +215,8 @@ class RunSession:
     def _finish(self, end: LoopEnd) -> None:
         """Loop thread, after motors off: summary, close the file, hand the run back."""
         self.end, self.status = end, "ending"
-        self.publish_event({"type": "run_ended", "k": end.k, "t": end.t, "message": f"{end.reason}: {end.message}"})
+        self.publish_event({"type": "run_ended", "k": end.k, "t": end.t, "reason": end.reason,
+                            "message": f"{end.reason}: {end.message}"})
         try:
             assert self.scheduler is not None
             r, c = self.request, self.controller
