@@ -1,11 +1,15 @@
 """Control-loop timing benchmark (not part of the test suite).
 
 Starts a real `nxt-balance serve` on loopback, runs the simulated plant at
-T0 = 10 ms for N seconds (default 60) twice: idle, then with 50 WebSocket
-clients connected while MCAP records (it always records).  Prints period
+T0 = 10 ms for N seconds (default 60) three times: idle, then with 50 WebSocket
+clients connected while MCAP records (it always records), then on a second
+server with its Foxglove live server on and one Foxglove protocol client
+subscribed to every channel, plus the 50 WebSocket clients.  Prints period
 jitter (|period - T0|) and deadline lateness percentiles, missed deadlines,
-and the server's CPU use; the idle run is the baseline for the ratios.
-Target: p99 jitter <= 1 ms and no missed deadline in both cases.
+and the server's CPU use; the idle run is the baseline for the ratios, the
+50-client run the baseline for Foxglove's.
+Targets: p99 jitter <= 1 ms and no missed deadline in every case; with Foxglove,
+p99 jitter no worse than 2x without it (issue 10).
 
 Run: .venv/bin/python benchmarks/bench_loop.py [--seconds 60] [--clients 50]
 """
@@ -18,6 +22,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -27,7 +32,8 @@ import websockets
 from mcap.reader import make_reader
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from conftest import Server  # noqa: E402
+from conftest import Server, free_port  # noqa: E402
+from foxglove_client import FoxgloveClient  # noqa: E402
 
 T0 = 0.01
 
@@ -51,7 +57,24 @@ async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[in
     await asyncio.gather(*(one(i) for i in range(n)))
 
 
-def run_case(server: Server, seconds: float, n_clients: int) -> dict:
+def foxglove_reader(port: int, stop: threading.Event, got: dict) -> None:
+    """One Foxglove client subscribed to every channel, reading until ``stop``."""
+    client = FoxgloveClient(f"ws://127.0.0.1:{port}")
+    for topic in client.channels:
+        client.subscribe(topic)
+    while not stop.is_set():
+        client.pump(0.1)
+    got["state"] = len(client.received("/pendulum/state"))
+    got["all"] = len(client.messages)
+    client.close()
+
+
+def run_case(server: Server, seconds: float, n_clients: int, foxglove_port: int = 0) -> dict:
+    fox_stop, fox_got = threading.Event(), {}
+    fox = None
+    if foxglove_port:
+        fox = threading.Thread(target=foxglove_reader, args=(foxglove_port, fox_stop, fox_got))
+        fox.start()
     stop = asyncio.Event()
     counts = [0] * n_clients
     loop = asyncio.new_event_loop()
@@ -70,6 +93,9 @@ def run_case(server: Server, seconds: float, n_clients: int) -> dict:
         stop.set()
         loop.run_until_complete(task)
     loop.close()
+    if fox is not None:
+        fox_stop.set()
+        fox.join()
     data = httpx.get(f"{server.url}/api/runs/{run_id}/mcap").content
     periods, lateness, missed = [], [], 0
     for _s, _ch, msg in make_reader(io.BytesIO(data)).iter_messages(topics=["/pendulum/timing"]):
@@ -82,7 +108,14 @@ def run_case(server: Server, seconds: float, n_clients: int) -> dict:
     return {"clients": n_clients, "samples": len(periods), "missed": missed,
             "jitter_ms": [float(np.percentile(jitter, q)) for q in (50, 99)] + [float(jitter.max())],
             "lateness_ms": [float(np.percentile(late, q)) for q in (50, 99)] + [float(late.max())],
-            "cpu": cpu, "messages_per_client": (sum(counts) / n_clients) if n_clients else 0}
+            "cpu": cpu, "messages_per_client": (sum(counts) / n_clients) if n_clients else 0,
+            "foxglove": fox_got if foxglove_port else None}
+
+
+def _prepare(server: Server) -> None:
+    r = httpx.post(server.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": T0, "apply": True})
+    r.raise_for_status()
+    httpx.put(server.url + "/api/controller/limit", json={"u_limit": None}).raise_for_status()
 
 
 def main() -> None:
@@ -92,28 +125,42 @@ def main() -> None:
     args = ap.parse_args()
     runs = Path(tempfile.mkdtemp()) / "runs"
     runs.mkdir()
-    server = Server(runs)
+    server = Server(runs)                                   # Foxglove off
     try:
-        r = httpx.post(server.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": T0, "apply": True})
-        r.raise_for_status()
-        httpx.put(server.url + "/api/controller/limit", json={"u_limit": None}).raise_for_status()
+        _prepare(server)
         results = [run_case(server, args.seconds, 0), run_case(server, args.seconds, args.clients)]
+    finally:
+        server.stop()
+    fox_port = free_port()
+    server = Server(runs, foxglove_port=fox_port)           # Foxglove on, one client subscribed to everything
+    try:
+        _prepare(server)
+        results.append(run_case(server, args.seconds, args.clients, fox_port))
     finally:
         server.stop()
     base = results[0]
     print(f"== control loop at T0 = 10 ms for {args.seconds:g} s, simulated full plant, MCAP recording")
     for r in results:
         label = "idle" if r["clients"] == 0 else f"{r['clients']} WebSocket clients"
+        if r["foxglove"] is not None:
+            label += " + Foxglove"
         j, late = r["jitter_ms"], r["lateness_ms"]
-        print(f"{label:>22}: {r['samples']} samples, missed {r['missed']}, period jitter p50 {j[0]:.3f} "
+        print(f"{label:>33}: {r['samples']} samples, missed {r['missed']}, period jitter p50 {j[0]:.3f} "
               f"p99 {j[1]:.3f} max {j[2]:.3f} ms; lateness p50 {late[0]:.3f} p99 {late[1]:.3f} max {late[2]:.3f} ms;"
               f" server CPU {r['cpu'] * 100:.0f} %"
-              + (f"; {r['messages_per_client']:.0f} batches per client" if r["clients"] else ""))
-    loaded = results[1]
+              + (f"; {r['messages_per_client']:.0f} batches per client" if r["clients"] else "")
+              + (f"; Foxglove client got {r['foxglove']['state']} of {r['samples']} state samples "
+                 f"({100 * r['foxglove']['state'] / max(r['samples'], 1):.1f} %), {r['foxglove']['all']} messages"
+                 if r["foxglove"] else ""))
+    loaded, fox = results[1], results[2]
     print(f"ratio loaded/idle: p99 jitter {loaded['jitter_ms'][1] / max(base['jitter_ms'][1], 1e-9):.2f} x, "
           f"CPU {loaded['cpu'] / max(base['cpu'], 1e-9):.2f} x")
+    fox_ratio = fox["jitter_ms"][1] / max(loaded["jitter_ms"][1], 1e-9)
+    print(f"ratio with/without Foxglove (both with {args.clients} WebSocket clients): p99 jitter {fox_ratio:.2f} x, "
+          f"CPU {fox['cpu'] / max(loaded['cpu'], 1e-9):.2f} x")
     ok = all(r["jitter_ms"][1] <= 1.0 and r["missed"] == 0 for r in results)
     print("target p99 jitter <= 1 ms and no missed deadline:", "met" if ok else "NOT met")
+    print("target Foxglove p99 jitter <= 2x without:", "met" if fox_ratio <= 2.0 and fox["missed"] == 0 else "NOT met")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ def _panels(node):
 
 
 def test_the_shipped_layout_is_the_generated_one():
-    assert SHIPPED.read_text() == layout_json(), "run: nxt-balance foxglove-layout --out foxglove-layout/nxt-balance.json"
+    regenerate = "run: nxt-balance foxglove-layout --out foxglove-layout/nxt-balance.json"
+    assert SHIPPED.read_text() == layout_json(), regenerate
 
 
 def test_the_layout_shows_plots_the_robot_parameters_and_events_on_channels_that_exist():
