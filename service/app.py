@@ -161,7 +161,8 @@ def run_server(args) -> int:
                                      runs_dir=getattr(args, "runs_dir", None), faults=getattr(args, "fault", []),
                                      foxglove_port=getattr(args, "foxglove_port", None),
                                      foxglove_host=getattr(args, "foxglove_host", None),
-                                     foxglove_control=getattr(args, "foxglove_control", None))
+                                     foxglove_control=getattr(args, "foxglove_control", None),
+                                     shadow=getattr(args, "shadow", None))
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2

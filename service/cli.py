@@ -313,6 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--foxglove-control", action=argparse.BooleanOptionalAction, default=None,
                        help="let Foxglove set parameters and start runs (default: yes on sim and emulated "
                             "plants, no on the real robot); stop and emergency stop are always offered")
+    serve.add_argument("--no-shadow", dest="shadow", action="store_false", default=None,
+                       help="do not step the design model beside each run (the dashboard's dashed series)")
     serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
                        help="emulated plant: inject a fault into the brick, e.g. latency=0.004, unplug_at=5 (s after "
                             "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "

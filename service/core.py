@@ -324,7 +324,7 @@ class ServiceCore:
             session = RunSession(run_id, self.store.path(run_id), request, hw, self.plant_config,
                                  ControllerSnapshot(law, c.sample_time, c.u_limit), self.hub,
                                  on_finished=self._run_finished, on_gains_applied=c.set_applied_at,
-                                 more_sinks=self._more_sinks)
+                                 more_sinks=self._more_sinks, shadow=self.settings.shadow)
             geometry = self.plant_config.params() or table1()
             estops = self.estops
             try:
@@ -402,7 +402,7 @@ class ServiceCore:
             raise Conflict(str(exc)) from exc
         k = run.k
         run.publish_event({"type": "push", "k": k, "t": k * run.controller.sample_time,
-                       "message": f"push of {phi_dot_change:+.3f} rad/s"})
+                           "phi_dot_change": phi_dot_change, "message": f"push of {phi_dot_change:+.3f} rad/s"})
         return {"k": k, "phi_dot_change": phi_dot_change}
 
     # -- recorded runs ------------------------------------------------------------------------------

@@ -57,6 +57,18 @@ class TimingRecord(Record):
     round_trip: float | None = Field(None, description="s for the sensor telegrams (NXT plants)")
 
 
+class ShadowRecord(Record):
+    """/pendulum/shadow: the design model in closed loop with a copy of the controller at sample k
+    (sim/shadow.py), beside the measured run."""
+
+    k: int
+    t: float
+    phi: float = Field(description="rad, the model's body angle")
+    u: float = Field(description="the model controller's output (the PID's u, or volts for the balancer)")
+    phi_error: float = Field(description="rad, measured phi minus the model's")
+    gap_rms: float = Field(description="rad, RMS of phi_error over the last 2 s")
+
+
 class EventRecord(Record):
     """/pendulum/events: run started or ended, a push, a gain change."""
 
@@ -130,6 +142,7 @@ CHANNELS: dict[str, tuple[str, type[Record]]] = {
     "/pendulum/timing": ("pendulum.Timing", TimingRecord),
     "/pendulum/events": ("pendulum.Event", EventRecord),
     "/pendulum/controller": ("pendulum.Controller", ControllerRecord),
+    "/pendulum/shadow": ("pendulum.Shadow", ShadowRecord),
 }
 
 

@@ -7,6 +7,7 @@ WebSocket hub.  The loop thread only hands off; it never waits for a consumer.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from .records import ControllerRecord, EventRecord, RunInfo, RunRequest, StateRe
 from .run_store import END_RECORD, START_RECORD, info_metadata
 from .run_summary import summarize
 from .scheduler import Scheduler, TickTiming
+from .shadow import ShadowRunner
 from .telemetry import TelemetryHub
 
 MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
@@ -54,7 +56,8 @@ class RunSession:
     def __init__(self, run_id: str, path: Path, request: RunRequest, hardware: Hardware, plant: PlantConfig,
                  controller: ControllerSnapshot, hub: TelemetryHub,
                  on_finished: Callable[[RunSession], None],
-                 on_gains_applied: Callable[[int, int], None], more_sinks: SinkFactory | None = None) -> None:
+                 on_gains_applied: Callable[[int, int], None], more_sinks: SinkFactory | None = None,
+                 shadow: bool = True) -> None:
         self.id, self.path, self.request = run_id, path, request
         self.hw, self.plant, self.controller, self.hub = hardware, plant, controller, hub
         self.on_finished, self.on_gains_applied = on_finished, on_gains_applied
@@ -71,6 +74,10 @@ class RunSession:
         self.gain_changes: list[dict[str, Any]] = []      # as applied, in order (the run's gain history)
         self.recorder: McapRecorder | None = None
         self.more_sinks = more_sinks
+        self.shadow_enabled = shadow
+        self.shadow: ShadowRunner | None = None
+        self._laws: dict[int, Law] = {}              # journal entry -> the law it asked for (for the shadow)
+        self._gap_max = 0.0
         self.sinks: list[RecordSink] = []
         self.geometry: tuple[float, float] | None = None      # (R, L) for /tf and /scene
         self.t0_ns = 0
@@ -104,6 +111,11 @@ class RunSession:
             self.hw.motors_off()
             raise
         self.sinks = [self.recorder, *(self.more_sinks(self.t0_ns) if self.more_sinks is not None else [])]
+        if self.shadow_enabled:
+            r = self.request
+            self.shadow = ShadowRunner(c.law, self.plant, c.sample_time, c.u_limit, (r.phi0, r.phi_dot0, 0.0, 0.0),
+                                       self._emit_shadow)
+            self.shadow.start()
         # announced before the first sample exists, so no client clears it away
         self.publish_event({"type": "run_started", "k": 0, "t": 0.0, "message": f"run {self.id} started"})
         self.scheduler.start()
@@ -116,6 +128,8 @@ class RunSession:
         return self.finished.wait(timeout)
 
     def request_gains(self, law: Law, event: dict[str, Any]) -> None:
+        if event.get("entry") is not None:
+            self._laws[int(event["entry"])] = law
         if self.step is not None:
             self.step.request_gains(law, event)
 
@@ -163,6 +177,9 @@ class RunSession:
             k=tick.k, t=state.t, lateness=timing.lateness, period=timing.period, compute=tick.compute,
             missed=timing.missed, round_trip=tick.measurement.round_trip)))
         self._visualize(state.t, phi, theta)
+        if self.shadow is not None:
+            m = tick.measurement
+            self.shadow.tick(tick.k, state.t, (m.phi, m.phi_dot, m.theta, m.theta_dot))
         if len(self._t) < MAX_SAMPLES_KEPT:
             self._t.append(state.t)
             self._phi.append(phi)
@@ -173,6 +190,13 @@ class RunSession:
         """One record to every sink: the same text in the file and on the live server."""
         for sink in self.sinks:
             sink.put(topic, t, text)
+
+    def _emit_shadow(self, t: float, text: str) -> None:
+        """The shadow's thread: its record to the clients and every sink."""
+        self.hub.publish_shadow(t, text)
+        self._emit("/pendulum/shadow", t, text)
+        if self.shadow is not None and self.shadow.last is not None:
+            self._gap_max = max(self._gap_max, self.shadow.last.gap_rms)
 
     def _visualize(self, t: float, phi: float, theta: float) -> None:
         """Foxglove's 3D view: /tf at most VIZ_RATE a second, /scene at the start and every second."""
@@ -200,6 +224,11 @@ class RunSession:
                 k=k, t=t, kind=str(event.get("kind", "pid")), source=str(event.get("source", "")), **gains)))
             if event.get("entry") is not None:
                 self.on_gains_applied(int(event["entry"]), k)
+                law = self._laws.pop(int(event["entry"]), None)
+                if law is not None and self.shadow is not None:
+                    self.shadow.change(k, law)
+        if event.get("type") == "push" and self.shadow is not None:
+            self.shadow.push(k, float(event.get("phi_dot_change", 0.0)))
         message = str(event.get("message", event["type"]))
         self._emit("/pendulum/events", t, to_json(EventRecord(k=k, t=t, type=str(event["type"]), message=message)))
         level = foxglove.log_level(str(event["type"]), event.get("reason"))
@@ -227,6 +256,13 @@ class RunSession:
                                      gain_changes=self.gain_changes)
         except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
             self.summary = {"error": f"summary failed: {exc}"}
+        if self.shadow is not None:
+            self.shadow.close()                       # its last records before the file closes
+            last = self.shadow.last
+            self.summary["shadow"] = {"gap_rms_deg_last_2s": math.degrees(last.gap_rms) if last else None,
+                                      "gap_rms_deg_max": math.degrees(self._gap_max),
+                                      "model": "reduced model (42), ZOH" if self.controller.kind == "pid"
+                                      else "the balancing design's delayed nxt model"}
         rec = self.recorder
         assert rec is not None
         self.summary["dropped_records"] = rec.dropped

@@ -27,6 +27,7 @@ class Settings:
     foxglove_port: int = 0                                   # Foxglove live server (0 = off; serve: 8765)
     foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
     foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
+    shadow: bool = True                                      # step the design model beside each run
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:
@@ -44,6 +45,7 @@ class Settings:
             foxglove_port=int(env.get("NXT_BALANCE_FOXGLOVE_PORT", "8765")),
             foxglove_host=env.get("NXT_BALANCE_FOXGLOVE_HOST", "127.0.0.1"),
             foxglove_control={"1": True, "0": False}.get(env.get("NXT_BALANCE_FOXGLOVE_CONTROL", "")),
+            shadow=env.get("NXT_BALANCE_SHADOW", "1") != "0",
         )
         for key, value in overrides.items():
             if value is not None and value != []:

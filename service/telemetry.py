@@ -1,7 +1,8 @@
 """WebSocket fan-out of samples, events and status.
 
-Messages: {"type": "samples", "samples": [...]}, {"type": "event", "event": {...}},
-{"type": "status", "status": {...}}, {"type": "controller", "controller": {...}}.
+Messages: {"type": "samples", "samples": [...]}, {"type": "shadow", "shadow": [...]} (the shadow model,
+service/shadow.py), {"type": "event", "event": {...}}, {"type": "status", "status": {...}},
+{"type": "controller", "controller": {...}}.
 
 Samples arrive already serialized by the record contract (service/records.py):
 the WebSocket sends the very bytes the MCAP file records.
@@ -28,6 +29,7 @@ PUMP_INTERVAL = 0.02
 CLIENT_QUEUE = 64
 DROP_LIMIT = 500          # messages dropped in a row before the client is cut off
 CLOSE_TIMEOUT = 0.5       # s a close may wait on a client
+BATCHED = {"sample": "samples", "shadow_sample": "shadow"}     # published one by one, sent in batches
 
 
 class Client:
@@ -35,18 +37,19 @@ class Client:
         self.ws = ws
         self.rate = rate
         self.queue: asyncio.Queue[str] = asyncio.Queue(CLIENT_QUEUE)
-        self.last_t: float | None = None
+        self.last_t: dict[str, float] = {}        # per batched kind: the time of the last one sent
         self.dropped = 0
         self.dropped_in_a_row = 0
         self.closed = False
         self.sender: asyncio.Task | None = None
 
-    def wants(self, t: float) -> bool:
+    def wants(self, t: float, kind: str = "samples") -> bool:
         if self.rate is None:
             return True
-        if self.last_t is None or t < self.last_t or t - self.last_t >= 1.0 / self.rate - 1e-9:
-            # (t < last_t: a new run restarted the clock)
-            self.last_t = t
+        last = self.last_t.get(kind)
+        if last is None or t < last or t - last >= 1.0 / self.rate - 1e-9:
+            # (t < last: a new run restarted the clock)
+            self.last_t[kind] = t
             return True
         return False
 
@@ -74,6 +77,10 @@ class TelemetryHub:
     def publish_sample(self, t: float, text: str) -> None:
         """One state record (its JSON) at run time ``t``."""
         self._pending.append(("sample", (t, text)))
+
+    def publish_shadow(self, t: float, text: str) -> None:
+        """One shadow record (its JSON) at run time ``t``; batched like the samples."""
+        self._pending.append(("shadow_sample", (t, text)))
 
     def publish(self, kind: str, payload: dict) -> None:
         """An event, status or controller message (a dict, serialized once for all clients)."""
@@ -116,24 +123,25 @@ class TelemetryHub:
             # clients that picked the same ones (the GIL is shared with the control loop)
             segments: list[tuple[str, list]] = []
             for kind, payload in items:
-                if kind == "sample" and segments and segments[-1][0] == "samples":
+                batch = BATCHED.get(kind)
+                if batch is not None and segments and segments[-1][0] == batch:
                     segments[-1][1].append(payload)
                 else:
-                    segments.append(("samples", [payload]) if kind == "sample" else (kind, payload))
+                    segments.append((batch, [payload]) if batch is not None else (kind, payload))
             texts: dict[tuple[object, ...], str] = {}
             for client in list(self.clients):
                 for n, (kind, payload) in enumerate(segments):
-                    if kind != "samples":
+                    if kind not in BATCHED.values():
                         key: tuple[object, ...] = (n,)
                         if key not in texts:
                             texts[key] = json.dumps({"type": kind, kind: payload})
                         client.offer(texts[key])
                         continue
-                    picked = tuple(i for i, (t, _text) in enumerate(payload) if client.wants(t))
+                    picked = tuple(i for i, (t, _text) in enumerate(payload) if client.wants(t, kind))
                     if picked:
                         key = (n, picked)
                         if key not in texts:
-                            texts[key] = '{"type": "samples", "samples": [' + \
+                            texts[key] = f'{{"type": "{kind}", "{kind}": [' + \
                                 ",".join(payload[i][1] for i in picked) + "]}"
                         client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:

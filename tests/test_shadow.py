@@ -1,0 +1,61 @@
+"""The shadow model (issue 11): the design model beside the run, with the run's changes and pushes."""
+import math
+
+import pytest
+from conftest import wait_ended
+
+from service.mcap_files import read_messages
+from sim.balance import design_lqr
+from sim.design import PoleSpec, design_discrete
+from sim.params import linear_model_from_params, table1
+from sim.shadow import BalanceShadow, PidShadow
+
+
+def _topic(client, run_id, topic):
+    return [m for _t, _ns, m in read_messages(client.app.state.core.store.path(run_id), [topic])]
+
+
+def test_the_pid_shadow_is_the_reduced_model_in_closed_loop_and_settles():
+    model = linear_model_from_params(table1())
+    gains = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), 0.1).gains
+    shadow = PidShadow(model, gains, 0.1, None, math.radians(0.6))
+    phis = [shadow.step()[0] for _ in range(60)]
+    assert phis[0] == pytest.approx(math.radians(0.6)) and abs(phis[-1]) < 1e-6
+
+
+def test_the_balance_shadow_settles_and_a_push_moves_it():
+    shadow = BalanceShadow(design_lqr(table1()), None, math.radians(1))
+    for _ in range(300):
+        shadow.step()
+    assert abs(shadow.x[0]) < math.radians(0.05)
+    shadow.push(0.3)
+    assert max(abs(shadow.step()[0]) for _ in range(50)) > math.radians(0.2)
+
+
+def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):
+    run_id = client.post("/api/runs", json={"duration": 10, "realtime": False}).json()["id"]
+    info = wait_ended(client.get, run_id)
+    shadow, state = _topic(client, run_id, "/pendulum/shadow"), _topic(client, run_id, "/pendulum/state")
+    assert [s["k"] for s in shadow] == [s["k"] for s in state]                # one per sample
+    assert shadow[0]["phi"] == state[0]["phi"]                                # from the run's initial state
+    assert info["summary"]["shadow"]["gap_rms_deg_max"] < 0.01                # linear vs nonlinear model: tiny
+
+
+@pytest.mark.slow          # a wall-clock run
+def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_shadow(client):
+    assert client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
+    run_id = client.post("/api/runs", json={"phi0_deg": 1, "duration": 4}).json()["id"]
+    import time
+    time.sleep(1.0)
+    assert client.post("/api/plant/disturb", json={"phi_dot_change": 0.3}).status_code == 200
+    time.sleep(0.5)
+    assert client.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 5}).status_code == 200
+    info = wait_ended(client.get, run_id)
+    assert info["end_reason"] == "duration"
+    gap = info["summary"]["shadow"]["gap_rms_deg_max"]
+    assert 0.02 < gap < 5, gap                                                # motors, noise, quantization
+    shadow = _topic(client, run_id, "/pendulum/shadow")
+    push_k = next(e["k"] for e in _topic(client, run_id, "/pendulum/events") if e["type"] == "push")
+    before = max(abs(s["phi"]) for s in shadow if push_k - 20 <= s["k"] < push_k)
+    after = max(abs(s["phi"]) for s in shadow if push_k <= s["k"] < push_k + 30)
+    assert after > 3 * before                                                 # the push moved the model too
