@@ -7,9 +7,10 @@ server with its Foxglove live server on and one Foxglove protocol client
 subscribed to every channel, plus the 50 WebSocket clients.  Prints period
 jitter (|period - T0|) and deadline lateness percentiles, missed deadlines,
 and the server's CPU use; the idle run is the baseline for the ratios, the
-50-client run the baseline for Foxglove's.
+50-client run the baseline for Foxglove's; a fourth run on a server with the
+shadow model off (NXT_BALANCE_SHADOW=0) is the baseline for the shadow's.
 Targets: p99 jitter <= 1 ms and no missed deadline in every case; with Foxglove,
-p99 jitter no worse than 2x without it (issue 10).
+p99 jitter no worse than 2x without it (issue 10); with the shadow, within 1.5x (issue 11).
 
 Run: .venv/bin/python benchmarks/bench_loop.py [--seconds 60] [--clients 50]
 """
@@ -138,10 +139,18 @@ def main() -> None:
         results.append(run_case(server, args.seconds, args.clients, fox_port))
     finally:
         server.stop()
+    server = Server(runs, env={"NXT_BALANCE_SHADOW": "0"})  # the shadow model off (it is on in the cases above)
+    try:
+        _prepare(server)
+        no_shadow = run_case(server, args.seconds, args.clients)
+        no_shadow["label"] = f"{args.clients} WebSocket clients, no shadow"
+        results.append(no_shadow)
+    finally:
+        server.stop()
     base = results[0]
     print(f"== control loop at T0 = 10 ms for {args.seconds:g} s, simulated full plant, MCAP recording")
     for r in results:
-        label = "idle" if r["clients"] == 0 else f"{r['clients']} WebSocket clients"
+        label = r.get("label") or ("idle" if r["clients"] == 0 else f"{r['clients']} WebSocket clients")
         if r["foxglove"] is not None:
             label += " + Foxglove"
         j, late = r["jitter_ms"], r["lateness_ms"]
@@ -159,7 +168,11 @@ def main() -> None:
     print(f"ratio with/without Foxglove (both with {args.clients} WebSocket clients): p99 jitter {fox_ratio:.2f} x, "
           f"CPU {fox['cpu'] / max(loaded['cpu'], 1e-9):.2f} x")
     ok = all(r["jitter_ms"][1] <= 1.0 and r["missed"] == 0 for r in results)
+    shadow_ratio = loaded["jitter_ms"][1] / max(no_shadow["jitter_ms"][1], 1e-9)
+    print(f"ratio shadow on/off (both with {args.clients} WebSocket clients): p99 jitter {shadow_ratio:.2f} x, "
+          f"CPU {loaded['cpu'] / max(no_shadow['cpu'], 1e-9):.2f} x")
     print("target p99 jitter <= 1 ms and no missed deadline:", "met" if ok else "NOT met")
+    print("target shadow p99 jitter <= 1.5x without:", "met" if shadow_ratio <= 1.5 else "NOT met")
     print("target Foxglove p99 jitter <= 2x without:", "met" if fox_ratio <= 2.0 and fox["missed"] == 0 else "NOT met")
 
 

@@ -132,7 +132,7 @@ def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dic
              summary="Monte Carlo robustness of the live balancing design (fraction up, p95 |phi|, p95 travel)")
 async def robustness(body: RobustnessRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     body = body or RobustnessRequest()
-    return await asyncio.to_thread(c.robustness, body.runs, body.duration, body.seed)
+    return await asyncio.to_thread(c.robustness, body.runs, body.duration, body.seed, body.design)
 
 
 @router.post("/simulate", summary="Offline prediction of a candidate design on the current plant's model")

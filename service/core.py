@@ -147,16 +147,30 @@ class ServiceCore:
             out["applied"] = self.change_gains(gains, T, "design", body.force, out).as_dict()
         return out
 
-    def robustness(self, runs: int, duration: float, seed: int) -> dict[str, Any]:
-        """Monte Carlo estimate of the live balancing design on the nxt physics (sim/robustness.py)."""
+    def _candidate(self, body: DesignRequest) -> BalanceDesign:
+        """A balancing design asked for by a preview or an estimate, not applied."""
+        if body.kind != "balance":
+            raise Unprocessable("design", "previews and estimates of a candidate take a balancing design "
+                                          "(kind balance); a PID candidate is previewed by its gains")
+        if body.apply:
+            raise Unprocessable("design", "a candidate is not applied here: use POST /api/design")
+        return modeling.design_balance(body, self.plant_config, self.measured_delay)[1]
+
+    def robustness(self, runs: int, duration: float, seed: int,
+                   candidate: DesignRequest | None = None) -> dict[str, Any]:
+        """Monte Carlo estimate of the live (or a candidate) balancing design on the nxt physics
+        (sim/robustness.py)."""
         from sim import robustness
         with self.lock:
             c = self.controller
-            if c.kind != "balance" or c.balance is None:
-                raise Conflict("the robustness estimate runs the balancing controller; the live one is the PID")
             if self.active is not None:
                 raise Conflict("the estimate takes both cores for seconds: not while a run keeps its deadlines")
-            design = c.balance
+            if candidate is not None:
+                design = self._candidate(candidate)
+            elif c.kind != "balance" or c.balance is None:
+                raise Conflict("the robustness estimate runs the balancing controller; the live one is the PID")
+            else:
+                design = c.balance
         return {"design": design.as_dict(),
                 "robustness": robustness.estimate(design, runs=runs, duration=duration, seed=seed).as_dict()}
 
@@ -165,6 +179,9 @@ class ServiceCore:
         c = self.controller
         isolate = self.active is not None
         given = [k for k in ("q0", "q1", "q2", "gamma") if getattr(body, k) is not None]
+        if body.design is not None:
+            return self.compute.run(isolate, modeling.preview_balance, self.plant_config, self._candidate(body.design),
+                                    c.u_limit, body)
         if c.kind == "balance" and c.balance is not None and not given:
             return self.compute.run(isolate, modeling.preview_balance, self.plant_config, c.balance, c.u_limit, body)
         return self.compute.run(isolate, modeling.preview, self.plant_config, c.gains, c.sample_time, c.u_limit,

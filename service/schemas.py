@@ -125,6 +125,8 @@ class RobustnessRequest(Strict):
     runs: int = Field(1000, ge=1, le=5000, description="Monte Carlo runs")
     duration: float = Field(30.0, gt=0, le=60, description="s per run")
     seed: int = Field(0, ge=0, le=2**31 - 1)
+    design: DesignRequest | None = Field(None, description="a candidate balancing design (kind balance) to "
+                                         "estimate before applying it; omitted = the live design")
 
 
 class DisturbRequest(Strict):
@@ -147,6 +149,8 @@ class SimulateRequest(Strict):
     use_u_limit: bool = True
     push_at: float | None = Field(None, ge=0, le=30)
     push: float | None = Field(None, ge=-5, le=5)
+    design: DesignRequest | None = Field(None, description="a candidate balancing design (kind balance) to "
+                                         "preview instead of the live controller")
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006, "phi0_deg": 0.6, "duration": 5}]})

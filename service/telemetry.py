@@ -1,8 +1,8 @@
 """WebSocket fan-out of samples, events and status.
 
-Messages: {"type": "samples", "samples": [...]}, {"type": "shadow", "shadow": [...]} (the shadow model,
-service/shadow.py), {"type": "event", "event": {...}}, {"type": "status", "status": {...}},
-{"type": "controller", "controller": {...}}.
+Messages: {"type": "samples", "samples": [...], "shadow": [...]} (either list may be absent; shadow: the
+design model beside the run, service/shadow.py), {"type": "event", "event": {...}},
+{"type": "status", "status": {...}}, {"type": "controller", "controller": {...}}.
 
 Samples arrive already serialized by the record contract (service/records.py):
 the WebSocket sends the very bytes the MCAP file records.
@@ -121,29 +121,35 @@ class TelemetryHub:
             # keep publication order (a run_started event must not overtake the run's first
             # samples); consecutive samples travel as one batch, serialized once for all
             # clients that picked the same ones (the GIL is shared with the control loop)
-            segments: list[tuple[str, list]] = []
+            # samples and shadow records that arrive together share one message (half the frames)
+            segments: list[tuple[str, Any]] = []
             for kind, payload in items:
                 batch = BATCHED.get(kind)
-                if batch is not None and segments and segments[-1][0] == batch:
-                    segments[-1][1].append(payload)
-                else:
-                    segments.append((batch, [payload]) if batch is not None else (kind, payload))
+                if batch is None:
+                    segments.append((kind, payload))
+                    continue
+                if not segments or segments[-1][0] != "batch":
+                    segments.append(("batch", {"samples": [], "shadow": []}))
+                segments[-1][1][batch].append(payload)
             texts: dict[tuple[object, ...], str] = {}
             for client in list(self.clients):
                 for n, (kind, payload) in enumerate(segments):
-                    if kind not in BATCHED.values():
+                    if kind != "batch":
                         key: tuple[object, ...] = (n,)
                         if key not in texts:
                             texts[key] = json.dumps({"type": kind, kind: payload})
                         client.offer(texts[key])
                         continue
-                    picked = tuple(i for i, (t, _text) in enumerate(payload) if client.wants(t, kind))
-                    if picked:
-                        key = (n, picked)
-                        if key not in texts:
-                            texts[key] = f'{{"type": "{kind}", "{kind}": [' + \
-                                ",".join(payload[i][1] for i in picked) + "]}"
-                        client.offer(texts[key])
+                    picked = {name: tuple(i for i, (t, _text) in enumerate(records) if client.wants(t, name))
+                              for name, records in payload.items()}
+                    if not any(picked.values()):
+                        continue
+                    key = (n, picked["samples"], picked["shadow"])
+                    if key not in texts:
+                        parts = [f'"{name}": [' + ",".join(payload[name][i][1] for i in chosen) + "]"
+                                 for name, chosen in picked.items() if chosen]
+                        texts[key] = '{"type": "samples", ' + ", ".join(parts) + "}"
+                    client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:
                     # never awaited here: closing a client that does not read can take as long as it likes,
                     # and the pump serves everyone else

@@ -47,9 +47,11 @@ class Server:
             stderr=subprocess.STDOUT,
             env={**os.environ, **(env or {})})
         deadline = time.time() + 30
+        token = (env or {}).get("NXT_BALANCE_TOKEN")
+        ready = {"authorization": f"Bearer {token}"} if token else {}
         while time.time() < deadline:
             try:
-                if httpx.get(self.url + "/api/status", timeout=1).status_code == 200:
+                if httpx.get(self.url + "/api/status", timeout=1, headers=ready).status_code == 200:
                     return
             except httpx.HTTPError:
                 time.sleep(0.1)

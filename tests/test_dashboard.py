@@ -192,3 +192,171 @@ def test_without_the_npm_step_the_page_says_what_to_run_and_still_stops(browser,
         pg.close()
     finally:
         s.stop()
+
+
+# ------------------------------------------------------------------ dashboard v2 (issue 11)
+@pytest.fixture(params=[(1280, 800), (390, 844)], ids=["1280", "390"])
+def sized(request, browser, server):
+    width, height = request.param
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    pg = ctx.new_page()
+    pg.errors = []
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    pg.goto(server.url + "/")
+    pg.wait_for_selector("#conn.on", timeout=10000)
+    pg.server, pg.size = server, (width, height)
+    yield pg
+    ctx.close()
+
+
+def _on_screen(pg, selector):
+    box = pg.locator(selector).bounding_box()
+    return box is not None and box["y"] >= 0 and box["y"] + box["height"] <= pg.size[1]
+
+
+def test_emergency_stop_is_on_screen_at_the_bottom_of_the_page(sized):
+    sized.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+    sized.wait_for_timeout(200)
+    assert sized.evaluate("window.scrollY") > 0
+    assert _on_screen(sized, "#estop")
+    overflow = sized.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth")
+    assert overflow <= 1
+
+
+def test_a_run_at_both_widths_with_screenshots(sized):
+    sized.fill("#duration", "3")
+    sized.click("#start")
+    sized.wait_for_function("Number(document.getElementById('sample-count').textContent) > 15", timeout=10000)
+    sized.wait_for_function("Number(document.getElementById('chart-phi').dataset.shadowPoints || 0) > 10")
+    OUTPUT.mkdir(exist_ok=True)
+    w = sized.size[0]
+    sized.screenshot(path=str(OUTPUT / f"dashboard-{w}.png"))                       # what the user sees
+    sized.evaluate("document.getElementById('designer').scrollIntoView()")
+    sized.wait_for_timeout(200)
+    sized.screenshot(path=str(OUTPUT / f"dashboard-{w}-designer.png"))              # the bar is still there
+    sized.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+    sized.wait_for_timeout(200)
+    sized.screenshot(path=str(OUTPUT / f"dashboard-{w}-runs.png"))
+    assert sized.errors == []
+
+
+def test_start_during_a_run_is_disabled_and_a_refused_start_clears_nothing(page):
+    page.fill("#duration", "4")
+    page.click("#start")
+    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 10", timeout=10000)
+    assert page.is_disabled("#start") and page.is_enabled("#stop") and page.is_disabled("#plant")
+    before = int(page.text_content("#sample-count"))
+    page.evaluate("document.getElementById('start').disabled = false")
+    page.click("#start")                                           # the server refuses (409): nothing clears
+    page.wait_for_selector("#error:not([hidden])")
+    assert "active" in page.text_content("#error")
+    page.wait_for_timeout(300)
+    assert int(page.text_content("#sample-count")) > before
+
+
+def test_axis_labels_are_never_clipped_and_keep_their_minus_sign(page):
+    page.fill("#duration", "2")
+    page.click("#start")
+    page.wait_for_function("document.getElementById('run-status').textContent.startsWith('ended')", timeout=15000)
+    page.wait_for_timeout(300)
+    import json
+    ticks = json.loads(page.get_attribute("#chart-phi", "data-yticks"))
+    assert any(t.startswith("-") for t in ticks), ticks                  # phi swings past upright
+    assert len(set(ticks)) == len(ticks)                                  # never "0, 0, 0"
+    assert int(page.get_attribute("#chart-phi", "data-ysize")) >= int(page.get_attribute("#chart-phi",
+                                                                                       "data-ylabel-width"))
+
+
+def test_the_header_keeps_why_the_run_ended(page):
+    page.click("#start")
+    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 3", timeout=10000)
+    page.click("#estop")
+    page.wait_for_function("document.getElementById('run-status').textContent === 'ended: emergency_stop'")
+    page.wait_for_timeout(2000)
+    assert page.text_content("#run-status") == "ended: emergency_stop"
+    assert page.is_enabled("#start") and page.is_disabled("#stop")
+
+
+def test_the_designer_shows_the_live_design_on_load(page):
+    page.wait_for_function("Number(document.getElementById('chart-preview').dataset.points || 0) > 10")
+    assert page.get_attribute("#pzmap", "data-poles") == "4"
+    assert "live" in page.text_content("#designer-source")
+    live = httpx.get(page.server.url + "/api/controller").json()
+    assert float(page.input_value("#zeta")) == live["design"]["zeta"]
+    text = page.text_content("#preview-metrics")
+    assert "fraction of phi0" in text and "dominant" not in text or "zeta" in text
+
+
+def test_the_designer_knows_the_balancing_controller_and_estimates_robustness(page):
+    page.select_option("#plant", "sim:nxt")
+    page.wait_for_function("document.getElementById('kind').value === 'balance'", timeout=10000)
+    page.wait_for_function("document.getElementById('robustness').dataset.stayedUp !== undefined", timeout=20000)
+    assert page.is_visible("#balance-fields") and not page.is_visible("#pid-fields")
+    assert "k_phi" in page.text_content("#controller-out")
+    assert page.get_attribute("#pzmap", "data-poles") not in (None, "0")
+    page.fill("#w-phi", "1000000")
+    page.click("#preview")
+    page.wait_for_function("document.getElementById('designer-source').textContent.includes('candidate')")
+    assert "V" in page.text_content("#preview-metrics")                  # the balancer's u is volts
+
+
+def test_gain_changes_and_pushes_are_marked_on_the_live_charts(page):
+    page.fill("#duration", "5")
+    page.click("#start")
+    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 5", timeout=10000)
+    page.click("#q0plus3")
+    page.click("#push")
+    page.wait_for_function("Number(document.getElementById('chart-phi').dataset.markers || 0) >= 2", timeout=5000)
+
+
+def test_the_runs_table_ticks_during_a_run_and_has_an_empty_state(browser, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs)
+    try:
+        pg = browser.new_page()
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        pg.wait_for_selector("#runs-table tr.empty")
+        assert "No runs yet" in pg.text_content("#runs-table")
+        pg.click("#start")
+        pg.wait_for_selector("#runs-table td.live-duration")
+        pg.wait_for_timeout(1200)
+        first = pg.text_content("#runs-table td.live-duration")
+        pg.wait_for_timeout(1500)
+        assert pg.text_content("#runs-table td.live-duration") != first
+        pg.click("#stop")
+        pg.wait_for_function("document.getElementById('run-status').textContent === 'ended: stopped'")
+        pg.click("#runs-table button.details")
+        pg.wait_for_selector("#run-details:not([hidden])")
+        assert "measured" in pg.text_content("#run-details") and "model gap" in pg.text_content("#run-details")
+        s.proc.kill()                                                   # the service dies: the page says so
+        pg.wait_for_function("document.getElementById('run-status').textContent.includes('unreachable')",
+                             timeout=10000)
+        pg.close()
+    finally:
+        s.stop()
+
+
+def test_with_a_token_the_page_asks_once_refuses_a_wrong_one_and_then_works(browser, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, env={"NXT_BALANCE_TOKEN": "sekrit"})
+    try:
+        pg = browser.new_page()
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#token-form:not([hidden])", timeout=10000)
+        pg.fill("#token", "wrong")
+        pg.click("#token-submit")
+        pg.wait_for_function("document.getElementById('token-message').textContent.includes('not accepted')",
+                             timeout=10000)
+        pg.fill("#token", "sekrit")
+        pg.click("#token-submit")
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        pg.wait_for_function("document.getElementById('plant-status').textContent.startsWith('plant sim')")
+        pg.click("#start")
+        pg.wait_for_function("Number(document.getElementById('sample-count').textContent) > 3", timeout=10000)
+        assert pg.is_hidden("#token-form")
+        pg.close()
+    finally:
+        s.stop()

@@ -280,13 +280,13 @@ def test_websocket_streams_samples_events_and_respects_rate(client):
             msg = json.loads(fast.receive_text())
             kinds.add(msg["type"])
             if msg["type"] == "samples":
-                got_fast += msg["samples"]
+                got_fast += msg.get("samples", [])
             if msg["type"] == "event" and msg["event"]["type"] == "run_ended":
                 break
         while True:
             msg = json.loads(slow.receive_text())
             if msg["type"] == "samples":
-                got_slow += msg["samples"]
+                got_slow += msg.get("samples", [])
             if msg["type"] == "event" and msg["event"]["type"] == "run_ended":
                 break
         assert {"samples", "event"} <= kinds

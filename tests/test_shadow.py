@@ -59,3 +59,17 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
     before = max(abs(s["phi"]) for s in shadow if push_k - 20 <= s["k"] < push_k)
     after = max(abs(s["phi"]) for s in shadow if push_k <= s["k"] < push_k + 30)
     assert after > 3 * before                                                 # the push moved the model too
+
+
+@pytest.mark.slow          # a wall-clock run on the emulated brick
+def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(tmp_path):
+    from conftest import LOOPBACK
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+    with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
+        run_id = c.post("/api/runs", json={"phi0_deg": 1, "duration": 3}).json()["id"]
+        info = wait_ended(c.get, run_id)
+    assert info["end_reason"] == "duration"
+    assert info["summary"]["shadow"]["gap_rms_deg_max"] > 0.05      # vs < 0.01 on the simulated full model
