@@ -209,6 +209,14 @@ def sized(request, browser, server):
     ctx.close()
 
 
+def _start(pg, samples: int, duration: str | None = None) -> None:
+    """Start a run from the page and wait until it has drawn ``samples`` samples."""
+    if duration is not None:
+        pg.fill("#duration", duration)
+    pg.click("#start")
+    pg.wait_for_function(f"Number(document.getElementById('sample-count').textContent) > {samples}", timeout=10000)
+
+
 def _on_screen(pg, selector):
     box = pg.locator(selector).bounding_box()
     return box is not None and box["y"] >= 0 and box["y"] + box["height"] <= pg.size[1]
@@ -241,9 +249,7 @@ def test_a_run_at_both_widths_with_screenshots(sized):
 
 
 def test_start_during_a_run_is_disabled_and_a_refused_start_clears_nothing(page):
-    page.fill("#duration", "4")
-    page.click("#start")
-    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 10", timeout=10000)
+    _start(page, 10, "4")
     assert page.is_disabled("#start") and page.is_enabled("#stop") and page.is_disabled("#plant")
     before = int(page.text_content("#sample-count"))
     page.evaluate("document.getElementById('start').disabled = false")
@@ -268,8 +274,7 @@ def test_axis_labels_are_never_clipped_and_keep_their_minus_sign(page):
 
 
 def test_the_header_keeps_why_the_run_ended(page):
-    page.click("#start")
-    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 3", timeout=10000)
+    _start(page, 3)
     page.click("#estop")
     page.wait_for_function("document.getElementById('run-status').textContent === 'ended: emergency_stop'")
     page.wait_for_timeout(2000)
@@ -301,9 +306,7 @@ def test_the_designer_knows_the_balancing_controller_and_estimates_robustness(pa
 
 
 def test_gain_changes_and_pushes_are_marked_on_the_live_charts(page):
-    page.fill("#duration", "5")
-    page.click("#start")
-    page.wait_for_function("Number(document.getElementById('sample-count').textContent) > 5", timeout=10000)
+    _start(page, 5, "5")
     page.click("#q0plus3")
     page.click("#push")
     page.wait_for_function("Number(document.getElementById('chart-phi').dataset.markers || 0) >= 2", timeout=5000)
@@ -354,8 +357,7 @@ def test_with_a_token_the_page_asks_once_refuses_a_wrong_one_and_then_works(brow
         pg.click("#token-submit")
         pg.wait_for_selector("#conn.on", timeout=10000)
         pg.wait_for_function("document.getElementById('plant-status').textContent.startsWith('plant sim')")
-        pg.click("#start")
-        pg.wait_for_function("Number(document.getElementById('sample-count').textContent) > 3", timeout=10000)
+        _start(pg, 3)
         assert pg.is_hidden("#token-form")
         pg.close()
     finally:
