@@ -1,7 +1,7 @@
 """The Foxglove layout shipped with the service (foxglove-layout/nxt-balance.json), built with the SDK's
 layout classes (foxglove.layouts) so that it is checked against their schema, not hand-written JSON.
 
-Left: phi, u and theta over time (with phi_dot and the wheel rate on the same axes as their angles);
+Left: phi, u and theta over time, phi and u beside the shadow model's (the design model in closed loop);
 right: the robot in 3D (/scene, /tf), the Parameters panel (the live gains), the events (/log).
 Works live (ws://127.0.0.1:8765) and on a downloaded MCAP file: the channels are the same.
 """
@@ -25,10 +25,12 @@ def _plot(title: str, series: list[tuple[str, str]], y_label: str) -> fl.PlotPan
 def layout() -> fl.Layout:
     plots = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(content=_plot("body angle phi", [("/pendulum/state.phi", "phi (rad)"),
-                                                      ("/pendulum/state.true_phi", "true phi (rad, simulated)")],
+                                                      ("/pendulum/state.true_phi", "true phi (rad, simulated)"),
+                                                      ("/pendulum/shadow.phi", "design model phi (rad, shadow)")],
                                    "rad")),
         fl.SplitItem(content=_plot("controller output u", [("/pendulum/state.u", "u (rad/s^2, or V on NXT plants)"),
-                                                           ("/pendulum/state.volts", "motor volts (V)")], "u")),
+                                                           ("/pendulum/state.volts", "motor volts (V)"),
+                                                           ("/pendulum/shadow.u", "design model u (shadow)")], "u")),
         fl.SplitItem(content=_plot("wheel angle theta", [("/pendulum/state.theta", "theta (rad)"),
                                                          ("/pendulum/state.theta_dot", "theta_dot (rad/s)")],
                                    "rad, rad/s")),

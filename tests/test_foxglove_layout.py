@@ -3,7 +3,7 @@ import json
 
 from service.channels import channel_schemas
 from service.foxglove_layout import SHIPPED, layout_json
-from service.records import StateRecord
+from service.records import CHANNELS
 
 
 def _panels(node):
@@ -26,6 +26,6 @@ def test_the_layout_shows_plots_the_robot_parameters_and_events_on_channels_that
     for plot in (p for p in panels if p["panelType"] == "Plot"):
         for series in plot["config"]["paths"]:
             topic, _, field = series["value"].partition(".")
-            assert topic in topics and field in StateRecord.model_fields, series["value"]
+            assert topic in topics and field in CHANNELS[topic][1].model_fields, series["value"]
     log = next(p for p in panels if p["panelType"] == "Log")
     assert topics[log["config"]["topicToRender"]][0] == "foxglove.Log"
