@@ -261,6 +261,7 @@ class RunSession:
             last = self.shadow.last
             self.summary["shadow"] = {"gap_rms_deg_last_2s": math.degrees(last.gap_rms) if last else None,
                                       "gap_rms_deg_max": math.degrees(self._gap_max),
+                                      "stopped": self.shadow.stopped,
                                       "model": "reduced model (42), ZOH" if self.controller.kind == "pid"
                                       else "the balancing design's delayed nxt model"}
         rec = self.recorder

@@ -24,6 +24,7 @@ from .records import ShadowRecord, to_json
 
 GAP_WINDOW_S = 2.0
 POLL_S = 0.02
+FELL = math.pi / 2          # rad: past this the linear model means nothing; the shadow stops there
 
 
 def make_shadow(law: Law, plant: PlantConfig, sample_time: float, u_limit: float | None,
@@ -45,6 +46,7 @@ class ShadowRunner:
         self._sum_sq = 0.0
         self._next_k = 0
         self.last: ShadowRecord | None = None
+        self.stopped: str | None = None             # why the shadow stopped early (the model fell, an error)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="shadow", daemon=True)
 
@@ -71,7 +73,13 @@ class ShadowRunner:
         while True:
             stopping = self._stop.is_set()
             while self._ticks:
-                self._step(*self._ticks.popleft())
+                tick = self._ticks.popleft()
+                if self.stopped is not None:
+                    continue
+                try:
+                    self._step(*tick)
+                except Exception as exc:  # noqa: BLE001 - the shadow is an aid: it never touches the run
+                    self.stopped = f"{type(exc).__name__}: {exc}"
             if stopping:
                 return
             self._stop.wait(POLL_S)
@@ -82,6 +90,9 @@ class ShadowRunner:
             phi, u = self.model.step()
             at = self._next_k
             self._next_k += 1
+        if not math.isfinite(phi) or abs(phi) > FELL:
+            self.stopped = f"the design model fell at sample {at} (|phi| > 90 deg)"
+            return
         error = measured[0] - phi
         self._window.append((t, error * error))
         self._sum_sq += error * error

@@ -73,3 +73,18 @@ def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(
         info = wait_ended(c.get, run_id)
     assert info["end_reason"] == "duration"
     assert info["summary"]["shadow"]["gap_rms_deg_max"] > 0.05      # vs < 0.01 on the simulated full model
+
+
+def test_a_diverging_design_model_stops_the_shadow_not_the_run():
+    from service.hardware import PlantConfig
+    from service.shadow import ShadowRunner
+    from sim.gains import DiscreteGains
+    texts = []
+    runner = ShadowRunner(DiscreteGains(1.0, 1.0, 1.0, 0.0), PlantConfig(), 0.1, None, (0.01, 0.0, 0.0, 0.0),
+                          lambda t, text: texts.append(text))
+    runner.start()
+    for k in range(400):
+        runner.tick(k, k * 0.1, (0.0, 0.0, 0.0, 0.0))
+    runner.close()
+    assert runner.stopped is not None and "fell" in runner.stopped
+    assert texts and all("null" not in t and "Infinity" not in t for t in texts)
