@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -175,10 +176,12 @@ class FoxgloveLive:
             raise Unprocessable(name, "is read-only: change the kind with the design service")
         if not self.control:
             raise Conflict("this Foxglove server may not change the robot (start with --foxglove-control)")
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise Unprocessable(name, f"must be a number; got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise Unprocessable(name, f"must be a finite number; got {value!r}")
         c, force = self.core, self.force_next
         if name == "u_limit":
+            if not 0 <= value <= 1000:
+                raise Unprocessable(name, "must be within [0, 1000] (0 = no limit)")
             c.set_u_limit(float(value) if value > 0 else None)
         elif name == "sample_time":
             controller = c.controller
