@@ -1,6 +1,6 @@
 """WebSocket fan-out of samples, events and status.
 
-Messages: {"type": "samples", "samples": [...], "shadow": [...]} (either list may be absent; shadow: the
+Messages: {"type": "samples", "samples": [...], "shadow": [...]} ("shadow" only when there is one; the
 design model beside the run, service/shadow.py), {"type": "event", "event": {...}},
 {"type": "status", "status": {...}}, {"type": "controller", "controller": {...}}.
 
@@ -146,8 +146,9 @@ class TelemetryHub:
                         continue
                     key = (n, picked["samples"], picked["shadow"])
                     if key not in texts:
+                        # "samples" always present (clients read it on every samples message)
                         parts = [f'"{name}": [' + ",".join(payload[name][i][1] for i in chosen) + "]"
-                                 for name, chosen in picked.items() if chosen]
+                                 for name, chosen in picked.items() if chosen or name == "samples"]
                         texts[key] = '{"type": "samples", ' + ", ".join(parts) + "}"
                     client.offer(texts[key])
                 if client.dropped_in_a_row > DROP_LIMIT:
