@@ -261,8 +261,7 @@ def test_start_during_a_run_is_disabled_and_a_refused_start_clears_nothing(page)
 
 
 def test_axis_labels_are_never_clipped_and_keep_their_minus_sign(page):
-    page.fill("#duration", "2")
-    page.click("#start")
+    _start(page, 3, "2")                 # (the bar may still show the previous run's end until this one starts)
     page.wait_for_function("document.getElementById('run-status').textContent.startsWith('ended')", timeout=15000)
     page.wait_for_timeout(300)
     import json

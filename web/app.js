@@ -297,8 +297,8 @@ function connect() {
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
     if (msg.type === "samples") {
-      if (msg.samples) pushSamples(msg.samples);
-      if (msg.shadow) pushShadow(msg.shadow);
+      if (msg.samples && msg.samples.length) pushSamples(msg.samples);
+      if (msg.shadow && msg.shadow.length) pushShadow(msg.shadow);
     }
     else if (msg.type === "status") showStatus(msg.status);
     else if (msg.type === "event") onEvent(msg.event);
