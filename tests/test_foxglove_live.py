@@ -6,6 +6,9 @@ foxglove-sdk's.  Real processes and wall-clock runs: these are `slow` tests.
 from __future__ import annotations
 
 import json
+import subprocess
+import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -150,3 +153,18 @@ def test_on_the_real_robot_foxglove_may_stop_but_not_drive(tmp_path):
     finally:
         client.close()
         server.stop()
+
+
+def test_foxglove_s_own_client_library_subscribes_and_receives_every_sample(live):
+    """@foxglove/ws-protocol (what Foxglove's tools are built on) against the SDK server in the service."""
+    server, client = live
+    script = Path(__file__).resolve().parent / "js" / "foxglove_subscribe.mjs"
+    url = f"ws://127.0.0.1:{client.url.rsplit(':', 1)[1]}"
+    node = subprocess.Popen(["node", str(script), url, "/pendulum/state", "4"], stdout=subprocess.PIPE, text=True)
+    time.sleep(1.0)                                     # connected and subscribed before the run starts
+    run_id = httpx.post(server.url + "/api/runs", json={"duration": 2}).json()["id"]
+    out = json.loads(node.communicate(timeout=30)[0])
+    info = wait_ended(lambda p: httpx.get(server.url + p), run_id)
+    assert out["protocol"] == "foxglove.sdk.v1" and out["errors"] == []
+    assert out["channel"] == {"topic": "/pendulum/state", "encoding": "json", "schemaName": "pendulum.State"}
+    assert out["ks"] == list(range(info["samples"]))     # every sample, in order
