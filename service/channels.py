@@ -24,6 +24,12 @@ def channel_schemas(visual: bool = True) -> dict[str, tuple[str, dict[str, Any]]
     return out
 
 
+def log_time_ns(t0_ns: int, t: float) -> int:
+    """The log time of a record at run time ``t`` s in a run that started at ``t0_ns`` (unix ns): every
+    sink stamps the same record with the same time."""
+    return t0_ns + max(0, int(round(t * 1e9)))
+
+
 def schema_bytes(schema: dict[str, Any]) -> bytes:
     """The schema as both sinks store it (the same bytes in the file and on the wire)."""
     return json.dumps(schema).encode()

@@ -133,14 +133,13 @@ class ServiceCore:
         """Computed here, counted among the computations in flight (service/compute_pool.py): a design
         takes 2-5 ms (30 ms for a PID at T0 = 1 ms, its predicted response), in slices the loop
         preempts at the switch interval; a preview takes hundreds of ms and goes to the worker."""
-        isolate = False
         if body.kind == "balance":
-            out, balance = self.compute.run(isolate, modeling.design_balance, body, self.plant_config,
+            out, balance = self.compute.run(False, modeling.design_balance, body, self.plant_config,
                                             self.measured_delay)
             if body.apply:
                 out["applied"] = self.change_balance(balance, "design", body.force).as_dict()
             return out
-        out, gains = self.compute.run(isolate, modeling.design, body)
+        out, gains = self.compute.run(False, modeling.design, body)
         if body.apply:
             assert gains is not None           # modeling refuses apply for continuous designs
             T = 0.1 if body.sample_time is None else body.sample_time

@@ -34,7 +34,7 @@ from pydantic import BaseModel, ValidationError
 from sim.errors import SimError
 
 from . import commands
-from .channels import ENCODING, SCHEMA_ENCODING, channel_schemas, schema_bytes
+from .channels import ENCODING, SCHEMA_ENCODING, channel_schemas, log_time_ns, schema_bytes
 from .core import ServiceCore
 from .errors import Conflict, NotFound, StorageFailure, Unprocessable, UnstableChange, finite_json
 from .run_session import RecordSink
@@ -54,7 +54,7 @@ class LiveSink:
     def put(self, topic: str, t: float, text: str) -> None:
         channel = self.channels.get(topic)
         if channel is not None:
-            channel.log(text, log_time=self.t0_ns + max(0, int(round(t * 1e9))))
+            channel.log(text, log_time=log_time_ns(self.t0_ns, t))
 
 
 class _Empty(BaseModel):

@@ -22,7 +22,7 @@ from typing import Any, BinaryIO
 
 from mcap.writer import Writer
 
-from .channels import ENCODING, SCHEMA_ENCODING, channel_schemas, schema_bytes
+from .channels import ENCODING, SCHEMA_ENCODING, channel_schemas, log_time_ns, schema_bytes
 from .mcap_files import CHUNK_SIZE, LIBRARY, RepairFailed, repair, str_map
 
 FLUSH_INTERVAL = 0.5
@@ -178,7 +178,7 @@ class McapRecorder:
 
     def _write(self, writer: Writer, channels: dict[str, int], topic: str, t: float, text: str) -> None:
         try:
-            ns = _check_time(self.t0 + max(0, int(round(t * 1e9))))
+            ns = _check_time(log_time_ns(self.t0, t))
             seq = self._seq.get(topic, 0)
             self._seq[topic] = (seq + 1) & 0xFFFFFFFF
             writer.add_message(channel_id=channels[topic], log_time=ns, data=text.encode(), publish_time=ns,

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from . import foxglove
+from .channels import log_time_ns
 from .clock import Clock, SimulatedClock, WallClock
 from .control_step import ControlStep, Law, LoopEnd, StepConfig, Tick, law_gains, law_kind
 from .hardware import Hardware, HardwareError, PlantConfig
@@ -203,7 +204,7 @@ class RunSession:
         if self.geometry is None or (self._last_tf_t is not None and t - self._last_tf_t < 1.0 / foxglove.VIZ_RATE):
             return
         R, L = self.geometry
-        ns = self.t0_ns + max(0, int(round(t * 1e9)))
+        ns = log_time_ns(self.t0_ns, t)
         if self._last_scene_t is None or t - self._last_scene_t >= SCENE_REPEAT_S - 1e-9:
             self._last_scene_t = t
             self._emit("/scene", t, json.dumps(foxglove.scene(ns, R, L)))
@@ -232,7 +233,7 @@ class RunSession:
         message = str(event.get("message", event["type"]))
         self._emit("/pendulum/events", t, to_json(EventRecord(k=k, t=t, type=str(event["type"]), message=message)))
         level = foxglove.log_level(str(event["type"]), event.get("reason"))
-        self._emit("/log", t, json.dumps(foxglove.log(self.t0_ns + max(0, int(round(t * 1e9))), level,
+        self._emit("/log", t, json.dumps(foxglove.log(log_time_ns(self.t0_ns, t), level,
                                                       f"[{event['type']}] {message}", f"run {self.id}")))
 
     def _recording_failed(self, message: str) -> None:
