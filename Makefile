@@ -53,14 +53,15 @@ reproduce: $(STAMP)
 dist: $(STAMP) $(WEB_STAMP)
 	$(BIN)/python -m build --wheel --no-isolation --outdir dist .
 
+# each a module of the benchmarks package, run from the root (they import the tests' helpers as tests.helpers)
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_sim.py
-	$(BIN)/python benchmarks/bench_link.py
-	$(BIN)/python benchmarks/bench_loop.py
-	$(BIN)/python benchmarks/bench_offline.py
-	$(BIN)/python benchmarks/bench_robustness.py
-	$(BIN)/python benchmarks/bench_balance_emulated.py
+	$(BIN)/python -m benchmarks.bench_sim
+	$(BIN)/python -m benchmarks.bench_link
+	$(BIN)/python -m benchmarks.bench_loop
+	$(BIN)/python -m benchmarks.bench_offline
+	$(BIN)/python -m benchmarks.bench_robustness
+	$(BIN)/python -m benchmarks.bench_balance_emulated
 
 # every safety scenario of issue 12 at full size (~4 min): a table of expected vs observed
 soak: $(STAMP)
-	$(BIN)/python benchmarks/soak_reliability.py
+	$(BIN)/python -m benchmarks.soak_reliability

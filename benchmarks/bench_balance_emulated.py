@@ -5,7 +5,7 @@ controller is its default), runs 60 s with a 0.3 rad/s push through /api/plant/d
 prints what issue 8 asks of it: the end, missed deadlines, |phi| after 2 s and after the push, the
 wheel travel, loop lateness, and the summary's measured vs predicted figures.
 
-Run: .venv/bin/python benchmarks/bench_balance_emulated.py [--seconds 60]
+Run (from the project root): .venv/bin/python -m benchmarks.bench_balance_emulated [--seconds 60]
 """
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ import argparse
 import io
 import json
 import math
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -21,8 +20,7 @@ from pathlib import Path
 import httpx
 from mcap.reader import make_reader
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from conftest import Server  # noqa: E402
+from tests.helpers import Server
 
 R = 0.04
 

@@ -5,7 +5,7 @@ control cycle.  The cycle timed is the service's own path: the NXT plant's
 read() (Brick.read_sensors) and write() (Brick.drive), as the loop calls them,
 and Brick.control_cycle, which makes the same two calls.
 
-Run: .venv/bin/python benchmarks/bench_link.py
+Run (from the project root): .venv/bin/python -m benchmarks.bench_link
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from nxt_link.brick import Brick
 from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
-from service.hardware import NxtHardware, PlantConfig, emulated_nxt
+from service.hardware import EmulatedNxtHardware, NxtHardware, PlantConfig
 
 N = 5000
 
@@ -56,7 +56,7 @@ def main() -> None:
     plant.start(0.0, 0.0)
     service_cycle, service_min = per_call(lambda: plant.write(plant.read().phi), n=2000)
     plant.close()
-    paced_plant = emulated_nxt(PlantConfig(kind="emulated"), 0.01)
+    paced_plant = EmulatedNxtHardware(PlantConfig(kind="emulated"), 0.01)
     paced_plant.start(0.0, 0.0)
     paced_cycle, _ = per_call(lambda: paced_plant.write(paced_plant.read().phi), n=200)
     paced_plant.close()

@@ -12,7 +12,7 @@ shadow model off (NXT_BALANCE_SHADOW=0) is the baseline for the shadow's.
 Targets: p99 jitter <= 1 ms and no missed deadline in every case; with Foxglove,
 p99 jitter no worse than 2x without it (issue 10); with the shadow, within 1.5x (issue 11).
 
-Run: .venv/bin/python benchmarks/bench_loop.py [--seconds 60] [--clients 50]
+Run (from the project root): .venv/bin/python -m benchmarks.bench_loop [--seconds 60] [--clients 50]
 """
 from __future__ import annotations
 
@@ -21,7 +21,6 @@ import asyncio
 import io
 import json
 import os
-import sys
 import tempfile
 import threading
 import time
@@ -32,9 +31,8 @@ import numpy as np
 import websockets
 from mcap.reader import make_reader
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from conftest import Server, free_port  # noqa: E402
-from foxglove_client import FoxgloveClient  # noqa: E402
+from tests.foxglove_client import FoxgloveClient
+from tests.helpers import Server, free_port
 
 T0 = 0.01
 

@@ -5,7 +5,7 @@ service's whole run path (step, scheduler, records, MCAP file, summary), against
 a baseline measured in the same run: the bare closed-loop simulation of the same
 plant and gains (sim.simulate.simulate_sampled), which the run cannot beat.
 
-Run: .venv/bin/python benchmarks/bench_offline.py
+Run (from the project root): .venv/bin/python -m benchmarks.bench_offline
 """
 from __future__ import annotations
 
@@ -15,11 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from service.core import ServiceCore
+from service.domain import ServiceCore
 from service.records import RunRequest
 from service.settings import Settings
 from sim.design import PoleSpec, design_discrete
 from sim.params import model_preset, table1
+from sim.pid_law import PidLaw
 from sim.plants import make_plant
 from sim.simulate import simulate_sampled
 
@@ -40,12 +41,12 @@ def main() -> None:
     print(f"== {DURATION:g} s runs of the simulated full plant in simulated time (median of 5)")
     for T in (0.1, 0.01):
         gains = design_discrete(model_preset("table1"), PoleSpec(zeta=0.707, wn=5.0), T).gains
-        core.change_gains(gains, T, "put", force=False)
-        core.set_u_limit(None)
+        core.tuner.change(PidLaw(gains, T), "put", force=False)
+        core.tuner.set_u_limit(None)
 
         def service_run() -> None:
             info = core.start_run(RunRequest(phi0=math.radians(0.6), duration=DURATION, realtime=False))
-            session = core.active
+            session = core.runs.active
             assert session is not None and session.id == info.id
             session.wait(60)
             assert session.end is not None and session.end.reason == "duration"

@@ -5,7 +5,7 @@
 the step-by-step NxtPlant + BalanceController (sim/simulate.py, simulate_balance) for a few runs.
 Target: 1,000 x 30 s in <= 3 s on this 2-core machine.
 
-Run: .venv/bin/python benchmarks/bench_robustness.py
+Run (from the project root): .venv/bin/python -m benchmarks.bench_robustness
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@
 2. 10,000 closed-loop runs (discrete PID, full model, 5 s, T0 = 0.1 s, 1 ms
    inner step) through the batch kernel (target: <= 3 s).
 
-Run: .venv/bin/python benchmarks/bench_sim.py
+Run (from the project root): .venv/bin/python -m benchmarks.bench_sim
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Not part of the test suite (it takes about two minutes and keeps wall-clock dead
 scenarios at test size are in tests/test_reliability.py.  Real servers where the scenario is about
 the process (signals, sockets), the service core in-process where it is about the loop.
 
-Run: .venv/bin/python benchmarks/soak_reliability.py [--only NAME ...]
+Run (from the project root): .venv/bin/python -m benchmarks.soak_reliability [--only NAME ...]
 """
 from __future__ import annotations
 
@@ -26,18 +26,19 @@ from pathlib import Path
 
 import httpx
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
-from conftest import Server  # noqa: E402
-from test_reliability import _half_sent_request, _nonzero_power_sets, _silent_websocket  # noqa: E402
+from nxt_link.brick import ALL_COAST
+from service.domain import ServiceCore, modeling
+from service.records import RunRequest
+from service.requests import commands
+from service.requests.schemas import SimulateRequest
+from service.runs.mcap_files import is_complete, read_metadata
+from service.settings import Settings
+from sim.control_law import DesignSpec
+from sim.gains import DiscreteGains
+from sim.pid_law import PidLaw
+from tests.helpers import Server, half_sent_request, nonzero_power_sets, silent_websocket
 
-from nxt_link.brick import ALL_COAST  # noqa: E402
-from service import modeling  # noqa: E402
-from service.core import ServiceCore  # noqa: E402
-from service.mcap_files import is_complete, read_metadata  # noqa: E402
-from service.records import RunRequest  # noqa: E402
-from service.schemas import SimulateRequest  # noqa: E402
-from service.settings import Settings  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 Row = tuple[str, str, str, bool]
 
@@ -58,7 +59,7 @@ def sigterm() -> Row:
     s = Server(runs)
     design_1ms(s.url)
     run_id = httpx.post(s.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
-    clients = [_silent_websocket(s.port) for _ in range(10)] + [_half_sent_request(s.port)]
+    clients = [silent_websocket(s.port) for _ in range(10)] + [half_sent_request(s.port)]
     time.sleep(3.0)
     sent = time.monotonic()
     s.proc.send_signal(signal.SIGTERM)
@@ -85,7 +86,7 @@ def _reader_gaps(with_stuck: bool, seconds: float) -> tuple[float, int, int, int
     runs.mkdir()
     s = Server(runs)
     design_1ms(s.url)
-    stuck = _silent_websocket(s.port) if with_stuck else None
+    stuck = silent_websocket(s.port) if with_stuck else None
     arrivals: list[float] = []
     stop = threading.Event()
 
@@ -124,7 +125,7 @@ def stuck_client(seconds: float = 25.0) -> Row:
 def cross_site() -> Row:
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     evil = "http://evil.example"
     with TestClient(create_app(Settings(runs_dir=tmpdir())), base_url="http://127.0.0.1") as c:
         attempts = [c.post("/api/runs", content='{"duration": 5}', headers={"content-type": "text/plain",
@@ -175,7 +176,7 @@ def runs_dir_read_only() -> Row:
         core.shutdown()
         if real:
             _unmount(ro)
-    ok = all(name == "StorageFailure" and took < 1.0 for name, took in observed) and core.active is None
+    ok = all(name == "StorageFailure" and took < 1.0 for name, took in observed) and core.runs.active is None
     kind = "read-only tmpfs" if real else "runs dir under a file (no root to mount a read-only tmpfs)"
     return (f"runs dir not writable ({kind})", "507 at once each time, no wedge",
             ", ".join(f"{n} in {t * 1e3:.0f} ms" for n, t in observed), ok)
@@ -190,10 +191,10 @@ def runs_dir_full() -> Row:
     try:
         t0 = time.monotonic()
         core.start_run(RunRequest(phi0=0.01, duration=8))
-        assert core.active is not None
-        run = core.active
+        assert core.runs.active is not None
+        run = core.runs.active
         run.wait(20)
-        info = core.run_info(run.id)
+        info = core.store.info(run.id)
         t1 = time.monotonic()
         temp = list(base.glob("*.tmp"))
         t2 = time.monotonic()
@@ -221,13 +222,13 @@ def estops(n: int = 100) -> Row:
     try:
         for _ in range(n):
             run = core.start_run(RunRequest(phi0=0.01))
-            brick = core.hardware.emulated
+            brick = core.plant.hardware.emulated
             time.sleep(rng.uniform(0.0, 0.05))
             before = brick.handled
             core.emergency_stop()
             since = list(brick.log)[len(brick.log) - (brick.handled - before):]
-            late += len(_nonzero_power_sets(since[since.index(ALL_COAST):]))
-            assert core.run_info(run.id).end_reason == "emergency_stop"
+            late += len(nonzero_power_sets(since[since.index(ALL_COAST):]))
+            assert core.store.info(run.id).end_reason == "emergency_stop"
     finally:
         core.shutdown()
     return (f"{n} emergency stops on the emulated brick", "no motor write after the estop's motors-off",
@@ -236,25 +237,25 @@ def estops(n: int = 100) -> Row:
 
 def adjusts(n: int = 100) -> Row:
     core = ServiceCore(Settings(runs_dir=tmpdir()))
-    q0 = core.controller.gains.q0
-    journal = len(core.controller.journal)
+    q0 = core.tuner.law.pid.q0
+    journal = len(core.tuner.journal)
     with concurrent.futures.ThreadPoolExecutor(16) as pool:
-        list(pool.map(lambda i: core.adjust("q0", 0.5 if i % 2 else -0.5, True), range(n)))
+        list(pool.map(lambda i: core.tuner.adjust("q0", 0.5 if i % 2 else -0.5, True), range(n)))
     expected = q0 * (1.005 * 0.995) ** (n // 2)
-    lost = n - (len(core.controller.journal) - journal)
-    ok = lost == 0 and math.isclose(core.controller.gains.q0, expected, rel_tol=1e-12)
+    lost = n - (len(core.tuner.journal) - journal)
+    ok = lost == 0 and math.isclose(core.tuner.law.pid.q0, expected, rel_tol=1e-12)
     core.shutdown()
     return (f"{n} concurrent adjusts of q0 (+-0.5 %)", "none lost (journal +100, q0 exact)",
-            f"lost {lost}, q0 error {abs(core.controller.gains.q0 / expected - 1):.1e}", ok)
+            f"lost {lost}, q0 error {abs(core.tuner.law.pid.q0 / expected - 1):.1e}", ok)
 
 
 def _run_hammered(hammer: Callable[[ServiceCore], None], seconds: float) -> dict:
     core = ServiceCore(Settings(runs_dir=tmpdir(), plant="sim", fidelity="nxt"))   # balancer at T0 = 10 ms
-    core.compute.prestart()
+    core.modeling.pool.prestart()
     stop = threading.Event()
     try:
         core.start_run(RunRequest(phi0=0.01, duration=seconds))
-        run = core.active
+        run = core.runs.active
         threads = [threading.Thread(target=lambda: [hammer(core) for _ in iter(stop.is_set, True)])
                    for _ in range(2)]
         for t in threads:
@@ -263,7 +264,7 @@ def _run_hammered(hammer: Callable[[ServiceCore], None], seconds: float) -> dict
         stop.set()
         for t in threads:
             t.join()
-        timing = core.run_info(run.id).summary["measured"]["timing"]
+        timing = core.store.info(run.id).summary["measured"]["timing"]
     finally:
         core.shutdown()
     return timing
@@ -273,12 +274,12 @@ def simulate_hammer(seconds: float = 10.0) -> Row:
     body = SimulateRequest(q0=-600.0, q1=800.0, q2=-210.0, gamma=0.5, duration=5.0)
 
     def in_process(core: ServiceCore) -> None:           # what POST /api/simulate did before
-        c = core.controller
-        modeling.preview(core.plant_config, c.gains, 0.1, c.u_limit, body)
+        law = PidLaw(DiscreteGains(body.q0, body.q1, body.q2, body.gamma), 0.1)
+        modeling.preview(law, core.context(), modeling.PreviewSpec(duration=body.duration), core.tuner.u_limit)
 
     def isolated(core: ServiceCore) -> None:             # what it does now during a run
         with contextlib.suppress(Exception):
-            core.simulate(body)
+            commands.simulate(core, body)
     base = _run_hammered(in_process, seconds)
     now = _run_hammered(isolated, seconds)
     ok = now["missed"] == 0
@@ -292,17 +293,13 @@ def simulate_hammer(seconds: float = 10.0) -> Row:
 def recording_at_2ms(seconds: float = 20.0) -> Row:
     """The probe saw one ~20 ms stall at T0 = 2 ms (the loop waiting for the GIL while the writer
     compressed) end a run.  The writer compresses 64 KiB chunks (zstd, which releases the GIL)."""
-    from service.modeling import design
-    from service.schemas import DesignRequest
     core = ServiceCore(Settings(runs_dir=tmpdir(), plant="sim", fidelity="reduced"))
     try:
-        _out, gains = design(DesignRequest(zeta=0.707, wn=5, sample_time=0.002))
-        assert gains is not None
-        core.change_gains(gains, 0.002, "put", False)
+        core.design(DesignSpec(zeta=0.707, wn=5, sample_time=0.002), apply=True, force=False)
         core.start_run(RunRequest(phi0=0.01, duration=seconds))
-        run = core.active
+        run = core.runs.active
         run.wait(seconds + 10)
-        info = core.run_info(run.id)
+        info = core.store.info(run.id)
     finally:
         core.shutdown()
     timing = info.summary["measured"]["timing"]
@@ -326,9 +323,9 @@ def memory(n: int = 20) -> Row:
         for _ in range(n):
             info = core.start_run(RunRequest(phi0=0.01, duration=120, realtime=False))   # 12,000 samples
             deadline = time.monotonic() + 60
-            while core.active is not None and time.monotonic() < deadline:
+            while core.runs.active is not None and time.monotonic() < deadline:
                 time.sleep(0.02)
-            assert core.run_info(info.id).status == "ended"
+            assert core.store.info(info.id).status == "ended"
             rss.append(rss_mb())
     finally:
         core.shutdown()

@@ -11,21 +11,23 @@ telegram of the wrong length with 0xBF "insane packet"; the real firmware
 reads stale bytes instead.  Set it False to get the firmware's behaviour
 (short telegrams read as zero-padded).
 
-Physics are injected: anything with ``advance(t)``, ``gyro_rate_deg_s()``,
-``motor_angle_deg(port)`` and ``set_duty(port, duty)`` (duty -100..100, the
-PWM actually applied).  ``BenchPhysics`` is a robot standing still on a
-bench with free-spinning wheels.
+Physics are injected: anything with ``advance(t)``, ``gyro_counts()`` (the
+gyro's raw ADC value at the last tick), ``motor_angle_deg(port)`` and
+``set_duty(port, duty)`` (duty -100..100, the PWM actually applied).  The sensor
+itself is part of the physics: the robot's gyro (its offset, noise and drift) is
+the caller's (sim/nxt_robot.py for the service's emulated plant).
+``BenchPhysics`` is a body standing still on a bench with free-spinning wheels
+and an ideal gyro, for the protocol's own tests.
 """
 from __future__ import annotations
 
 import collections
 import math
-import random
 import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 from . import protocol as P
@@ -33,16 +35,18 @@ from . import protocol as P
 
 class BrickPhysics(Protocol):
     def advance(self, t: float) -> None: ...
-    def gyro_rate_deg_s(self) -> float: ...
+    def gyro_counts(self) -> int: ...
     def motor_angle_deg(self, port: int) -> float: ...
     def set_duty(self, port: int, duty: float) -> None: ...
 
 
 class BenchPhysics:
-    """Body held still; each wheel a first-order motor (speed ~ duty, tau 50 ms)."""
+    """Body held still; each wheel a first-order motor (speed ~ duty, tau 50 ms); an ideal gyro (600 counts
+    at rest, 1 count per deg/s, no noise)."""
 
     MAX_SPEED_DEG_S = 900.0
     TAU = 0.05
+    GYRO_AT_REST = 600
 
     def __init__(self) -> None:
         self.t: float | None = None
@@ -63,8 +67,8 @@ class BenchPhysics:
             self.speed[i] += (target - old) * k
             self.angle[i] += 0.5 * (old + self.speed[i]) * dt
 
-    def gyro_rate_deg_s(self) -> float:
-        return self.rate
+    def gyro_counts(self) -> int:
+        return int(min(max(round(self.GYRO_AT_REST + self.rate), 0), 1023))
 
     def motor_angle_deg(self, port: int) -> float:
         return self.angle[port]
@@ -108,14 +112,6 @@ class _Input:
 
 
 @dataclass
-class GyroModel:
-    offset: float = 600.0
-    counts_per_deg_s: float = 1.0
-    noise_counts: float = 0.5
-    drift_counts_per_sqrt_s: float = 0.02
-
-
-@dataclass
 class BrickConfig:
     name: str = "NXT"
     address: bytes = bytes([0x00, 0x16, 0x53, 0x0A, 0x0B, 0x0C])
@@ -124,9 +120,7 @@ class BrickConfig:
     battery_mv: float = 8000.0
     sleep_limit_ms: int = 600_000
     gyro_port: int = 3
-    gyro: GyroModel = field(default_factory=GyroModel)
     strict_length: bool = True
-    seed: int = 0
     telegram_period: float = 0.0   # s; 0.001 = the firmware's one telegram per 1 ms tick
 
 
@@ -154,9 +148,6 @@ class EmulatedBrick:
         self.t0 = clock()
         self.outputs = [_Output() for _ in range(3)]
         self.inputs = [_Input() for _ in range(4)]
-        self.rng = random.Random(self.config.seed)
-        self.gyro_offset = self.config.gyro.offset
-        self._last_drift_t = 0.0
         self.handled = 0
         self._last_handled = -1.0
         self.unplugged = False
@@ -322,20 +313,9 @@ class EmulatedBrick:
         return self._ok(op)                 # PLAYTONE, STOPSOUNDPLAYBACK
 
     # -- sensors ----------------------------------------------------------------
-    def _gyro_raw(self, t: float) -> int:
-        g = self.config.gyro
-        dt = t - self._last_drift_t
-        if dt > 0 and g.drift_counts_per_sqrt_s > 0:
-            self.gyro_offset += self.rng.gauss(0.0, g.drift_counts_per_sqrt_s * math.sqrt(dt))
-        self._last_drift_t = t
-        value = self.gyro_offset + g.counts_per_deg_s * self.physics.gyro_rate_deg_s()
-        if g.noise_counts > 0:
-            value += self.rng.gauss(0.0, g.noise_counts)
-        return int(min(max(round(value), 0), 1023))
-
     def _values(self, port: int, t: float) -> tuple[int, int]:
         i = self.inputs[port]
-        raw = self._gyro_raw(t) if port == self.config.gyro_port and i.sensor_type in (
+        raw = self.physics.gyro_counts() if port == self.config.gyro_port and i.sensor_type in (
             P.SENSOR_LIGHT_INACTIVE, P.SENSOR_ANGLE) else 1023
         if i.sensor_type in (P.SENSOR_LIGHT_INACTIVE, 0x05):
             normalized = int(min(1023, max(0, 1023 - (raw - 200) * 100 / 68)))

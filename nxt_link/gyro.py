@@ -1,15 +1,15 @@
-"""HiTechnic gyro: calibration at rest, optional slow drift tracking, counts to rad/s."""
+"""HiTechnic gyro: calibration at rest (the readings' mean, refused when the robot moves).
+
+Counts -> rad/s and the offset tracking are the host's estimate, not the link's: sim/nxt_host.py.
+"""
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from .errors import InvalidRequest, NxtError
-
-DEG = math.pi / 180.0
 
 
 class RobotMoving(NxtError):
@@ -40,19 +40,3 @@ def calibrate(read_raw: Callable[[], int], samples: int = 50, interval: float = 
         raise RobotMoving(f"gyro readings spread {span} counts (std {noise:.2f}) while calibrating: "
                           "hold the robot still")
     return Calibration(statistics.fmean(values), noise, samples)
-
-
-class GyroRate:
-    """raw counts -> rad/s, with ``drift_alpha`` (e.g. 0.999 per sample) tracking the offset."""
-
-    def __init__(self, calibration: Calibration, counts_per_deg_s: float = 1.0, sign: float = 1.0,
-                 drift_alpha: float | None = None) -> None:
-        self.offset = calibration.offset
-        self.counts_per_deg_s = counts_per_deg_s
-        self.sign = sign
-        self.drift_alpha = drift_alpha
-
-    def __call__(self, raw: int) -> float:
-        if self.drift_alpha is not None:
-            self.offset = self.drift_alpha * self.offset + (1 - self.drift_alpha) * raw
-        return self.sign * (raw - self.offset) / self.counts_per_deg_s * DEG

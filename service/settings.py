@@ -58,12 +58,9 @@ class Settings:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
         if not 0 <= self.foxglove_port <= 65535:
             raise ValueError(f"foxglove port must be within [0, 65535] (0 = off); got {self.foxglove_port}")
-        if self.faults:
-            from .faults import parse_cli
-            if self.plant != "emulated":
-                raise ValueError(f"--fault needs --plant emulated (faults are injected into the emulated brick); "
-                                 f"the plant is {self.plant}")
-            parse_cli(self.faults)
+        if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)
+            raise ValueError(f"--fault needs --plant emulated (faults are injected into the emulated brick); "
+                             f"the plant is {self.plant}")
         if not self.is_loopback and not self.token:
             raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
                              "every /api route and the WebSocket require it")

@@ -63,7 +63,7 @@ def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, ArrayLike], *
     """
     T = check_sample_time(sample_time)
     duration = check_duration(duration)
-    g = vars(gains) if isinstance(gains, DiscreteGains) else gains
+    g = gains if isinstance(gains, dict) else gains.as_dict()
     sizes = [np.size(v) for v in (phi0, phi_dot0, *g.values(), a21 if a21 is not None else 0,
                                   b2 if b2 is not None else 0)]
     if full_terms:

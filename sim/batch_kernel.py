@@ -16,6 +16,20 @@ from numba import prange
 from .dynamics import Vector, accelerations, rk4
 from .jit import compiled, compiled_parallel
 from .laws import balance_law, continuous_pid, pid_with_delay, saturate
+from .nxt_io import (
+    counts_to_rate,
+    drifted_offset,
+    first_tick_at_or_after,
+    gyro_counts,
+    power_for_volts,
+    queue_pop,
+    queue_push,
+    tacho_count,
+    track_offset,
+    trapezoid,
+    volts_for_power,
+    wheel_angle,
+)
 
 Matrix = Vector
 
@@ -87,86 +101,84 @@ def run_continuous(kind: int, p: Vector, kp: float, ki: float, kd: float, lim: f
 
 
 # --------------------------------------------------------------------------- the balancing controller on the nxt plant
-RAD_TO_DEG = 180.0 / math.pi
-
-
 @compiled_parallel
-def run_balance_batch(plant: Matrix, v_max: Vector, delay: Vector, offset_error: Vector, gyro_noise: Vector,
-                      gyro_drift: Vector, phi0: Vector, seeds: Vector, K: Vector, Phi: Matrix, Gamma0: Vector,
-                      Gamma1: Vector, M: Matrix, lag: int, T: float, inner_step: float, samples: int,
+def run_balance_batch(plant: Matrix, v_max: Vector, delay: Vector, offset_error: Vector, gyro: Matrix,
+                      phi0: Vector, seeds: Vector, K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector,
+                      M: Matrix, lag: int, T: float, tick: float, samples: int, calibration_samples: int,
                       drift_alpha: float, fall_limit: float,
                       settle_after: float) -> tuple[Vector, Vector, Vector, Matrix]:
     """The balancing controller (sim/laws.py ``balance_law``, as sim/controllers.py's BalanceController
-    calls it) on N `nxt` plants, step for step what sim/plants.py's NxtPlant does inside
-    sim/simulate.py's sampled loop: gyro counts rounded and clipped (offset 600, noise, a random-walk
-    drift), the offset tracked from the calibrated value, phi integrated (trapezoid), the tacho in
-    whole degrees, PWM in whole percent of the battery's voltage, every command landing a link delay
-    after the read at the first inner step, RK4 of sim/dynamics.py one inner step at a time.
+    calls it) on N `nxt` robots, step for step what sim/plants.py's NxtPlant does inside
+    sim/simulate.py's sampled loop, through the same compiled chain (sim/nxt_io.py): the robot held
+    while the host averages ``calibration_samples`` gyro readings (one per tick; ``offset_error`` is
+    added to that mean: a calibration made off), then per sample the gyro counts (offset random walk,
+    noise) and the tacho, the host's offset tracking, trapezoid and wheel angle, the law, whole-percent
+    PWM landing a link delay later at the next tick, and RK4 of sim/dynamics.py one tick at a time.
 
-    plant (N, 8): nxt constants; K as ``balance_law`` takes it.  Returns fell_at (nan: stayed up),
-    max |phi| after ``settle_after`` s, max |theta| (rad), and the final true state (N, 4).
+    plant (N, 8): nxt constants; gyro (N, 5): offset, counts per deg/s, sign, noise, drift (the robot's
+    GyroConfig); seeds: each robot's noise seed.  Returns fell_at (nan: stayed up), max |phi| after
+    ``settle_after`` s, max |theta| (rad), and the final true state (N, 4).
     """
     n = plant.shape[0]
     fell_at = np.full(n, np.nan)
     max_phi = np.zeros(n)
     max_theta = np.zeros(n)
     final = np.empty((n, 4))
-    sub = max(1, int(round(T / inner_step)))
+    sub = max(1, int(round(T / tick)))
     depth = int(math.ceil(np.max(delay) / T)) + 2 if n else 2
     for i in prange(n):
-        np.random.seed(int(seeds[i]))
         p = plant[i]
+        seed = int(seeds[i])
+        g_offset, g_scale, g_sign, g_noise, g_drift = gyro[i, 0], gyro[i, 1], gyro[i, 2], gyro[i, 3], gyro[i, 4]
+        # the robot (sim/nxt_robot.py), held for calibration
         phi, phi_dot, theta, theta_dot = phi0[i], 0.0, 0.0, 0.0
-        true_offset = 600.0
-        offset = 600.0 + offset_error[i]
+        ticks = 0
+        true_offset, offset_tick = g_offset, 0
+        total = 0.0
+        for _ in range(calibration_samples):
+            true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
+            offset_tick = ticks
+            total += gyro_counts(true_offset, g_scale, g_sign, 0.0, g_noise, seed, ticks)
+            ticks += 1
+        ticks0 = ticks
+        # the host (sim/nxt_host.py)
+        offset = total / calibration_samples + offset_error[i]
         phi_hat, last_rate, last_t = phi0[i], 0.0, 0.0
         estimate = np.array([phi0[i], 0.0, 0.0, 0.0, 0.0])
         history = np.zeros(max(K.shape[0] - 5, lag, 1))
-        lands_q = np.zeros(depth)
-        volts_q = np.zeros(depth)
+        arrive_q = np.zeros(depth)
+        power_q = np.zeros(depth)
         queued = 0
-        applied = 0.0
+        duty = 0.0
         t = 0.0
         for k in range(samples):
-            # read (NxtPlant.read): the sensors as the NXT gives them, the host's estimate from them
-            value = true_offset + 1.0 * 1.0 * phi_dot * RAD_TO_DEG
-            if gyro_noise[i] > 0:
-                value += np.random.normal(0.0, gyro_noise[i])
-            raw = min(max(round(value), 0), 1023)
-            tacho = math.floor((theta - phi) * RAD_TO_DEG)
-            if drift_alpha > 0:
-                offset = drift_alpha * offset + (1 - drift_alpha) * raw
-            rate = 1.0 * (raw - offset) / 1.0 / RAD_TO_DEG
-            previous = rate if k == 0 else last_rate
-            phi_hat += 0.5 * (rate + previous) * (0.0 if k == 0 else t - last_t)
+            # read (NxtPlant.read): the robot's sample at this tick, the host's estimate from it
+            true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
+            offset_tick = ticks
+            raw = gyro_counts(true_offset, g_scale, g_sign, phi_dot, g_noise, seed, ticks)
+            tacho = tacho_count(theta - phi)
+            offset = track_offset(offset, raw, drift_alpha)
+            rate = counts_to_rate(raw, offset, g_scale, g_sign)
+            if k == 0:
+                phi_hat = trapezoid(phi_hat, rate, rate, 0.0)
+            else:
+                phi_hat = trapezoid(phi_hat, rate, last_rate, t - last_t)
             last_rate, last_t = rate, t
-            theta_meas = math.radians(tacho) + phi_hat
             # update
             u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate, history, phi_hat, rate,
-                                  theta_meas)
-            # write (NxtPlant.write): whole-percent PWM, on its way for the link delay
-            power = int(max(-100, min(100, round(100.0 * u / v_max[i]))))
-            lands_q[queued], volts_q[queued] = t + delay[i], power / 100.0 * v_max[i]
-            queued += 1
-            # advance, one inner step at a time (NxtPlant.advance(inner_step), sub times)
+                                  wheel_angle(tacho, phi_hat))
+            # write (NxtPlant.write): whole-percent PWM, arriving a link delay later
+            queued = queue_push(arrive_q, power_q, queued, first_tick_at_or_after(ticks * tick + delay[i], tick),
+                                power_for_volts(u, v_max[i]))
+            # advance (NxtRobot.step), one tick at a time
             for _ in range(sub):
-                end = t + inner_step
-                while queued > 0:
-                    before = max(0, math.ceil((lands_q[0] - t - 1e-12) / inner_step)) * inner_step
-                    if before >= end - t - 1e-12:
-                        break
-                    applied = volts_q[0]
-                    for j in range(queued - 1):
-                        lands_q[j], volts_q[j] = lands_q[j + 1], volts_q[j + 1]
-                    queued -= 1
-                duration = end - t
-                if duration > 1e-12:
-                    steps = max(1, int(math.ceil(duration / inner_step - 1e-9)))
-                    phi, phi_dot, theta, theta_dot = rk4(3, p, phi, phi_dot, theta, theta_dot, applied,
-                                                         duration / steps, steps)
-                t = end
-                if gyro_drift[i] > 0 and inner_step > 0:
-                    true_offset += np.random.normal(0.0, gyro_drift[i] * math.sqrt(inner_step))
+                while queued > 0 and arrive_q[0] <= ticks:
+                    duty = power_q[0]
+                    queued = queue_pop(arrive_q, power_q, queued)
+                phi, phi_dot, theta, theta_dot = rk4(3, p, phi, phi_dot, theta, theta_dot,
+                                                     volts_for_power(duty, v_max[i]), tick, 1)
+                ticks += 1
+            t = (ticks - ticks0) * tick
             if t > settle_after:
                 max_phi[i] = max(max_phi[i], abs(phi))
             max_theta[i] = max(max_theta[i], abs(theta))

@@ -19,8 +19,8 @@ import numpy as np
 
 from .balance import BalanceDesign
 from .errors import DesignError
-from .gains import ContinuousGains, DiscreteGains
-from .laws import balance_law, continuous_pid, pid_with_delay, saturate
+from .gains import DiscreteGains
+from .laws import balance_law, pid_with_delay, saturate
 
 
 @dataclass
@@ -74,27 +74,6 @@ class DiscretePID:
         self.saturated = applied != u
         s.u2, s.u1, s.e2, s.e1 = s.u1, applied, s.e1, e
         return applied
-
-
-class ContinuousPID:
-    """Eqs. (55)-(56): xi' = ki e, u = kp e + xi + kd de/dt, with clamping anti-windup.
-
-    For simulation inside an ODE: ``output`` is algebraic, ``xi_rate`` is the
-    integrator's derivative.
-    """
-
-    def __init__(self, gains: ContinuousGains, output_limit: float | None = None) -> None:
-        check_gains(gains.as_dict())
-        self.gains = gains
-        self.output_limit = output_limit
-
-    def output(self, e: float, e_dot: float, xi: float) -> float:
-        g = self.gains
-        return continuous_pid(g.kp, g.ki, g.kd, self.output_limit or 0.0, e, e_dot, xi)[0]
-
-    def xi_rate(self, e: float, e_dot: float, xi: float) -> float:
-        g = self.gains
-        return continuous_pid(g.kp, g.ki, g.kd, self.output_limit or 0.0, e, e_dot, xi)[1]
 
 
 def check_gains(gains: dict[str, float]) -> None:

@@ -10,7 +10,7 @@ for one plant kind and its command:
 - ``NXT``: the full model driven by two NXT DC motors, volts in (NXTway-GS; see sim/motor.py).
 
 The plants of sim/plants.py, the batch and continuous kernels of
-sim/batch_kernel.py and the emulated brick's physics all call these functions,
+sim/batch_kernel.py and the robot of sim/nxt_robot.py (the emulated brick's physics) all call these functions,
 so there is no second copy to drift apart.  Plant constants travel as a float
 array (``*_constants`` below) because numba takes no dataclasses.
 
@@ -29,7 +29,6 @@ from .jit import compiled
 from .params import LinearReducedModel, PhysicalParams
 
 REDUCED, FULL_V, FULL_U, NXT = 0, 1, 2, 3
-KIND_NAMES = {REDUCED: "reduced", FULL_V: "full/v", FULL_U: "full/u", NXT: "nxt/volts"}
 
 Vector = NDArray[np.float64]
 

@@ -31,7 +31,3 @@ class DiscreteGains:
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
-
-
-DISCRETE_GAIN_NAMES = ("q0", "q1", "q2", "gamma")
-CONTINUOUS_GAIN_NAMES = ("kp", "ki", "kd")

@@ -20,6 +20,9 @@ from .dynamics import (
     decoupling_force,
     full_accelerations,
     full_constants,
+    nxt_accelerations,
+    nxt_constants,
+    nxt_volts_for_wheel_acceleration,
     reduced_constants,
 )
 from .params import LinearReducedModel, PhysicalParams
@@ -37,6 +40,18 @@ def full_dynamics(x: Vector, u: float, p: PhysicalParams) -> Vector:
 def decoupling_input(x: Vector, v: float, p: PhysicalParams) -> float:
     """Eq. (24): the force u that makes the wheel acceleration theta_ddot equal v."""
     return float(decoupling_force(full_constants(p), float(x[0]), float(x[1]), float(v)))
+
+
+def nxt_dynamics(x: Vector, volts: float, p: PhysicalParams) -> Vector:
+    """State derivative of the `nxt` plant (NXTway-GS: the full model driven by two DC motors, sim/dynamics.py)
+    for motor voltage ``volts`` on both wheels."""
+    phi_ddot, theta_ddot = nxt_accelerations(nxt_constants(p), float(x[0]), float(x[1]), float(x[3]), float(volts))
+    return np.array([x[1], phi_ddot, x[3], theta_ddot], dtype=np.float64)
+
+
+def voltage_for_wheel_acceleration(x: Vector, v: float, p: PhysicalParams) -> float:
+    """Invert the motor model: the voltage that makes theta_ddot = v now (the `v` input on `nxt`)."""
+    return float(nxt_volts_for_wheel_acceleration(nxt_constants(p), float(x[0]), float(x[1]), float(x[3]), float(v)))
 
 
 def reduced_dynamics(x: Vector, v: float, model: LinearReducedModel) -> Vector:

@@ -21,7 +21,6 @@ the error over 3 s is below 1e-9 rad (tests/test_simulate.py).
 """
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass, field
 
@@ -30,9 +29,10 @@ import numpy as np
 from . import dynamics
 from .dynamics import Vector
 from .errors import ParameterError
-from .motor import BATTERY_DEFAULT_MV, max_motor_voltage
+from .nxt_host import NxtHostEstimator
+from .nxt_io import power_for_volts, tacho_count, volts_for_power
+from .nxt_robot import BATTERY_DEFAULT_MV, WHEEL_PORTS, GyroConfig, NxtRobot
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
-from .sensors import GyroConfig, GyroEstimator, GyroSensor, NxtStateEstimator, tacho_degrees
 
 FIDELITIES = ("reduced", "full", "nxt")
 INPUT_MODES = {"reduced": ("v",), "full": ("v", "u"), "nxt": ("volts", "v")}
@@ -127,54 +127,77 @@ class FullPlant(SimPlant):
 
 @dataclass
 class NxtConfig:
+    """The robot and its link as the simulated `nxt` plant runs them."""
+
     battery_mv: float = BATTERY_DEFAULT_MV
-    link_delay: float = 0.003          # s from write() to the motors
+    link_delay: float = 0.003          # s from write() to the brick
     gyro: GyroConfig = field(default_factory=GyroConfig)
-    gyro_drift_alpha: float | None = None   # estimator drift tracking, None = off
-    calibration_samples: int = 100
+    gyro_drift_alpha: float | None = None   # the host's offset tracking, None = off
+    calibration_samples: int = 100     # readings at rest (one per tick) before the run
     seed: int = 0
 
 
 class NxtPlant(SimPlant):
-    """The real robot as far as the controller can tell (see module docstring)."""
+    """The real robot as far as the controller can tell (see module docstring): the robot of
+    sim/nxt_robot.py (the same one the emulated brick runs), the link's delay, and the host's
+    estimate of sim/nxt_host.py (the same one the service's NXT plant runs)."""
 
     fidelity = "nxt"
 
     def __init__(self, params: PhysicalParams, input_mode: str = "volts", inner_step: float = 1e-3,
                  config: NxtConfig | None = None) -> None:
-        super().__init__(input_mode, dynamics.NXT, dynamics.nxt_constants(params), inner_step)
         self.params = params
         self.config = config or NxtConfig()
-        self.v_max = max_motor_voltage(self.config.battery_mv)
-        self._setup_sensors()
+        self.robot = self._new_robot(inner_step)
+        super().__init__(input_mode, dynamics.NXT, dynamics.nxt_constants(params), inner_step)
+        self.v_max = self.robot.v_max
+        self._setup_host()
 
-    def _setup_sensors(self) -> None:
-        self.rng = np.random.default_rng(self.config.seed)
-        self.gyro = GyroSensor(self.config.gyro, self.rng)
-        self.estimator = GyroEstimator(self.config.gyro.counts_per_deg_s, self.config.gyro.sign,
-                                       self.config.gyro_drift_alpha)
-        self.state_estimator = NxtStateEstimator(self.estimator)
-        self.applied_volts = 0.0
+    def _new_robot(self, inner_step: float) -> NxtRobot:
+        c = self.config
+        return NxtRobot(self.params, c.gyro, c.battery_mv, c.seed, tick=inner_step)
+
+    def _setup_host(self) -> None:
+        g = self.config.gyro
+        self.host = NxtHostEstimator(g.counts_per_deg_s, g.sign, self.config.gyro_drift_alpha)
         self.last_volts = 0.0
         self.power = 0
-        # commands on their way, in order: (time it lands, volts); with a delay over one period
-        # there are several, and the link delivers every one of them
-        self._pending: collections.deque[tuple[float, float]] = collections.deque()
         self._last_reading: Reading | None = None
+        self._ticks0 = self.robot.ticks            # the robot's clock when the run started
+
+    @property
+    def x(self) -> Vector:
+        return self.robot.x
+
+    @x.setter
+    def x(self, value: Vector) -> None:
+        self.robot.x = value
+
+    @property
+    def applied_volts(self) -> float:
+        """The voltage at the motors now (a command reaches them a link delay after it is written)."""
+        return self.robot.volts()
 
     def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
-        super().reset(phi0, phi_dot0)
-        self._setup_sensors()
-        # Calibrate at rest, as the service does before a run; the person
-        # holding the robot tells the estimator its starting angle.
-        self.calibration = self.estimator.calibrate(
-            [self.gyro.read(0.0) for _ in range(self.config.calibration_samples)])
-        self.estimator.phi = phi0
+        """A fresh robot (same seed: the same noise) at the lean, calibrated at rest as the service does
+        before a run, one reading per tick; the person holding the robot tells the estimator its angle."""
+        self.robot = self._new_robot(self.inner_step)
+        self.robot.reset(phi0, phi_dot0)
+        samples = []
+        for _ in range(self.config.calibration_samples):
+            samples.append(self.robot.gyro_counts())
+            self.robot.step()
+        self.robot.release()
+        self._setup_host()
+        self.calibration = self.host.calibrate(samples)
+        self.host.phi = phi0
+        self.t = 0.0
+        self.command = 0.0
 
     def quantize(self, volts: float) -> tuple[int, float]:
         """Volts -> whole-percent PWM of the battery-limited maximum, and back."""
-        power = int(max(-100, min(100, round(100.0 * volts / self.v_max))))
-        return power, power / 100.0 * self.v_max
+        power = power_for_volts(volts, self.v_max)
+        return power, volts_for_power(power, self.v_max)
 
     def write(self, command: float, in_volts: bool = False) -> None:
         """The command as the plant's input mode reads it, or as volts when ``in_volts`` (the
@@ -186,9 +209,10 @@ class NxtPlant(SimPlant):
             r = self._last_reading or self.read()
             theta_dot = 0.0 if math.isnan(r.theta_dot) else r.theta_dot
             volts = dynamics.nxt_volts_for_wheel_acceleration(self.constants, r.phi, r.phi_dot, theta_dot, command)
-        self.power, volts_q = self.quantize(volts)
-        self.last_volts = volts_q
-        self._pending.append((self.t + self.config.link_delay, volts_q))
+        self.power, self.last_volts = self.quantize(volts)
+        arrives = self.robot.t + self.config.link_delay
+        for port in WHEEL_PORTS:
+            self.robot.schedule_duty(port, self.power, arrives)
 
     def wheel_acceleration(self, volts: float, r: Reading) -> float:
         """theta_ddot that ``volts`` gives at the state the sensors report (the motor model forward)."""
@@ -196,32 +220,24 @@ class NxtPlant(SimPlant):
         return float(dynamics.nxt_accelerations(self.constants, r.phi, r.phi_dot, theta_dot, volts)[1])
 
     def read(self) -> Reading:
-        phi, phi_dot, theta, _ = self.x
-        raw = self.gyro.read(phi_dot)
-        tacho = tacho_degrees(theta - phi)
-        phi_hat, rate, theta_hat, theta_dot = self.state_estimator.update(self.t, raw, tacho)
+        raw = self.robot.gyro_counts()
+        phi, _, theta, _ = self.robot.x
+        tacho = tacho_count(theta - phi)
+        phi_hat, rate, theta_hat, theta_dot = self.host.update(self.t, raw, tacho)
         self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho)
         return self._last_reading
 
+    def push(self, phi_dot_change: float) -> None:
+        self.robot.push(phi_dot_change)
+
     def advance(self, duration: float) -> None:
-        """Integrate; a pending command lands at the first inner step at or after its arrival."""
-        end = self.t + duration
-        while self._pending:
-            lands, volts = self._pending[0]
-            before = max(0, math.ceil((lands - self.t - 1e-12) / self.inner_step)) * self.inner_step
-            if before >= end - self.t - 1e-12:     # it lands in a later interval
-                break
-            if before > 0:
-                super().advance(before)
-            self.applied_volts = volts
-            self._pending.popleft()
-        if end - self.t > 1e-12:
-            super().advance(end - self.t)
-        self.t = end
-        self.gyro.drift(duration)          # a random walk: one draw for the interval has the same law
+        """Tick by tick (``duration`` in whole ticks); a command lands at the first tick at or after its arrival."""
+        for _ in range(max(1, int(round(duration / self.inner_step)))):
+            self.robot.step()
+        self.t = (self.robot.ticks - self._ticks0) * self.inner_step
 
     def applied_command(self) -> float:
-        return self.applied_volts
+        return self.robot.volts()
 
 
 def make_plant(fidelity: str, *, model: LinearReducedModel | None = None, params: PhysicalParams | None = None,

@@ -15,15 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from .balance import BalanceDesign, offset_tracking_alpha
+from .balance import BalanceDesign
 from .batch_kernel import run_balance_batch
 from .dynamics import nxt_constants
 from .errors import ParameterError
-from .motor import max_motor_voltage
+from .nxt_host import offset_tracking_alpha
+from .nxt_io import TICK, max_motor_voltage
+from .nxt_robot import GyroConfig
 from .params import PhysicalParams, table1
+from .plants import NxtConfig
 from .simulate import DEFAULT_FALL_LIMIT, check_duration
-
-INNER_STEP = 1e-3
 
 
 @dataclass(frozen=True)
@@ -60,14 +61,27 @@ def draw(runs: int, spread: Spread, design: BalanceDesign, rng: np.random.Genera
     L = base.L * rng.uniform(1 - s.mass_and_length, 1 + s.mass_and_length, runs)
     plant = np.array([nxt_constants(base.with_changes(M=m, L=length, Jphi=m * length**2 / 3))
                       for m, length in zip(M, L, strict=True)])
+    g = GyroConfig()
     return {"plant": plant,
             "v_max": np.array([max_motor_voltage(mv) for mv in rng.uniform(*s.battery_mv, runs)]),
             "delay": design.gains.delay * rng.uniform(*s.delay_factor, runs),
             "offset_error": rng.uniform(-s.offset_error_counts, s.offset_error_counts, runs),
-            "gyro_noise": rng.uniform(*s.noise_counts, runs),
-            "gyro_drift": np.full(runs, s.drift_counts_per_sqrt_s),
+            "gyro": gyro_matrix(runs, g, noise=rng.uniform(*s.noise_counts, runs),
+                                drift=np.full(runs, s.drift_counts_per_sqrt_s)),
             "phi0": np.radians(rng.uniform(-s.phi0_deg, s.phi0_deg, runs)),
             "seeds": rng.integers(0, 2**31 - 1, runs).astype(np.float64)}
+
+
+def gyro_matrix(runs: int, gyro: GyroConfig, noise: np.ndarray | None = None,
+                drift: np.ndarray | None = None) -> np.ndarray:
+    """(runs, 5): offset, counts per deg/s, sign, noise, drift per robot, as the kernel takes them."""
+    out = np.tile([gyro.offset, gyro.counts_per_deg_s, gyro.sign, gyro.noise_counts,
+                   gyro.drift_counts_per_sqrt_s], (runs, 1)).astype(np.float64)
+    if noise is not None:
+        out[:, 3] = noise
+    if drift is not None:
+        out[:, 4] = drift
+    return out
 
 
 def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: float,
@@ -81,11 +95,10 @@ def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: floa
     alpha = offset_tracking_alpha(g.sample_time) if drift_alpha is None else drift_alpha
     c = conditions
     fell, max_phi, max_theta, final = run_balance_batch(
-        c["plant"], c["v_max"], c["delay"], c["offset_error"], c["gyro_noise"], c["gyro_drift"], c["phi0"],
+        c["plant"], c["v_max"], c["delay"], c["offset_error"], c["gyro"], c["phi0"],
         c["seeds"], g.law_vector(), np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(),
-        np.ascontiguousarray(est.M), m.lag,
-        g.sample_time, INNER_STEP, int(round(check_duration(duration) / g.sample_time)), alpha,
-        fall_limit, settle_after)
+        np.ascontiguousarray(est.M), m.lag, g.sample_time, TICK, int(round(check_duration(duration) / g.sample_time)),
+        NxtConfig().calibration_samples, alpha, fall_limit, settle_after)
     return fell, max_phi, max_theta, final
 
 

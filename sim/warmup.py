@@ -9,10 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import dynamics
-from .controllers import DiscretePID
+from .balance import design_lqr
+from .controllers import BalanceController, DiscretePID
 from .gains import DiscreteGains
 from .laws import continuous_pid
+from .nxt_host import NxtHostEstimator
+from .nxt_io import max_motor_voltage, power_for_volts, tacho_count, volts_for_power
 from .params import linear_model_from_params, table1
+from .plants import NxtPlant
 
 
 def warm_up() -> None:
@@ -26,3 +30,14 @@ def warm_up() -> None:
     dynamics.nxt_volts_for_wheel_acceleration(dynamics.nxt_constants(p), 0.0, 0.0, 0.0, 0.0)
     DiscretePID(DiscreteGains(0.0, 0.0, 0.0, 0.0), 1.0).step(0.0)
     continuous_pid(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # the NXT chain: the robot, the link, the host's estimate, the balancing law
+    plant = NxtPlant(p, "volts")
+    plant.reset(0.0)
+    plant.write(0.5)
+    plant.advance(1e-3)
+    plant.read()
+    host = NxtHostEstimator(drift_alpha=0.99)
+    host.start(600.0, 0.5, 0.0)
+    host.update(0.0, 600, tacho_count(0.0))
+    volts_for_power(power_for_volts(1.0, max_motor_voltage(8000.0)), 8.0)
+    BalanceController(design_lqr(p)).step(0.0, 0.0, 0.0)

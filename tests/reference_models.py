@@ -46,3 +46,11 @@ def nxt_rhs(x, volts, p):
     mass, f = _mass_and_forcing(x, p, jm2=2 * p.n**2 * p.jm)
     theta_dd, phi_dd = np.linalg.solve(mass, f + motor)
     return np.array([x[1], phi_dd, x[3], theta_dd])
+
+
+def continuous_pid(kp, ki, kd, limit, e, e_dot, xi):
+    """Eqs. (55)-(56) with clamping anti-windup, written apart from sim/laws.py: (output, d xi/dt)."""
+    raw = kp * e + xi + kd * e_dot
+    saturated = limit is not None and abs(raw) > limit
+    xi_rate = 0.0 if saturated and raw * ki * e > 0 else ki * e
+    return (max(-limit, min(limit, raw)) if saturated else raw), xi_rate

@@ -8,17 +8,12 @@ import scipy.linalg
 import scipy.signal
 
 from sim import dynamics
-from sim.balance import (
-    augment,
-    closed_loop_poles,
-    design_lqr,
-    design_poles,
-    discretize_with_delay,
-    nxt_linear_model,
-    offset_tracking_alpha,
-)
+from sim.balance import closed_loop_poles, design_lqr, design_poles
+from sim.delayed import augment, discretize_with_delay
 from sim.design import PoleSpec, design_discrete
 from sim.errors import SimError
+from sim.nxt_host import offset_tracking_alpha
+from sim.nxt_linear import nxt_linear_model
 from sim.params import linear_model_from_params, table1
 from sim.plants import NxtConfig, make_plant
 from sim.simulate import Disturbance, simulate_balance, simulate_sampled
@@ -150,20 +145,24 @@ def test_a_mismatched_delay_is_seen_by_the_stability_check():
     assert max(abs(z) for z in closed_loop_poles(P, g, d.estimator)) > 1
 
 
-def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant():
-    """One copy of the physics: with the noise off, kernel and NxtPlant + BalanceController agree to 1e-9."""
+@pytest.mark.parametrize("noisy", [False, True])
+def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy):
+    """One copy of the physics and of the NXT chain: kernel and NxtPlant + BalanceController agree to 1e-9,
+    with the gyro's noise and drift on too (the same counter-based draws, sim/nxt_io.py)."""
     from sim import robustness
-    from sim.sensors import GyroConfig
+    from sim.nxt_robot import GyroConfig
     d = design_lqr(P)
-    for phi0, delay in ((math.radians(2), 0.003), (math.radians(-1), 0.0), (math.radians(1), 0.017)):
+    gyro = GyroConfig() if noisy else GyroConfig(noise_counts=0, drift_counts_per_sqrt_s=0)
+    for seed, (phi0, delay) in enumerate(((math.radians(2), 0.003), (math.radians(-1), 0.0),
+                                          (math.radians(1), 0.017))):
         design = d if delay == 0.003 else design_lqr(P, delay=delay)
         plant = make_plant("nxt", params=P, input_mode="volts", nxt_config=NxtConfig(
-            link_delay=delay, gyro=GyroConfig(noise_counts=0, drift_counts_per_sqrt_s=0),
-            gyro_drift_alpha=offset_tracking_alpha(0.01)))
+            link_delay=delay, gyro=gyro, gyro_drift_alpha=offset_tracking_alpha(0.01), seed=seed))
         tr = simulate_balance(plant, design, 5.0, phi0=phi0)
         conditions = {"plant": dynamics.nxt_constants(P)[None, :], "v_max": np.array([plant.v_max]),
-                      "delay": np.array([delay]), "offset_error": np.zeros(1), "gyro_noise": np.zeros(1),
-                      "gyro_drift": np.zeros(1), "phi0": np.array([phi0]), "seeds": np.zeros(1)}
+                      "delay": np.array([delay]), "offset_error": np.zeros(1),
+                      "gyro": robustness.gyro_matrix(1, gyro), "phi0": np.array([phi0]),
+                      "seeds": np.array([float(seed)])}
         fell, max_phi, max_theta, final = robustness.run(design, conditions, 5.0)
         assert not tr.fell and not np.isfinite(fell[0])
         np.testing.assert_allclose(final[0], [tr.phi[-1], tr.phi_dot[-1], tr.theta[-1], tr.theta_dot[-1]],

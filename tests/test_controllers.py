@@ -2,9 +2,11 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from sim.controllers import ContinuousPID, DiscretePID
+from sim.controllers import DiscretePID
 from sim.errors import DesignError
-from sim.gains import ContinuousGains, DiscreteGains
+from sim.gains import DiscreteGains
+from sim.laws import continuous_pid
+from tests import reference_models
 
 G = DiscreteGains(q0=-486.915, q1=649.912, q2=-178.832, gamma=-0.040042)
 
@@ -67,8 +69,11 @@ def test_reset_and_invalid_gains():
 
 
 def test_continuous_pid_law():
-    pid = ContinuousPID(ContinuousGains(kp=2.0, ki=3.0, kd=0.5), output_limit=10.0)
-    assert pid.output(1.0, 2.0, 0.5) == pytest.approx(2 + 0.5 + 1.0)
-    assert pid.output(100.0, 0.0, 0.0) == 10.0
-    assert pid.xi_rate(100.0, 0.0, 0.0) == 0.0      # clamped while saturated
-    assert pid.xi_rate(1.0, 0.0, 0.0) == 3.0
+    """The compiled law (55)-(56) against the one written apart, and its clamping anti-windup."""
+    assert continuous_pid(2.0, 3.0, 0.5, 10.0, 1.0, 2.0, 0.5)[0] == pytest.approx(2 + 0.5 + 1.0)
+    assert continuous_pid(2.0, 3.0, 0.5, 10.0, 100.0, 0.0, 0.0) == (10.0, 0.0)     # clamped while saturated
+    assert continuous_pid(2.0, 3.0, 0.5, 10.0, 1.0, 0.0, 0.0)[1] == 3.0
+    assert continuous_pid(2.0, 3.0, 0.5, -1.0, 100.0, 0.0, 0.0) == (200.0, 300.0)  # limit <= 0: none
+    for e, e_dot, xi in ((0.3, -1.0, 0.2), (-7.0, 2.0, 1.0), (6.0, 1.0, -2.0)):
+        assert continuous_pid(2.0, 3.0, 0.5, 10.0, e, e_dot, xi) == pytest.approx(
+            reference_models.continuous_pid(2.0, 3.0, 0.5, 10.0, e, e_dot, xi))

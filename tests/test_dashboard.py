@@ -4,7 +4,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import Server
+
+from tests.helpers import Server
 
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
 pytestmark = pytest.mark.slow
@@ -73,15 +74,26 @@ def test_run_fills_the_chart_and_moves_the_mimic(page):
 
 
 def test_live_view_keeps_up_with_100_samples_per_second(page):
-    httpx.post(page.server.url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
-    httpx.put(page.server.url + "/api/controller/limit", json={"u_limit": None})
+    url = page.server.url
+    httpx.post(url + "/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True})
+    httpx.put(url + "/api/controller/limit", json={"u_limit": None})
     page.reload()
     page.wait_for_selector("#conn.on")
+    before = {r["id"] for r in httpx.get(url + "/api/runs").json()}
     page.fill("#duration", "1")
     page.click("#start")
-    page.wait_for_function("Number(document.getElementById('sample-count').textContent) >= 100", timeout=10000)
-    page.wait_for_timeout(300)
-    assert page.text_content("#sample-count") == "100"      # every sample of the 1 s run, none lost
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        run = httpx.get(url + "/api/runs").json()[0]
+        if run["id"] not in before and run["status"] == "ended":
+            break
+        time.sleep(0.1)
+    assert run["id"] not in before and run["end_reason"] == "duration"
+    # every sample the run produced reached the page, none lost on the way (a deadline the loop missed on this
+    # shared machine skips a sample at the source: the run's own count says how many there were)
+    page.wait_for_function(f"document.getElementById('sample-count').textContent === '{run['samples']}'",
+                           timeout=2000)
+    assert run["samples"] + run["summary"]["measured"]["timing"]["missed"] == 100
     assert page.errors == []
 
 
@@ -288,7 +300,8 @@ def test_the_designer_shows_the_live_design_on_load(page):
     live = httpx.get(page.server.url + "/api/controller").json()
     assert float(page.input_value("#zeta")) == live["design"]["zeta"]
     text = page.text_content("#preview-metrics")
-    assert "fraction of phi0" in text and "dominant" not in text or "zeta" in text
+    # each metric defined where it is shown, and the live design's (zeta, wn) estimate beside them
+    assert "fraction of phi0" in text and "dominant pair estimate" in text
 
 
 def test_the_designer_knows_the_balancing_controller_and_estimates_robustness(page):

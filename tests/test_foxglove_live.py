@@ -12,9 +12,10 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import Server, free_port, wait_ended
-from foxglove_client import FoxgloveClient
 from mcap.reader import make_reader
+
+from tests.foxglove_client import FoxgloveClient
+from tests.helpers import Server, free_port, wait_ended
 
 pytestmark = pytest.mark.slow
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import schemathesis
 from hypothesis import HealthCheck, settings
 
-from service.app import create_app
+from service.http_api.app import create_app
 from service.settings import Settings
 
 RUNS = Path(tempfile.mkdtemp(prefix="nxt-balance-fuzz-"))

@@ -3,7 +3,7 @@ import json
 import subprocess
 from pathlib import Path
 
-from conftest import wait_ended
+from tests.helpers import wait_ended
 
 SCRIPT = Path(__file__).resolve().parent / "js" / "read_mcap.mjs"
 
@@ -35,7 +35,7 @@ def test_finished_run_is_an_indexed_file_with_json_schema_channels(client, tmp_p
 
 
 def test_repaired_crash_file_reads_indexed(client, tmp_path):
-    from service.mcap_files import repair
+    from service.runs.mcap_files import repair
     run_id = client.post("/api/runs", json={"duration": 1}).json()["id"]
     wait_ended(client.get, run_id)
     data = client.get(f"/api/runs/{run_id}/mcap").content

@@ -73,7 +73,7 @@ def test_open_loop_divergence_rate_is_sqrt_a21():
     from sim.plants import make_plant
     m = model_preset("table1")
     rate = open_loop_divergence_rate(m)
-    assert rate == math.sqrt(m.a21)
+    assert rate == pytest.approx(max(np.linalg.eigvals(linearize(m)[0]).real), rel=1e-12)   # the unstable pole
     plant = make_plant("reduced", model=m)
     plant.reset(1e-9)
     plant.advance(0.5)

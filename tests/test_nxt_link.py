@@ -8,7 +8,7 @@ from nxt_link import protocol as P
 from nxt_link.brick import Brick, volts_to_power
 from nxt_link.emulator import BrickConfig, EmulatedBrick, Faults
 from nxt_link.errors import BrickStatusError, LinkLost, LinkTimeout, NotFound, OutOfRangeError, ProtocolError
-from nxt_link.gyro import GyroRate, RobotMoving, calibrate
+from nxt_link.gyro import RobotMoving, calibrate
 from nxt_link.transport import UsbTransport
 from nxt_link.usb_backend import EmulatedUsbBackend
 
@@ -141,16 +141,10 @@ def test_power_clipping_and_volts():
 def test_gyro_calibration_and_refusal():
     values = iter([600, 600, 601, 599, 600, 600, 601, 599, 600, 600, 600])
     cal = calibrate(lambda: next(values), samples=10, sleep=lambda s: None)
-    assert cal.offset == pytest.approx(600.0) and cal.noise < 1
-    rate = GyroRate(cal)
-    assert rate(610) == pytest.approx(10 * 3.141592653589793 / 180)
+    assert cal.offset == pytest.approx(600.0) and cal.noise < 1 and cal.samples == 10
     moving = iter([600] + [600 + 5 * k for k in range(10)])
     with pytest.raises(RobotMoving):
         calibrate(lambda: next(moving), samples=10, sleep=lambda s: None)
-    tracking = GyroRate(cal, drift_alpha=0.9)
-    for _ in range(100):
-        tracking(605)
-    assert tracking.offset == pytest.approx(605, abs=0.01)
 
 
 def test_bluetooth_transport_with_length_prefix():

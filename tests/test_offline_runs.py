@@ -5,15 +5,14 @@ import math
 import time
 
 import pytest
-from conftest import wait_ended
 from mcap.reader import make_reader
 
-from service.clock import SimulatedClock
-from service.control_step import ControlStep, StepConfig
-from service.hardware import Hardware, NxtHardware, PlantConfig, SimulatedHardware, emulated_nxt
-from service.scheduler import Scheduler
+from service.hardware import EmulatedNxtHardware, Hardware, NxtHardware, PlantConfig, SimulatedHardware
+from service.loop import ControlStep, Scheduler, SimulatedClock, StepConfig
 from sim.design import PoleSpec, design_discrete
 from sim.params import model_preset
+from sim.pid_law import PidLaw
+from tests.helpers import wait_ended
 
 
 def messages(data: bytes) -> dict[str, list[dict]]:
@@ -101,9 +100,10 @@ def test_scheduler_and_step_in_simulated_time_without_a_thread():
     hw = CountingHardware(PlantConfig(kind="sim", fidelity="full"), 0.1)
     hw.start(0.02, 0.0)
     events, ticks, ends = [], [], []
-    step = ControlStep(hw, gains, StepConfig(0.1, 2.0, None, math.radians(45)), on_event=events.append)
-    step.request_gains(gains, {"type": "gains_changed", "entry": None})
-    step.request_gains(gains, {"type": "gains_changed", "entry": None})
+    law = PidLaw(gains, 0.1)
+    step = ControlStep(hw, law, StepConfig(0.1, 2.0, None, math.radians(45)), on_event=events.append)
+    step.request_law(law, {"type": "gains_changed", "entry": None})
+    step.request_law(law, {"type": "gains_changed", "entry": None})
     scheduler = Scheduler(step, SimulatedClock(), 0.1, on_sample=lambda t, timing: ticks.append((t, timing)),
                           on_end=ends.append)
     scheduler.run()                                     # inline: no thread, no sleeping
@@ -115,24 +115,51 @@ def test_scheduler_and_step_in_simulated_time_without_a_thread():
     assert abs(ticks[-1][0].measurement.phi) < abs(ticks[0][0].measurement.phi)
 
 
-def test_every_plant_satisfies_the_hardware_interface():
-    members = ["start", "read", "write", "motors_off", "close", "disturb"]
-    for hw in (SimulatedHardware(PlantConfig(), 0.1), emulated_nxt(PlantConfig(kind="emulated"), 0.01),
-               NxtHardware(PlantConfig(kind="nxt"), 0.01)):
+def test_every_plant_keeps_the_interfaces_promises():
+    """Simulated and emulated plants: a push moves the true state, writes reach the motors until motors_off and
+    none after it; faults only on the emulated brick.  A real NXT that is not there: a clear refusal."""
+    from service.hardware import FaultSpec, HardwareError
+    for hw in (SimulatedHardware(PlantConfig(kind="sim", fidelity="nxt"), 0.01),
+               EmulatedNxtHardware(PlantConfig(kind="emulated"), 0.01)):
         checked: Hardware = hw
-        assert all(callable(getattr(checked, m)) for m in members)
-        assert isinstance(checked.simulated_time, bool) and checked.kind in ("sim", "emulated", "nxt")
+        try:
+            checked.start(0.0, 0.0)
+            before = checked.read().true_state
+            checked.disturb(0.5)
+            assert checked.read().true_state[1] > before[1] + 0.3          # the push, then 10 ms of physics
+            checked.write(2.0, volts=True)
+            assert checked.last_volts == pytest.approx(2.0, abs=0.1)
+            checked.motors_off()
+            checked.write(2.0, volts=True)                                  # dropped: the stop is final
+            assert checked.last_volts == 0.0
+            if checked.kind == "emulated":
+                assert hw.emulated.motors_off()
+                checked.apply_faults(FaultSpec(latency=0.001))
+                assert hw.emulated.faults.latency == 0.001
+            else:
+                assert hw.plant.power == 0
+                with pytest.raises(HardwareError):
+                    checked.apply_faults(FaultSpec(latency=0.001))
+        finally:
+            checked.close()
+    real = NxtHardware(PlantConfig(kind="nxt"), 0.01)
+    with pytest.raises(HardwareError) as exc:
+        real.start(0.0, 0.0)
+    assert exc.value.reason == "calibration_failed"
+    with pytest.raises(HardwareError) as exc:
+        real.disturb(0.1)
+    assert exc.value.reason == "not_supported"
 
 
 def test_nxt_plants_track_the_gyro_offset_and_report_it():
     """The offset wanders; NXT plants follow it with the balancers' slow low-pass, sample by sample."""
-    hw = emulated_nxt(PlantConfig(kind="emulated"), 0.01)
+    hw = EmulatedNxtHardware(PlantConfig(kind="emulated"), 0.01)
     try:
         hw.start(0.0, 0.0)
-        hw.physics.held = True                           # someone holds the robot still
+        hw.robot.hold()                                  # someone holds the robot still
         calibrated = hw.read().gyro_offset
         assert calibrated == pytest.approx(600, abs=3)
-        hw.emulated.gyro_offset += 6.0                   # the sensor warms up: +6 counts at rest
+        hw.robot.gyro_offset += 6.0                   # the sensor warms up: +6 counts at rest
         for _ in range(150):
             m = hw.read()
             hw.write(0.0)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import ROOT, free_port
+
+from tests.helpers import ROOT, free_port
 
 pytestmark = pytest.mark.slow
 

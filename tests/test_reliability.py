@@ -5,36 +5,27 @@ same scenarios at full size and prints a table.
 """
 from __future__ import annotations
 
-import base64
 import errno
 import io
+import math
 import os
 import random
 import signal
-import socket
 import subprocess
 import threading
 import time
 
 import httpx
 import pytest
-from conftest import LOOPBACK, wait_ended
 
-from nxt_link import protocol as P
 from nxt_link.brick import ALL_COAST
-from service.clock import SimulatedClock
-from service.control_step import LoopEnd, Tick
-from service.core import ServiceCore
+from service.domain import ServiceCore
 from service.hardware import Measurement
-from service.mcap_files import is_complete, read_messages, read_metadata
+from service.loop import LoopEnd, Scheduler, SimulatedClock, Tick
 from service.records import RunRequest
-from service.scheduler import Scheduler
+from service.runs.mcap_files import is_complete, read_messages, read_metadata
 from service.settings import Settings
-
-
-def _nonzero_power_sets(telegrams: list[bytes]) -> list[bytes]:
-    """SETOUTPUTSTATE telegrams that drive a motor (power byte != 0)."""
-    return [t for t in telegrams if len(t) > 3 and t[1] == P.SETOUTPUTSTATE and t[3] != 0]
+from tests.helpers import LOOPBACK, half_sent_request, nonzero_power_sets, silent_websocket, wait_ended
 
 
 @pytest.mark.slow
@@ -45,41 +36,18 @@ def test_no_write_reaches_the_brick_after_an_emergency_stop_returns(tmp_path):
     try:
         for _ in range(20):
             run = core.start_run(RunRequest(phi0=0.01))
-            brick = core.hardware.emulated
+            brick = core.plant.hardware.emulated
             time.sleep(rng.uniform(0.0, 0.05))
             before = brick.handled
             core.emergency_stop()
-            assert core.run_info(run.id).end_reason == "emergency_stop"
+            assert core.store.info(run.id).end_reason == "emergency_stop"
             since = list(brick.log)[len(brick.log) - (brick.handled - before):]
             stop_at = since.index(ALL_COAST)                   # the estop's own motors-off telegram
-            late += _nonzero_power_sets(since[stop_at:])
+            late += nonzero_power_sets(since[stop_at:])
             assert brick.motors_off()
     finally:
         core.shutdown()
     assert late == []
-
-
-def _silent_websocket(port: int, path: str = "/ws/telemetry") -> socket.socket:
-    """A client that completes the WebSocket handshake and then never reads, nor answers a close."""
-    s = socket.socket()
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)      # before connect: the window stays small
-    s.connect(("127.0.0.1", port))
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
-    reply = b""
-    while b"\r\n\r\n" not in reply:
-        reply += s.recv(1)                   # the handshake only, byte by byte: nothing after it is read
-    assert reply.startswith(b"HTTP/1.1 101"), reply
-    return s
-
-
-def _half_sent_request(port: int) -> socket.socket:
-    """A client that sends a request's headers and never its body: the request stays in flight."""
-    s = socket.create_connection(("127.0.0.1", port))
-    s.sendall(f"POST /api/simulate HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-              "Content-Length: 1000\r\n\r\n{".encode())
-    return s
 
 
 @pytest.mark.slow
@@ -88,8 +56,8 @@ def test_sigterm_with_ten_silent_clients_and_a_half_sent_request_exits_in_2_s_wi
     design = {"zeta": 0.707, "wn": 5, "sample_time": 0.001, "apply": True}
     assert httpx.post(server.url + "/api/design", json=design).status_code == 200
     run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
-    clients = [_silent_websocket(server.port) for _ in range(10)]
-    clients.append(_half_sent_request(server.port))
+    clients = [silent_websocket(server.port) for _ in range(10)]
+    clients.append(half_sent_request(server.port))
     time.sleep(3.0)
     sent = time.monotonic()
     server.proc.send_signal(signal.SIGTERM)
@@ -125,14 +93,14 @@ EVIL = "http://evil.example"
 
 def test_cross_site_simple_requests_cannot_drive_the_robot(client):
     """A page on another origin may send text/plain and form bodies without a preflight."""
-    for headers, body in (({"content-type": "text/plain", "origin": EVIL}, '{"duration": 5}'),
-                          ({"content-type": "text/plain"}, '{"duration": 5}'),
-                          ({"content-type": "application/x-www-form-urlencoded", "origin": EVIL}, "duration=5"),
-                          ({"content-type": "application/json", "origin": EVIL}, '{"duration": 5}'),
-                          ({"origin": "null"}, "")):
+    for headers, body, status, why in (
+            ({"content-type": "text/plain", "origin": EVIL}, '{"duration": 5}', 403, "Origin"),
+            ({"content-type": "text/plain"}, '{"duration": 5}', 415, "Content-Type"),
+            ({"content-type": "application/x-www-form-urlencoded", "origin": EVIL}, "duration=5", 403, "Origin"),
+            ({"content-type": "application/json", "origin": EVIL}, '{"duration": 5}', 403, "Origin"),
+            ({"origin": "null"}, "", 403, "Origin")):
         r = client.post("/api/runs", content=body, headers=headers)
-        assert r.status_code in (403, 415), (headers, r.status_code)
-        assert "Origin" in r.json()["detail"] or "Content-Type" in r.json()["detail"]
+        assert r.status_code == status and why in r.json()["detail"], (headers, r.status_code, r.text)
     assert client.get("/api/status").json()["run"] is None              # nothing started
     for path in ("/api/estop", "/api/controller/undo"):
         assert client.post(path, headers={"origin": EVIL}, json={}).status_code == 403
@@ -163,7 +131,7 @@ def test_the_websocket_checks_origin(client):
 def test_configured_origins_and_hosts_are_allowed(tmp_path):
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     settings = Settings(runs_dir=tmp_path, cors_origins=["http://dash.example:3000"], allowed_hosts=["robot.lan"])
     with TestClient(create_app(settings), base_url="http://robot.lan:8000") as c:
         assert c.get("/api/status").status_code == 200
@@ -192,7 +160,9 @@ def test_no_coercion_true_is_not_a_number(client):
 def test_designs_and_previews_at_the_edges_of_floating_point_answer_without_a_500(client):
     tiny = client.post("/api/design", json={"zeta": 1e-300, "wn": 1e-300, "sample_time": 0.001,
                                             "allow_unstable": True})
-    assert tiny.status_code in (200, 422), tiny.text
+    # a pair at z = 1 (asked for, allowed): placed, answered with finite gains and no settling time to report
+    assert tiny.status_code == 200, tiny.text
+    assert tiny.json()["predicted"]["dominant_settling_time_2pct"] is None and math.isfinite(tiny.json()["q0"])
     huge = client.post("/api/simulate", json={"q0": 1e308, "q1": -1e308, "q2": 1e308, "gamma": 0.5})
     assert huge.status_code == 200, huge.text
     assert "NaN" not in huge.text and "Infinity" not in huge.text                 # valid JSON: null
@@ -262,7 +232,7 @@ def _opener(cls):
 def test_a_runs_dir_that_cannot_be_written_refuses_the_start_at_once_and_stays_usable(tmp_path):
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("a file where the runs directory should be")
     with TestClient(create_app(Settings(runs_dir=blocker / "runs")), base_url=LOOPBACK) as c:
@@ -277,7 +247,7 @@ def test_a_runs_dir_that_cannot_be_written_refuses_the_start_at_once_and_stays_u
 
 
 def test_a_disk_that_fills_mid_run_ends_the_file_not_the_run(client, monkeypatch):
-    from service import recorder
+    from service.runs import recorder
     monkeypatch.setattr(recorder, "open", _opener(FillingDisk), raising=False)
     monkeypatch.setattr(FillingDisk, "full_after", 1.0)
     with client.websocket_connect("/ws/telemetry") as ws:
@@ -303,7 +273,7 @@ def test_a_disk_that_fills_mid_run_ends_the_file_not_the_run(client, monkeypatch
 
 
 def test_a_stalled_disk_never_blocks_finishing_nor_the_next_start(client, monkeypatch):
-    from service import recorder
+    from service.runs import recorder
     monkeypatch.setattr(recorder, "open", _opener(StalledDisk), raising=False)
     StalledDisk.release.clear()
     try:
@@ -318,7 +288,7 @@ def test_a_stalled_disk_never_blocks_finishing_nor_the_next_start(client, monkey
 
 
 def test_repair_on_a_full_disk_leaves_no_temporary_file_and_the_original_intact(tmp_path, monkeypatch):
-    from service import mcap_files
+    from service.runs import mcap_files
     path = tmp_path / "20261213-000000-abcdef.mcap"
     path.write_bytes(mcap_files.MAGIC + b"\x01" * 100)       # an unfinished file
     before = path.read_bytes()
@@ -382,24 +352,24 @@ def test_the_missed_deadline_limit_is_time_without_control_not_a_tick_count(samp
 def test_previews_during_a_run_are_computed_in_another_process_and_bounded(tmp_path):
     import concurrent.futures
 
-    from service.compute_pool import Busy
-    from service.modeling import preview
-    from service.schemas import SimulateRequest
+    from service.domain.modeling import PreviewSpec, preview
+    from service.errors import Busy
+    from service.requests.commands import simulate
+    from service.requests.schemas import SimulateRequest
     core = ServiceCore(Settings(runs_dir=tmp_path))
     try:
         body = SimulateRequest(duration=2.0)
-        here = core.simulate(body)                                 # no run: computed in place
-        assert core.compute._executor is None
+        here = simulate(core, body)                                # no run: computed in place
+        assert core.modeling.pool._executor is None
         core.start_run(RunRequest(phi0=0.01, duration=30))
-        isolated = core.simulate(body)                             # during the run: in the worker process
-        assert core.compute._executor is not None
-        pid = core.compute._executor.submit(os.getpid).result(30)
+        isolated = simulate(core, body)                            # during the run: in the worker process
+        assert core.modeling.pool._executor is not None
+        pid = core.modeling.pool._executor.submit(os.getpid).result(30)
         assert pid != os.getpid()
         assert isolated["phi"] == here["phi"]                      # the same computation, elsewhere
-        c = core.controller
         with concurrent.futures.ThreadPoolExecutor(6) as pool:     # six at once: two compute, four are refused
-            calls = [pool.submit(core.compute.run, True, preview, core.plant_config, c.gains, c.sample_time,
-                                 c.u_limit, SimulateRequest(duration=30.0)) for _ in range(6)]
+            calls = [pool.submit(core.modeling.pool.run, True, preview, core.tuner.law, core.context(),
+                                 PreviewSpec(duration=30.0), core.tuner.u_limit) for _ in range(6)]
             outcomes = [type(f.exception()).__name__ if f.exception() else "ok" for f in calls]
         assert outcomes.count("ok") >= 2 and outcomes.count(Busy.__name__) >= 1, outcomes
         assert set(outcomes) <= {"ok", Busy.__name__}
@@ -414,11 +384,11 @@ def test_a_finished_run_is_freed(tmp_path):
     core = ServiceCore(Settings(runs_dir=tmp_path))
     try:
         core.start_run(RunRequest(phi0=0.01, duration=0.3))
-        first = weakref.ref(core.active)
+        first = weakref.ref(core.runs.active)
         assert first() is not None and first().wait(5)
         for _ in range(2):                                       # each start freezes what is alive then
             core.start_run(RunRequest(phi0=0.01, duration=0.3))
-            assert core.active.wait(5)
+            assert core.runs.active.wait(5)
         assert first() is None                                   # no explicit collect: the runs' own
     finally:
         core.shutdown()
@@ -453,7 +423,7 @@ def test_faults_are_for_the_emulated_brick_and_validated(client):
 
 
 def test_fault_flags_of_serve_are_checked():
-    from service.faults import parse_cli
+    from service.hardware.faults import parse_cli
     assert parse_cli(["latency=0.004", "unplug_after=100"]).unplug_after == 100
     for bad, message in ((["bogus=1"], "NAME one of"), (["latency=fast"], "not a number"),
                          (["latency=9"], "latency")):
@@ -467,7 +437,7 @@ def test_fault_flags_of_serve_are_checked():
 def test_an_unplug_rehearsed_on_the_emulated_brick_ends_the_run_as_link_lost_then_clears(tmp_path):
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
         run_id = c.post("/api/runs", json={"phi0_deg": 0.3, "duration": 5}).json()["id"]
         time.sleep(0.3)

@@ -4,12 +4,13 @@ import json
 import time
 
 import pytest
-from conftest import LOOPBACK
-from conftest import wait_ended as _wait_ended
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from sim.gains import DiscreteGains
+from sim.pid_law import PidLaw
+from tests.helpers import LOOPBACK
+from tests.helpers import wait_ended as _wait_ended
 
 
 def wait_ended(client, run_id, timeout=15):
@@ -83,7 +84,7 @@ def test_fall_ends_the_run_with_its_reason(client):
     run_id = client.post("/api/runs", json={"phi0_deg": 10, "fall_limit_deg": 30}).json()["id"]
     info = wait_ended(client, run_id)
     assert info["end_reason"] == "fell" and "30.0 deg" in info["end_message"]
-    assert client.app.state.core.hardware.plant.command == 0.0          # motors off
+    assert client.app.state.core.plant.hardware.plant.command == 0.0          # motors off
 
 
 def test_stop_and_emergency_stop(client):
@@ -101,7 +102,7 @@ def test_stop_and_emergency_stop(client):
 class HeldRobot:
     """A robot held at a fixed lean (the wheels spin freely): the output saturates and stays there."""
 
-    kind, sample_time, simulated_time, last_volts = "sim", 0.1, True, None
+    kind, sample_time, last_volts = "sim", 0.1, None
 
     def __init__(self, phi):
         self.phi, self.written, self.off = phi, [], 0
@@ -120,14 +121,12 @@ class HeldRobot:
 def test_saturation_for_over_a_second_ends_the_run_and_nothing_else_does():
     import math
 
-    from service.clock import SimulatedClock
-    from service.control_step import ControlStep, StepConfig
-    from service.scheduler import Scheduler
+    from service.loop import ControlStep, Scheduler, SimulatedClock, StepConfig
     g = DiscreteGains(q0=-687.45, q1=912.55, q2=-238.49, gamma=0.5006)
     ends, robots = [], []
     for phi, limit in ((0.01, 0.5), (0.0, 0.5)):
         hw = HeldRobot(phi)
-        step = ControlStep(hw, g, StepConfig(0.1, 3.0, limit, math.radians(45)), on_event=lambda e: None)
+        step = ControlStep(hw, PidLaw(g, 0.1), StepConfig(0.1, 3.0, limit, math.radians(45)), on_event=lambda e: None)
         Scheduler(step, SimulatedClock(), 0.1, on_sample=lambda *a: None, on_end=ends.append).run()
         assert hw.off == 1
         robots.append(hw)
@@ -228,7 +227,10 @@ def test_plant_change_refused_during_a_run(client):
 @pytest.mark.parametrize("run_id", ["..%2F..%2Fetc%2Fpasswd", "20261213-000000-zzzzzz", "x" * 30])
 def test_run_ids_are_validated(client, run_id):
     r = client.get(f"/api/runs/{run_id}/mcap")
-    assert r.status_code in (404, 422)
+    # a path that leaves /api/runs/{id}/mcap is no route (404); an id off the pattern is refused naming it
+    assert r.status_code == (404 if "%2F" in run_id else 422)
+    if r.status_code == 422:
+        assert r.json()["detail"][0]["loc"][-1] == "run_id"
     assert client.get("/api/runs/20261213-000000-abcdef").status_code == 404
 
 
@@ -241,7 +243,7 @@ def test_token_required_beyond_loopback_on_every_route_and_the_websocket(tmp_pat
     from fastapi.testclient import TestClient
     from starlette.websockets import WebSocketDisconnect
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     from service.settings import Settings
     with pytest.raises(ValueError, match="NXT_BALANCE_TOKEN"):
         Settings(host="0.0.0.0", runs_dir=tmp_path).validate()
@@ -301,7 +303,7 @@ def test_websocket_streams_samples_events_and_respects_rate(client):
 def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     from service.settings import Settings
     runs = tmp_path / "runs"
     with TestClient(create_app(Settings(runs_dir=runs)), base_url=LOOPBACK) as c:
@@ -324,14 +326,14 @@ def test_emulated_unplug_ends_the_run_with_its_reason(client):
     assert client.put("/api/plant", json={"kind": "emulated"}).status_code == 200
     assert client.get("/api/controller").json()["kind"] == "balance"         # the emulated robot's default
     run_id = client.post("/api/runs", json={"duration": 5}).json()["id"]
-    hw = client.app.state.core.hardware
+    hw = client.app.state.core.plant.hardware
     time.sleep(0.5)
     hw.emulated.faults.unplug_after_commands = hw.emulated.handled + 5
     info = wait_ended(client, run_id)
     assert info["end_reason"] == "link_lost" and "lost" in info["end_message"]
     # the host sent coast on every path it could; a real NXT keeps its last duty over a dead cable,
     # so the emulated robot is treated as picked up (held) and the host's last motor command is known
-    assert hw.physics.held
+    assert hw.robot.held
     from mcap.reader import make_reader
     data = client.get(f"/api/runs/{run_id}/mcap").content
     summary = make_reader(io.BytesIO(data)).get_summary()
@@ -344,7 +346,7 @@ def test_emulated_unplug_ends_the_run_with_its_reason(client):
 
 
 def test_failing_disk_does_not_stop_the_loop(client, monkeypatch):
-    from service import recorder
+    from service.runs import recorder
     real = recorder.Writer.add_message
     calls = {"n": 0}
 
@@ -367,7 +369,7 @@ def test_real_nxt_plant_without_a_brick_is_refused_clearly(client):
     assert client.put("/api/plant", json={"kind": "nxt"}).status_code == 200
     r = client.post("/api/runs", json={})
     assert r.status_code == 409
-    assert "NXT" in r.json()["detail"] or "USB" in r.json()["detail"]
+    assert r.json()["detail"] == "gyro calibration failed: no NXT brick found on USB"
     assert client.get("/api/status").json()["run"] is None
 
 

@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 import pytest
-from conftest import LOOPBACK, wait_ended
 from fastapi.testclient import TestClient
 from mcap.reader import make_reader
 
-from service.app import create_app
+from service.http_api.app import create_app
 from service.settings import Settings
+from tests.helpers import LOOPBACK, wait_ended
 
 
 def topic(data: bytes, name: str) -> list[dict]:

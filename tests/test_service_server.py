@@ -6,11 +6,12 @@ import time
 
 import httpx
 import pytest
-from conftest import Server
-from conftest import wait_ended as _wait_ended
 from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
+
+from tests.helpers import Server
+from tests.helpers import wait_ended as _wait_ended
 
 pytestmark = pytest.mark.slow
 

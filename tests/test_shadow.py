@@ -2,13 +2,13 @@
 import math
 
 import pytest
-from conftest import wait_ended
 
-from service.mcap_files import read_messages
+from service.runs.mcap_files import read_messages
 from sim.balance import design_lqr
 from sim.design import PoleSpec, design_discrete
 from sim.params import linear_model_from_params, table1
 from sim.shadow import BalanceShadow, PidShadow
+from tests.helpers import wait_ended
 
 
 def _topic(client, run_id, topic):
@@ -63,11 +63,11 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
 
 @pytest.mark.slow          # a wall-clock run on the emulated brick
 def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(tmp_path):
-    from conftest import LOOPBACK
     from fastapi.testclient import TestClient
 
-    from service.app import create_app
+    from service.http_api.app import create_app
     from service.settings import Settings
+    from tests.helpers import LOOPBACK
     with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
         run_id = c.post("/api/runs", json={"phi0_deg": 1, "duration": 3}).json()["id"]
         info = wait_ended(c.get, run_id)
@@ -77,11 +77,12 @@ def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(
 
 def test_a_diverging_design_model_stops_the_shadow_not_the_run():
     from service.hardware import PlantConfig
-    from service.shadow import ShadowRunner
+    from service.runs.shadow import ShadowRunner
     from sim.gains import DiscreteGains
+    from sim.pid_law import PidLaw
     texts = []
-    runner = ShadowRunner(DiscreteGains(1.0, 1.0, 1.0, 0.0), PlantConfig(), 0.1, None, (0.01, 0.0, 0.0, 0.0),
-                          lambda t, text: texts.append(text))
+    runner = ShadowRunner(PidLaw(DiscreteGains(1.0, 1.0, 1.0, 0.0), 0.1), PlantConfig().loop_context(), None,
+                          (0.01, 0.0, 0.0, 0.0), lambda t, text: texts.append(text))
     runner.start()
     for k in range(400):
         runner.tick(k, k * 0.1, (0.0, 0.0, 0.0, 0.0))

@@ -2,15 +2,14 @@ import math
 
 import numpy as np
 import pytest
-import reference_models
 from scipy.integrate import solve_ivp
 
-from sim.controllers import ContinuousPID
 from sim.design import PoleSpec, design_continuous, design_discrete
 from sim.errors import ParameterError
 from sim.params import model_preset, table1
 from sim.plants import make_plant
 from sim.simulate import Disturbance, simulate_continuous, simulate_sampled
+from tests import reference_models
 
 P = table1()
 M = model_preset("table1")
@@ -20,17 +19,15 @@ CONT = design_continuous(M, PoleSpec(zeta=0.707, wn=5.0)).gains
 
 def _continuous_reference(fidelity, mode, gains, limit):
     """Closed loop (55)-(56) around the independently written plant of tests/reference_models.py."""
-    pid = ContinuousPID(gains, limit)
-
     def rhs(_t, x):
         e, e_dot, xi = -x[0], -x[1], x[4]
-        cmd = pid.output(e, e_dot, xi)
+        cmd, xi_rate = reference_models.continuous_pid(gains.kp, gains.ki, gains.kd, limit, e, e_dot, xi)
         if fidelity == "reduced":
             dx = reference_models.reduced_rhs(x[:4], cmd, M.a21, M.b2)
         else:
             u = cmd if mode == "u" else reference_models.force_for_wheel_acceleration(x[:4], cmd, P)
             dx = reference_models.full_rhs(x[:4], u, P)
-        return [*dx, pid.xi_rate(e, e_dot, xi)]
+        return [*dx, xi_rate]
     return rhs
 
 

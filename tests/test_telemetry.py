@@ -3,8 +3,8 @@ import asyncio
 import json
 import time
 
-from service import telemetry
 from service.telemetry import Client, TelemetryHub
+from service.telemetry import hub as telemetry
 
 
 class FakeSocket:

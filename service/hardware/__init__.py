@@ -1,21 +1,23 @@
-"""Hardware interfaces the control loop reads and writes: simulated, emulated NXT, real NXT."""
+"""Hardware interfaces the control loop reads and writes (simulated, emulated NXT, real NXT), and the
+emulated brick's faults."""
 from __future__ import annotations
 
 from .config import PLANT_KINDS, PlantConfig
-from .emulated import NxtPhysics, emulated_nxt
+from .emulated import EmulatedNxtHardware
+from .faults import FaultSpec
 from .interface import Hardware, HardwareError, Measurement
 from .nxt import NxtHardware
 from .simulated import SimulatedHardware
 
-__all__ = ["PLANT_KINDS", "Hardware", "HardwareError", "Measurement", "NxtHardware", "NxtPhysics", "PlantConfig",
-           "SimulatedHardware", "emulated_nxt", "make_hardware"]
+__all__ = ["PLANT_KINDS", "EmulatedNxtHardware", "FaultSpec", "Hardware", "HardwareError", "Measurement",
+           "NxtHardware", "PlantConfig", "SimulatedHardware", "make_hardware"]
 
 
 def make_hardware(config: PlantConfig, sample_time: float) -> Hardware:
     if config.kind == "sim":
         return SimulatedHardware(config, sample_time)
     if config.kind == "emulated":
-        return emulated_nxt(config, sample_time)
+        return EmulatedNxtHardware(config, sample_time)
     if config.kind == "nxt":
         return NxtHardware(config, sample_time)
     raise ValueError(f"unknown plant kind {config.kind!r}")

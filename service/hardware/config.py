@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.balance import offset_tracking_alpha
+from sim.control_law import LoopContext
 from sim.params import LinearReducedModel, PhysicalParams, linear_model_from_params, model_preset, table1
-from sim.plants import NxtConfig, SimPlant, make_plant
+from sim.plants import make_plant
 
 PLANT_KINDS = ("sim", "emulated", "nxt")
 
@@ -36,14 +36,11 @@ class PlantConfig:
     def params(self) -> PhysicalParams | None:
         return None if self.model == "published" else table1()
 
-    def sim_plant(self, sample_time: float, fidelity: str | None = None, input_mode: str | None = None) -> SimPlant:
-        """The sim/ plant that models this one (or another ``fidelity``/``input_mode`` of it): what the
-        simulated hardware runs, what summaries predict with and what previews simulate.  An `nxt`
-        plant tracks its gyro offset as the NXT plants do (service/hardware/nxt.py)."""
-        fid = fidelity or self.sim_fidelity
-        nxt = NxtConfig(gyro_drift_alpha=offset_tracking_alpha(sample_time)) if fid == "nxt" else None
-        return make_plant(fid, model=self.linear_model(), params=self.params(),
-                          input_mode=input_mode or (self.mode if fid != "reduced" else "v"), nxt_config=nxt)
+    def loop_context(self, measured_delay: float | None = None) -> LoopContext:
+        """What a control law needs to know of this plant (sim/control_law.py): its sim/ model, its input
+        mode and, on NXT plants, the read-to-write delay measured there."""
+        return LoopContext(self.linear_model(), self.params(), self.sim_fidelity, self.mode, self.kind == "sim",
+                           measured_delay if self.kind != "sim" else None)
 
     def validate(self) -> None:
         """Refuse an impossible combination (SimError naming the field) before anything changes."""

@@ -1,62 +1,50 @@
-"""The `nxt` physics of sim/ inside an emulated brick, reached over the real USB code path."""
+"""An NXT plant whose brick is emulated: the robot of sim/nxt_robot.py (the simulated `nxt` plant's own)
+inside nxt_link's EmulatedBrick, reached over the real USB code path (the emulated pyusb backend).
+
+What it adds to a real brick is what only a rehearsal has: the robot is held and let go by the
+software (calibration), its true state travels with each measurement, it can be pushed, and the
+link's faults can be injected (service/hardware/faults.py).
+"""
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
-from nxt_link.brick import max_motor_voltage
-from nxt_link.emulator import BrickConfig, EmulatedBrick, Faults
+from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.usb_backend import EmulatedUsbBackend
-from sim import dynamics
-from sim.params import PhysicalParams, table1
+from sim.nxt_robot import NxtRobot
+from sim.params import table1
 
+from . import faults
 from .config import PlantConfig
 from .nxt import NxtHardware
 
-
-class NxtPhysics:
-    """The `nxt` plant of sim/ as the physics of an EmulatedBrick (wall-clock time).
-
-    While ``held`` the body is held still at its angle (calibration, before a
-    run).  Both wheel motors get the mean of ports B and C's duty.
-    """
-
-    def __init__(self, params: PhysicalParams, battery_mv: float = 8000.0, step: float = 1e-3) -> None:
-        self.params = params
-        self.constants = dynamics.nxt_constants(params)
-        self.v_max = max_motor_voltage(battery_mv)
-        self.step = step
-        self.x = np.zeros(4)
-        self.t: float | None = None
-        self.duty = [0.0, 0.0, 0.0]
-        self.held = True
-
-    def reset(self, phi0: float, phi_dot0: float = 0.0) -> None:
-        self.x = np.array([phi0, phi_dot0, 0.0, 0.0])
-        self.held = True
-
-    def advance(self, t: float) -> None:
-        if self.t is None or self.held:
-            self.t = t
-            return
-        volts = 0.5 * (self.duty[1] + self.duty[2]) / 100.0 * self.v_max
-        if t - self.t > 1e-9:
-            self.x = dynamics.advance(dynamics.NXT, self.constants, self.x, volts, t - self.t, self.step)
-        self.t = t
-
-    def gyro_rate_deg_s(self) -> float:
-        return 0.0 if self.held else math.degrees(self.x[1])
-
-    def motor_angle_deg(self, port: int) -> float:
-        return math.degrees(self.x[2] - self.x[0])
-
-    def set_duty(self, port: int, duty: float) -> None:
-        self.duty[port] = duty
+FIRMWARE_TELEGRAM_PERIOD = 0.001        # s: the firmware handles one telegram per 1 ms tick
 
 
-def emulated_nxt(config: PlantConfig, sample_time: float, faults: Faults | None = None) -> NxtHardware:
-    """An NXT plant whose brick is emulated (firmware pacing of one telegram per ms) on the `nxt` physics."""
-    physics = NxtPhysics(table1())
-    brick = EmulatedBrick(physics, BrickConfig(telegram_period=0.001), faults or Faults())
-    return NxtHardware(config, sample_time, EmulatedUsbBackend([brick]), physics, brick)
+class EmulatedNxtHardware(NxtHardware):
+    def __init__(self, config: PlantConfig, sample_time: float) -> None:
+        self.robot = NxtRobot(table1())
+        self.emulated = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD))
+        super().__init__(config, sample_time, EmulatedUsbBackend([self.emulated]))
+
+    def _hold(self, phi0: float, phi_dot0: float) -> None:
+        with self.emulated.lock:
+            self.robot.reset(phi0, phi_dot0)
+
+    def _release(self) -> None:
+        with self.emulated.lock:
+            self.robot.release()
+
+    def _true_state(self) -> list[float] | None:
+        with self.emulated.lock:
+            return [float(v) for v in self.robot.x]
+
+    def disturb(self, phi_dot_change: float) -> None:
+        with self.emulated.lock:
+            self.robot.push(phi_dot_change)
+
+    def apply_faults(self, spec: faults.FaultSpec) -> None:
+        faults.apply(spec, self.emulated)
+
+    def motors_off(self) -> None:
+        super().motors_off()
+        with self.emulated.lock:
+            self.robot.hold()

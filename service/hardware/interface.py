@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
     from .config import PlantConfig
+    from .faults import FaultSpec
 
 
 class HardwareError(Exception):
@@ -37,7 +38,6 @@ class Hardware(Protocol):
     kind: str                 # sim | emulated | nxt
     config: PlantConfig       # what it was built for (input_mode: how write()'s u reaches the motors)
     sample_time: float
-    simulated_time: bool      # True: each read advances the plant one period, so simulated time works
 
     def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
         """Prepare a run (reset, calibrate); returns the calibration, raises HardwareError."""
@@ -61,3 +61,6 @@ class Hardware(Protocol):
 
     def disturb(self, phi_dot_change: float) -> None:
         """A push: the body rate jumps; HardwareError("not_supported") on a real robot."""
+
+    def apply_faults(self, spec: FaultSpec) -> None:
+        """Inject link faults; HardwareError("not_supported") except on the emulated brick."""

@@ -3,49 +3,45 @@
 Each sample is the brick's control cycle split at the controller: ``read`` is
 ``Brick.read_sensors`` (gyro and a tacho), ``write`` is ``Brick.drive`` (one
 telegram to all output ports), the same calls ``Brick.control_cycle`` makes and
-benchmarks/bench_link.py times.  With an EmulatedBrick behind the emulated
-pyusb backend it runs on the `nxt` physics of sim/ in wall-clock time; with
-the default backend it talks to a real NXT.
+benchmarks/bench_link.py times.  The host's estimate is sim/nxt_host.py's, the one
+the simulated `nxt` plant runs.  With the default pyusb backend it talks to a real
+NXT; service/hardware/emulated.py gives it an emulated brick.
 """
 from __future__ import annotations
 
 import math
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from nxt_link.brick import Brick, max_motor_voltage, volts_to_power
-from nxt_link.emulator import EmulatedBrick
+from nxt_link.brick import Brick
 from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
-from sim.balance import offset_tracking_alpha
-from sim.motor import nxt_dynamics, voltage_for_wheel_acceleration
+from sim.models import nxt_dynamics, voltage_for_wheel_acceleration
+from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
+from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
 from sim.params import table1
-from sim.sensors import GyroEstimator, NxtStateEstimator
 
 from .config import PlantConfig
+from .faults import FaultSpec
 from .interface import HardwareError, Measurement
 
-if TYPE_CHECKING:
-    from .emulated import NxtPhysics
+CALIBRATION_SAMPLES = 30
+CALIBRATION_INTERVAL = 0.002      # s between the calibration readings
+BATTERY_UNKNOWN_MV = 8000.0
 
 
 class NxtHardware:
-    simulated_time = False            # the brick keeps its own (wall-clock) time
-
-    def __init__(self, config: PlantConfig, sample_time: float, backend: Any = None,
-                 physics: NxtPhysics | None = None, brick: EmulatedBrick | None = None) -> None:
+    def __init__(self, config: PlantConfig, sample_time: float, backend: Any = None) -> None:
         self.config = config
         self.kind = config.kind
         self.sample_time = sample_time
-        self.physics = physics
-        self.emulated = brick
         self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))))
         self.params = table1()
-        self.estimator = NxtStateEstimator(GyroEstimator())
+        self.host = NxtHostEstimator()
         self._state = np.zeros(4)
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
@@ -56,6 +52,21 @@ class NxtHardware:
         self.lock = threading.RLock()
         self._halted = True
 
+    # -- what an emulated brick adds (service/hardware/emulated.py) -----------------------------------
+    def _hold(self, phi0: float, phi_dot0: float) -> None:
+        """Before calibrating: a real robot is held still by its user."""
+
+    def _release(self) -> None:
+        """After calibrating: the user lets go."""
+
+    def _true_state(self) -> list[float] | None:
+        return None
+
+    # -- the interface ---------------------------------------------------------------------------------
+    @property
+    def battery_mv(self) -> float:
+        return float(self.brick.battery_mv or BATTERY_UNKNOWN_MV)
+
     def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
         try:
             if self._link_failed:          # the cable may be back: start from a fresh handshake
@@ -63,23 +74,19 @@ class NxtHardware:
                 self._link_failed = False
             if not self.brick.transport.connected:
                 self.brick.open()
-            if self.physics is not None:
-                self.physics.reset(phi0, phi_dot0)
+            self._hold(phi0, phi_dot0)
             time.sleep(0.03)              # the gyro port is valid ~20 ms after SETINPUTMODE
-            cal = calibrate(self.brick.gyro_raw, samples=30, interval=0.002)
+            cal = calibrate(self.brick.gyro_raw, samples=CALIBRATION_SAMPLES, interval=CALIBRATION_INTERVAL)
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
         # the offset wanders with temperature and battery: track it with the slow low-pass of working
         # balancers (NXTway-GS: a = 0.999 per 4 ms, a 4 s time constant), from the calibrated value on
-        gyro = GyroEstimator(drift_alpha=offset_tracking_alpha(self.sample_time))
-        gyro.offset, gyro.noise = cal.offset, cal.noise
-        gyro.phi = phi0               # the person holding the robot knows its angle
-        self.estimator = NxtStateEstimator(gyro)
+        self.host = NxtHostEstimator(drift_alpha=offset_tracking_alpha(self.sample_time))
+        self.host.start(cal.offset, cal.noise, phi0)         # the person holding the robot knows its angle
         self.calibration = {"gyro_offset": cal.offset, "gyro_noise": cal.noise, "samples": cal.samples,
                             "battery_mv": self.brick.battery_mv}
-        if self.physics is not None:
-            self.physics.held = False
+        self._release()
         with self.lock:
             self._halted = False
         return self.calibration
@@ -92,21 +99,20 @@ class NxtHardware:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
         tacho = sensors.tacho
-        phi, rate, theta, theta_dot = self.estimator.update(time.perf_counter(), sensors.gyro_raw, tacho)
+        phi, rate, theta, theta_dot = self.host.update(time.perf_counter(), sensors.gyro_raw, tacho)
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
-        true = [float(v) for v in self.physics.x] if self.physics is not None else None
-        return Measurement(phi, rate, theta, theta_dot, true, sensors.gyro_raw, tacho,
-                           round_trip=sensors.round_trip_s, gyro_offset=self.estimator.gyro.offset)
+        return Measurement(phi, rate, theta, theta_dot, self._true_state(), sensors.gyro_raw, tacho,
+                           round_trip=sensors.round_trip_s, gyro_offset=self.host.offset)
 
     def write(self, u: float, volts: bool = False) -> None:
         v = u if volts or self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
-        power = volts_to_power(v, self.brick.battery_mv or 8000)
+        power = power_for_volts(v, max_motor_voltage(self.battery_mv))
         try:
             with self.lock:
                 if self._halted:
                     return
-                self._last_volts = power / 100.0 * max_motor_voltage(self.brick.battery_mv or 8000)
+                self._last_volts = volts_for_power(power, max_motor_voltage(self.battery_mv))
                 self.brick.drive(power)
         except NxtError as exc:
             self._link_failed = True
@@ -121,18 +127,16 @@ class NxtHardware:
         return float(nxt_dynamics(state, volts, self.params)[3])
 
     def disturb(self, phi_dot_change: float) -> None:
-        if self.physics is None or self.emulated is None:
-            raise HardwareError("not_supported", "a push can only be given to a simulated or emulated robot")
-        with self.emulated.lock:
-            self.physics.x = self.physics.x + np.array([0.0, phi_dot_change, 0.0, 0.0])
+        raise HardwareError("not_supported", "a push can only be given to a simulated or emulated robot")
+
+    def apply_faults(self, spec: FaultSpec) -> None:
+        raise HardwareError("not_supported", "faults are injected into the emulated brick, not a real one")
 
     def motors_off(self) -> None:
         with self.lock:
             self._halted = True
             self._last_volts = 0.0
             self.brick.motors_off_quietly()
-        if self.physics is not None:
-            self.physics.held = True
 
     def close(self) -> None:
         self.motors_off()

@@ -1,7 +1,7 @@
 """A sim/ plant (reduced, full or nxt fidelity) behind the hardware interface.
 
-Each read advances the plant exactly one sample period, so a run is
-deterministic, matches the offline simulation, and can run in simulated time.
+Each read advances the plant exactly one sample period, so a run is deterministic, matches the
+offline simulation, and can run in simulated time.
 """
 from __future__ import annotations
 
@@ -12,17 +12,17 @@ from typing import Any
 from sim.plants import NxtPlant, Reading
 
 from .config import PlantConfig
+from .faults import FaultSpec
 from .interface import HardwareError, Measurement
 
 
 class SimulatedHardware:
     kind = "sim"
-    simulated_time = True
 
     def __init__(self, config: PlantConfig, sample_time: float) -> None:
         self.config = config
         self.sample_time = sample_time
-        self.plant = config.sim_plant(sample_time)
+        self.plant = config.loop_context().plant(sample_time)
         self._started = False
         self.lock = threading.Lock()
         self._halted = True               # as NxtHardware: no write after motors_off until the next start
@@ -32,22 +32,22 @@ class SimulatedHardware:
             self.plant.reset(phi0, phi_dot0)
             self._started = False
             self._halted = False
-            calibration = getattr(self.plant, "calibration", None)      # only the `nxt` fidelity has a gyro
-        if calibration is None:
-            return {}
-        return {"gyro_offset": calibration[0], "gyro_noise": calibration[1]}
+            if not isinstance(self.plant, NxtPlant):                 # only the `nxt` fidelity has a gyro
+                return {}
+            offset, noise = self.plant.calibration
+        return {"gyro_offset": offset, "gyro_noise": noise}
 
     def read(self) -> Measurement:
         with self.lock:
             if self._started:
-                # in inner steps, as sim.simulate's sampled loop does: the very same plant calls (and
-                # random draws), so a run equals its offline prediction
+                # in inner steps, as sim.simulate's sampled loop does: the very same plant calls, so a run
+                # equals its offline prediction
                 inner = self.plant.inner_step
                 for _ in range(max(1, int(round(self.sample_time / inner)))):
                     self.plant.advance(inner)
             self._started = True
             r = self.plant.read()
-            offset = self.plant.estimator.offset if isinstance(self.plant, NxtPlant) else None
+            offset = self.plant.host.offset if isinstance(self.plant, NxtPlant) else None
             return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
                                [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset)
 
@@ -74,6 +74,9 @@ class SimulatedHardware:
     def disturb(self, phi_dot_change: float) -> None:
         with self.lock:
             self.plant.push(phi_dot_change)
+
+    def apply_faults(self, spec: FaultSpec) -> None:
+        raise HardwareError("not_supported", "faults are injected into the emulated brick")
 
     def motors_off(self) -> None:
         with self.lock:

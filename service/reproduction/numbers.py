@@ -330,7 +330,8 @@ ROBOT_PUSH = (30.0, 0.3)            # s, rad/s
 def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
     """The paper's PID and the balancing controller on the `nxt` physics (motors, sensors, link delay):
     60 s from a 2 deg lean with a push at 30 s, and how often each stays up for 30 s."""
-    from sim.balance import design_lqr, offset_tracking_alpha
+    from sim.balance import design_lqr
+    from sim.nxt_host import offset_tracking_alpha
     from sim.plants import NxtConfig
     from sim.robustness import estimate
     from sim.simulate import Disturbance, simulate_balance

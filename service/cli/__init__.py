@@ -1,0 +1,147 @@
+"""The `nxt-balance` command: serve, design, simulate, robustness, reproduce, nxt, foxglove-layout."""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from sim.errors import SimError
+
+from ..errors import Conflict, Unprocessable
+from . import nxt
+from .modeling import add_design_args, cmd_design, cmd_robustness, cmd_simulate
+
+
+def cmd_reproduce(args) -> int:
+    import time
+
+    from ..reproduction import reproduce
+    t0 = time.perf_counter()
+    try:
+        rep = reproduce(args.out, with_figures=not args.no_figures)
+    except RuntimeError as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2
+    bad = sum(not r.agrees for r in rep.rows)
+    print(f"wrote {args.out}/report.md, report.json and {len(rep.figures)} figures in "
+          f"{time.perf_counter() - t0:.1f} s; {len(rep.rows)} numbers checked, {bad} differ from the paper "
+          "(each explained in the report)")
+    return 0
+
+
+def cmd_foxglove_layout(args) -> int:
+    from ..foxglove_server.layout import layout_json
+    text = layout_json()
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out}: import it in Foxglove (Layouts > Import from file)")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_serve(args) -> int:
+    """The HTTP front end, with the Foxglove live server beside it."""
+    from ..foxglove_server import start_live
+    from ..http_api.app import run_server
+    return run_server(args, front_ends=[start_live])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="nxt-balance", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    serve = sub.add_parser("serve", help="run the control service and dashboard")
+    serve.add_argument("--plant", choices=("sim", "emulated", "nxt"), default="sim")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--runs-dir", default=None, help="where runs are kept (default ./runs)")
+    serve.add_argument("--foxglove-port", type=int, default=None,
+                       help="Foxglove live server port (default 8765; 0 = off); see README 'Open in Foxglove'")
+    serve.add_argument("--foxglove-host", default=None,
+                       help="where the Foxglove server listens (default 127.0.0.1 even when --host is not "
+                            "loopback: it has no authentication)")
+    serve.add_argument("--foxglove-control", action=argparse.BooleanOptionalAction, default=None,
+                       help="let Foxglove set parameters and start runs (default: yes on sim and emulated "
+                            "plants, no on the real robot); stop and emergency stop are always offered")
+    serve.add_argument("--no-shadow", dest="shadow", action="store_false", default=None,
+                       help="do not step the design model beside each run (the dashboard's dashed series)")
+    serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",
+                       help="emulated plant: inject a fault into the brick, e.g. latency=0.004, unplug_at=5 (s after "
+                            "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "
+                            "corrupt_next_replies=1, wrong_status_next=32, drop_reply_every=50 (repeatable; also "
+                            "PUT /api/plant/faults)")
+    serve.set_defaults(func=cmd_serve)
+
+    fl = sub.add_parser("foxglove-layout", help="print (or --out write) the Foxglove layout for live and recorded runs")
+    fl.add_argument("--out", help="file to write (default: standard output)")
+    fl.set_defaults(func=cmd_foxglove_layout)
+
+    design = sub.add_parser("design", help="PID by pole placement, or the balancing controller")
+    add_design_args(design)
+    design.add_argument("--json", action="store_true", help="print one JSON object")
+    design.set_defaults(func=cmd_design)
+
+    simulate = sub.add_parser("simulate", help="design, then simulate the closed loop")
+    add_design_args(simulate)
+    simulate.add_argument("--fidelity", choices=("reduced", "full", "nxt"), default="full")
+    simulate.add_argument("--input-mode", choices=("v", "u", "volts"),
+                          help="how the output reaches the plant (default: v; volts on nxt)")
+    simulate.add_argument("--phi0-deg", type=float, default=0.6, help="initial lean, degrees")
+    simulate.add_argument("--duration", type=float, default=5.0, help="s")
+    simulate.add_argument("--u-limit", type=float, help="saturation of the controller output, e.g. 9")
+    simulate.add_argument("--push", type=float, help="disturbance: body-rate jump, rad/s")
+    simulate.add_argument("--push-at", type=float, default=1.0, help="time of the push, s")
+    simulate.add_argument("--csv", help="write the trajectory to this CSV file")
+    simulate.add_argument("--json", action="store_true")
+    simulate.set_defaults(func=cmd_simulate)
+
+    robust = sub.add_parser("robustness", help="Monte Carlo estimate of a balancing design on the nxt physics")
+    add_design_args(robust)
+    robust.add_argument("--runs", type=int, default=1000)
+    robust.add_argument("--duration", type=float, default=30.0, help="s per run")
+    robust.add_argument("--seed", type=int, default=0)
+    robust.add_argument("--json", action="store_true")
+    robust.set_defaults(func=cmd_robustness, kind="balance")
+
+    brick = sub.add_parser("nxt", help="talk to an NXT brick over USB")
+    nxt_sub = brick.add_subparsers(dest="nxt_command", required=True)
+    for name, func, text in (("info", nxt.cmd_info, "bricks found, firmware, battery"),
+                             ("gyro", nxt.cmd_gyro, "calibrate, then stream gyro readings")):
+        sp = nxt_sub.add_parser(name, help=text)
+        sp.add_argument("--emulated", action="store_true", help="use an emulated brick behind the pyusb backend")
+        sp.add_argument("--serial", help="choose a brick by its Bluetooth address")
+        if name == "gyro":
+            sp.add_argument("--count", type=int, default=20)
+            sp.add_argument("--interval", type=float, default=0.05, help="s between readings")
+        sp.set_defaults(func=func)
+
+    rep = sub.add_parser("reproduce", help="recompute every number of the paper; write a report")
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures (they need matplotlib)")
+    rep.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def _join_pole_values(argv: list[str]) -> list[str]:
+    """`--poles -3.5+3.5j,...` starts with '-', which argparse takes for an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--poles":
+            value = next(it, None)
+            out.append(arg if value is None else f"--poles={value}")
+        else:
+            out.append(arg)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(_join_pole_values(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        return int(args.func(args))
+    except (SimError, Unprocessable, Conflict) as exc:
+        print(f"nxt-balance: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,177 @@
+"""`nxt-balance design`, `simulate` and `robustness`: the service's own modeling code (sim's law registry
+and service/domain/modeling.py), on the simulated plant the options name."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from sim.control_law import DesignSpec, LoopContext
+from sim.errors import SimError
+from sim.law_registry import default_kind, kind_of
+from sim.law_registry import design as design_law
+from sim.poles import parse_poles
+from sim.simulate import Disturbance, simulate_continuous
+
+from ..domain.modeling import robustness as robustness_estimate
+from ..hardware import PlantConfig
+
+
+def add_design_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--kind", choices=("pid", "balance"),
+                   help="pid: the paper's PID on the reduced model; balance: state feedback on body and wheels, "
+                        "designed on the nxt model with motors and link delay (docs/balance.md). Default: pid "
+                        "(balance for simulate --fidelity nxt)")
+    p.add_argument("--domain", choices=("continuous", "discrete"), default="discrete")
+    p.add_argument("--model", choices=("table1", "published"), default="table1",
+                   help="table1: physics of Table 1; published: the reduced model printed in (42)")
+    p.add_argument("--sample-time", type=float, help="T0 in s, within [0.001, 1] (default 0.1; balance 0.01)")
+    p.add_argument("--discretization", choices=("zoh", "paper"), default="zoh",
+                   help="zoh: exact; paper: Gamma = Phi B T0, what the paper's (37) actually used")
+    p.add_argument("--poles", help='explicit poles, e.g. "-3.5+3.5j,-3.5-3.5j,-20" (s-plane) '
+                                   'or four z-plane values (discrete)')
+    p.add_argument("--zeta", type=float, help="damping of the dominant pair")
+    p.add_argument("--wn", type=float, help="natural frequency of the dominant pair, rad/s")
+    p.add_argument("--extra", type=complex, nargs="+",
+                   help="extra poles: one s-plane value (continuous, default -20) or two z-plane "
+                        "values (discrete, default exp(-20 T0) and 0.6)")
+    p.add_argument("--allow-unstable", action="store_true", help="place poles outside the stable region anyway")
+    b = p.add_argument_group("balance controller (--kind balance)")
+    b.add_argument("--delay", type=float, default=0.003, help="s from reading the sensors to the motors (0.003)")
+    b.add_argument("--weight", action="append", default=[], metavar="STATE=VALUE",
+                   help="LQR weight of a state: phi, phi_dot, theta, theta_dot, theta_integral (repeatable)")
+    b.add_argument("--r", type=float, default=2e3, help="LQR weight of u^2, 1/V^2 (2000)")
+
+
+def _kind(args: argparse.Namespace) -> str:
+    """The kind asked for, or the default kind of the plant simulated (the registry's policy)."""
+    if args.kind is not None:
+        return str(args.kind)
+    fidelity = getattr(args, "fidelity", None) or "full"
+    return default_kind(PlantConfig(kind="sim", fidelity=fidelity, model="table1").loop_context()).kind
+
+
+def _weights(items: list[str]) -> dict[str, float]:
+    weights = {}
+    for item in items:
+        name, _, value = item.partition("=")
+        try:
+            weights[name.strip()] = float(value)
+        except ValueError:
+            raise SimError("weight", f"{item!r} is not STATE=NUMBER") from None
+    return weights
+
+
+def spec_of(args: argparse.Namespace) -> DesignSpec:
+    return DesignSpec(kind=_kind(args), domain=args.domain, model=args.model, sample_time=args.sample_time,
+                      discretization=args.discretization,
+                      poles=tuple(parse_poles(args.poles)) if args.poles else None, zeta=args.zeta, wn=args.wn,
+                      extra=tuple(args.extra) if args.extra else None, allow_unstable=args.allow_unstable,
+                      delay=args.delay, weights=_weights(args.weight), r=args.r)
+
+
+def context_of(args: argparse.Namespace, fidelity: str | None = None) -> LoopContext:
+    """The simulated plant the command runs on (the fidelity given, or the options')."""
+    fid = fidelity or getattr(args, "fidelity", None) or "full"
+    plant = PlantConfig(kind="sim", fidelity=fid, model=args.model, input_mode=getattr(args, "input_mode", None))
+    plant.validate()
+    return plant.loop_context()
+
+
+def _print_law(out: dict[str, Any]) -> None:
+    if out.get("domain") in ("continuous", "discrete"):
+        names = ("kp", "ki", "kd") if out["domain"] == "continuous" else ("q0", "q1", "q2", "gamma")
+        print(f"{out['domain']} PID on the {out['model']} model"
+              + (f", T0 = {out['sample_time']} s ({out['discretization']})" if out.get("sample_time") else ""))
+        for k in names:
+            print(f"  {k:6s} = {out[k]:.6g}")
+        print("  closed-loop poles: " + ", ".join(f"{re:.5g}{im:+.5g}j" for re, im in out["closed_loop_poles"]))
+        print(f"  stable: {out['stable']}")
+        for k, v in (out.get("predicted") or {}).items():
+            print(f"  predicted {k}: {v}")
+        return
+    print(f"{out['kind']} controller ({out.get('method')}) on the nxt model, T0 = {out['sample_time']} s, "
+          f"delay {out['delay'] * 1e3:g} ms")
+    for k in ("k_phi", "k_phi_dot", "k_theta", "k_theta_dot", "k_i", "k_u1", "k_u2"):
+        if k in out:
+            print(f"  {k:12s} = {out[k]:.6g}")
+    print(f"  closed-loop |z| max {out['max_pole_magnitude']:.5f} (controller and estimator); stable: {out['stable']}")
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    # a law is designed on the model the options name (the PID's reduced model needs no more; the balancer
+    # reads the physical parameters)
+    out, _law = design_law(spec_of(args), context_of(args, "reduced"))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        _print_law(out)
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    spec = spec_of(args)
+    ctx = context_of(args)
+    out, law = design_law(spec, ctx)
+    if law is not None:
+        law.check_plant(ctx)                       # the balancer needs motors: --fidelity nxt
+        if law.outputs_volts and args.input_mode not in (None, "volts"):
+            raise SimError("input_mode", f"the {law.kind} controller outputs volts")
+    phi0 = math.radians(args.phi0_deg)
+    if law is None:                                # a continuous PID on the continuous plant
+        if args.fidelity == "nxt":
+            raise SimError("fidelity", "the nxt plant is sampled: use --domain discrete")
+        from sim.design import PoleSpec, design_continuous
+        gains = design_continuous(ctx.model, PoleSpec(poles=spec.poles, zeta=spec.zeta, wn=spec.wn,
+                                                      extra=spec.extra, allow_unstable=spec.allow_unstable)).gains
+        traj = simulate_continuous(args.fidelity, gains, args.duration, model=ctx.model, params=ctx.params,
+                                   input_mode=args.input_mode or "v", phi0=phi0, u_limit=args.u_limit)
+    else:
+        dist = Disturbance(args.push_at, args.push) if args.push else None
+        traj = law.predict(ctx, args.duration, phi0=phi0, u_limit=args.u_limit, disturbance=dist)
+    if args.csv:
+        np.savetxt(args.csv, np.column_stack([traj.t, traj.phi, traj.phi_dot, traj.theta, traj.theta_dot, traj.u]),
+                   delimiter=",", header="t,phi,phi_dot,theta,theta_dot,u", comments="")
+    settled = traj.t >= min(2.0, traj.t[-1])
+    summary = {"fell": traj.fell, "fell_at": traj.fell_at,
+               "max_abs_phi_deg_after_2s": float(np.degrees(np.max(np.abs(traj.phi[settled])))),
+               "max_wheel_travel_m": float(np.max(np.abs(traj.theta)) * (ctx.params.R if ctx.params else math.nan)),
+               "peak_abs_u": float(np.max(np.abs(traj.u)))}
+    if args.json:
+        print(json.dumps({"design": out, "metrics": traj.metrics, **summary}))
+        return 0
+    _print_law(out)
+    print(f"{args.fidelity} plant, phi0 = {args.phi0_deg} deg, {args.duration} s"
+          + (f", push {args.push:+g} rad/s at {args.push_at:g} s" if args.push else ""))
+    for k, v in {**traj.metrics, **summary}.items():
+        print(f"  {k}: {v}")
+    return 0
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    if not kind_of(_kind(args)).estimates_robustness:
+        raise SimError("kind", f"the robustness estimate runs the balancing controller (--kind balance), "
+                               f"not the {_kind(args)}")
+    ctx = context_of(args, "nxt")
+    _out, law = design_law(spec_of(args), ctx)
+    assert law is not None
+    result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    _print_law(result["design"])
+    _print_robustness(result["robustness"])
+    return 0
+
+
+def _print_robustness(r: dict[str, Any]) -> None:
+    s = r["spread"]
+    print(f"{r['runs']} Monte Carlo runs x {r['duration']:g} s on the nxt physics (battery {s['battery_mv'][0]:g}-"
+          f"{s['battery_mv'][1]:g} mV, M and L +-{s['mass_and_length']:.0%}, delay {s['delay_factor'][0]:g}-"
+          f"{s['delay_factor'][1]:g} x, gyro offset +-{s['offset_error_counts']:g} count, noise "
+          f"{s['noise_counts'][0]:g}-{s['noise_counts'][1]:g} counts, start within +-{s['phi0_deg']:g} deg):")
+    print(f"  stayed up: {r['stayed_up']:.1%}")
+    print(f"  p95 max |phi| after 2 s: {r['p95_abs_phi_deg']:.3f} deg;  p95 wheel travel: {r['p95_travel_m']:.3f} m")

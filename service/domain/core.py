@@ -1,0 +1,148 @@
+"""The service facade: one object the front ends (REST, Foxglove, tests) call, over parts with one job each.
+
+- ``plant`` (plant.py): the one plant, its hardware and faults.
+- ``tuner`` (tuning.py): the live controller, one commit path and one acceptance check for every kind.
+- ``runs`` (service/runs/manager.py): the active run: start, stop, emergency stop, push, measured delay.
+- ``modeling`` (modeling.py): model view, designs, previews, robustness; owns the compute pool.
+- ``store`` (service/runs/store.py): the recorded runs and every query on them.
+Framework-free: nothing here knows HTTP (tests/test_architecture.py checks it).
+"""
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from sim.control_law import ControlLaw, DesignSpec, LoopContext
+from sim.params import table1
+from sim.warmup import warm_up
+
+from .. import __version__
+from ..errors import Unprocessable
+from ..hardware import FaultSpec, PlantConfig
+from ..records import RunInfo, RunRequest
+from ..runs import RunManager, RunStore
+from ..settings import Settings
+from ..telemetry import TelemetryHub
+from .compute_pool import ComputePool
+from .modeling import Modeling, PreviewSpec, model_info
+from .plant import PlantOwner
+from .tuning import JournalEntry, Tuner
+
+
+class ServiceCore:
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        warm_up()                        # compiled plant and law code loaded before any run's first tick
+        self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change
+        self.store, self.hub = RunStore(settings.runs_dir), TelemetryHub()
+        self.hub.status_provider = self.status
+        self.runs = RunManager(self.store, self.hub, settings.shadow)
+        self.runs.on_finished = lambda _session: self.hub.publish("status", self.status())
+        fidelity = settings.fidelity if settings.plant == "sim" else "nxt"
+        self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity), FaultSpec.parse(settings.faults))
+        self.tuner = Tuner.for_plant(self.context(), self.runs, self.hub, self.context)
+        self.modeling = Modeling(ComputePool())
+        self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
+        self.store.rebuild_index()
+
+    def context(self) -> LoopContext:
+        """The loop a law would run in now: the plant's model and the delay measured on it."""
+        return self.plant.config.loop_context(self.runs.measured_delay)
+
+    # -- plant ----------------------------------------------------------------------------------
+    def set_plant(self, config: PlantConfig) -> dict[str, Any]:
+        """A new plant starts with its own default controller (the tuner's policy)."""
+        with self.lock:
+            self.runs.check_idle("the plant can be changed")
+            if self.plant.replace(config):
+                self.tuner.plant_changed(self.context())
+        return self.plant.info()
+
+    def set_faults(self, spec: FaultSpec) -> dict[str, Any]:
+        with self.lock:
+            self.plant.set_faults(spec, running=self.runs.active is not None)
+            self.runs.publish_event({"type": "faults", "message": f"faults injected: "
+                                                                  f"{spec.model_dump(exclude_defaults=True)}"})
+            return self.plant.get_faults()
+
+    # -- model, design, preview -------------------------------------------------------------------
+    def model_info(self) -> dict[str, Any]:
+        return model_info(self.plant.config, self.tuner.law.sample_time)
+
+    def design(self, spec: DesignSpec, apply: bool, force: bool) -> dict[str, Any]:
+        out, law = self.modeling.design(spec, self.context())
+        if apply:
+            if law is None:
+                raise Unprocessable("apply", "only a discrete design can drive the loop; use domain=discrete")
+            out["applied"] = self.tuner.change(law, "design", force).as_dict()
+        return out
+
+    def preview(self, law: ControlLaw | None, spec: PreviewSpec) -> dict[str, Any]:
+        """The live law (or ``law``) simulated offline; in the compute process while a run is active."""
+        return self.modeling.preview(law or self.tuner.law, self.context(), spec, self.tuner.u_limit,
+                                     isolate=self.runs.active is not None)
+
+    def robustness(self, runs: int, duration: float, seed: int, candidate: DesignSpec | None = None) -> dict[str, Any]:
+        ctx = self.context()
+        law = self.modeling.candidate(candidate, ctx) if candidate is not None else self.tuner.law
+        return self.modeling.robustness(law, ctx, runs, duration, seed, running=self.runs.active is not None)
+
+    # -- runs -----------------------------------------------------------------------------------
+    def start_run(self, request: RunRequest, plant: PlantConfig | None = None,
+                  law: tuple[ControlLaw, bool] | None = None) -> RunInfo:
+        """Start a run, optionally on another plant and with another law (as PUT /api/plant and
+        PUT /api/controller would), all checked before anything changes."""
+        with self.lock:
+            self.runs.check_startable()
+            target = plant or self.plant.config
+            if plant is not None:
+                plant.validate()
+            if law is not None:
+                self.tuner.check(law[0], target.loop_context(self.runs.measured_delay), law[1])
+            self.runs.check_request(request, target, (law[0] if law else self.tuner.law).sample_time)
+            if plant is not None:                      # everything checked: now change what was asked for
+                self.set_plant(plant)
+            if law is not None:
+                self.tuner.change(law[0], "put", law[1])
+            hw = self.plant.hardware_for(self.tuner.law.sample_time)
+            geometry = self.plant.config.params() or table1()
+            return self.runs.start(request, hw, self.plant.config, self.context(), self.tuner.law,
+                                   self.tuner.u_limit, self._run_metadata(), (geometry.R, geometry.L),
+                                   self.tuner.applied_at)
+
+    def _run_metadata(self) -> dict[str, dict[str, Any]]:
+        linear, params = self.plant.config.linear_model(), self.plant.config.params()
+        law = self.tuner.law
+        meta: dict[str, dict[str, Any]] = {
+            "software": {"name": "nxt-balance", "version": __version__},
+            "controller": {"kind": law.kind, **law.gains(), "design": law.describe()},
+            "model": {"preset": self.plant.config.model, "a21": linear.a21, "b2": linear.b2}}
+        if params is not None:
+            meta["parameters"] = {k: getattr(params, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb",
+                                                                  "Kt", "n", "fm", "fw")} | params.derived()
+        return meta
+
+    def stop_run(self, run_id: str) -> RunInfo:
+        return self.runs.stop(run_id, hw=self.plant.hardware)
+
+    def emergency_stop(self) -> dict[str, Any]:
+        """Never waits for a lock: motors off from the caller's thread first (service/runs/manager.py)."""
+        return self.runs.emergency_stop(self.plant.hardware)
+
+    def disturb(self, phi_dot_change: float) -> dict[str, Any]:
+        return self.runs.push(self.plant.hardware, phi_dot_change)
+
+    # -- status and shutdown ------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        return {"plant": self.plant.info(), **self.runs.status(), "controller": self.tuner.as_dict(),
+                "clients": len(self.hub.clients), **{name: show() for name, show in self.extras.items()}}
+
+    def shutdown(self, timeout: float = 5.0) -> None:
+        """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
+        self.runs.shutdown(self.plant.hardware, timeout)
+        self.plant.close()
+        self.modeling.close()
+
+
+__all__ = ["JournalEntry", "ServiceCore"]

@@ -1,0 +1,207 @@
+"""REST routes under /api and the telemetry WebSocket: they translate HTTP to the facade and back, nothing more.
+
+Errors travel as exceptions to the handlers of handlers.py.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Any
+
+from fastapi import APIRouter, Depends, Query, Request, WebSocket
+from fastapi import Path as PathParam
+from fastapi.responses import FileResponse, PlainTextResponse
+
+from ..domain import ServiceCore
+from ..hardware import FaultSpec
+from ..records import RUN_ID_PATTERN, RunInfo
+from ..requests import commands
+from ..requests.schemas import (
+    AdjustRequest,
+    DesignRequest,
+    DisturbRequest,
+    GainsRequest,
+    LimitRequest,
+    PlantRequest,
+    RobustnessRequest,
+    RunStartRequest,
+    SimulateRequest,
+    UndoRequest,
+)
+from .security import bearer, openapi_responses, token_matches
+
+
+def core(request: Request) -> ServiceCore:
+    return request.app.state.core
+
+
+# Host, Origin, content type and token are checked before any route by security.py
+router = APIRouter(prefix="/api", responses=openapi_responses())
+RunId = PathParam(..., pattern=RUN_ID_PATTERN, description="e.g. 20261213-101500-a1b2c3")
+
+
+@router.get("/status", summary="Plant, active run, controller, last sample, loop timing")
+def status(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.status()
+
+
+# -------------------------------------------------------------------------- plant and model
+@router.get("/plant", summary="The plant the service owns")
+def get_plant(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return {**c.plant.info(), "available": {"kinds": ["sim", "emulated", "nxt"],
+                                            "fidelities": ["reduced", "full", "nxt"], "nxt_found": _nxt_found()}}
+
+
+def _nxt_found() -> bool:
+    try:
+        from nxt_link.transport import find_bricks
+        return bool(find_bricks())
+    except Exception:  # noqa: BLE001 - no libusb, no permission: not found
+        return False
+
+
+@router.put("/plant", summary="Change the plant (only while no run is active)")
+def put_plant(body: PlantRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.set_plant(commands.plant_config(body))
+
+
+@router.get("/plant/faults", summary="Faults injected into the emulated brick")
+def get_faults(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.plant.get_faults()
+
+
+@router.put("/plant/faults", summary="Inject faults into the emulated brick (latency, dropped, corrupt or "
+                                     "wrong-status replies, unplug); {} clears them")
+def put_faults(body: FaultSpec, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.set_faults(body)
+
+
+@router.get("/model", summary="The current plant's model, discretization and controllability")
+def get_model(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.model_info()
+
+
+@router.post("/plant/disturb", summary="A push: the body rate jumps (simulated plants)")
+def disturb(body: DisturbRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.disturb(body.phi_dot_change)
+
+
+# -------------------------------------------------------------------------- design and controller
+@router.post("/design", summary="PID by pole placement; apply=true makes it live")
+def design(body: DesignRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.design(c, body)
+
+
+@router.get("/controller", summary="The live controller")
+def get_controller(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.tuner.as_dict()
+
+
+@router.put("/controller", summary="Set the PID's gains explicitly")
+def put_controller(body: GainsRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.put_controller(c, body)
+
+
+@router.put("/controller/limit", summary="Set the output limit (between runs)")
+def put_limit(body: LimitRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    c.tuner.set_u_limit(body.u_limit)
+    return c.tuner.as_dict()
+
+
+@router.post("/controller/adjust", summary="Change one gain by a percentage (q0 +3%)")
+def adjust(body: AdjustRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.adjust(c, body)
+
+
+@router.get("/controller/history", summary="Every gain change: before, after, when, which sample")
+def history(c: ServiceCore = Depends(core)) -> list[dict[str, Any]]:
+    return [e.as_dict() for e in c.tuner.journal]
+
+
+@router.post("/controller/undo", summary="Go back one change")
+def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.with_entry(c, c.tuner.undo(body.force if body else False))
+
+
+@router.post("/robustness",
+             summary="Monte Carlo robustness of the live balancing design (fraction up, p95 |phi|, p95 travel)")
+async def robustness(body: RobustnessRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return await asyncio.to_thread(commands.robustness, c, body or RobustnessRequest())
+
+
+@router.post("/simulate", summary="Offline prediction of a candidate design on the current plant's model")
+def simulate(body: SimulateRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.simulate(c, body)
+
+
+# -------------------------------------------------------------------------- runs
+@router.post("/runs", status_code=201, response_model=RunInfo, summary="Start a run")
+def start_run(body: RunStartRequest | None = None, c: ServiceCore = Depends(core)) -> RunInfo:
+    return commands.start_run(c, body or RunStartRequest())
+
+
+@router.get("/runs", response_model=list[RunInfo], summary="All runs, newest first")
+def list_runs(c: ServiceCore = Depends(core)) -> list[RunInfo]:
+    return c.store.listing()
+
+
+@router.get("/runs/{run_id}", response_model=RunInfo, summary="One run with its summary")
+def get_run(run_id: str = RunId, c: ServiceCore = Depends(core)) -> RunInfo:
+    return c.store.info(run_id)
+
+
+@router.post("/runs/{run_id}/stop", response_model=RunInfo, summary="Stop a run (motors off)")
+async def stop_run(run_id: str = RunId, c: ServiceCore = Depends(core)) -> RunInfo:
+    return await asyncio.to_thread(c.stop_run, run_id)
+
+
+@router.post("/estop", summary="Emergency stop: motors off now, end the run")
+async def estop(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return await asyncio.to_thread(c.emergency_stop)
+
+
+@router.get("/runs/{run_id}/mcap", summary="Download the run's MCAP file")
+def download_mcap(run_id: str = RunId, c: ServiceCore = Depends(core)) -> FileResponse:
+    return FileResponse(c.store.finished_path(run_id), media_type="application/octet-stream",
+                        filename=f"{run_id}.mcap")
+
+
+@router.get("/runs/{run_id}/csv", summary="The run's state samples as CSV")
+def download_csv(run_id: str = RunId, c: ServiceCore = Depends(core)) -> PlainTextResponse:
+    return PlainTextResponse(c.store.csv_export(run_id), media_type="text/csv",
+                             headers={"content-disposition": f'attachment; filename="{run_id}.csv"'})
+
+
+@router.get("/runs/{run_id}/samples", summary="The run's state samples as JSON columns (for charts)")
+def run_samples(run_id: str = RunId, fields: str = Query("t,phi", description="comma-separated state fields"),
+                max_points: int = Query(5000, ge=2, le=100_000),
+                c: ServiceCore = Depends(core)) -> dict[str, list[Any]]:
+    return c.store.series_export(run_id, [f.strip() for f in fields.split(",") if f.strip()], max_points)
+
+
+# -------------------------------------------------------------------------- telemetry
+AUTH_TIMEOUT = 5.0       # s a client has to send its token as the first message
+
+
+async def telemetry(websocket: WebSocket, rate: float | None = Query(None, ge=0.1, le=1000)) -> None:
+    """Beyond loopback the token comes in an ``Authorization: Bearer`` header or, from a browser (which
+    cannot set headers on a WebSocket), as the first message ``{"type": "auth", "token": "..."}``."""
+    c: ServiceCore = websocket.app.state.core
+    token = c.settings.token
+    if token is not None and token_matches(bearer(websocket.headers), token):
+        token = None
+    await websocket.accept()
+    if token is not None and not await _first_message_authenticates(websocket, token):
+        await websocket.close(code=1008, reason="a valid token is required")
+        return
+    await c.hub.serve(websocket, rate)
+
+
+async def _first_message_authenticates(websocket: WebSocket, token: str) -> bool:
+    try:
+        message = await asyncio.wait_for(websocket.receive(), AUTH_TIMEOUT)
+        body = json.loads(message.get("text") or "null")
+        return isinstance(body, dict) and body.get("type") == "auth" and isinstance(body.get("token"), str) \
+            and token_matches(body["token"], token)
+    except (TimeoutError, ValueError, RuntimeError):
+        return False

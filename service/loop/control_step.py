@@ -1,0 +1,143 @@
+"""One tick of the control loop, free of threads and clocks: read -> law -> write, then the end conditions.
+
+ros2_control's split: the hardware interface is read, the controller updates,
+the hardware is written.  The scheduler (scheduler.py) decides *when* a tick
+runs; this module decides *what* it does, so tests can drive it tick by tick and
+offline runs can drive it in simulated time.  The law is any kind of
+sim/control_law.py; nothing here knows which.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sim.control_law import ControlLaw, Controller
+
+from ..hardware import Hardware, Measurement
+
+SATURATION_LIMIT_S = 1.0
+
+
+@dataclass
+class StepConfig:
+    sample_time: float
+    duration: float | None          # s, None = until stopped
+    u_limit: float | None
+    fall_limit: float               # rad
+    saturation_limit_s: float = SATURATION_LIMIT_S
+
+
+@dataclass
+class LoopEnd:
+    # stopped | emergency_stop | shutdown | duration | fell | saturated | link_lost | deadline_misses | error
+    reason: str
+    message: str
+    k: int
+    t: float
+
+
+@dataclass
+class Tick:
+    """What one tick saw and did."""
+
+    k: int
+    t: float
+    measurement: Measurement
+    u: float
+    saturated: bool
+    compute: float                  # s from the start of read to the end of write
+    volts: float | None = None      # the motor voltage commanded (NXT plants)
+
+
+class ControlStep:
+    """The live law between a hardware interface's read and write."""
+
+    def __init__(self, hardware: Hardware, law: ControlLaw, config: StepConfig,
+                 on_event: Callable[[dict[str, Any]], None], phi0: float = 0.0) -> None:
+        self.hw = hardware
+        self.config = config
+        self.law = law
+        self.controller: Controller = law.controller(config.u_limit, phi0)
+        self.on_event = on_event
+        self._switch_to: ControlLaw | None = None      # a change of kind, taken over at the next reading
+        self._pending: collections.deque[tuple[ControlLaw, dict[str, Any]]] = collections.deque()
+        self._lock = threading.Lock()
+        self._stop: tuple[str, str] | None = None
+        self._saturated_since: float | None = None
+
+    # -- requests from other threads ---------------------------------------------
+    def request_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
+        """Queued; each change takes effect at its own sample boundary, in order; a change of kind
+        takes over bumplessly (``_switch``)."""
+        with self._lock:
+            self._pending.append((law, event))
+
+    def stop(self, reason: str, message: str) -> None:
+        self._stop = (reason, message)
+
+    # -- the tick -------------------------------------------------------------------
+    def before(self, k: int, t: float) -> LoopEnd | None:
+        """Checked at the deadline, before touching the plant: a stop, or the duration reached."""
+        if self._stop is not None:
+            return LoopEnd(*self._stop, k, t)
+        if self.config.duration is not None and t >= self.config.duration - 1e-9:
+            return LoopEnd("duration", f"ran for the requested {self.config.duration} s", k, t)
+        return None
+
+    def tick(self, k: int, t: float, now: Callable[[], float]) -> Tick:
+        self._apply_pending(k, t)
+        started = now()
+        reading = self.hw.read()                         # read
+        if self._switch_to is not None:
+            self._switch(self._switch_to, reading)
+            self._switch_to = None
+        u = self.controller.step(reading)                # law
+        self.hw.write(u, volts=self.law.outputs_volts)   # write
+        return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts)
+
+    def after(self, tick: Tick) -> LoopEnd | None:
+        """End conditions, judged on what the controller saw."""
+        phi, t, k = tick.measurement.phi, tick.t, tick.k
+        if not math.isfinite(phi) or abs(phi) > self.config.fall_limit:
+            return LoopEnd("fell", f"|phi| = {math.degrees(abs(phi)):.1f} deg exceeded the limit of "
+                                   f"{math.degrees(self.config.fall_limit):.1f} deg", k, t)
+        if tick.saturated:
+            self._saturated_since = t if self._saturated_since is None else self._saturated_since
+            if t - self._saturated_since >= self.config.saturation_limit_s:
+                return LoopEnd("saturated", f"output saturated for over {self.config.saturation_limit_s} s", k, t)
+        else:
+            self._saturated_since = None
+        return None
+
+    def _apply_pending(self, k: int, t: float) -> None:
+        with self._lock:
+            pending = self._pending.popleft() if self._pending else None
+        if pending is not None:
+            law, event = pending
+            if law.kind == self.law.kind:
+                self.controller.set_law(law)
+                self.law = law
+            else:
+                self._switch_to = law
+            self.on_event({**event, "k": k, "t": t})
+
+    def _switch(self, law: ControlLaw, m: Measurement) -> None:
+        """A change of kind mid-run, without a bump in the motor voltage: the new law takes over at this
+        reading from the voltage the motors have now, so its first output continues from it."""
+        controller = law.controller(self.config.u_limit, m.phi)
+        volts = self.hw.last_volts
+        if volts is not None:                     # no motors to carry over: the new law starts fresh
+            # the new law's u in its own unit: volts, or what the plant's input mode reads (a wheel
+            # acceleration, taken at the old controller's estimate of the state)
+            u = volts if law.outputs_volts or self.hw.config.mode == "volts" \
+                else self.hw.wheel_acceleration(volts, _measurement(self.controller.estimate(m)))
+            controller.take_over(m, u)
+        self.controller, self.law = controller, law
+
+
+def _measurement(state: Any) -> Measurement:
+    return Measurement(state.phi, state.phi_dot, state.theta, state.theta_dot)

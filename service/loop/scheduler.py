@@ -1,0 +1,174 @@
+"""When the control step runs: a fixed period with absolute deadlines, on its own thread.
+
+It runs in a thread, not in the asyncio event loop and not in a process: a
+thread shares the plant objects (the emulated brick, the USB handle) and the
+controller with the API without any serialization, and gain changes are a
+pointer swap at a sample boundary.  The price is the GIL: the event loop can
+delay the loop thread by up to the interpreter's switch interval, so the
+service lowers it to 0.2 ms (``sys.setswitchinterval``), the loop asks for
+SCHED_FIFO where allowed, and the wall clock sleeps until ~1.5 ms before each
+deadline, then spins.  benchmarks/bench_loop.py measured, at 10 ms with 50
+WebSocket clients and MCAP recording: p99 period jitter 0.3 ms, no missed
+deadline (with SCHED_FIFO; at normal priority the 2-core machine missed 5 in
+60 s).  A process would isolate the GIL completely but needs every gain
+change, sample and plant call marshalled across; not worth it at these rates.
+
+With a ``SimulatedClock`` the same code runs in simulated time: no waiting,
+no missed deadline, every tick exactly on its deadline.
+Consumers get each tick through ``on_sample``, which must hand off and return.
+"""
+from __future__ import annotations
+
+import gc
+import os
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..hardware import HardwareError
+from .clock import Clock
+from .control_step import ControlStep, LoopEnd, Tick
+
+# Missed deadlines in a row that end a run, as time, not ticks: ten ticks were 20 ms at T0 = 2 ms (one
+# GIL stall ended a run) and a second at 0.1 s.  100 ms without control is what the robot survives.
+MISSED_TIME_LIMIT = 0.1     # s
+MAX_TIMING_KEPT = 1_000_000
+
+
+@dataclass
+class TickTiming:
+    lateness: float           # s the tick started after its deadline
+    period: float             # s since the previous tick started
+    missed: int               # deadlines missed so far
+
+
+@dataclass
+class Timing:
+    ticks: int = 0
+    missed: int = 0
+    lateness: list[float] = field(default_factory=list)
+    compute: list[float] = field(default_factory=list)
+
+    def lateness_ms(self, q: float, recent: int | None = None) -> float:
+        """The q-th percentile of the lateness, ms (over the last ``recent`` ticks if given)."""
+        values = self.lateness[-recent:] if recent else self.lateness
+        return float(np.percentile(np.asarray(values) * 1e3, q)) if values else 0.0
+
+    def compute_ms(self, q: float) -> float:
+        """The q-th percentile of read -> write, ms (on NXT plants: the link's read-to-write latency)."""
+        return float(np.percentile(np.asarray(self.compute) * 1e3, q)) if self.compute else 0.0
+
+    def compute_median(self) -> float:
+        """s: the delay a balancing design can take as "measured" (the median read -> write)."""
+        return sorted(self.compute)[len(self.compute) // 2]
+
+
+class Scheduler:
+    def __init__(self, step: ControlStep, clock: Clock, sample_time: float,
+                 on_sample: Callable[[Tick, TickTiming], None], on_end: Callable[[LoopEnd], None],
+                 missed_time_limit: float = MISSED_TIME_LIMIT) -> None:
+        self.step = step
+        self.clock = clock
+        self.sample_time = sample_time
+        self.on_sample, self.on_end = on_sample, on_end
+        self.missed_time_limit = missed_time_limit
+        self.thread = threading.Thread(target=self.run, name="control-loop", daemon=True)
+        self.timing = Timing()
+        self.k = 0
+        self.last_tick: Tick | None = None
+        self.end: LoopEnd | None = None
+        self.priority = "normal"
+
+    def start(self) -> None:
+        # Objects alive now (the app, numpy, the plant) never need collecting: freezing them
+        # keeps the collector's pauses short while the loop runs.  Collect first: garbage frozen
+        # here (the previous run's cycles, still uncollected) would never be freed.
+        gc.collect()
+        gc.freeze()
+        self.thread.start()
+
+    def run(self) -> None:
+        """The loop; ends on the step's end conditions, a stop, a hardware failure or a crash,
+        and always with the motors off before anyone hears of the end."""
+        if self.clock.realtime:
+            self.priority = _raise_priority()
+        T = self.sample_time
+        end: LoopEnd | None = None
+        t_start = deadline = self.clock.now()
+        previous_start: float | None = None
+        missed_streak = 0
+        late_since: float | None = None       # start of the first tick of a streak of overruns
+        try:
+            while True:
+                self.clock.sleep_until(deadline)
+                started = self.clock.now()
+                t = deadline - t_start
+                end = self.step.before(self.k, t)
+                if end is not None:
+                    break
+                tick = self.step.tick(self.k, t, self.clock.now)
+                timing = TickTiming(started - deadline, T if previous_start is None else started - previous_start,
+                                    self.timing.missed)
+                previous_start = started
+                self._account(tick, timing)
+                self.last_tick = tick
+                self.on_sample(tick, timing)
+                end = self.step.after(tick)
+                if end is not None:
+                    break
+                self.k += 1
+                deadline += T
+                now = self.clock.now()
+                if now > deadline:                                  # overran: skip the missed slots
+                    skipped = int((now - deadline) // T) + 1
+                    self.timing.missed += skipped
+                    missed_streak += skipped
+                    deadline += skipped * T
+                    self.k += skipped
+                    late_since = started if late_since is None else late_since
+                    if now - late_since > self.missed_time_limit:
+                        end = LoopEnd("deadline_misses", f"{missed_streak} deadlines missed in a row "
+                                      f"({(now - late_since) * 1e3:.0f} ms late)", self.k, t)
+                        break
+                else:
+                    missed_streak, late_since = 0, None
+        except HardwareError as exc:
+            end = LoopEnd(exc.reason, str(exc), self.k, self.clock.now() - t_start)
+        except Exception as exc:  # noqa: BLE001 - any crash must still stop the motors and end the run
+            end = LoopEnd("error", f"{type(exc).__name__}: {exc}", self.k, self.clock.now() - t_start)
+        finally:
+            self.step.hw.motors_off()
+            self.end = end or LoopEnd("error", "loop ended unexpectedly", self.k, 0.0)
+            try:
+                self.on_end(self.end)
+            finally:
+                # frozen objects are never collected: without this every finished run (its samples, its
+                # reference cycles) stayed in memory for good, ~350 MB per hour at 500 Hz
+                gc.unfreeze()
+
+    def _account(self, tick: Tick, timing: TickTiming) -> None:
+        tm = self.timing
+        tm.ticks += 1
+        if len(tm.lateness) < MAX_TIMING_KEPT:
+            tm.lateness.append(timing.lateness)
+            tm.compute.append(tick.compute)
+
+
+def _raise_priority() -> str:
+    """Ask for a real-time (SCHED_FIFO) or at least a higher-priority slot for this thread.
+
+    On a loaded 2-core machine the kernel otherwise deschedules the loop for whole time
+    slices.  Needs root or CAP_SYS_NICE; without them the loop runs at normal priority.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))   # 0 = this thread on Linux
+        return "SCHED_FIFO 10"
+    except (AttributeError, PermissionError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
+        return "nice -10"
+    except (AttributeError, PermissionError, OSError):
+        return "normal"

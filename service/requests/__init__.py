@@ -1,0 +1,1 @@
+"""What the front ends (REST, Foxglove) share: the request bodies and their translation into facade calls."""

@@ -1,0 +1,100 @@
+"""What a request body asks of the service, once for every front end (REST routes, Foxglove services).
+
+Each function takes a validated request body (schemas.py) and calls the facade, so a start, an
+adjust or a design means the same whether it comes over HTTP or from Foxglove.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sim.control_law import ControlLaw, DesignSpec
+from sim.gains import DiscreteGains
+from sim.pid_law import PidLaw
+
+from ..domain import JournalEntry, PreviewSpec, ServiceCore
+from ..errors import Unprocessable
+from ..hardware import PlantConfig
+from ..records import RunInfo, RunRequest
+from .schemas import (
+    AdjustRequest,
+    DesignRequest,
+    GainsRequest,
+    PlantRequest,
+    RobustnessRequest,
+    RunStartRequest,
+    SimulateRequest,
+)
+
+PID_GAINS = ("q0", "q1", "q2", "gamma")       # the fields of a PID given by its gains (PUT /api/controller)
+
+
+def plant_config(body: PlantRequest) -> PlantConfig:
+    return PlantConfig(kind=body.kind, fidelity=body.fidelity if body.kind == "sim" else "nxt", model=body.model,
+                       input_mode=body.input_mode)
+
+
+def design_spec(body: DesignRequest) -> DesignSpec:
+    return DesignSpec(kind=body.kind, domain=body.domain, model=body.model, sample_time=body.sample_time,
+                      discretization=body.discretization,
+                      poles=tuple(body.poles) if body.poles is not None else None, zeta=body.zeta, wn=body.wn,
+                      extra=tuple(body.extra) if body.extra is not None else None,
+                      allow_unstable=body.allow_unstable, delay=body.delay, weights=body.weights or {}, r=body.r)
+
+
+def candidate_spec(body: DesignRequest) -> DesignSpec:
+    """A design to preview or estimate, not to apply."""
+    if body.apply:
+        raise Unprocessable("design", "a candidate is not applied here: use POST /api/design")
+    return design_spec(body)
+
+
+def pid_law(c: ServiceCore, body: GainsRequest) -> PidLaw:
+    return PidLaw(DiscreteGains(body.q0, body.q1, body.q2, body.gamma), body.sample_time or c.tuner.law.sample_time)
+
+
+def start_run(c: ServiceCore, body: RunStartRequest) -> RunInfo:
+    law = (pid_law(c, body.controller), body.controller.force) if body.controller is not None else None
+    request = RunRequest(phi0=math.radians(body.phi0_deg), phi_dot0=body.phi_dot0, duration=body.duration,
+                         fall_limit=math.radians(body.fall_limit_deg), realtime=body.realtime)
+    return c.start_run(request, plant_config(body.plant) if body.plant is not None else None, law)
+
+
+def with_entry(c: ServiceCore, entry: JournalEntry) -> dict[str, Any]:
+    """The live controller and the journal entry a change made."""
+    return {**c.tuner.as_dict(), "applied": entry.as_dict()}
+
+
+def put_controller(c: ServiceCore, body: GainsRequest) -> dict[str, Any]:
+    return with_entry(c, c.tuner.change(pid_law(c, body), "put", body.force))
+
+
+def adjust(c: ServiceCore, body: AdjustRequest, source: str = "adjust") -> dict[str, Any]:
+    return with_entry(c, c.tuner.adjust(body.gain, body.percent, body.force, source))
+
+
+def design(c: ServiceCore, body: DesignRequest) -> dict[str, Any]:
+    return c.design(design_spec(body), body.apply, body.force)
+
+
+def simulate(c: ServiceCore, body: SimulateRequest) -> dict[str, Any]:
+    """A candidate design, a PID given by its gains, or the live controller, simulated offline."""
+    spec = PreviewSpec(phi0=math.radians(body.phi0_deg), duration=body.duration, fidelity=body.fidelity,
+                       input_mode=body.input_mode, u_limit=body.u_limit, use_u_limit=body.use_u_limit,
+                       push_at=body.push_at, push=body.push)
+    given = {k: getattr(body, k) for k in PID_GAINS if getattr(body, k) is not None}
+    law: ControlLaw | None = None
+    if body.design is not None:
+        law = c.modeling.candidate(candidate_spec(body.design), c.context())
+    elif given:
+        if len(given) != len(PID_GAINS):
+            raise Unprocessable("q0", "give all four of q0, q1, q2, gamma, or none (the live gains)")
+        law = PidLaw(DiscreteGains(**given), body.sample_time or c.tuner.law.sample_time)
+    elif body.sample_time is not None and body.sample_time != c.tuner.law.sample_time:
+        law = c.tuner.law.with_sample_time(body.sample_time, c.context())
+    return c.preview(law, spec)
+
+
+def robustness(c: ServiceCore, body: RobustnessRequest) -> dict[str, Any]:
+    candidate = candidate_spec(body.design) if body.design is not None else None
+    return c.robustness(body.runs, body.duration, body.seed, candidate)

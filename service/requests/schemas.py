@@ -1,0 +1,160 @@
+"""Request bodies, for every front end (REST, Foxglove services).  Limits live here so that a refusal names
+the field and the bound."""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.law_registry import KINDS, gain_names
+
+
+def _one_of(choices: tuple[str, ...]) -> Callable[[str], str]:
+    """A validator: the value is one of the registry's choices (a new controller kind brings its own)."""
+    def check(value: str) -> str:
+        if value not in choices:
+            raise ValueError(f"must be one of {', '.join(choices)}")
+        return value
+    return check
+
+
+class Strict(BaseModel):
+    """Every request body: unknown fields refused; no coercion (true is not 1.0, "5" is not 5); NaN and
+    infinities refused (JSON has no such numbers, but Python's parser reads NaN, Infinity and 1e999)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+# a number or an [re, im] pair (a list: strict validation of parsed JSON refuses a list as a tuple)
+PoleValue = float | Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class DesignRequest(Strict):
+    kind: str = Field("pid", json_schema_extra={"enum": list(KINDS)},
+                      description="pid: the paper's PID on the reduced model; balance: state feedback on body and "
+                                  "wheels on the nxt model with motors and link delay (docs/balance.md)")
+    domain: Literal["continuous", "discrete"] = "discrete"
+    model: Literal["table1", "published"] = "table1"
+    sample_time: float | None = Field(None, ge=0.001, le=1.0, description="T0, s (default 0.1; balance 0.01)")
+    delay: float | Literal["measured"] = Field(0.003, description="balance: s from reading the sensors to the "
+                                               "motors, within [0, 0.05]; \"measured\": the median read-to-write "
+                                               "latency of the last run on an NXT plant")
+    weights: dict[str, float] | None = Field(None, description="balance LQR: Q's diagonal by state name "
+                                             "(phi, phi_dot, theta, theta_dot, theta_integral)")
+    r: float = Field(2e3, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2")
+    discretization: Literal["zoh", "paper"] = "zoh"
+    poles: list[PoleValue] | None = Field(None, min_length=1, max_length=8,
+                                          description="numbers or [re, im] pairs; 3 s-plane or 4 z-plane poles")
+    zeta: float | None = Field(None, gt=0, le=10)
+    wn: float | None = Field(None, gt=0, le=10000, description="rad/s")
+    extra: list[PoleValue] | None = Field(None, max_length=4)
+    allow_unstable: bool = False
+    apply: bool = False
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"domain": "discrete", "model": "table1", "zeta": 0.707, "wn": 5, "sample_time": 0.1, "apply": True},
+        {"domain": "continuous", "model": "published", "poles": [[-3.535, 3.536], [-3.535, -3.536], -20]}]})
+
+
+    _kind = field_validator("kind")(_one_of(tuple(KINDS)))
+
+    @field_validator("delay")
+    @classmethod
+    def _delay(cls, v: float | str) -> float | str:
+        if isinstance(v, float | int) and not (math.isfinite(v) and 0 <= v <= 0.05):
+            raise ValueError("must be within [0, 0.05] s, or \"measured\"")
+        return v
+
+
+class GainsRequest(Strict):
+    q0: float = Field(..., ge=-1e6, le=1e6)
+    q1: float = Field(..., ge=-1e6, le=1e6)
+    q2: float = Field(..., ge=-1e6, le=1e6)
+    gamma: float = Field(..., ge=-10, le=10)
+    sample_time: float | None = Field(None, ge=0.001, le=1.0)
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006}]})
+
+
+
+class AdjustRequest(Strict):
+    gain: str = Field(..., json_schema_extra={"enum": list(gain_names())},
+                      description="a gain of the live controller's kind")
+    percent: float = Field(..., ge=-50, le=50, description="relative change, %")
+    force: bool = False
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"gain": "q0", "percent": 3}]})
+
+    _gain = field_validator("gain")(_one_of(gain_names()))
+
+
+
+class LimitRequest(Strict):
+    u_limit: float | None = Field(..., gt=0, le=1000, description="bound on |u|; null = none")
+
+
+class UndoRequest(Strict):
+    force: bool = False
+
+
+class PlantRequest(Strict):
+    kind: Literal["sim", "emulated", "nxt"] = "sim"
+    fidelity: Literal["reduced", "full", "nxt"] = "full"
+    model: Literal["table1", "published"] = "table1"
+    input_mode: Literal["v", "u", "volts"] | None = None
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"kind": "sim", "fidelity": "full"}, {"kind": "emulated", "input_mode": "v"}]})
+
+
+class RunStartRequest(Strict):
+    plant: PlantRequest | None = Field(None, description="switch the plant first (as PUT /api/plant)")
+    controller: GainsRequest | None = Field(None, description="set the gains first (as PUT /api/controller)")
+    phi0_deg: float = Field(0.6, ge=-40, le=40, description="initial lean (simulated/emulated plants), degrees")
+    phi_dot0: float = Field(0.0, ge=-5, le=5, description="initial body rate, rad/s")
+    duration: float | None = Field(None, gt=0, le=3600, description="s; omitted = until stopped")
+    fall_limit_deg: float = Field(45.0, ge=1, le=89, description="|phi| beyond this ends the run as a fall")
+    realtime: bool = Field(True, description="false: run a simulated plant in simulated time, as fast as it "
+                                             "integrates (needs a duration); the MCAP is recorded as for a live run")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"phi0_deg": 0.6, "duration": 10}, {"duration": 30, "realtime": False}]})
+
+
+
+class RobustnessRequest(Strict):
+    runs: int = Field(1000, ge=1, le=5000, description="Monte Carlo runs")
+    duration: float = Field(30.0, gt=0, le=60, description="s per run")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    design: DesignRequest | None = Field(None, description="a candidate balancing design (kind balance) to "
+                                         "estimate before applying it; omitted = the live design")
+
+
+class DisturbRequest(Strict):
+    phi_dot_change: float = Field(..., ge=-5, le=5, description="body-rate jump, rad/s")
+
+
+
+class SimulateRequest(Strict):
+    q0: float | None = None
+    q1: float | None = None
+    q2: float | None = None
+    gamma: float | None = None
+    sample_time: float | None = Field(None, ge=0.001, le=1.0)
+    fidelity: Literal["reduced", "full", "nxt"] | None = None
+    input_mode: Literal["v", "u", "volts"] | None = None
+    phi0_deg: float = Field(0.6, ge=-40, le=40)
+    duration: float = Field(5.0, gt=0, le=30)
+    u_limit: float | None = Field(None, gt=0, le=1000)
+    use_u_limit: bool = True
+    push_at: float | None = Field(None, ge=0, le=30)
+    push: float | None = Field(None, ge=-5, le=5)
+    design: DesignRequest | None = Field(None, description="a candidate balancing design (kind balance) to "
+                                         "preview instead of the live controller")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006, "phi0_deg": 0.6, "duration": 5}]})

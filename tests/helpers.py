@@ -1,0 +1,110 @@
+"""What tests and benchmarks share: a real server on loopback, waiting for a run, clients that misbehave.
+
+A module of the ``tests`` package: tests import it as ``tests.helpers`` and the benchmarks (run as
+``python -m benchmarks.NAME`` from the project root) the same way.
+"""
+from __future__ import annotations
+
+import base64
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from nxt_link import protocol as P
+
+ROOT = Path(__file__).resolve().parent.parent
+LOOPBACK = "http://127.0.0.1"      # TestClient's base URL: its default Host "testserver" is not served
+
+
+def wait_ended(get, run_id, timeout=20):
+    """Poll GET /api/runs/{id} (``get`` is client.get or httpx.get with a base URL) until it ended."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        info = get(f"/api/runs/{run_id}").json()
+        if info["status"] == "ended":
+            return info
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} did not end within {timeout} s")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """A real `nxt-balance serve` on loopback, in its own process."""
+
+    def __init__(self, runs_dir: Path, plant: str = "sim", env: dict | None = None, foxglove_port: int = 0) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.runs_dir = runs_dir
+        self.log = open(runs_dir.parent / f"server-{self.port}.log", "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--plant", plant, "--port", str(self.port),
+             "--runs-dir", str(runs_dir), "--foxglove-port", str(foxglove_port)], cwd=ROOT, stdout=self.log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})})
+        deadline = time.time() + 30
+        token = (env or {}).get("NXT_BALANCE_TOKEN")
+        ready = {"authorization": f"Bearer {token}"} if token else {}
+        while time.time() < deadline:
+            try:
+                if httpx.get(self.url + "/api/status", timeout=1, headers=ready).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        self.stop()
+        raise RuntimeError("server did not start: " + (runs_dir.parent / f"server-{self.port}.log").read_text())
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.log.close()
+
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+# `make test` installs Debian's chromium; without it the browser tests fail rather than skip, so a
+# missing browser can never pass silently.
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+
+def nonzero_power_sets(telegrams: list[bytes]) -> list[bytes]:
+    """SETOUTPUTSTATE telegrams that drive a motor (power byte != 0)."""
+    return [t for t in telegrams if len(t) > 3 and t[1] == P.SETOUTPUTSTATE and t[3] != 0]
+
+
+def silent_websocket(port: int, path: str = "/ws/telemetry") -> socket.socket:
+    """A client that completes the WebSocket handshake and then never reads, nor answers a close."""
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)      # before connect: the window stays small
+    s.connect(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        reply += s.recv(1)                   # the handshake only, byte by byte: nothing after it is read
+    assert reply.startswith(b"HTTP/1.1 101"), reply
+    return s
+
+
+def half_sent_request(port: int) -> socket.socket:
+    """A client that sends a request's headers and never its body: the request stays in flight."""
+    s = socket.create_connection(("127.0.0.1", port))
+    s.sendall(f"POST /api/simulate HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+              "Content-Length: 1000\r\n\r\n{".encode())
+    return s
