@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# uPlot for the dashboard, from the npm registry (nothing from a CDN at run time)
+# uPlot from the npm registry: the tests check that web/vendor/uplot is its built file, byte for byte
 $(WEB_STAMP): web/package.json web/package-lock.json
 	npm ci --prefix web --no-audit --no-fund --silent
 
@@ -27,30 +27,30 @@ $(JS_STAMP): tests/js/package.json tests/js/package-lock.json
 browser:
 	@command -v chromium >/dev/null || { $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
-run: $(STAMP) $(WEB_STAMP)
+run: $(STAMP)
 	$(BIN)/nxt-balance serve --plant sim
 
-# ruff everywhere; mypy --strict on the numerics and the protocol, mypy's default checks on the service
+# ruff everywhere; mypy in one run: strict on the numerics and the protocol, its default checks on the service
+# (pyproject.toml says which)
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/mypy --strict sim nxt_link
-	$(BIN)/mypy service
+	$(BIN)/mypy sim nxt_link service
 
-# the unit layer on both cores, then the real-time tests (servers, browsers, node) alone, in order:
-# they keep wall-clock deadlines and must not share the machine with CPU-bound tests
+# everything on both cores (the unit layer, servers, browsers, node, builds), then the tests that assert on a
+# loop keeping wall-clock deadlines alone: they must not share the machine with CPU-bound tests
 test: lint $(WEB_STAMP) $(JS_STAMP) browser
-	$(BIN)/python -m pytest -q -m "not slow" -n 2
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -m "not realtime" -n 2
+	$(BIN)/python -m pytest -q -m realtime
 
-# the unit layer: no real servers, browsers, node or builds
+# the unit layer: no real servers, browsers, node or builds, no wall-clock deadline
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not realtime"
 
 reproduce: $(STAMP)
 	$(BIN)/nxt-balance reproduce --out out/reproduce
 
-# the wheel, with the dashboard and its chart library inside
-dist: $(STAMP) $(WEB_STAMP)
+# the wheel, with the dashboard and its chart library inside (vendored: plain `pip wheel .` carries it too)
+dist: $(STAMP)
 	$(BIN)/python -m build --wheel --no-isolation --outdir dist .
 
 # each a module of the benchmarks package, run from the root (they import the tests' helpers as tests.helpers)

@@ -96,6 +96,11 @@ class PhysicalParams:
             "B2": -self.coupling / self.body_inertia_term,
         }
 
+    def as_record(self) -> dict[str, float]:
+        """Every parameter and derived quantity, by name (a run's file metadata)."""
+        return {k: getattr(self, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n", "fm", "fw")} \
+            | self.derived()
+
     def with_changes(self, **changes: float) -> PhysicalParams:
         """A copy with some parameters changed; ``L`` and ``Jphi`` may be given directly."""
         mapped = {}

@@ -9,10 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import dynamics
-from .balance import design_lqr
-from .controllers import BalanceController, DiscretePID
+from .controllers import DiscretePID
 from .gains import DiscreteGains
-from .laws import continuous_pid
+from .laws import balance_law, continuous_pid
 from .nxt_host import NxtHostEstimator
 from .nxt_io import max_motor_voltage, power_for_volts, tacho_count, volts_for_power
 from .params import linear_model_from_params, table1
@@ -40,4 +39,7 @@ def warm_up() -> None:
     host.start(600.0, 0.5, 0.0)
     host.update(0.0, 600, tacho_count(0.0))
     volts_for_power(power_for_volts(1.0, max_motor_voltage(8000.0)), 8.0)
-    BalanceController(design_lqr(p)).step(0.0, 0.0, 0.0)
+    # the balancing law on arrays of its shapes (a design would import python-control: 0.6 s, paid by the
+    # first balancing design instead)
+    balance_law(np.zeros(6), np.zeros((4, 3)), np.eye(4), np.zeros(4), np.zeros(4), 1, 0.01, 0.0, np.zeros(5),
+                np.zeros(1), 0.0, 0.0, 0.0)

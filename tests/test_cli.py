@@ -1,4 +1,5 @@
 import json
+import re
 
 import pytest
 
@@ -62,7 +63,8 @@ def test_nxt_info_and_gyro_emulated(capsys):
     code, out, _ = run(capsys, "nxt", "info", "--emulated")
     assert code == 0 and "1 brick(s) found" in out and "firmware 1.31" in out and "00:16:53" in out
     code, out, _ = run(capsys, "nxt", "gyro", "--emulated", "--count", "3", "--interval", "0")
-    assert code == 0 and out.count("raw ") == 3 and "calibrated: offset 6" in out
+    offset = float(re.search(r"calibrated: offset ([0-9.]+) counts", out).group(1))
+    assert code == 0 and out.count("raw ") == 3 and abs(offset - 600) < 3      # the robot's gyro, held still
 
 
 def test_reproduce_without_matplotlib_names_the_extra(tmp_path, capsys, monkeypatch):

@@ -5,7 +5,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.helpers import Server
+from tests.helpers import Server, wait_ended
 
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
 pytestmark = pytest.mark.slow
@@ -175,12 +175,40 @@ def test_layout_at_390px(browser, server):
     ctx.close()
 
 
-def test_without_the_npm_step_the_page_says_what_to_run_and_still_stops(browser, tmp_path):
-    """A checkout where `npm ci --prefix web` never ran: no chart library, a plain message, and
-    EMERGENCY STOP (button and Escape) still ends a run."""
+def test_emergency_stop_works_when_the_rest_of_the_page_fails_to_load(browser, tmp_path):
+    """estop.js is a plain script of its own: with the page's modules broken, the button and Escape still
+    end a run."""
     import shutil
     web = tmp_path / "web"
     shutil.copytree(Path(__file__).resolve().parent.parent / "web", web, ignore=shutil.ignore_patterns("node_modules"))
+    (web / "js" / "main.js").write_text("this is not javascript (\n")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, env={"NXT_BALANCE_WEB_DIR": str(web)})
+    try:
+        pg = browser.new_page()
+        errors = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(s.url + "/")
+        pg.wait_for_function("document.readyState === 'complete'")
+        assert errors and pg.text_content("#conn") == "connecting"       # the page itself never started
+        for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
+            run_id = httpx.post(s.url + "/api/runs", json={}).json()["id"]
+            time.sleep(0.3)
+            press()
+            assert wait_ended(lambda path: httpx.get(s.url + path), run_id, 10)["end_reason"] == "emergency_stop"
+        pg.close()
+    finally:
+        s.stop()
+
+
+def test_without_the_chart_library_the_page_says_what_is_wrong_and_still_stops(browser, tmp_path):
+    """An installation that lost web/vendor (the chart library): no charts, a plain message, and EMERGENCY
+    STOP (button and Escape) still ends a run."""
+    import shutil
+    web = tmp_path / "web"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "web", web,
+                    ignore=shutil.ignore_patterns("node_modules", "vendor"))
     runs = tmp_path / "runs"
     runs.mkdir()
     s = Server(runs, env={"NXT_BALANCE_WEB_DIR": str(web)})
@@ -190,7 +218,7 @@ def test_without_the_npm_step_the_page_says_what_to_run_and_still_stops(browser,
         pg.on("pageerror", lambda e: errors.append(str(e)))
         pg.goto(s.url + "/")
         pg.wait_for_selector("#no-charts:not([hidden])", timeout=10000)
-        assert "npm ci --prefix web" in pg.text_content("#no-charts")
+        assert "web/vendor/uplot" in pg.text_content("#no-charts")
         assert pg.evaluate("typeof uPlot") == "undefined" and errors == []
         pg.wait_for_selector("#conn.on", timeout=10000)
         for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
@@ -336,10 +364,10 @@ def test_the_runs_table_ticks_during_a_run_and_has_an_empty_state(browser, tmp_p
         assert "No runs yet" in pg.text_content("#runs-table")
         pg.click("#start")
         pg.wait_for_selector("#runs-table td.live-duration")
-        pg.wait_for_timeout(1200)
         first = pg.text_content("#runs-table td.live-duration")
-        pg.wait_for_timeout(1500)
-        assert pg.text_content("#runs-table td.live-duration") != first
+        # the row's duration ticks (the page asks the service once a second during a run)
+        pg.wait_for_function(f"document.querySelector('#runs-table td.live-duration').textContent !== '{first}'",
+                             timeout=5000)
         pg.click("#stop")
         pg.wait_for_function("document.getElementById('run-status').textContent === 'ended: stopped'")
         pg.click("#runs-table button.details")

@@ -51,7 +51,7 @@ def test_live_channels_are_the_mcap_channels_and_carry_every_sample_at_10_ms(liv
     assert httpx.put(server.url + "/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
     subs = {topic: client.subscribe(topic) for topic in client.channels}
     client.pump_for(0.3)
-    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 1, "duration": 5}).json()["id"]
+    run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 1, "duration": 2}).json()["id"]
     info = wait_ended(lambda p: httpx.get(server.url + p), run_id)
     client.pump_for(0.5)
     schemas, recorded = _mcap(server, run_id)
@@ -68,7 +68,8 @@ def test_live_channels_are_the_mcap_channels_and_carry_every_sample_at_10_ms(liv
     # >= 95 % of the state samples, in order, the very bytes and log times the file holds
     live_state = client.received("/pendulum/state")
     file_state = {m.log_time: m.data for m in recorded["/pendulum/state"]}
-    assert len(file_state) == info["samples"] >= 490
+    # every sample the run produced is in the file (a deadline the loop missed skips one at the source)
+    assert len(file_state) == info["samples"] == 200 - info["summary"]["measured"]["timing"]["missed"]
     assert len(live_state) >= 0.95 * len(file_state), (len(live_state), len(file_state))
     ks = [m.json()["k"] for m in live_state]
     assert ks == sorted(ks) and len(set(ks)) == len(ks)

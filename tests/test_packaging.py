@@ -22,21 +22,46 @@ from tests.helpers import ROOT, free_port
 pytestmark = pytest.mark.slow
 
 
+def clean_checkout(dest: Path) -> Path:
+    """The files git tracks (what a clone has: no node_modules, no build/), the working tree's versions."""
+    tracked = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+    for name in tracked.decode().split("\0"):
+        if name and (ROOT / name).is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, dest / name)
+    return dest
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dist")
-    proc = subprocess.run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out), str(ROOT)],
-                          capture_output=True, text=True, timeout=300)
+    """Plain `pip wheel .` on a clean checkout (only our wheel: --no-deps; with the venv's setuptools)."""
+    src = clean_checkout(tmp_path_factory.mktemp("checkout"))
+    assert not (src / "web" / "node_modules").exists()
+    out = tmp_path_factory.mktemp("wheelhouse")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                           ".", "-w", str(out)], cwd=src, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     (path,) = out.glob("nxt_balance-*.whl")
     return path
 
 
+def test_the_vendored_chart_library_is_the_npm_package_byte_for_byte():
+    """web/vendor/uplot holds uPlot's built file and licence as the npm registry publishes them (the version
+    web/package.json pins; `make test` installs it), not an edited copy."""
+    npm = ROOT / "web" / "node_modules" / "uplot"
+    for vendored, published in (("uPlot.iife.min.js", "dist/uPlot.iife.min.js"),
+                                ("uPlot.min.css", "dist/uPlot.min.css"), ("LICENSE", "LICENSE")):
+        assert (ROOT / "web" / "vendor" / "uplot" / vendored).read_bytes() == (npm / published).read_bytes()
+
+
 def test_the_wheel_carries_the_dashboard_and_its_chart_library(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {"web/index.html", "web/app.js", "web/style.css", "web/node_modules/uplot/dist/uPlot.iife.min.js",
-            "web/node_modules/uplot/dist/uPlot.min.css", "service/reproduction/report.py",
-            "service/hardware/nxt.py", "sim/dynamics.py", "nxt_link/brick.py"} <= names
+    assert {"web/index.html", "web/js/main.js", "web/js/estop.js", "web/style.css",
+            "web/vendor/uplot/uPlot.iife.min.js", "web/vendor/uplot/uPlot.min.css", "web/vendor/uplot/LICENSE",
+            "service/reproduction/report.py", "service/hardware/nxt.py", "service/cli/__main__.py",
+            "sim/dynamics.py", "nxt_link/brick.py"} <= names
+    js = {n.rsplit("/", 1)[1] for n in names if n.startswith("web/js/")}
+    assert js == {p.name for p in (ROOT / "web" / "js").glob("*.js")}        # every module of the page
     assert not any(n.startswith("tests/") for n in names)
     meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("METADATA"))).decode()
     from service import __version__
@@ -82,6 +107,9 @@ def test_installed_wheel_serves_a_working_dashboard(wheel, tmp_path, browser):
         page.fill("#duration", "1")
         page.click("#start")
         page.wait_for_function("Number(document.getElementById('sample-count').textContent) >= 10", timeout=10000)
+        # the charts draw: the phi chart holds points and uPlot made its canvas
+        page.wait_for_function("Number(document.getElementById('chart-phi').dataset.points || 0) >= 10")
+        assert page.evaluate("document.querySelectorAll('#chart-phi canvas').length") >= 1
         assert errors == []
     finally:
         server.terminate()

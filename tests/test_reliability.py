@@ -28,7 +28,7 @@ from service.settings import Settings
 from tests.helpers import LOOPBACK, half_sent_request, nonzero_power_sets, silent_websocket, wait_ended
 
 
-@pytest.mark.slow
+@pytest.mark.realtime          # 20 wall-clock runs on the emulated robot
 def test_no_write_reaches_the_brick_after_an_emergency_stop_returns(tmp_path):
     core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path))
     rng = random.Random(1)
@@ -50,7 +50,7 @@ def test_no_write_reaches_the_brick_after_an_emergency_stop_returns(tmp_path):
     assert late == []
 
 
-@pytest.mark.slow
+@pytest.mark.realtime          # a 2 s bound on the exit
 def test_sigterm_with_ten_silent_clients_and_a_half_sent_request_exits_in_2_s_with_the_motors_off(server):
     # at T0 = 1 ms the samples fill the silent clients' socket buffers within a second or two
     design = {"zeta": 0.707, "wn": 5, "sample_time": 0.001, "apply": True}
@@ -433,7 +433,7 @@ def test_fault_flags_of_serve_are_checked():
         Settings(plant="sim", faults=["latency=0.001"]).validate()
 
 
-@pytest.mark.slow
+@pytest.mark.realtime          # the emulated robot in wall-clock time
 def test_an_unplug_rehearsed_on_the_emulated_brick_ends_the_run_as_link_lost_then_clears(tmp_path):
     from fastapi.testclient import TestClient
 

@@ -84,7 +84,7 @@ def test_design_the_balancer_over_rest(emulated, client):
     assert client.get("/api/controller").json()["kind"] == "pid"
 
 
-@pytest.mark.slow          # wall-clock: the emulated robot keeps its deadlines only on a quiet machine
+@pytest.mark.realtime          # the emulated robot keeps its deadlines only on a quiet machine
 def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
     run = emulated.post("/api/runs", json={"duration": 1.6, "phi0_deg": 1}).json()
     time.sleep(0.4)

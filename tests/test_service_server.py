@@ -45,6 +45,7 @@ def test_whole_run_on_a_real_server(server):
     assert "/api/controller/adjust" in spec["paths"] and "/api/runs/{run_id}/mcap" in spec["paths"]
 
 
+@pytest.mark.realtime          # the emulated robot balancing in wall-clock time
 def test_whole_run_on_the_emulated_nxt(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()

@@ -41,7 +41,7 @@ def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):
     assert info["summary"]["shadow"]["gap_rms_deg_max"] < 0.01                # linear vs nonlinear model: tiny
 
 
-@pytest.mark.slow          # a wall-clock run
+@pytest.mark.realtime          # a wall-clock run
 def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_shadow(client):
     assert client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
     run_id = client.post("/api/runs", json={"phi0_deg": 1, "duration": 4}).json()["id"]
@@ -61,7 +61,7 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
     assert after > 3 * before                                                 # the push moved the model too
 
 
-@pytest.mark.slow          # a wall-clock run on the emulated brick
+@pytest.mark.realtime          # a wall-clock run on the emulated brick
 def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(tmp_path):
     from fastapi.testclient import TestClient
 

@@ -1,5 +1,5 @@
-"""The dashboard's static files, shipped in the wheel beside the service (and its chart library, uPlot, from npm)."""
+"""The dashboard's static files, shipped in the wheel beside the service, with its chart library (uPlot,
+vendored in vendor/uplot/: the npm package's built file and licence, byte for byte, tests/test_packaging.py)."""
 from pathlib import Path
 
 DIR = Path(__file__).resolve().parent
-CHART_LIBRARY = DIR / "node_modules" / "uplot" / "dist" / "uPlot.iife.min.js"

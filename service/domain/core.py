@@ -33,7 +33,7 @@ from .tuning import JournalEntry, Tuner
 class ServiceCore:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        warm_up()                        # compiled plant and law code loaded before any run's first tick
+        warm_up()                        # compiled plant and law code loaded (0.3 s) before any run's first tick
         self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change
         self.store, self.hub = RunStore(settings.runs_dir), TelemetryHub()
         self.hub.status_provider = self.status
@@ -112,16 +112,11 @@ class ServiceCore:
                                    self.tuner.applied_at)
 
     def _run_metadata(self) -> dict[str, dict[str, Any]]:
-        linear, params = self.plant.config.linear_model(), self.plant.config.params()
-        law = self.tuner.law
-        meta: dict[str, dict[str, Any]] = {
-            "software": {"name": "nxt-balance", "version": __version__},
-            "controller": {"kind": law.kind, **law.gains(), "design": law.describe()},
-            "model": {"preset": self.plant.config.model, "a21": linear.a21, "b2": linear.b2}}
-        if params is not None:
-            meta["parameters"] = {k: getattr(params, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb",
-                                                                  "Kt", "n", "fm", "fw")} | params.derived()
-        return meta
+        linear, params, law = self.plant.config.linear_model(), self.plant.config.params(), self.tuner.law
+        return {"software": {"name": "nxt-balance", "version": __version__},
+                "controller": {"kind": law.kind, **law.gains(), "design": law.describe()},
+                "model": {"preset": self.plant.config.model, "a21": linear.a21, "b2": linear.b2},
+                **({"parameters": params.as_record()} if params is not None else {})}
 
     def stop_run(self, run_id: str) -> RunInfo:
         return self.runs.stop(run_id, hw=self.plant.hardware)

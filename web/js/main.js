@@ -1,0 +1,59 @@
+// nxt-balance dashboard: talks to the service only through /api and /ws/telemetry.  This module wires the
+// sections together; EMERGENCY STOP is estop.js, wired before any of this.
+import { api } from "./api.js";
+import { CHARTS_AVAILABLE, initCharts, pushSamples, pushShadow, redraw } from "./charts.js";
+import { changePlant, emergencyStopped, onEvent, refreshStatus, render, showStatus, startRun,
+  stopRun } from "./controls.js";
+import { adjust, applyDesign, loadLiveDesign, preview, refreshController, showSwitch } from "./designer.js";
+import { drawMimic } from "./mimic.js";
+import { refreshRuns } from "./runs.js";
+import { state } from "./state.js";
+import { connect, reconnect } from "./telemetry.js";
+import { submitToken, whenTokenChanges } from "./token.js";
+import { $ } from "./util.js";
+
+function refreshAll() {
+  refreshStatus().catch(() => {});
+  refreshController().catch(() => {});
+  refreshRuns().catch(() => {});
+  loadLiveDesign().catch(() => {});
+}
+
+function wire() {
+  document.addEventListener("estop", (ev) => emergencyStopped(ev.detail));
+  $("start").onclick = () => startRun().catch(() => {});
+  $("stop").onclick = () => stopRun().catch(() => {});
+  $("push").onclick = () => api("POST", "/api/plant/disturb", { phi_dot_change: 0.1 }).catch(() => {});
+  $("plant").onchange = () => changePlant().catch(() => {});
+  $("kind").onchange = showSwitch;
+  $("preview").onclick = () => preview().catch(() => {});
+  $("apply").onclick = () => applyDesign().catch(() => {});
+  $("q0plus3").onclick = () => adjust("q0", 3).catch(() => {});
+  $("adjust").onclick = () => adjust($("adjust-gain").value, Number($("adjust-percent").value)).catch(() => {});
+  $("undo").onclick = () => api("POST", "/api/controller/undo").then(refreshController).catch(() => {});
+  $("token-form").onsubmit = submitToken;
+  whenTokenChanges(() => { reconnect(); refreshAll(); });
+}
+
+let connectedOnce = false;
+wire();
+if (!CHARTS_AVAILABLE) $("no-charts").hidden = false;
+initCharts();
+drawMimic();
+render();
+connect({
+  samples: (msg) => {
+    if (msg.samples && msg.samples.length) pushSamples(msg.samples);
+    if (msg.shadow && msg.shadow.length) pushShadow(msg.shadow);
+  },
+  status: (msg) => showStatus(msg.status),
+  event: (msg) => onEvent(msg.event),
+  controller: () => refreshController().catch(() => {}),
+  // after a reconnect the page may have missed events (a run that started or ended): load it all again
+  open: () => { render(); if (connectedOnce) refreshAll(); connectedOnce = true; },
+  close: () => render(),
+});
+refreshAll();
+requestAnimationFrame(redraw);
+// the loop's timing figures and the run's duration, once a second while a run is active
+setInterval(() => { if (state.run) api("GET", "/api/status").then(showStatus).catch(() => {}); }, 1000);
