@@ -14,7 +14,6 @@ import numpy as np
 
 from .nxt_io import counts_to_rate, track_offset, trapezoid, wheel_angle
 
-OFFSET_TRACKING_TIME_CONSTANT = 4.0   # s: NXTway-GS's gyro drift filter, a = 0.999 per 4 ms
 
 
 def offset_tracking_alpha(sample_time: float) -> float:

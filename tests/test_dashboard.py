@@ -1,11 +1,13 @@
 """Browser tests: Python Playwright driving Debian's chromium against a real server."""
+import contextlib
+import shutil
 import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.helpers import Server, wait_ended
+from tests.helpers import ROOT, Server, wait_ended
 
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
 pytestmark = pytest.mark.slow
@@ -175,63 +177,55 @@ def test_layout_at_390px(browser, server):
     ctx.close()
 
 
-def test_emergency_stop_works_when_the_rest_of_the_page_fails_to_load(browser, tmp_path):
-    """estop.js is a plain script of its own: with the page's modules broken, the button and Escape still
-    end a run."""
-    import shutil
+@contextlib.contextmanager
+def _page_on_a_copy_of_web(browser, tmp_path, ignore=(), broken=None):
+    """A server serving a copy of web/ (without ``ignore``d folders, ``broken`` files made invalid) and a page
+    on it that collects its errors."""
     web = tmp_path / "web"
-    shutil.copytree(Path(__file__).resolve().parent.parent / "web", web, ignore=shutil.ignore_patterns("node_modules"))
-    (web / "js" / "main.js").write_text("this is not javascript (\n")
+    shutil.copytree(ROOT / "web", web, ignore=shutil.ignore_patterns("node_modules", *ignore))
+    for name in broken or ():
+        (web / name).write_text("this is not javascript (\n")
     runs = tmp_path / "runs"
     runs.mkdir()
     s = Server(runs, env={"NXT_BALANCE_WEB_DIR": str(web)})
     try:
         pg = browser.new_page()
-        errors = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.errors = []
+        pg.on("pageerror", lambda e: pg.errors.append(str(e)))
         pg.goto(s.url + "/")
-        pg.wait_for_function("document.readyState === 'complete'")
-        assert errors and pg.text_content("#conn") == "connecting"       # the page itself never started
-        for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
-            run_id = httpx.post(s.url + "/api/runs", json={}).json()["id"]
-            time.sleep(0.3)
-            press()
-            assert wait_ended(lambda path: httpx.get(s.url + path), run_id, 10)["end_reason"] == "emergency_stop"
+        yield s, pg
         pg.close()
     finally:
         s.stop()
+
+
+def _estop_ends_runs(s, pg):
+    """EMERGENCY STOP, by the button and by Escape, each ends a run."""
+    for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
+        run_id = httpx.post(s.url + "/api/runs", json={}).json()["id"]
+        time.sleep(0.3)
+        press()
+        assert wait_ended(lambda path: httpx.get(s.url + path), run_id, 10)["end_reason"] == "emergency_stop"
+
+
+def test_emergency_stop_works_when_the_rest_of_the_page_fails_to_load(browser, tmp_path):
+    """estop.js is a plain script of its own: with the page's modules broken, the button and Escape still
+    end a run."""
+    with _page_on_a_copy_of_web(browser, tmp_path, broken=["js/main.js"]) as (s, pg):
+        pg.wait_for_function("document.readyState === 'complete'")
+        assert pg.errors and pg.text_content("#conn") == "connecting"       # the page itself never started
+        _estop_ends_runs(s, pg)
 
 
 def test_without_the_chart_library_the_page_says_what_is_wrong_and_still_stops(browser, tmp_path):
     """An installation that lost web/vendor (the chart library): no charts, a plain message, and EMERGENCY
     STOP (button and Escape) still ends a run."""
-    import shutil
-    web = tmp_path / "web"
-    shutil.copytree(Path(__file__).resolve().parent.parent / "web", web,
-                    ignore=shutil.ignore_patterns("node_modules", "vendor"))
-    runs = tmp_path / "runs"
-    runs.mkdir()
-    s = Server(runs, env={"NXT_BALANCE_WEB_DIR": str(web)})
-    try:
-        pg = browser.new_page()
-        errors = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(s.url + "/")
+    with _page_on_a_copy_of_web(browser, tmp_path, ignore=["vendor"]) as (s, pg):
         pg.wait_for_selector("#no-charts:not([hidden])", timeout=10000)
         assert "web/vendor/uplot" in pg.text_content("#no-charts")
-        assert pg.evaluate("typeof uPlot") == "undefined" and errors == []
+        assert pg.evaluate("typeof uPlot") == "undefined" and pg.errors == []
         pg.wait_for_selector("#conn.on", timeout=10000)
-        for press in (lambda: pg.click("#estop"), lambda: pg.keyboard.press("Escape")):
-            run_id = httpx.post(s.url + "/api/runs", json={}).json()["id"]
-            time.sleep(0.3)
-            press()
-            deadline = time.time() + 10
-            while httpx.get(f"{s.url}/api/runs/{run_id}").json()["status"] != "ended" and time.time() < deadline:
-                time.sleep(0.1)
-            assert httpx.get(f"{s.url}/api/runs/{run_id}").json()["end_reason"] == "emergency_stop"
-        pg.close()
-    finally:
-        s.stop()
+        _estop_ends_runs(s, pg)
 
 
 # ------------------------------------------------------------------ dashboard v2 (issue 11)

@@ -12,7 +12,9 @@ import math
 import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from sim.law_registry import KINDS, gain_names
 
 RUN_ID = re.compile(r"^[0-9]{8}-[0-9]{6}-[0-9a-f]{6}$")     # e.g. 20261213-101500-a1b2c3
 RUN_ID_PATTERN = RUN_ID.pattern
@@ -82,24 +84,18 @@ class EventRecord(Record):
     message: str
 
 
-class ControllerRecord(Record):
-    """/pendulum/controller: gains in force from sample k on (the PID's or the balancing controller's)."""
-
+class _ControllerChange(Record):
     k: int
     t: float
-    kind: str = Field("pid", description="pid | balance")
-    source: str = Field(description="design | adjust | put | undo")
-    q0: float | None = None
-    q1: float | None = None
-    q2: float | None = None
-    gamma: float | None = None
-    k_phi: float | None = None
-    k_phi_dot: float | None = None
-    k_theta: float | None = None
-    k_theta_dot: float | None = None
-    k_i: float | None = None
-    k_u1: float | None = None
-    k_u2: float | None = None
+    kind: str = Field("pid", description=f"the controller kind: {' | '.join(KINDS)}")
+    source: str = Field(description="design | adjust | put | undo | plant | foxglove")
+
+
+# /pendulum/controller: gains in force from sample k on.  One optional field per gain of every registered
+# controller kind (sim/law_registry.py): a new kind's gains join the record, its schema and the file.
+_GAIN_FIELDS: dict[str, Any] = {name: (float | None, None) for name in gain_names()}
+ControllerRecord: type[Record] = create_model("ControllerRecord", __base__=_ControllerChange, **_GAIN_FIELDS)
+ControllerRecord.__doc__ = "/pendulum/controller: the gains in force from sample k on (the live kind's)."
 
 
 class RunRequest(BaseModel):
