@@ -15,7 +15,6 @@ import numpy as np
 from .nxt_io import counts_to_rate, track_offset, trapezoid, wheel_angle
 
 
-
 def offset_tracking_alpha(sample_time: float) -> float:
     """The slow low-pass of the gyro offset that working balancers run (offset <- a offset + (1 - a) raw),
     at this sample time with NXTway-GS's time constant (a = 0.999 per 4 ms)."""
