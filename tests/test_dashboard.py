@@ -45,6 +45,8 @@ def page(browser, server):
     pg.on("pageerror", lambda e: pg.errors.append(str(e)))
     pg.goto(server.url + "/")
     pg.wait_for_selector("#conn.on", timeout=10000)
+    # the page has loaded the live design (what a user sees before touching the designer)
+    pg.wait_for_function("document.getElementById('designer-source').textContent.includes('live design')")
     pg.server = server
     yield pg
     ctx.close()

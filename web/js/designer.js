@@ -95,21 +95,29 @@ export async function showRobustness(body) {
   el.dataset.stayedUp = String(e.stayed_up);
 }
 
+// a field the user has typed into keeps what they typed: the live design fills only the others
+const edited = new Set();
+document.addEventListener("input", (ev) => { if (ev.target.closest && ev.target.closest("#designer")) edited.add(ev.target.id); });
+
+function fill(id, value) {
+  if (value != null && !edited.has(id)) $(id).value = value;
+}
+
 export async function loadLiveDesign() {
   const c = await api("GET", "/api/controller");
   state.controller = c;
   const d = c.design || {};
-  $("kind").value = c.kind; showSwitch();
+  if (!edited.has("kind")) { $("kind").value = c.kind; showSwitch(); }
   if (c.kind === "balance") {
-    $("b-sample-time").value = c.sample_time;
-    if (d.delay != null) $("b-delay").value = d.delay;
-    for (const [name, v] of Object.entries(d.weights || {})) if ($(`w-${name}`)) $(`w-${name}`).value = v;
+    fill("b-sample-time", c.sample_time);
+    fill("b-delay", d.delay);
+    for (const [name, v] of Object.entries(d.weights || {})) if ($(`w-${name}`)) fill(`w-${name}`, v);
   } else {
-    $("sample-time").value = c.sample_time;
-    if (d.zeta != null) $("zeta").value = d.zeta;
-    if (d.wn != null) $("wn").value = d.wn;
-    if (d.domain) $("domain").value = d.domain;
-    if (d.model) $("model").value = d.model;
+    fill("sample-time", c.sample_time);
+    fill("zeta", d.zeta);
+    fill("wn", d.wn);
+    fill("domain", d.domain);
+    fill("model", d.model);
   }
   $("gains-out").textContent = "live\n" + fmtGains({ ...d, ...c });
   if (d.closed_loop_poles) drawPoles(d.closed_loop_poles, "discrete");
