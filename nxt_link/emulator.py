@@ -12,8 +12,11 @@ reads stale bytes instead.  Set it False to get the firmware's behaviour
 (short telegrams read as zero-padded).
 
 Physics are injected: anything with ``advance(t)``, ``gyro_counts()`` (the
-gyro's raw ADC value at the last tick), ``motor_angle_deg(port)`` and
-``set_duty(port, duty)`` (duty -100..100, the PWM actually applied).  The sensor
+gyro's raw ADC value at the last tick), ``motor_angle_deg(port)``,
+``set_duty(port, duty)`` (duty -100..100, the PWM actually applied) and
+``battery_level_mv()`` (the battery's terminal voltage at the last tick, which
+sags under the motors' current; GETBATTERYLEVEL reports it through the brick's
+ADC, in steps of 13.848 mV).  The sensor
 itself is part of the physics: the robot's gyro (its offset, noise and drift) is
 the caller's (sim/nxt_robot.py for the service's emulated plant).
 ``BenchPhysics`` is a body standing still on a bench with free-spinning wheels
@@ -38,6 +41,15 @@ class BrickPhysics(Protocol):
     def gyro_counts(self) -> int: ...
     def motor_angle_deg(self, port: int) -> float: ...
     def set_duty(self, port: int, duty: float) -> None: ...
+    def battery_level_mv(self) -> float: ...
+
+
+BATTERY_ADC_STEP_MV = 13.848      # the firmware's battery reading: whole ADC steps (sim/nxt_io.py has a copy)
+
+
+def battery_reading_mv(terminal_mv: float) -> int:
+    """What GETBATTERYLEVEL reports for a terminal voltage: whole ADC steps, in mV."""
+    return int(int(terminal_mv / BATTERY_ADC_STEP_MV) * BATTERY_ADC_STEP_MV)
 
 
 class BenchPhysics:
@@ -48,7 +60,8 @@ class BenchPhysics:
     TAU = 0.05
     GYRO_AT_REST = 600
 
-    def __init__(self) -> None:
+    def __init__(self, battery_mv: float = 8000.0) -> None:
+        self.battery_mv = battery_mv                # a bench supply: no sag
         self.t: float | None = None
         self.duty = [0.0, 0.0, 0.0]
         self.speed = [0.0, 0.0, 0.0]
@@ -75,6 +88,9 @@ class BenchPhysics:
 
     def set_duty(self, port: int, duty: float) -> None:
         self.duty[port] = duty
+
+    def battery_level_mv(self) -> float:
+        return self.battery_mv
 
 
 @dataclass
@@ -117,7 +133,6 @@ class BrickConfig:
     address: bytes = bytes([0x00, 0x16, 0x53, 0x0A, 0x0B, 0x0C])
     firmware: tuple[int, int] = (1, 31)
     protocol: tuple[int, int] = (1, 124)
-    battery_mv: float = 8000.0
     sleep_limit_ms: int = 600_000
     gyro_port: int = 3
     strict_length: bool = True
@@ -162,6 +177,11 @@ class EmulatedBrick:
         t = self.now()
         self.physics.advance(t)
         return t
+
+    def sync(self) -> float:
+        """Bring the physics to now (the caller holds ``lock``): before something outside the telegrams changes
+        it (the robot held or let go), the time since the last telegram is the old condition's."""
+        return self._sync()
 
     def _apply_outputs(self) -> None:
         for port in range(3):
@@ -306,8 +326,7 @@ class EmulatedBrick:
             self.outputs[port].base_tacho = self.physics.motor_angle_deg(port)
             return self._ok(op)
         if op == P.GETBATTERYLEVEL:
-            mv = int(int(self.config.battery_mv / 13.848) * 13.848)
-            return self._ok(op, struct.pack("<H", mv))
+            return self._ok(op, struct.pack("<H", battery_reading_mv(self.physics.battery_level_mv())))
         if op == P.KEEPALIVE:
             return self._ok(op, struct.pack("<I", self.config.sleep_limit_ms))
         return self._ok(op)                 # PLAYTONE, STOPSOUNDPLAYBACK

@@ -24,6 +24,7 @@ class Settings:
     max_body_bytes: int = 64 * 1024
     web_dir: Path = web.DIR
     faults: list[str] = field(default_factory=list)          # emulated plant: NAME=VALUE (service/faults.py)
+    robot: list[str] = field(default_factory=list)           # NAME=VALUE: the robot's physical parameters
     foxglove_port: int = 0                                   # Foxglove live server (0 = off; serve: 8765)
     foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
     foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
@@ -46,6 +47,7 @@ class Settings:
             foxglove_host=env.get("NXT_BALANCE_FOXGLOVE_HOST", "127.0.0.1"),
             foxglove_control={"1": True, "0": False}.get(env.get("NXT_BALANCE_FOXGLOVE_CONTROL", "")),
             shadow=env.get("NXT_BALANCE_SHADOW", "1") != "0",
+            robot=[r.strip() for r in env.get("NXT_BALANCE_ROBOT", "").split(",") if r.strip()],
         )
         for key, value in overrides.items():
             if value is not None and value != []:
@@ -61,6 +63,13 @@ class Settings:
         if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)
             raise ValueError(f"--fault needs --plant emulated (faults are injected into the emulated brick); "
                              f"the plant is {self.plant}")
+        if self.robot:
+            from sim.errors import SimError
+            from sim.params import parse_robot
+            try:
+                parse_robot(self.robot)
+            except SimError as exc:
+                raise ValueError(f"--robot: {exc}") from None
         if not self.is_loopback and not self.token:
             raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
                              "every /api route and the WebSocket require it")

@@ -36,18 +36,23 @@ class BalanceRuntime:
         return self.balance.saturated
 
     def step(self, r: Sensed) -> float:
-        return self.balance.step(r.phi, r.phi_dot, r.theta)
+        return self.balance.step(r.phi, r.phi_dot, r.theta, r.battery_mv)
 
     def set_law(self, law: BalanceLaw) -> None:
         self.balance.set_design(law.balance)
 
     def take_over(self, r: Sensed, u: float) -> None:
-        self.balance.take_over(r.phi, r.phi_dot, r.theta, r.theta_dot, u)
+        self.balance.take_over(r.phi, r.phi_dot, r.theta, r.theta_dot, u, r.battery_mv)
 
     def estimate(self, r: Sensed) -> State:
-        """The Kalman filter's prediction (the differenced tacho is +-1.7 rad/s of quantization at 10 ms)."""
-        x = self.balance.estimate
+        """The estimator's state (the differenced tacho is +-1.7 rad/s of quantization at 10 ms)."""
+        x = self.balance.state_estimate()
         return State(float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+
+    def findings(self) -> dict[str, Any] | None:
+        """The play and friction the balancer's search settled on (None on an ideal gearbox)."""
+        found = self.balance.gearbox_found()
+        return None if found is None else {"gearbox": found}
 
 
 def _params(ctx: LoopContext) -> PhysicalParams:
@@ -64,7 +69,7 @@ class BalanceLaw:
     estimates_robustness: ClassVar[bool] = True      # the Monte Carlo of sim/robustness.py runs it
     outputs_volts: ClassVar[bool] = True
     gain_names: ClassVar[tuple[str, ...]] = ("k_phi", "k_phi_dot", "k_theta", "k_theta_dot", "k_i", "k_u1", "k_u2")
-    shadow_model: ClassVar[str] = "the balancing design's delayed nxt model"
+    shadow_model: ClassVar[str] = "the nxt physics of the plant (gear play, friction, sag), noise-free gyro"
 
     # -- the kind ----------------------------------------------------------------------------------
     @staticmethod
@@ -95,9 +100,11 @@ class BalanceLaw:
         else:
             delay = float(spec.delay)
         if spec.poles is not None:
-            d = design_poles(params, list(spec.poles), T, delay, allow_unstable=spec.allow_unstable)
+            d = design_poles(params, list(spec.poles), T, delay, allow_unstable=spec.allow_unstable,
+                             gearbox=spec.gearbox)
         else:
-            d = design_lqr(params, T, delay, spec.weights or None, DEFAULT_R if spec.r is None else spec.r)
+            d = design_lqr(params, T, delay, spec.weights or None, DEFAULT_R if spec.r is None else spec.r,
+                           gearbox=spec.gearbox)
         return {**d.as_dict(), "delay_source": "measured" if spec.delay == "measured" else "given"}, cls(d)
 
     # -- the law -----------------------------------------------------------------------------------
@@ -121,7 +128,7 @@ class BalanceLaw:
 
     def shadow(self, ctx: LoopContext, u_limit: float | None,
                state: tuple[float, float, float, float]) -> BalanceShadow:
-        return BalanceShadow(self.balance, u_limit, *state)
+        return BalanceShadow(self.balance, u_limit, *state, params=ctx.params, delay=ctx.delay)
 
     def predict(self, ctx: LoopContext, duration: float, *, phi0: float, phi_dot0: float = 0.0,
                 u_limit: float | None = None, disturbance: Disturbance | None = None,
@@ -155,6 +162,14 @@ class BalanceLaw:
         raise DesignError("sample_time", "the balancing design is discrete at its T0: redesign it (kind balance, "
                                          "sample_time)")
 
+    def limit_cycle(self, ctx: LoopContext) -> dict[str, Any]:
+        """Simulated on the nxt physics, and the describing function of the play in the linear loop (which
+        applies without the gearbox part: sim/limit_cycle.py)."""
+        from .limit_cycle import backlash_describing_function, simulated_limit_cycle
+        return {"simulated": simulated_limit_cycle(self, ctx),
+                "describing_function": backlash_describing_function(ctx.params or table1(), self.balance,
+                                                                    ctx.delay)}
+
     def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
-        """Monte Carlo runs on the nxt physics over the stated spread (sim/robustness.py)."""
-        return monte_carlo.estimate(self.balance, runs=runs, duration=duration, seed=seed).as_dict()
+        """Monte Carlo runs on the nxt physics over the stated spread around the plant's robot (sim/robustness.py)."""
+        return monte_carlo.estimate(self.balance, runs=runs, duration=duration, seed=seed, p=ctx.params).as_dict()

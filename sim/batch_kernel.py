@@ -13,21 +13,37 @@ import math
 import numpy as np
 from numba import prange
 
+from .balance import hybrid
+from .drivetrain import (
+    COULOMB,
+    GAP,
+    MODE,
+    N_CONSTANTS,
+    N_STATE,
+    PHI,
+    PHI_DOT,
+    PSI_M,
+    THETA,
+    THETA_DOT,
+    battery_terminal_mv,
+    robot_tick,
+)
 from .dynamics import Vector, accelerations, rk4
 from .jit import compiled, compiled_parallel
 from .laws import balance_law, continuous_pid, pid_with_delay, saturate
 from .nxt_io import (
+    battery_reading_mv,
     counts_to_rate,
     drifted_offset,
     first_tick_at_or_after,
     gyro_counts,
+    max_motor_voltage,
     power_for_volts,
     queue_pop,
     queue_push,
     tacho_count,
     track_offset,
     trapezoid,
-    volts_for_power,
     wheel_angle,
 )
 
@@ -101,89 +117,155 @@ def run_continuous(kind: int, p: Vector, kp: float, ki: float, kd: float, lim: f
 
 
 # --------------------------------------------------------------------------- the balancing controller on the nxt plant
+STAT_MAX_PHI, STAT_P95_PHI, STAT_MAX_THETA, STAT_P99_VOLTS, STAT_GAP, STAT_COULOMB = 0, 1, 2, 3, 4, 5
+N_STATS = 6
+
+
 @compiled_parallel
-def run_balance_batch(plant: Matrix, v_max: Vector, delay: Vector, offset_error: Vector, gyro: Matrix,
+def run_balance_batch(robot: Matrix, battery_mv: Vector, delay: Vector, offset_error: Vector, gyro: Matrix,
                       phi0: Vector, seeds: Vector, K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector,
                       M: Matrix, lag: int, T: float, tick: float, samples: int, calibration_samples: int,
-                      drift_alpha: float, fall_limit: float,
-                      settle_after: float) -> tuple[Vector, Vector, Vector, Matrix]:
-    """The balancing controller (sim/laws.py ``balance_law``, as sim/controllers.py's BalanceController
-    calls it) on N `nxt` robots, step for step what sim/plants.py's NxtPlant does inside
-    sim/simulate.py's sampled loop, through the same compiled chain (sim/nxt_io.py): the robot held
-    while the host averages ``calibration_samples`` gyro readings (one per tick; ``offset_error`` is
-    added to that mean: a calibration made off), then per sample the gyro counts (offset random walk,
-    noise) and the tacho, the host's offset tracking, trapezoid and wheel angle, the law, whole-percent
-    PWM landing a link delay later at the next tick, and RK4 of sim/dynamics.py one tick at a time.
+                      drift_alpha: float, battery_period: float, fall_limit: float, settle_after: float,
+                      gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
+                      land: int) -> tuple[Vector, Matrix, Matrix]:
+    """The balancing controller (sim/controllers.py's BalanceController: sim/laws.py ``balance_law``, or with
+    ``gearbox`` sim/balance/hybrid.py ``quiet_balance_law``) on N `nxt` robots, step for step what
+    sim/plants.py's NxtPlant does inside sim/simulate.py's sampled loop, through the same compiled chain
+    (sim/nxt_io.py, sim/drivetrain.py): the robot held while the host averages ``calibration_samples`` gyro
+    readings (one per tick; ``offset_error`` is added to that mean: a calibration made off) and reads the
+    battery; then per sample the gyro counts (offset random walk, noise) and the tacho (the motor side of
+    the gear play), the host's offset tracking, trapezoid and wheel angle, the law, whole-percent PWM of the
+    battery as last read landing a link delay later at the next tick, the battery read again every
+    ``battery_period`` s in a telegram that follows a motor command, and the drivetrain one tick at a time.
 
-    plant (N, 8): nxt constants; gyro (N, 5): offset, counts per deg/s, sign, noise, drift (the robot's
-    GyroConfig); seeds: each robot's noise seed.  Returns fell_at (nan: stayed up), max |phi| after
-    ``settle_after`` s, max |theta| (rad), and the final true state (N, 4).
+    robot (N, 16): sim/drivetrain.py constants; battery_mv (N,): the cells' open-circuit voltage; gyro
+    (N, 5): offset, counts per deg/s, sign, noise, drift (the robot's GyroConfig); seeds: each robot's noise
+    seed.  Returns fell_at (nan: stayed up), stats (N, N_STATS): max and p95 |phi| after ``settle_after`` s,
+    max |theta|, p99 |volts| commanded, and the play and Coulomb friction the gearbox search settled on (nan without
+    it); and the final true state (N, 4).
     """
-    n = plant.shape[0]
+    n = robot.shape[0]
     fell_at = np.full(n, np.nan)
-    max_phi = np.zeros(n)
-    max_theta = np.zeros(n)
+    stats = np.full((n, N_STATS), np.nan)
     final = np.empty((n, 4))
-    sub = max(1, int(round(T / tick)))
-    depth = int(math.ceil(np.max(delay) / T)) + 2 if n else 2
     for i in prange(n):
-        p = plant[i]
-        seed = int(seeds[i])
-        g_offset, g_scale, g_sign, g_noise, g_drift = gyro[i, 0], gyro[i, 1], gyro[i, 2], gyro[i, 3], gyro[i, 4]
-        # the robot (sim/nxt_robot.py), held for calibration
-        phi, phi_dot, theta, theta_dot = phi0[i], 0.0, 0.0, 0.0
-        ticks = 0
-        true_offset, offset_tick = g_offset, 0
-        total = 0.0
-        for _ in range(calibration_samples):
-            true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
-            offset_tick = ticks
-            total += gyro_counts(true_offset, g_scale, g_sign, 0.0, g_noise, seed, ticks)
-            ticks += 1
-        ticks0 = ticks
-        # the host (sim/nxt_host.py)
-        offset = total / calibration_samples + offset_error[i]
-        phi_hat, last_rate, last_t = phi0[i], 0.0, 0.0
-        estimate = np.array([phi0[i], 0.0, 0.0, 0.0, 0.0])
-        history = np.zeros(max(K.shape[0] - 5, lag, 1))
-        arrive_q = np.zeros(depth)
-        power_q = np.zeros(depth)
-        queued = 0
-        duty = 0.0
-        t = 0.0
-        for k in range(samples):
-            # read (NxtPlant.read): the robot's sample at this tick, the host's estimate from it
-            true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
-            offset_tick = ticks
-            raw = gyro_counts(true_offset, g_scale, g_sign, phi_dot, g_noise, seed, ticks)
-            tacho = tacho_count(theta - phi)
-            offset = track_offset(offset, raw, drift_alpha)
-            rate = counts_to_rate(raw, offset, g_scale, g_sign)
-            if k == 0:
-                phi_hat = trapezoid(phi_hat, rate, rate, 0.0)
-            else:
-                phi_hat = trapezoid(phi_hat, rate, last_rate, t - last_t)
-            last_rate, last_t = rate, t
-            # update
+        fell_at[i] = _balance_run(robot[i], battery_mv[i], delay[i], offset_error[i], gyro[i], phi0[i],
+                                  int(seeds[i]), K, Phi, Gamma0, Gamma1, M, lag, T, tick, samples,
+                                  calibration_samples, drift_alpha, battery_period, fall_limit, settle_after,
+                                  gearbox, g, Mc, Mg, base, land, stats[i], final[i])
+    return fell_at, stats, final
+
+
+@compiled
+def _balance_run(c: Vector, voc: float, delay: float, offset_error: float, gyro: Vector, phi0: float, seed: int,
+                 K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector, M: Matrix, lag: int, T: float,
+                 tick: float, samples: int, calibration_samples: int, drift_alpha: float, battery_period: float,
+                 fall_limit: float, settle_after: float, gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix,
+                 base: Vector, land: int, stats: Vector, final: Vector) -> float:
+    """One robot of run_balance_batch; fills stats and final, returns the time it fell (nan: it stayed up)."""
+    sub = max(1, int(round(T / tick)))
+    depth = int(math.ceil(delay / T)) + 2
+    g_offset, g_scale, g_sign, g_noise, g_drift = gyro[0], gyro[1], gyro[2], gyro[3], gyro[4]
+    # the robot (sim/nxt_robot.py), held for calibration
+    x = np.zeros(N_STATE)
+    x[PHI], x[PSI_M] = phi0, -phi0
+    x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
+    ticks = 0
+    true_offset, offset_tick = g_offset, 0
+    total = 0.0
+    for _ in range(calibration_samples):
+        true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
+        offset_tick = ticks
+        total += gyro_counts(true_offset, g_scale, g_sign, 0.0, g_noise, seed, ticks)
+        ticks += 1
+    terminal = battery_terminal_mv(c, voc, 0.0, 0.0)
+    ticks0 = ticks
+    # the host (sim/nxt_host.py), and the battery as it reads it (sim/plants.py NxtPlant._read_battery)
+    offset = total / calibration_samples + offset_error
+    battery = battery_reading_mv(terminal)
+    v_max = max_motor_voltage(battery)
+    battery_tick = ticks
+    battery_at = -1.0                                  # s: when a battery reading is due (< 0: none)
+    phi_hat, last_rate, last_t = phi0, 0.0, 0.0
+    history = np.zeros(max(K.shape[0] - 5, lag, 1))
+    estimate = np.array([phi0, 0.0, 0.0, 0.0, 0.0])
+    n_hyp = hybrid.HYPOTHESES if gearbox else 1
+    C = np.zeros((n_hyp, N_CONSTANTS))
+    Z = np.zeros((n_hyp + 1, N_STATE))
+    B = np.zeros(n_hyp)
+    L = np.zeros(n_hyp)
+    mem = np.zeros(hybrid.N_MEM)
+    if gearbox:
+        hybrid.reset_law(C, Z, B, L, mem, base, g, history, phi0)
+    arrive_q = np.zeros(depth)
+    power_q = np.zeros(depth)
+    queued = 0
+    duty = 0.0
+    t = 0.0
+    kept = 0
+    phis = np.empty(samples)
+    volts_seen = np.empty(samples)
+    max_phi = 0.0
+    max_theta = 0.0
+    fell = math.nan
+    for k in range(samples):
+        # read (NxtPlant.read): the robot's sample at this tick, the host's estimate from it
+        true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
+        offset_tick = ticks
+        raw = gyro_counts(true_offset, g_scale, g_sign, x[PHI_DOT], g_noise, seed, ticks)
+        tacho = tacho_count(x[PSI_M])
+        offset = track_offset(offset, raw, drift_alpha)
+        rate = counts_to_rate(raw, offset, g_scale, g_sign)
+        if k == 0:
+            phi_hat = trapezoid(phi_hat, rate, rate, 0.0)
+        else:
+            phi_hat = trapezoid(phi_hat, rate, last_rate, t - last_t)
+        last_rate, last_t = rate, t
+        # update
+        if gearbox:
+            u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C, Z, B, L, mem, history, phi_hat,
+                                               rate, wheel_angle(tacho, phi_hat), battery, tick, land)
+        else:
             u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate, history, phi_hat, rate,
                                   wheel_angle(tacho, phi_hat))
-            # write (NxtPlant.write): whole-percent PWM, arriving a link delay later
-            queued = queue_push(arrive_q, power_q, queued, first_tick_at_or_after(ticks * tick + delay[i], tick),
-                                power_for_volts(u, v_max[i]))
-            # advance (NxtRobot.step), one tick at a time
-            for _ in range(sub):
-                while queued > 0 and arrive_q[0] <= ticks:
-                    duty = power_q[0]
-                    queued = queue_pop(arrive_q, power_q, queued)
-                phi, phi_dot, theta, theta_dot = rk4(3, p, phi, phi_dot, theta, theta_dot,
-                                                     volts_for_power(duty, v_max[i]), tick, 1)
-                ticks += 1
-            t = (ticks - ticks0) * tick
-            if t > settle_after:
-                max_phi[i] = max(max_phi[i], abs(phi))
-            max_theta[i] = max(max_theta[i], abs(theta))
-            if not abs(phi) <= fall_limit:
-                fell_at[i] = t
+        # write (NxtPlant.write): whole-percent PWM, arriving a link delay later; the battery read now and then
+        power = power_for_volts(u, v_max)
+        volts_seen[k] = abs(power) / 100.0 * v_max
+        queued = queue_push(arrive_q, power_q, queued, first_tick_at_or_after(ticks * tick + delay, tick), power)
+        if battery_at < 0 and (ticks - battery_tick) * tick >= battery_period - 1e-9:
+            battery_at = ticks * tick + delay          # its telegram follows the motor command's
+        # advance (NxtRobot.step), one tick at a time
+        for step in range(sub + 1):
+            if battery_at >= 0 and (ticks + 1) * tick > battery_at + 1e-12:
+                battery = battery_reading_mv(terminal)
+                v_max = max_motor_voltage(battery)
+                battery_tick = ticks
+                battery_at = -1.0
+            if step == sub:
                 break
-        final[i, 0], final[i, 1], final[i, 2], final[i, 3] = phi, phi_dot, theta, theta_dot
-    return fell_at, max_phi, max_theta, final
+            while queued > 0 and arrive_q[0] <= ticks:
+                duty = power_q[0]
+                queued = queue_pop(arrive_q, power_q, queued)
+            _applied, terminal = robot_tick(c, x, duty / 100.0, voc, tick)
+            ticks += 1
+        t = (ticks - ticks0) * tick
+        if t > settle_after:
+            phis[kept] = abs(x[PHI])
+            kept += 1
+            max_phi = max(max_phi, abs(x[PHI]))
+        max_theta = max(max_theta, abs(x[THETA]))
+        if not abs(x[PHI]) <= fall_limit:
+            fell = t
+            break
+    done = k + 1 if samples > 0 else 0
+    stats[STAT_MAX_PHI] = max_phi
+    stats[STAT_MAX_THETA] = max_theta
+    if kept > 0:
+        stats[STAT_P95_PHI] = np.percentile(phis[:kept], 95.0)
+    if done > 0:
+        stats[STAT_P99_VOLTS] = np.percentile(volts_seen[:done], 99.0)
+    if gearbox:
+        w = int(mem[hybrid.M_WINNER])
+        stats[STAT_GAP], stats[STAT_COULOMB] = C[w, GAP], C[w, COULOMB]
+    final[0], final[1], final[2], final[3] = x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
+    return fell

@@ -11,9 +11,11 @@ A law is a value (frozen): its gains, its sample time and what it was designed f
 - ``predict``: the law simulated offline on the plant of a ``LoopContext``.
 - ``closed_loop_poles``: the stability check of the loop that runs, on the plant with its delay.
 - ``scaled`` / ``with_gain``: one gain changed (the paper's "q0 + 3 %"), checked again by the caller.
+- ``limit_cycle``: the oscillation the gear play keeps in the loop, simulated and by describing function.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
@@ -34,6 +36,7 @@ class Sensed(Protocol):
     phi_dot: float
     theta: float
     theta_dot: float
+    battery_mv: float             # NXT plants: the battery's last reading, mV (nan where there is none)
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class State:
     phi_dot: float
     theta: float
     theta_dot: float
+    battery_mv: float = math.nan          # (a Sensed too: a state handed to a controller has no battery reading)
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,7 @@ class DesignSpec:
     delay: float | str = DEFAULT_DELAY        # balance: s, or "measured"
     weights: dict[str, float] = field(default_factory=dict)   # balance LQR: Q's diagonal by state name
     r: float | None = None                    # balance LQR: the weight of u^2
+    gearbox: bool = True                      # balance: the gear play and friction part, where the robot has them
 
 
 class Controller(Protocol):
@@ -106,6 +111,10 @@ class Controller(Protocol):
 
     def estimate(self, r: Sensed) -> State:
         """The controller's best knowledge of the state at this reading (for a take-over)."""
+
+    def findings(self) -> dict[str, Any] | None:
+        """What the controller learned of the robot while running (the balancer: the gear play and friction
+        its search settled on); None if it learns nothing."""
 
 
 class Shadow(Protocol):
@@ -154,3 +163,7 @@ class ControlLaw(Protocol):
     def with_sample_time(self, sample_time: float, ctx: LoopContext) -> ControlLaw: ...
 
     def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]: ...
+
+    def limit_cycle(self, ctx: LoopContext) -> dict[str, Any]:
+        """The oscillation the law is expected to keep on the plant's gear play: {"simulated": ...,
+        "describing_function": ...} (sim/limit_cycle.py), each saying why where it does not apply."""

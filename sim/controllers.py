@@ -17,10 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .balance import BalanceDesign
+from .balance import BalanceDesign, hybrid
+from .drivetrain import COULOMB, GAP, N_CONSTANTS, N_STATE
 from .errors import DesignError
 from .gains import DiscreteGains
 from .laws import balance_law, pid_with_delay, saturate
+from .nxt_io import TICK, first_tick_at_or_after, max_motor_voltage
+from .nxt_robot import BATTERY_DEFAULT_MV
 
 
 @dataclass
@@ -84,10 +87,13 @@ def check_gains(gains: dict[str, float]) -> None:
 
 
 class BalanceController:
-    """The balancing law (sim/laws.py ``balance_law``; design: sim/balance.py): state feedback on the
-    estimated state, the wheel-angle integral and the delayed commands, in volts.  ``step`` once per
-    sample with what the host measured (phi, phi_dot from the gyro, theta from the tacho);
-    ``set_design`` takes effect at the next step."""
+    """The balancing law (design: sim/balance/), in volts: state feedback on the estimated state, the
+    wheel-angle integral and the delayed commands.  On an ideal gearbox the linear estimator and law of
+    sim/laws.py ``balance_law``; on a robot with play and dry friction (the design has a ``gearbox``) the
+    hybrid observers, the search for the play and friction, and the compensator of sim/balance/hybrid.py
+    around the same linear law.  ``step`` once per sample with what the host measured (phi, phi_dot from
+    the gyro, theta from the tacho, the battery's last reading); ``set_design`` takes effect at the next
+    step."""
 
     def __init__(self, design: BalanceDesign, output_limit: float | None = None) -> None:
         self._design = design
@@ -106,22 +112,47 @@ class BalanceController:
         with self._lock:
             self._pending = design
 
+    # -- state --------------------------------------------------------------------------------------
     def reset(self, phi: float = 0.0) -> None:
-        lag = self._design.estimator.model.lag
-        self.estimate = np.array([phi, 0.0, 0.0, 0.0, 0.0])          # [x_pred (4), xi]
-        self.history = np.zeros(max(lag, len(self._design.gains.k_u), 1))   # u(k-1), u(k-2), ...
-        self._arrays(self._design)
+        d = self._design
+        lag = d.estimator.model.lag
+        self.history = np.zeros(max(lag, len(d.gains.k_u), 1))   # u(k-1), u(k-2), ...
+        self.estimate = np.array([phi, 0.0, 0.0, 0.0, 0.0])      # linear law: [x_pred (4), xi]
+        self._arrays(d)
+        if d.gearbox is not None:
+            self._bank = hybrid_bank()
+            hybrid.reset_law(*self._bank, self._gb[5], self._gb[0], self.history, phi)
 
-    def take_over(self, phi: float, phi_dot: float, theta: float, theta_dot: float, volts: float) -> None:
+    def take_over(self, phi: float, phi_dot: float, theta: float, theta_dot: float, volts: float,
+                  battery_mv: float = math.nan) -> None:
         """Start from a running robot without a bump: the estimate at the measured state, the command
         history at the voltage now applied, and xi such that the first output is that voltage."""
         self.reset(phi)
+        g = self._design.gains
+        if self._design.gearbox is not None:
+            v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else BATTERY_DEFAULT_MV)
+            hybrid.take_over_law(*self._bank, self._gb[5], self._gb[0], self.history, g.law_vector(), phi,
+                                 phi_dot, theta, theta_dot, volts, v_max)
+            return
         self.estimate[:4] = [phi, phi_dot, theta, theta_dot]
         self.history[:] = volts
-        g = self._design.gains
         feedback = (g.k_phi * phi + g.k_phi_dot * phi_dot + g.k_theta * theta + g.k_theta_dot * theta_dot
                     + sum(k * volts for k in g.k_u))
         self.estimate[4] = (-volts - feedback) / g.k_i if g.k_i else 0.0
+
+    def state_estimate(self) -> np.ndarray:
+        """[phi, phi_dot, theta, theta_dot] as the controller believes it now."""
+        if self._design.gearbox is not None:
+            return self._bank[1][int(self._bank[4][hybrid.M_WINNER]), :4].copy()
+        return self.estimate[:4].copy()
+
+    def gearbox_found(self) -> dict[str, float] | None:
+        """The play (deg) and Coulomb friction (N m) the search settled on so far; None on an ideal gearbox."""
+        if self._design.gearbox is None:
+            return None
+        C, mem = self._bank[0], self._bank[4]
+        w = int(mem[hybrid.M_WINNER])
+        return {"gap_deg": math.degrees(float(C[w, GAP])), "coulomb": float(C[w, COULOMB])}
 
     def _arrays(self, design: BalanceDesign) -> None:
         m = design.estimator.model
@@ -131,14 +162,48 @@ class BalanceController:
         self._law = (design.gains.law_vector(), np.ascontiguousarray(design.estimator.M),
                      np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(), m.lag,
                      m.sample_time)
+        gb = design.gearbox
+        if gb is not None:
+            land = first_tick_at_or_after(design.gains.delay, TICK)
+            self._gb = (gb.parameters(), np.ascontiguousarray(gb.contact_gain), np.ascontiguousarray(gb.gap_gain),
+                        land, m.sample_time, np.ascontiguousarray(gb.constants))
 
-    def step(self, phi: float, phi_dot: float, theta: float) -> float:
+    def _swap(self, design: BalanceDesign) -> None:
+        """Another design at a sample boundary: the same kind of estimator keeps its state (bumpless); between
+        the linear and the gearbox estimators the new one takes over from the old one's estimate."""
+        old = self._design
+        if (old.gearbox is None) == (design.gearbox is None):
+            self._design = design
+            self._arrays(design)
+            if design.gearbox is not None:
+                hybrid.place_hypotheses(self._bank[0], self._gb[5], self._bank[4], self._gb[0][hybrid.G_STATIC_RATIO])
+            return
+        x = self.state_estimate()
+        volts = float(self.history[0])
+        self._design = design
+        self.take_over(float(x[0]), float(x[1]), float(x[2]), float(x[3]), volts)
+
+    def step(self, phi: float, phi_dot: float, theta: float, battery_mv: float = math.nan) -> float:
         with self._lock:
             if self._pending is not None:
-                self._design, self._pending = self._pending, None
-                self._arrays(self._design)
-        K, M, Phi, g0, g1, lag, T = self._law
-        applied, u = balance_law(K, M, Phi, g0, g1, lag, T, self.output_limit or 0.0, self.estimate, self.history,
-                                 phi, phi_dot, theta)
+                pending, self._pending = self._pending, None
+                self._swap(pending)
+        limit = self.output_limit or 0.0
+        if self._design.gearbox is not None:
+            g, Mc, Mg, land, T, base = self._gb
+            C, Z, B, L, mem = self._bank
+            applied, u = hybrid.quiet_balance_law(self._law[0], T, limit, g, Mc, Mg, base, C, Z, B, L, mem,
+                                                  self.history, phi, phi_dot, theta, battery_mv, TICK, land)
+        else:
+            K, M, Phi, g0, g1, lag, T = self._law
+            applied, u = balance_law(K, M, Phi, g0, g1, lag, T, limit, self.estimate, self.history,
+                                     phi, phi_dot, theta)
         self.saturated = applied != u
         return float(applied)
+
+
+def hybrid_bank() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The gearbox law's arrays: (C, Z, B, L, mem) for sim/balance/hybrid.py."""
+    n = hybrid.HYPOTHESES
+    return (np.zeros((n, N_CONSTANTS)), np.zeros((n + 1, N_STATE)), np.zeros(n), np.zeros(n),
+            np.zeros(hybrid.N_MEM))

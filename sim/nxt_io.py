@@ -7,7 +7,9 @@ Facts (../shared/reference/nxt-direct-commands.md, sections 5-7):
 - Tacho: whole degrees of the motor shaft relative to the body, floored as an incremental encoder
   counts.
 - Motors: the power byte is the PWM duty in whole percent, applied on the next 1 ms tick;
-  volts = power / 100 * V_max with NXTway-GS's empirical V_max = 0.001089 V_B[mV] - 0.625.
+  volts = power / 100 * V_max with NXTway-GS's empirical V_max = 0.001089 V_B[mV] - 0.625, V_B the
+  battery's terminal voltage, which sags under the motors' current (sim/drivetrain.py); the host
+  reads it (GETBATTERYLEVEL, whole steps of 13.848 mV) before a run and once a second during it.
 - Host: counts -> rad/s with a calibrated offset, tracked by the slow low-pass of working balancers
   (offset <- a offset + (1 - a) raw), phi integrated by the trapezoid rule.
 
@@ -96,6 +98,16 @@ def max_motor_voltage(battery_mv: float) -> float:
     """NXTway-GS empirical full-PWM voltage, V: 0.001089 V_B[mV] - 0.625.  (nxt_link/brick.py has its
     own copy: nxt_link imports nothing of sim/; tests/test_nxt_io.py pins the two together.)"""
     return 0.001089 * battery_mv - 0.625
+
+
+BATTERY_ADC_STEP_MV = 13.848      # GETBATTERYLEVEL reports whole steps of the brick's ADC
+
+
+@compiled
+def battery_reading_mv(terminal_mv: float) -> float:
+    """What GETBATTERYLEVEL reports for the battery's terminal voltage, mV: whole ADC steps.  (nxt_link's
+    emulator has its own copy; tests/test_nxt_io.py pins the two together.)"""
+    return float(int(int(terminal_mv / BATTERY_ADC_STEP_MV) * BATTERY_ADC_STEP_MV))
 
 
 @compiled

@@ -8,8 +8,9 @@ with the same seed and the same commands at the same ticks they give the same co
 (tests/test_nxt_io.py).
 
 The brick's firmware samples its inputs and encoders and applies a new duty once per 1 ms tick
-(reference, sections 5-6): the state is integrated tick by tick (RK4 of sim/dynamics.py), a duty
-set between ticks takes effect at the next one, and a reading returns the last tick's sample.
+(reference, sections 5-6): the state is integrated tick by tick (sim/drivetrain.py: today's model with
+gear backlash, dry friction and battery sag), a duty set between ticks takes effect at the next one,
+and a reading returns the last tick's sample.  The tacho counts the motor side of the gear play.
 While ``held`` (a person holds the robot still: calibration, between runs) the body does not move
 and the gyro sees no rate, but its noise and drift go on.
 """
@@ -19,9 +20,7 @@ import collections
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from . import dynamics
+from . import drivetrain
 from .dynamics import Vector
 from .nxt_io import TICK, drifted_offset, first_tick_at_or_after, gyro_counts, max_motor_voltage
 from .params import PhysicalParams
@@ -46,21 +45,24 @@ class GyroConfig:
 
 
 class NxtRobot:
-    """True state x = [phi, phi_dot, theta, theta_dot] on the tick grid; PWM duties in, counts out."""
+    """True state on the tick grid (sim/drivetrain.py's: body, wheels, the motor side and its contact);
+    PWM duties in, counts out.  ``battery_mv``: the cells' open-circuit voltage."""
 
     def __init__(self, params: PhysicalParams, gyro: GyroConfig | None = None,
                  battery_mv: float = BATTERY_DEFAULT_MV, seed: int = 0, tick: float = TICK) -> None:
         self.params = params
-        self.constants = dynamics.nxt_constants(params)
+        self.constants = drivetrain.robot_constants(params)
         self.gyro = gyro or GyroConfig()
         self.battery_mv = battery_mv
-        self.v_max = max_motor_voltage(battery_mv)
+        self.v_max = max_motor_voltage(battery_mv)       # at no load; the battery sags under the motors' current
         self.seed = int(seed)
         self.tick = tick
         self.ticks = 0                            # ticks integrated so far: the robot's own clock
         self.now = 0.0                            # s: the last time it was advanced to
         self.held = True
-        self._x = (0.0, 0.0, 0.0, 0.0)
+        self.state = drivetrain.initial_state(0.0, 0.0, self.constants[drivetrain.GAP])
+        self.applied = 0.0                        # V at the motors during the last tick
+        self.terminal_mv = drivetrain.battery_terminal_mv(self.constants, battery_mv, 0.0, 0.0)
         self.duty = [0.0, 0.0, 0.0]
         self._pending: collections.deque[tuple[int, int, float]] = collections.deque()   # (tick, port, duty)
         self.gyro_offset = self.gyro.offset       # the sensor's true offset now (it wanders)
@@ -69,11 +71,17 @@ class NxtRobot:
     # -- state ----------------------------------------------------------------------------------
     @property
     def x(self) -> Vector:
-        return np.array(self._x)
+        """[phi, phi_dot, theta, theta_dot]."""
+        return self.state[:4].copy()
 
     @x.setter
     def x(self, value: Vector) -> None:
-        self._x = (float(value[0]), float(value[1]), float(value[2]), float(value[3]))
+        """Body and wheels set; the motor side follows them, in contact where it was (or centred in the gap)."""
+        s = self.state
+        s[:4] = [float(v) for v in value[:4]]
+        half = 0.5 * self.constants[drivetrain.GAP]
+        s[drivetrain.PSI_M] = s[2] - s[0] + s[drivetrain.MODE] * half
+        s[drivetrain.OMEGA_M] = s[3] - s[1] if s[drivetrain.MODE] != 0 else 0.0
 
     @property
     def t(self) -> float:
@@ -81,8 +89,9 @@ class NxtRobot:
         return self.ticks * self.tick
 
     def reset(self, phi0: float = 0.0, phi_dot0: float = 0.0) -> None:
-        """Put the robot at a lean, wheels at 0, and hold it there (its clock and sensors go on)."""
-        self._x = (float(phi0), float(phi_dot0), 0.0, 0.0)
+        """Put the robot at a lean, wheels at 0 (the gear play centred), and hold it there (its clock and sensors
+        go on)."""
+        self.state = drivetrain.initial_state(float(phi0), float(phi_dot0), self.constants[drivetrain.GAP])
         self.held = True
 
     def release(self) -> None:
@@ -93,8 +102,10 @@ class NxtRobot:
 
     def push(self, phi_dot_change: float) -> None:
         """A disturbance impulse: an instantaneous change of the body rate, rad/s."""
-        phi, phi_dot, theta, theta_dot = self._x
-        self._x = (phi, phi_dot + phi_dot_change, theta, theta_dot)
+        self.state[drivetrain.PHI_DOT] += phi_dot_change
+        if self.state[drivetrain.MODE] != 0:              # in contact the drivetrain turns with the wheels
+            self.state[drivetrain.OMEGA_M] = self.state[drivetrain.THETA_DOT] - self.state[drivetrain.PHI_DOT]
+            self.state[drivetrain.STUCK] = 0.0
 
     # -- actuators --------------------------------------------------------------------------------
     def set_duty(self, port: int, duty: float) -> None:
@@ -108,9 +119,17 @@ class NxtRobot:
         delay): it takes effect at the first tick at or after that."""
         self._pending.append((first_tick_at_or_after(arrives, self.tick), port, float(duty)))
 
+    def duty_fraction(self) -> float:
+        """The PWM both wheels get now, -1..1 (the mean of the wheel ports' duties)."""
+        return sum(self.duty[p] for p in WHEEL_PORTS) / len(WHEEL_PORTS) / 100.0
+
     def volts(self) -> float:
-        """The motor voltage both wheels get now (the mean of the wheel ports' duties)."""
-        return sum(self.duty[p] for p in WHEEL_PORTS) / len(WHEEL_PORTS) / 100.0 * self.v_max
+        """The motor voltage in the last tick (the battery as it sagged)."""
+        return self.applied
+
+    def battery_level_mv(self) -> float:
+        """The battery's terminal voltage at the last tick, mV (GETBATTERYLEVEL reports it in whole ADC steps)."""
+        return float(self.terminal_mv)
 
     # -- time -------------------------------------------------------------------------------------
     def step(self) -> None:
@@ -118,8 +137,12 @@ class NxtRobot:
         while self._pending and self._pending[0][0] <= self.ticks:     # arrivals come in order
             _tick, port, duty = self._pending.popleft()
             self.duty[port] = duty
-        if not self.held:
-            self._x = dynamics.rk4(dynamics.NXT, self.constants, *self._x, self.volts(), self.tick, 1)
+        if self.held:
+            self.applied, self.terminal_mv = 0.0, drivetrain.battery_terminal_mv(self.constants, self.battery_mv,
+                                                                                 0.0, 0.0)
+        else:
+            self.applied, self.terminal_mv = drivetrain.robot_tick(self.constants, self.state, self.duty_fraction(),
+                                                                   self.battery_mv, self.tick)
         self.ticks += 1
         self.now = max(self.now, self.t)
 
@@ -135,10 +158,10 @@ class NxtRobot:
         self.gyro_offset = drifted_offset(self.gyro_offset, g.drift_counts_per_sqrt_s,
                                           (self.ticks - self._offset_tick) * self.tick, self.seed, self.ticks)
         self._offset_tick = self.ticks
-        rate = 0.0 if self.held else self._x[1]
+        rate = 0.0 if self.held else float(self.state[drivetrain.PHI_DOT])
         return gyro_counts(self.gyro_offset, g.counts_per_deg_s, g.sign, rate, g.noise_counts, self.seed,
                            self.ticks)
 
     def motor_angle_deg(self, port: int) -> float:
-        """The motor shaft's angle relative to the body, degrees (the encoder floors it)."""
-        return math.degrees(self._x[2] - self._x[0])
+        """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it)."""
+        return math.degrees(float(self.state[drivetrain.PSI_M]))

@@ -38,14 +38,29 @@ class PhysicalParams:
     Kb: float = 0.468        # back-EMF constant, V s/rad
     Kt: float = 0.317        # torque constant, N m/A
     n: float = 1.0           # gear ratio (Kb, Kt already at the output shaft)
-    fm: float = 0.0022       # body-motor viscous friction, N m s/rad
+    # The gearbox as it is (sim/drivetrain.py, docs/physics.md).  Philo's no-load current, 60 mA at 9 V
+    # (~176 rpm), is 0.019 N m of friction at the output: NXTway-GS folded it into fm = 0.0022 (0.04 N m at
+    # that speed, twice the measured); here it is 0.012 N m Coulomb + 0.0004 viscous (0.019 N m), with a
+    # static part 1.5 x the Coulomb one (the motor starts at ~5 % PWM).  The split is an assumption the
+    # identification of a user's robot replaces.
+    fm: float = 0.0004       # body-motor viscous friction, N m s/rad (NXTway-GS: 0.0022)
     fw: float = 0.0          # wheel-floor viscous friction, N m s/rad
+    coulomb: float = 0.012   # gearbox Coulomb friction per motor, N m (motor side)
+    static: float = 0.018    # gearbox static friction per motor, N m (>= coulomb)
+    gap_deg: float = 4.0     # gear backlash, total, deg at the hub (hand measurements: +-2 deg)
+    battery_resistance: float = 0.9   # ohm: 6 AA alkaline cells, ~0.15 ohm each fresh (Energizer's handbook)
+    idle_current: float = 0.05        # A the brick itself draws (about 50 mA measured, no Bluetooth)
 
     def __post_init__(self) -> None:
         for name in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n"):
             _check_positive(name, getattr(self, name))
-        for name in ("fm", "fw"):
+        for name in ("fm", "fw", "coulomb", "static", "gap_deg", "battery_resistance", "idle_current"):
             _check_nonnegative(name, getattr(self, name))
+        if self.static < self.coulomb:
+            raise ParameterError("static", f"must be at least the Coulomb friction ({self.coulomb} N m): a gearbox "
+                                           f"holds at least as much as it drags; got {self.static}")
+        if self.gap_deg > 30:
+            raise ParameterError("gap_deg", f"must be within [0, 30] deg; got {self.gap_deg}")
         for name in ("L_override", "Jphi_override", "Jw_override"):
             value = getattr(self, name)
             if value is not None:
@@ -98,8 +113,14 @@ class PhysicalParams:
 
     def as_record(self) -> dict[str, float]:
         """Every parameter and derived quantity, by name (a run's file metadata)."""
-        return {k: getattr(self, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n", "fm", "fw")} \
-            | self.derived()
+        return {k: getattr(self, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n", "fm", "fw",
+                                              "coulomb", "static", "gap_deg", "battery_resistance",
+                                              "idle_current")} | self.derived()
+
+    def ideal_gearbox(self) -> PhysicalParams:
+        """This robot with the gearbox the design model assumes: no play, no dry friction, no battery sag, and
+        NXTway-GS's viscous friction (the model every figure before the truer physics was measured on)."""
+        return replace(self, coulomb=0.0, static=0.0, gap_deg=0.0, battery_resistance=0.0, fm=0.0022)
 
     def with_changes(self, **changes: float) -> PhysicalParams:
         """A copy with some parameters changed; ``L`` and ``Jphi`` may be given directly."""
@@ -141,6 +162,25 @@ PUBLISHED_B2 = -0.335562     # eq. (42) numerator
 def table1() -> PhysicalParams:
     """Table 1 of the paper, g = 9.81."""
     return PhysicalParams()
+
+
+ROBOT_FIELDS = ("g", "m", "R", "M", "H", "jm", "L", "Jphi", "Jw", "Rm", "Kb", "Kt", "n", "fm", "fw", "coulomb",
+                "static", "gap_deg", "battery_resistance", "idle_current")
+
+
+def robot_params(changes: dict[str, float], field_prefix: str = "robot") -> PhysicalParams:
+    """Table 1 and the measured gearbox with some parameters changed by name (a plant's ``robot`` settings);
+    a ParameterError names the field as ``robot.NAME`` and says the limit."""
+    for name, value in changes.items():
+        if name not in ROBOT_FIELDS:
+            raise ParameterError(f"{field_prefix}.{name}", f"is not a parameter of the robot; they are "
+                                                           f"{', '.join(ROBOT_FIELDS)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParameterError(f"{field_prefix}.{name}", f"must be a finite number; got {value!r}")
+    try:
+        return table1().with_changes(**{k: float(v) for k, v in changes.items()})
+    except ParameterError as exc:
+        raise ParameterError(f"{field_prefix}.{exc.field}", exc.message) from None
 
 
 def linear_model_from_params(p: PhysicalParams, name: str = "table1") -> LinearReducedModel:
@@ -185,3 +225,18 @@ def _check_nonnegative(name: str, value: float) -> None:
     _check_finite(name, value)
     if value < 0:
         raise ParameterError(name, f"must be >= 0; got {value!r}")
+
+
+def parse_robot(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` items (the CLI's --robot) as a plant's robot settings, checked as robot_params checks them."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ParameterError("robot", f"{item!r} is not NAME=NUMBER (e.g. gap_deg=2)") from None
+    robot_params(out)
+    return out

@@ -55,6 +55,9 @@ class PidController:
     def estimate(self, r: Sensed) -> State:
         return State(r.phi, r.phi_dot, r.theta, r.theta_dot)
 
+    def findings(self) -> dict[str, Any] | None:
+        return None
+
 
 @dataclass(frozen=True)
 class PidLaw:
@@ -157,6 +160,15 @@ class PidLaw:
 
     def with_sample_time(self, sample_time: float, ctx: LoopContext) -> PidLaw:
         return dataclasses.replace(self, period=float(sample_time), designed=None)
+
+    def limit_cycle(self, ctx: LoopContext) -> dict[str, Any]:
+        """Simulated where the plant has gears (the nxt fidelity); no describing function: on an NXT plant the
+        PID's v reaches the motors through the motor model's inverse at the estimated state, not the linear
+        balancing loop sim/limit_cycle.py analyses."""
+        from .limit_cycle import simulated_limit_cycle
+        return {"simulated": simulated_limit_cycle(self, ctx),
+                "describing_function": {"applies": False, "reason": "analysed for the balancing controller's "
+                                                                    "linear loop only"}}
 
     def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
         raise SimError("kind", "the robustness estimate runs the balancing controller on the NXT physics; "

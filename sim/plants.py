@@ -27,10 +27,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import dynamics
+from .drivetrain import PSI_M
 from .dynamics import Vector
 from .errors import ParameterError
 from .nxt_host import NxtHostEstimator
-from .nxt_io import power_for_volts, tacho_count, volts_for_power
+from .nxt_io import battery_reading_mv, max_motor_voltage, power_for_volts, tacho_count, volts_for_power
 from .nxt_robot import BATTERY_DEFAULT_MV, WHEEL_PORTS, GyroConfig, NxtRobot
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
 
@@ -49,6 +50,7 @@ class Reading:
     theta_dot: float
     gyro_raw: int | None = None
     tacho_deg: int | None = None
+    battery_mv: float = math.nan       # NXT plants: the battery's last reading (its terminal voltage), mV
 
 
 class SimPlant:
@@ -134,6 +136,7 @@ class NxtConfig:
     gyro: GyroConfig = field(default_factory=GyroConfig)
     gyro_drift_alpha: float | None = None   # the host's offset tracking, None = off
     calibration_samples: int = 100     # readings at rest (one per tick) before the run
+    battery_period: float = 1.0        # s between the host's battery readings during a run (as NxtHardware)
     seed: int = 0
 
 
@@ -150,7 +153,6 @@ class NxtPlant(SimPlant):
         self.config = config or NxtConfig()
         self.robot = self._new_robot(inner_step)
         super().__init__(input_mode, dynamics.NXT, dynamics.nxt_constants(params), inner_step)
-        self.v_max = self.robot.v_max
         self._setup_host()
 
     def _new_robot(self, inner_step: float) -> NxtRobot:
@@ -158,6 +160,7 @@ class NxtPlant(SimPlant):
         return NxtRobot(self.params, c.gyro, c.battery_mv, c.seed, tick=inner_step)
 
     def _setup_host(self) -> None:
+        self._read_battery()
         g = self.config.gyro
         self.host = NxtHostEstimator(g.counts_per_deg_s, g.sign, self.config.gyro_drift_alpha)
         self.last_volts = 0.0
@@ -194,6 +197,20 @@ class NxtPlant(SimPlant):
         self.t = 0.0
         self.command = 0.0
 
+    def _read_battery(self) -> None:
+        """The host turns volts into PWM with the battery voltage it last read (GETBATTERYLEVEL, as NxtHardware):
+        before the run, then once every ``battery_period``, in a telegram right after a motor command (it
+        reaches the brick with it, a link delay after the write; the reading sags with the load)."""
+        self.battery_mv = battery_reading_mv(self.robot.battery_level_mv())
+        self.v_max = max_motor_voltage(self.battery_mv)
+        self._battery_tick = self.robot.ticks
+        self._battery_at: float | None = None
+
+    def _battery_telegram(self) -> None:
+        """Answer a battery reading due by now (before the robot steps past its arrival, as the brick would)."""
+        if self._battery_at is not None and (self.robot.ticks + 1) * self.inner_step > self._battery_at + 1e-12:
+            self._read_battery()
+
     def quantize(self, volts: float) -> tuple[int, float]:
         """Volts -> whole-percent PWM of the battery-limited maximum, and back."""
         power = power_for_volts(volts, self.v_max)
@@ -213,6 +230,10 @@ class NxtPlant(SimPlant):
         arrives = self.robot.t + self.config.link_delay
         for port in WHEEL_PORTS:
             self.robot.schedule_duty(port, self.power, arrives)
+        if self._battery_at is None and \
+                (self.robot.ticks - self._battery_tick) * self.inner_step >= self.config.battery_period - 1e-9:
+            self._battery_at = arrives
+            self._battery_telegram()
 
     def wheel_acceleration(self, volts: float, r: Reading) -> float:
         """theta_ddot that ``volts`` gives at the state the sensors report (the motor model forward)."""
@@ -221,10 +242,9 @@ class NxtPlant(SimPlant):
 
     def read(self) -> Reading:
         raw = self.robot.gyro_counts()
-        phi, _, theta, _ = self.robot.x
-        tacho = tacho_count(theta - phi)
+        tacho = tacho_count(float(self.robot.state[PSI_M]))          # the encoder counts the motor side
         phi_hat, rate, theta_hat, theta_dot = self.host.update(self.t, raw, tacho)
-        self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho)
+        self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho, self.battery_mv)
         return self._last_reading
 
     def push(self, phi_dot_change: float) -> None:
@@ -233,7 +253,9 @@ class NxtPlant(SimPlant):
     def advance(self, duration: float) -> None:
         """Tick by tick (``duration`` in whole ticks); a command lands at the first tick at or after its arrival."""
         for _ in range(max(1, int(round(duration / self.inner_step)))):
+            self._battery_telegram()
             self.robot.step()
+        self._battery_telegram()
         self.t = (self.robot.ticks - self._ticks0) * self.inner_step
 
     def applied_command(self) -> float:

@@ -1,11 +1,12 @@
 """How robust a balancing design is: Monte Carlo runs of it on the `nxt` physics over a stated spread.
 
-Each run draws a robot and a day: battery 7.0-8.4 V, body mass and L +-15 %, link delay 0-2x the
-design's, a gyro calibrated up to +-1 count off, gyro noise 0.25-0.75 counts and a random-walk
-drift, a start within +-1 deg; PWM and tacho are quantized as always.  The design (its gains and
-estimator) is the nominal one: the runs ask how the loop copes with the robot it was not designed
-for.  The runs go through the compiled kernel ``run_balance_batch`` (sim/batch_kernel.py), which a
-test checks against the step-by-step NxtPlant + BalanceController to 1e-9 with the noise off.
+Each run draws a robot and a day: battery 7.0-8.4 V (sagging under the load through 0.9 ohm), body mass
+and L +-15 %, gear play 0-4 deg, gearbox Coulomb friction 0-0.02 N m and static friction 1-2x that,
+link delay 0-2x the design's, a gyro calibrated up to +-1 count off, gyro noise 0.25-0.75 counts and a
+random-walk drift, a start within +-1 deg; PWM and tacho are quantized as always.  The design (its gains,
+estimator and gearbox part) is the nominal one: the runs ask how the loop copes with the robot it was not
+designed for.  The runs go through the compiled kernel ``run_balance_batch`` (sim/batch_kernel.py), which a
+test checks against the step-by-step NxtPlant + BalanceController to 1e-9, noise on.
 """
 from __future__ import annotations
 
@@ -15,12 +16,20 @@ from typing import Any
 
 import numpy as np
 
+from . import drivetrain
 from .balance import BalanceDesign
-from .batch_kernel import run_balance_batch
-from .dynamics import nxt_constants
+from .batch_kernel import (
+    STAT_COULOMB,
+    STAT_GAP,
+    STAT_MAX_PHI,
+    STAT_MAX_THETA,
+    STAT_P95_PHI,
+    STAT_P99_VOLTS,
+    run_balance_batch,
+)
 from .errors import ParameterError
 from .nxt_host import offset_tracking_alpha
-from .nxt_io import TICK, max_motor_voltage
+from .nxt_io import TICK, first_tick_at_or_after
 from .nxt_robot import GyroConfig
 from .params import PhysicalParams, table1
 from .plants import NxtConfig
@@ -31,6 +40,9 @@ from .simulate import DEFAULT_FALL_LIMIT, check_duration
 class Spread:
     battery_mv: tuple[float, float] = (7000.0, 8400.0)
     mass_and_length: float = 0.15                 # M and L each within (1 +- this) x nominal
+    gap_deg: tuple[float, float] = (0.0, 4.0)     # gear play, total
+    coulomb: tuple[float, float] = (0.0, 0.02)    # N m per motor
+    static_ratio: tuple[float, float] = (1.0, 2.0)   # static / Coulomb friction
     delay_factor: tuple[float, float] = (0.0, 2.0)
     offset_error_counts: float = 1.0              # calibration error, +- counts
     noise_counts: tuple[float, float] = (0.25, 0.75)
@@ -43,8 +55,12 @@ class Robustness:
     runs: int
     duration: float
     stayed_up: float                              # fraction
-    p95_abs_phi_deg: float                        # over the runs that stayed up, after the first 2 s
-    p95_travel_m: float
+    p95_abs_phi_deg: float                        # 95 % of the robots that stayed up hold their p95 |phi| below this
+    median_abs_phi_deg: float                     # the median robot's p95 |phi| (after the first 2 s, both)
+    p95_max_abs_phi_deg: float                    # ... and their max |phi| below this
+    p95_travel_m: float                           # ... their wheel travel
+    p99_abs_volts: float                          # ... their p99 |volts| (chatter shows here)
+    gearbox_found: dict[str, float] | None        # the search's error: median and p95 |found - true|
     spread: Spread
     seed: int
 
@@ -59,11 +75,15 @@ def draw(runs: int, spread: Spread, design: BalanceDesign, rng: np.random.Genera
     s = spread
     M = base.M * rng.uniform(1 - s.mass_and_length, 1 + s.mass_and_length, runs)
     L = base.L * rng.uniform(1 - s.mass_and_length, 1 + s.mass_and_length, runs)
-    plant = np.array([nxt_constants(base.with_changes(M=m, L=length, Jphi=m * length**2 / 3))
-                      for m, length in zip(M, L, strict=True)])
+    gap = rng.uniform(*s.gap_deg, runs)
+    coulomb = rng.uniform(*s.coulomb, runs)
+    static = coulomb * rng.uniform(*s.static_ratio, runs)
+    robot = np.array([drivetrain.robot_constants(base.with_changes(M=m, L=length, Jphi=m * length**2 / 3,
+                                                                  gap_deg=gd, coulomb=c, static=st))
+                      for m, length, gd, c, st in zip(M, L, gap, coulomb, static, strict=True)])
     g = GyroConfig()
-    return {"plant": plant,
-            "v_max": np.array([max_motor_voltage(mv) for mv in rng.uniform(*s.battery_mv, runs)]),
+    return {"robot": robot,
+            "battery_mv": rng.uniform(*s.battery_mv, runs),
             "delay": design.gains.delay * rng.uniform(*s.delay_factor, runs),
             "offset_error": rng.uniform(-s.offset_error_counts, s.offset_error_counts, runs),
             "gyro": gyro_matrix(runs, g, noise=rng.uniform(*s.noise_counts, runs),
@@ -86,34 +106,54 @@ def gyro_matrix(runs: int, gyro: GyroConfig, noise: np.ndarray | None = None,
 
 def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: float,
         fall_limit: float = DEFAULT_FALL_LIMIT, settle_after: float = 2.0,
-        drift_alpha: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel on given conditions: (fell_at, max |phi| after settle_after, max |theta|, final state)."""
+        drift_alpha: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel on given conditions: (fell_at, stats (runs, batch_kernel.N_STATS), final state)."""
     g, est = design.gains, design.estimator
     m = est.model
     if np.max(conditions["delay"]) > 5 * g.sample_time:
         raise ParameterError("delay", f"must be at most 5 sample times ({5 * g.sample_time:g} s)")
     alpha = offset_tracking_alpha(g.sample_time) if drift_alpha is None else drift_alpha
     c = conditions
-    fell, max_phi, max_theta, final = run_balance_batch(
-        c["plant"], c["v_max"], c["delay"], c["offset_error"], c["gyro"], c["phi0"],
-        c["seeds"], g.law_vector(), np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(),
-        np.ascontiguousarray(est.M), m.lag, g.sample_time, TICK, int(round(check_duration(duration) / g.sample_time)),
-        NxtConfig().calibration_samples, alpha, fall_limit, settle_after)
-    return fell, max_phi, max_theta, final
+    gb = design.gearbox
+    if gb is None:
+        params, Mc, Mg, base = np.zeros(13), np.zeros((5, 3)), np.zeros((5, 2)), np.zeros(drivetrain.N_CONSTANTS)
+    else:
+        params, Mc, Mg, base = (gb.parameters(), np.ascontiguousarray(gb.contact_gain),
+                                np.ascontiguousarray(gb.gap_gain), np.ascontiguousarray(gb.constants))
+    config = NxtConfig()
+    return run_balance_batch(
+        c["robot"], c["battery_mv"], c["delay"], c["offset_error"], c["gyro"], c["phi0"], c["seeds"],
+        g.law_vector(), np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(),
+        np.ascontiguousarray(est.M), m.lag, g.sample_time, TICK,
+        int(round(check_duration(duration) / g.sample_time)), config.calibration_samples, alpha,
+        config.battery_period, fall_limit, settle_after, gb is not None, params, Mc, Mg, base,
+        first_tick_at_or_after(g.delay, TICK))
 
 
 def estimate(design: BalanceDesign, runs: int = 1000, duration: float = 30.0, spread: Spread | None = None,
-             seed: int = 0) -> Robustness:
-    """The fraction of runs that stay up for ``duration`` s, with p95 |phi| and p95 wheel travel."""
+             seed: int = 0, p: PhysicalParams | None = None) -> Robustness:
+    """The fraction of runs that stay up for ``duration`` s, and how the ones that did fare (the 95th
+    percentile over them of each run's p95 |phi|, max |phi|, travel and p99 |volts|)."""
     if not (isinstance(runs, int) and 1 <= runs <= 100_000):
         raise ParameterError("runs", f"must be an integer within [1, 100000]; got {runs!r}")
     spread = spread or Spread()
-    conditions = draw(runs, spread, design, np.random.default_rng(seed))
-    fell, max_phi, max_theta, _ = run(design, conditions, duration)
+    conditions = draw(runs, spread, design, np.random.default_rng(seed), p)
+    fell, stats, _ = run(design, conditions, duration)
     up = ~np.isfinite(fell)
-    R = table1().R
+    R = (p or table1()).R
 
-    def p95(a: np.ndarray) -> float:
-        return float(np.percentile(a, 95)) if a.size else math.nan
-    return Robustness(runs, duration, float(up.mean()), p95(np.degrees(max_phi[up])), p95(max_theta[up] * R),
+    def pct(a: np.ndarray, q: float) -> float:
+        a = a[np.isfinite(a)]
+        return float(np.percentile(a, q)) if a.size else math.nan
+    s = stats[up]
+    found = None
+    if design.gearbox is not None:
+        robot = conditions["robot"][up]
+        gap_err = np.degrees(np.abs(s[:, STAT_GAP] - robot[:, drivetrain.GAP]))
+        c_err = np.abs(s[:, STAT_COULOMB] - robot[:, drivetrain.COULOMB])
+        found = {"gap_error_deg_median": pct(gap_err, 50), "gap_error_deg_p95": pct(gap_err, 95),
+                 "coulomb_error_median": pct(c_err, 50), "coulomb_error_p95": pct(c_err, 95)}
+    return Robustness(runs, duration, float(up.mean()), pct(np.degrees(s[:, STAT_P95_PHI]), 95),
+                      pct(np.degrees(s[:, STAT_P95_PHI]), 50), pct(np.degrees(s[:, STAT_MAX_PHI]), 95),
+                      pct(s[:, STAT_MAX_THETA] * R, 95), pct(s[:, STAT_P99_VOLTS], 95), found,
                       spread, seed)

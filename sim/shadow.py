@@ -1,4 +1,4 @@
-"""The shadow model: the linear model a controller was designed on, in closed loop with a copy of it.
+"""The shadow model: what a controller's design predicts, in closed loop with a copy of the controller.
 
 Stepped one sample at a time beside a run, from the run's initial state, with the run's gain changes
 and pushes, it shows what the design predicts the robot does; the gap between the two is how far
@@ -7,13 +7,13 @@ physics with its motors, quantization and noise).
 
 - PID: the reduced model (42) discretized by exact ZOH at T0 (sim.discretize), in closed loop with the
   discrete PID (68) on -phi: x = [phi, phi_dot], x(k+1) = Phi x(k) + Gamma u(k).
-- Balancing controller: the design's own delayed model (sim.balance.DelayedModel, the nxt model
-  with motors at upright), x(k+1) = Phi x(k) + Gamma0 u(k-l+1) + Gamma1 u(k-l), with the controller
-  (and its estimator) fed the model's noise-free outputs y = [phi, phi_dot, theta].
+- Balancing controller: the robot as the `nxt` physics has it (sim/plants.py's NxtPlant with the plant's
+  parameters: the gear play, dry friction and sagging battery, PWM and tacho quantized, the link delay),
+  its gyro without noise or drift, in closed loop with a copy of the controller (its gearbox search
+  included).  The design's linear model would predict a still robot where the real one keeps a limit
+  cycle: the shadow shows the one the physics has.
 """
 from __future__ import annotations
-
-import collections
 
 import numpy as np
 
@@ -21,7 +21,10 @@ from .balance import BalanceDesign
 from .controllers import BalanceController, DiscretePID
 from .discretize import discretize
 from .gains import DiscreteGains
-from .params import LinearReducedModel
+from .nxt_host import offset_tracking_alpha
+from .nxt_robot import GyroConfig
+from .params import LinearReducedModel, PhysicalParams, table1
+from .plants import NxtConfig, NxtPlant
 
 
 class PidShadow:
@@ -51,33 +54,40 @@ class PidShadow:
 
 
 class BalanceShadow:
-    """The balancing design's delayed nxt model in closed loop with a copy of the controller (volts)."""
+    """The `nxt` physics of the plant (noise-free gyro) in closed loop with a copy of the balancer (volts)."""
 
     kind = "balance"
 
     def __init__(self, design: BalanceDesign, u_limit: float | None, phi0: float, phi_dot0: float = 0.0,
-                 theta0: float = 0.0, theta_dot0: float = 0.0) -> None:
-        self.model = design.estimator.model
+                 theta0: float = 0.0, theta_dot0: float = 0.0, params: PhysicalParams | None = None,
+                 delay: float | None = None) -> None:
+        g = design.gains
+        config = NxtConfig(link_delay=g.delay if delay is None else delay,
+                           gyro=GyroConfig(noise_counts=0.0, drift_counts_per_sqrt_s=0.0),
+                           gyro_drift_alpha=offset_tracking_alpha(g.sample_time))
+        self.plant = NxtPlant(params or table1(), "volts", config=config)
+        self.plant.reset(phi0, phi_dot0)
+        if theta0 or theta_dot0:
+            self.plant.x = np.array([phi0, phi_dot0, theta0, theta_dot0])
+        self.sample_time = g.sample_time
         self.controller = BalanceController(design, u_limit)
         self.controller.reset(phi0)
-        self.x = np.array([phi0, phi_dot0, theta0, theta_dot0], dtype=float)
-        self.past: collections.deque[float] = collections.deque([0.0] * (self.model.lag + 1),
-                                                                maxlen=self.model.lag + 1)   # u(k), u(k-1), ...
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.plant.x
 
     def step(self) -> tuple[float, float]:
-        """(phi, u) at this sample (rad, volts), then the model advances one period."""
-        phi, phi_dot, theta = (float(v) for v in self.x[:3])
-        u = self.controller.step(phi, phi_dot, theta)
-        self.past.appendleft(u)
-        m, lag = self.model, self.model.lag
-        if lag == 0:
-            self.x = m.Phi @ self.x + m.Gamma0[:, 0] * self.past[0]
-        else:
-            self.x = m.Phi @ self.x + m.Gamma0[:, 0] * self.past[lag - 1] + m.Gamma1[:, 0] * self.past[lag]
+        """(phi, u) at this sample (rad, volts), then the robot advances one period."""
+        phi = float(self.plant.x[0])
+        r = self.plant.read()
+        u = self.controller.step(r.phi, r.phi_dot, r.theta, r.battery_mv)
+        self.plant.write(u, in_volts=True)
+        self.plant.advance(self.sample_time)
         return phi, u
 
     def push(self, phi_dot_change: float) -> None:
-        self.x[1] += phi_dot_change
+        self.plant.push(phi_dot_change)
 
     def set_law(self, design: BalanceDesign) -> None:
         self.controller.set_design(design)

@@ -107,7 +107,8 @@ def simulate_balance(plant: SimPlant, design: BalanceDesign, duration: float, *,
                                            "input_mode volts")
     controller = BalanceController(design, check_limit(u_limit))
     controller.reset(phi0)
-    return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta), design.gains.sample_time,
+    return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta, r.battery_mv),
+                         design.gains.sample_time,
                          duration, phi0, phi_dot0, disturbance, fall_limit)
 
 

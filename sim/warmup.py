@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import dynamics
-from .controllers import DiscretePID
+from . import drivetrain, dynamics
+from .balance import hybrid
+from .controllers import DiscretePID, hybrid_bank
 from .gains import DiscreteGains
 from .laws import balance_law, continuous_pid
 from .nxt_host import NxtHostEstimator
@@ -43,3 +44,18 @@ def warm_up() -> None:
     # first balancing design instead)
     balance_law(np.zeros(6), np.zeros((4, 3)), np.eye(4), np.zeros(4), np.zeros(4), 1, 0.01, 0.0, np.zeros(5),
                 np.zeros(1), 0.0, 0.0, 0.0)
+    # ... and its gearbox part (sim/balance/hybrid.py), on a robot with play
+    C, Z, B, L, mem = hybrid_bank()
+    base = drivetrain.robot_constants(p)
+    g = np.zeros(13)
+    g[hybrid.G_START_GAP], g[hybrid.G_GAP_STEP], g[hybrid.G_PERIOD] = 0.03, 0.03, 2.0
+    g[hybrid.G_STATIC_RATIO], g[hybrid.G_RATE_SD], g[hybrid.G_TACHO_SD], g[hybrid.G_CATCH_UP] = 1.5, 0.02, 0.01, 1.0
+    history = np.zeros(1)
+    K = np.array([-30.0, -2.5, -0.7, -1.2, -0.4, 0.05])
+    hybrid.reset_law(C, Z, B, L, mem, base, g, history, 0.0)
+    for battery in (float("nan"), 8000.0):
+        for _ in range(3):
+            hybrid.quiet_balance_law(K, 0.01, 0.0, g, np.zeros((5, 3)), np.zeros((5, 2)), base, C, Z, B, L, mem,
+                                     history, 0.001, 0.0, 0.0, battery, 1e-3, 3)
+    hybrid.take_over_law(C, Z, B, L, mem, base, g, history, K, 0.0, 0.0, 0.0, 0.0, 0.1, 8.0)
+    hybrid.place_hypotheses(C, base, mem, 1.5)

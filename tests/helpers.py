@@ -42,14 +42,16 @@ def free_port() -> int:
 class Server:
     """A real `nxt-balance serve` on loopback, in its own process."""
 
-    def __init__(self, runs_dir: Path, plant: str = "sim", env: dict | None = None, foxglove_port: int = 0) -> None:
+    def __init__(self, runs_dir: Path, plant: str = "sim", env: dict | None = None, foxglove_port: int = 0,
+                 args: list[str] | None = None) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.runs_dir = runs_dir
         self.log = open(runs_dir.parent / f"server-{self.port}.log", "w")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service.cli", "serve", "--plant", plant, "--port", str(self.port),
-             "--runs-dir", str(runs_dir), "--foxglove-port", str(foxglove_port)], cwd=ROOT, stdout=self.log,
+             "--runs-dir", str(runs_dir), "--foxglove-port", str(foxglove_port), *(args or [])], cwd=ROOT,
+            stdout=self.log,
             stderr=subprocess.STDOUT,
             env={**os.environ, **(env or {})})
         deadline = time.time() + 30

@@ -54,3 +54,42 @@ def continuous_pid(kp, ki, kd, limit, e, e_dot, xi):
     saturated = limit is not None and abs(raw) > limit
     xi_rate = 0.0 if saturated and raw * ki * e > 0 else ki * e
     return (max(-limit, min(limit, raw)) if saturated else raw), xi_rate
+
+
+def drivetrain_rhs(y, volts, p, stiffness=3e3, damping_ratio=1.5, eps=2e-4):
+    """The truer drivetrain written apart from sim/drivetrain.py, as one smooth, stiff ODE (integrate it with an
+    implicit method): y = [phi, phi_dot, theta, theta_dot, psi, psi_dot], psi the motor side's angle relative
+    to the body (both motors alike).  The hybrid model's rigid contact, plastic impacts and exact sticking
+    become a stiff one-sided spring-damper on the gear play and a regularized (tanh) friction with a static
+    peak; both tend to the hybrid model as stiffness grows and eps shrinks."""
+    phi, phi_dot, theta, theta_dot, psi, psi_dot = y
+    J = p.n**2 * p.jm
+    alpha = p.n * p.Kt / p.Rm
+    beta = p.n * p.Kt * p.Kb / p.Rm + p.fm
+    half = math.radians(p.gap_deg) / 2
+    delta, delta_dot = psi - (theta - phi), psi_dot - (theta_dot - phi_dot)
+    damping = 2 * damping_ratio * math.sqrt(stiffness * J)
+    if delta > half:                                   # pushing the wheel forward: compression only
+        mesh = max(0.0, stiffness * (delta - half) + damping * delta_dot)
+    elif delta < -half:
+        mesh = min(0.0, stiffness * (delta + half) + damping * delta_dot)
+    else:
+        mesh = 0.0
+    # friction: Coulomb plus a static peak near rest (Brown & McPhee's regularized form)
+    v = psi_dot / eps
+    friction = p.coulomb * math.tanh(v) + (p.static - p.coulomb) * (v / 4) / (0.25 * (v / 4) ** 2 + 0.75) ** 2
+    psi_ddot = (alpha * volts - beta * psi_dot - friction - mesh) / J
+    mass, f = _mass_and_forcing(np.array([phi, phi_dot, theta, theta_dot]), p)
+    theta_dd, phi_dd = np.linalg.solve(mass, f + np.array([2 * mesh - 2 * p.fw * theta_dot, -2 * mesh]))
+    return np.array([phi_dot, phi_dd, theta_dot, theta_dd, psi_dot, psi_ddot])
+
+
+def battery_volts(duty, p, voc_mv, omega):
+    """The motor voltage at PWM ``duty`` with the battery sagging under both motors and the brick (solved by
+    fixed-point iteration, apart from sim/drivetrain.py's closed form)."""
+    terminal = voc_mv / 1000.0
+    for _ in range(50):
+        v_max = 1.089 * terminal - 0.625
+        current = (duty * v_max - p.Kb * p.n * omega) / p.Rm
+        terminal = voc_mv / 1000.0 - p.battery_resistance * (p.idle_current + 2 * duty * current)
+    return duty * (1.089 * terminal - 0.625)

@@ -145,32 +145,37 @@ def test_a_mismatched_delay_is_seen_by_the_stability_check():
     assert max(abs(z) for z in closed_loop_poles(P, g, d.estimator)) > 1
 
 
+@pytest.mark.parametrize("robot", ["ideal gearbox", "play and friction"])
 @pytest.mark.parametrize("noisy", [False, True])
-def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy):
+def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy, robot):
     """One copy of the physics and of the NXT chain: kernel and NxtPlant + BalanceController agree to 1e-9,
-    with the gyro's noise and drift on too (the same counter-based draws, sim/nxt_io.py)."""
-    from sim import robustness
+    with the gyro's noise and drift on too (the same counter-based draws, sim/nxt_io.py); on the truer
+    robot the balancer's gearbox part runs in both."""
+    from sim import drivetrain, robustness
+    from sim.batch_kernel import STAT_MAX_PHI, STAT_MAX_THETA
     from sim.nxt_robot import GyroConfig
-    d = design_lqr(P)
+    p = P.ideal_gearbox() if robot == "ideal gearbox" else P
+    d = design_lqr(p)
+    assert (d.gearbox is None) == (robot == "ideal gearbox")
     gyro = GyroConfig() if noisy else GyroConfig(noise_counts=0, drift_counts_per_sqrt_s=0)
     for seed, (phi0, delay) in enumerate(((math.radians(2), 0.003), (math.radians(-1), 0.0),
                                           (math.radians(1), 0.017))):
-        design = d if delay == 0.003 else design_lqr(P, delay=delay)
-        plant = make_plant("nxt", params=P, input_mode="volts", nxt_config=NxtConfig(
+        design = d if delay == 0.003 else design_lqr(p, delay=delay)
+        plant = make_plant("nxt", params=p, input_mode="volts", nxt_config=NxtConfig(
             link_delay=delay, gyro=gyro, gyro_drift_alpha=offset_tracking_alpha(0.01), seed=seed))
         tr = simulate_balance(plant, design, 5.0, phi0=phi0)
-        conditions = {"plant": dynamics.nxt_constants(P)[None, :], "v_max": np.array([plant.v_max]),
+        conditions = {"robot": drivetrain.robot_constants(p)[None, :], "battery_mv": np.array([8000.0]),
                       "delay": np.array([delay]), "offset_error": np.zeros(1),
                       "gyro": robustness.gyro_matrix(1, gyro), "phi0": np.array([phi0]),
                       "seeds": np.array([float(seed)])}
-        fell, max_phi, max_theta, final = robustness.run(design, conditions, 5.0)
+        fell, stats, final = robustness.run(design, conditions, 5.0)
         assert not tr.fell and not np.isfinite(fell[0])
         np.testing.assert_allclose(final[0], [tr.phi[-1], tr.phi_dot[-1], tr.theta[-1], tr.theta_dot[-1]],
                                    rtol=1e-9, atol=1e-9)
         ends = slice(10, None, 10)                   # the state at the end of every sample (1 ms inner steps)
-        assert max_theta[0] == pytest.approx(np.abs(tr.theta[ends]).max(), rel=1e-9, abs=1e-12)
+        assert stats[0, STAT_MAX_THETA] == pytest.approx(np.abs(tr.theta[ends]).max(), rel=1e-9, abs=1e-12)
         t_end, phi_end = tr.t[ends], tr.phi[ends]
-        assert max_phi[0] == pytest.approx(np.abs(phi_end[t_end > 2.0 + 1e-9]).max(), rel=1e-9)
+        assert stats[0, STAT_MAX_PHI] == pytest.approx(np.abs(phi_end[t_end > 2.0 + 1e-9]).max(), rel=1e-9)
 
 
 def test_robustness_estimate_of_the_default_design_and_of_a_poor_one():

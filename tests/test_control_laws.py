@@ -87,6 +87,9 @@ class _HoldController:
     def estimate(self, r: Any) -> State:
         return State(r.phi, r.phi_dot, r.theta, r.theta_dot)
 
+    def findings(self) -> dict[str, Any] | None:
+        return None
+
 
 class _NoShadow:
     def step(self) -> tuple[float, float]:
@@ -152,6 +155,10 @@ class HoldLaw:
 
     def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
         raise SimError("kind", "none")
+
+    def limit_cycle(self, ctx: LoopContext) -> dict[str, Any]:
+        return {"simulated": {"measured": False, "reason": "no prediction"},
+                "describing_function": {"applies": False, "reason": "not analysed"}}
 
 
 def test_a_third_kind_is_one_class_and_its_registration(tmp_path, monkeypatch):

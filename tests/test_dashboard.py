@@ -1,5 +1,6 @@
 """Browser tests: Python Playwright driving Debian's chromium against a real server."""
 import contextlib
+import json
 import shutil
 import time
 from pathlib import Path
@@ -300,7 +301,6 @@ def test_axis_labels_are_never_clipped_and_keep_their_minus_sign(page):
     _start(page, 3, "2")                 # (the bar may still show the previous run's end until this one starts)
     page.wait_for_function("document.getElementById('run-status').textContent.startsWith('ended')", timeout=15000)
     page.wait_for_timeout(300)
-    import json
     ticks = json.loads(page.get_attribute("#chart-phi", "data-yticks"))
     assert any(t.startswith("-") for t in ticks), ticks                  # phi swings past upright
     assert len(set(ticks)) == len(ticks)                                  # never "0, 0, 0"
@@ -338,7 +338,17 @@ def test_the_designer_knows_the_balancing_controller_and_estimates_robustness(pa
     page.fill("#w-phi", "1000000")
     page.click("#preview")
     page.wait_for_function("document.getElementById('designer-source').textContent.includes('candidate')")
-    assert "V" in page.text_content("#preview-metrics")                  # the balancer's u is volts
+    text = page.text_content("#preview-metrics")
+    assert "V" in text                                                    # the balancer's u is volts
+    # before Apply: the limit cycle the gear play keeps, simulated and by describing function side by side
+    assert "limit cycle (simulated)" in text and "Hz" in text and "limit cycle (describing function)" in text
+    assert "does not apply" in text                                       # the gearbox part crosses the play
+    page.uncheck("#b-gearbox")
+    page.click("#preview")
+    page.wait_for_function("JSON.parse(document.getElementById('preview-metrics').dataset.limitCycle || 'null')"
+                           "?.describing_function?.applies === true", timeout=20000)
+    lc = json.loads(page.get_attribute("#preview-metrics", "data-limit-cycle"))
+    assert lc["describing_function"]["limit_cycle"] and lc["simulated"]["measured"]
 
 
 def test_gain_changes_and_pushes_are_marked_on_the_live_charts(page):

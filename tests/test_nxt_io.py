@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from nxt_link import brick as nxt_brick
+from nxt_link import emulator
 from nxt_link import protocol as P
 from nxt_link.emulator import BrickConfig, EmulatedBrick
-from sim import nxt_io
+from sim import drivetrain, nxt_io
 from sim.balance import design_lqr
 from sim.controllers import BalanceController
 from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
@@ -32,13 +33,15 @@ def _reply(brick: EmulatedBrick, telegram: bytes):
 
 
 def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
-    """The same seed, the same commands at the same ticks: the brick's telegrams give exactly the gyro counts
-    and tachos the simulated plant reads, and the robots' states agree to the last bit."""
+    """The same seed, the same commands at the same ticks: the brick's telegrams give exactly the gyro counts,
+    tachos and battery readings the simulated plant reads, and the robots' states agree to the last bit (the
+    drivetrain with its play, friction and sagging battery; the balancer with its gearbox search)."""
     seed, T, delay = 11, 0.01, 0.003
     plant = NxtPlant(P1, "volts", config=NxtConfig(seed=seed, link_delay=delay,
                                                    gyro_drift_alpha=offset_tracking_alpha(T)))
     plant.reset(math.radians(1.5))
     design = design_lqr(P1)
+    assert design.gearbox is not None
     law = BalanceController(design)
     law.reset(math.radians(1.5))
 
@@ -54,6 +57,7 @@ def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
     clock.t = len(calibration) * nxt_io.TICK
     robot.advance(clock.t)
     robot.release()
+    battery, battery_tick = _reply(brick, P.get_battery_level()), robot.ticks      # read before the run
     host = NxtHostEstimator(drift_alpha=offset_tracking_alpha(T))
     host.calibrate(calibration)
     host.phi = math.radians(1.5)
@@ -61,24 +65,29 @@ def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
     emulated = BalanceController(design)
     emulated.reset(math.radians(1.5))
     start = clock.t
+    readings = 0
     for k in range(300):
         sim_reading = plant.read()
-        u = law.step(sim_reading.phi, sim_reading.phi_dot, sim_reading.theta)
+        u = law.step(sim_reading.phi, sim_reading.phi_dot, sim_reading.theta, sim_reading.battery_mv)
         plant.write(u, in_volts=True)
         clock.t = start + k * T
         raw = _reply(brick, P.get_input_values(3)).raw
         tacho = _reply(brick, P.get_output_state(P.PORT_B)).rotation_count
-        assert (raw, tacho) == (sim_reading.gyro_raw, sim_reading.tacho_deg), k
+        assert (raw, tacho, battery) == (sim_reading.gyro_raw, sim_reading.tacho_deg, sim_reading.battery_mv), k
         phi, rate, theta, _ = host.update(k * T, raw, tacho)
-        assert emulated.step(phi, rate, theta) == u
+        assert emulated.step(phi, rate, theta, battery) == u
+        due = (robot.ticks - battery_tick) * nxt_io.TICK >= 1.0 - 1e-9
         clock.t = start + k * T + delay                        # the motor telegram arrives a link delay later
-        power = nxt_io.power_for_volts(u, robot.v_max)
+        power = nxt_io.power_for_volts(u, nxt_io.max_motor_voltage(battery))
         brick.handle(P.set_output_state(P.PORT_ALL, power, P.MOTORON | P.BRAKE))
+        if due:                                                # the battery now and then, after a motor command
+            battery, battery_tick = _reply(brick, P.get_battery_level()), robot.ticks
+            readings += 1
         for _ in range(round(T / nxt_io.TICK)):
             plant.advance(nxt_io.TICK)
     clock.t = start + 300 * T
     robot.advance(clock.t)
-    assert np.array_equal(robot.x, plant.x) and abs(plant.x[0]) < math.radians(2)
+    assert readings == 2 and np.array_equal(robot.state, plant.robot.state) and abs(plant.x[0]) < math.radians(2)
 
 
 def test_the_noise_is_a_pure_function_of_seed_stream_and_index():
@@ -104,7 +113,8 @@ def test_a_reading_within_one_tick_is_the_same_sample_and_duties_wait_for_the_ne
     assert robot.volts() == 0.0
     robot.advance(0.0111)                                   # the next tick takes the new duty...
     robot.advance(0.0121)
-    assert robot.volts() == pytest.approx(0.5 * robot.v_max) and robot.x[3] > 0     # ...and the wheels turn
+    assert 0.4 * robot.v_max < robot.volts() < 0.5 * robot.v_max      # (the battery sags under the load)
+    assert robot.state[drivetrain.PSI_M] > 0                # ...and the motors turn (through the play first)
 
 
 def test_the_host_chain_turns_counts_into_rates_and_tracks_the_offset():
@@ -125,3 +135,5 @@ def test_the_copies_the_arrows_force_are_pinned():
         assert nxt_brick.max_motor_voltage(mv) == nxt_io.max_motor_voltage(mv)
         for volts in (-20.0, -3.3, -0.04, 0.0, 0.04, 1.26, 5.0, 20.0, float("nan")):
             assert nxt_brick.volts_to_power(volts, mv) == nxt_io.power_for_volts(volts, nxt_io.max_motor_voltage(mv))
+    for mv in (0.0, 13.8, 13.848, 7391.2, 7999.99, 8000.0, 9300.5):
+        assert emulator.battery_reading_mv(mv) == nxt_io.battery_reading_mv(mv)

@@ -151,6 +151,25 @@ def test_every_plant_keeps_the_interfaces_promises():
     assert exc.value.reason == "not_supported"
 
 
+def test_the_emulated_robot_is_held_until_the_loop_reads_it_and_held_again_at_the_stop():
+    """The person holding the robot lets go when the loop runs: between the calibration and the first reading
+    (the recording and the loop's thread start there, ~0.25 s) the robot stays at its lean; it used to fall
+    freely from 0.6 deg to 2 deg in that time, because the physics caught up with it only after the release."""
+    hw = EmulatedNxtHardware(PlantConfig(kind="emulated"), 0.01)
+    try:
+        hw.start(math.radians(0.6), 0.0)
+        time.sleep(0.25)
+        assert hw.read().true_state[0] == pytest.approx(math.radians(0.6), abs=1e-4)
+        time.sleep(0.1)                                   # released: it leans on, no motor yet
+        assert hw.read().true_state[0] > math.radians(0.7)
+        hw.motors_off()
+        held = hw.read().true_state[0]
+        time.sleep(0.1)
+        assert hw.read().true_state[0] == held           # held again from the stop on
+    finally:
+        hw.close()
+
+
 def test_nxt_plants_track_the_gyro_offset_and_report_it():
     """The offset wanders; NXT plants follow it with the balancers' slow low-pass, sample by sample."""
     hw = EmulatedNxtHardware(PlantConfig(kind="emulated"), 0.01)

@@ -170,6 +170,13 @@ def snapshot(client):
     ("put", "/api/plant", {"kind": "robot"}, "kind"),
     ("put", "/api/plant", {"kind": "sim", "fidelity": "full", "model": "published"}, "model"),
     ("put", "/api/plant", {"kind": "sim", "fidelity": "reduced", "input_mode": "volts"}, "input_mode"),
+    ("put", "/api/plant", {"kind": "emulated", "robot": {"gap_deg": -1}}, "robot.gap_deg"),
+    ("put", "/api/plant", {"kind": "emulated", "robot": {"gap_deg": 31}}, "robot.gap_deg"),
+    ("put", "/api/plant", {"kind": "emulated", "robot": {"static": 0.001}}, "robot.static"),   # below Coulomb
+    ("put", "/api/plant", {"kind": "emulated", "robot": {"wheels": 3}}, "robot.wheels"),
+    ("put", "/api/plant", {"kind": "emulated", "robot": {"gap_deg": "wide"}}, "gap_deg"),
+    ("put", "/api/plant", {"kind": "sim", "fidelity": "reduced", "model": "published", "robot": {"M": 0.7}},
+     "robot"),
     ("put", "/api/controller/limit", {"u_limit": -3}, "u_limit"),
     ("post", "/api/plant/disturb", {"phi_dot_change": 50}, "phi_dot_change"),
     ("post", "/api/simulate", {"q0": 1.0}, "q0"),
@@ -203,7 +210,20 @@ def test_simulate_previews_without_changing_anything(client):
     before = snapshot(client)
     r = client.post("/api/simulate", json={"phi0_deg": 0.6, "duration": 3})
     assert r.status_code == 200 and len(r.json()["t"]) > 10 and not r.json()["fell"]
+    assert r.json()["limit_cycle"]["simulated"]["measured"] is False       # the full model has no gears
     assert snapshot(client) == before
+
+
+def test_the_preview_on_an_nxt_plant_predicts_the_limit_cycle_of_the_play(client):
+    client.put("/api/plant", json={"kind": "emulated"})
+    lc = client.post("/api/simulate", json={"phi0_deg": 0.6, "duration": 3}).json()["limit_cycle"]
+    assert lc["simulated"]["measured"] and 0.01 < lc["simulated"]["phi_amplitude_deg"] < 1.0
+    assert lc["simulated"]["frequency_hz"] > 0.2
+    df = lc["describing_function"]                     # the default balancer crosses the play itself
+    assert not df["applies"] and df["linear_law_alone"]["phi_amplitude_deg"] > lc["simulated"]["phi_amplitude_deg"]
+    linear = client.post("/api/simulate", json={"design": {"kind": "balance", "weights": {}, "gearbox": False},
+                                                "duration": 3}).json()["limit_cycle"]
+    assert linear["describing_function"]["applies"] and linear["describing_function"]["frequency_hz"] > 5
 
 
 def test_push_during_a_run_is_recorded(client):
@@ -380,3 +400,17 @@ def test_run_start_can_choose_plant_and_gains(client):
     run = client.post("/api/runs", json=body).json()
     assert run["plant"]["fidelity"] == "reduced" and run["gains"]["q0"] == g["q0"] * 1.01
     wait_ended(client, run["id"])
+
+
+def test_the_robots_gearbox_is_a_plant_setting(client):
+    """The robot's physical parameters that differ from the defaults travel with the plant: the emulated brick's
+    physics and the balancer designed for it."""
+    r = client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt",
+                                       "robot": {"gap_deg": 0, "coulomb": 0, "static": 0}})
+    assert r.status_code == 200 and r.json()["robot"] == {"gap_deg": 0, "coulomb": 0, "static": 0}
+    assert client.get("/api/plant").json()["robot"]["gap_deg"] == 0
+    ideal = client.get("/api/controller").json()["design"]
+    assert ideal["gearbox"] is None                       # an ideal gearbox: today's linear law
+    client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt", "robot": {"gap_deg": 3}})
+    design = client.get("/api/controller").json()["design"]
+    assert design["gearbox"]["search_start"]["gap_deg"] == pytest.approx(1.5)   # half the settings' play

@@ -23,13 +23,18 @@ def test_the_pid_shadow_is_the_reduced_model_in_closed_loop_and_settles():
     assert phis[0] == pytest.approx(math.radians(0.6)) and abs(phis[-1]) < 1e-6
 
 
-def test_the_balance_shadow_settles_and_a_push_moves_it():
-    shadow = BalanceShadow(design_lqr(table1()), None, math.radians(1))
+@pytest.mark.parametrize("robot", ["ideal gearbox", "play and friction"])
+def test_the_balance_shadow_settles_and_a_push_moves_it(robot):
+    """The shadow is the nxt physics of the plant: still on an ideal gearbox, the small limit cycle of the
+    play and friction on the truer robot (quantization and the catch-up through the play)."""
+    p = table1().ideal_gearbox() if robot == "ideal gearbox" else table1()
+    shadow = BalanceShadow(design_lqr(p), None, math.radians(1), params=p)
     for _ in range(300):
         shadow.step()
-    assert abs(shadow.x[0]) < math.radians(0.05)
+    settled = max(abs(shadow.step()[0]) for _ in range(200))
+    assert settled < math.radians(0.2 if robot == "ideal gearbox" else 1.0)
     shadow.push(0.3)
-    assert max(abs(shadow.step()[0]) for _ in range(50)) > math.radians(0.2)
+    assert max(abs(shadow.step()[0]) for _ in range(50)) > settled + math.radians(0.2)
 
 
 def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):

@@ -55,8 +55,9 @@ def test_continuous_loop_matches_solve_ivp_on_independent_equations(fidelity, mo
 
 @pytest.mark.parametrize("fidelity,mode", [("reduced", "v"), ("full", "v"), ("full", "u"), ("nxt", "volts")])
 def test_held_interval_matches_solve_ivp_on_independent_equations(fidelity, mode):
-    """Between samples each plant kind integrates (RK4, 1 ms) what tests/reference_models.py says."""
-    plant = make_plant(fidelity, model=M, params=P, input_mode=mode)
+    """Between samples each plant kind integrates (RK4, 1 ms) what tests/reference_models.py says (the nxt
+    plant on an ideal gearbox: its play, friction and sag are tests/test_drivetrain.py's)."""
+    plant = make_plant(fidelity, model=M, params=P.ideal_gearbox() if fidelity == "nxt" else P, input_mode=mode)
     plant.reset(0.1, 0.3)
     command = 0.02 if mode == "u" else 5.0          # N m on the wheels; else rad/s^2 or V
     plant.write(command)
@@ -64,7 +65,7 @@ def test_held_interval_matches_solve_ivp_on_independent_equations(fidelity, mode
         plant.advance(0.01)                  # let the command through the link delay first
         volts = plant.applied_volts
         assert volts != 0.0
-        rhs = lambda _t, x: reference_models.nxt_rhs(x, volts, P)   # noqa: E731
+        rhs = lambda _t, x: reference_models.nxt_rhs(x, volts, P.ideal_gearbox())   # noqa: E731
     elif fidelity == "reduced":
         rhs = lambda _t, x: reference_models.reduced_rhs(x, command, M.a21, M.b2)   # noqa: E731
     elif mode == "u":
@@ -108,21 +109,38 @@ def test_push_is_rejected_by_the_controller():
 
 
 def test_nxt_plant_sensors_are_quantized():
-    plant = make_plant("nxt", params=P)
+    plant = make_plant("nxt", params=P.with_changes(battery_resistance=0.0))
     plant.reset(0.02)
     r = plant.read()
     assert isinstance(r.gyro_raw, int) and 0 <= r.gyro_raw <= 1023
     assert isinstance(r.tacho_deg, int)
+    assert r.battery_mv == pytest.approx(8000 - 13.848, abs=13.848)     # the brick's ADC steps
     plant.write(4.0)
     assert plant.power == round(100 * 4.0 / plant.v_max)
     assert plant.applied_volts == 0.0        # link delay: not yet at the motor
     plant.advance(0.01)
-    assert plant.applied_volts == pytest.approx(plant.power / 100 * plant.v_max)
+    assert plant.applied_volts == pytest.approx(plant.power / 100 * 8.087)   # V_max of the cells' 8000 mV
+
+
+def test_the_battery_sags_under_the_motors_and_the_host_reads_it_during_the_run():
+    plant = make_plant("nxt", params=P)
+    plant.reset(0.0)
+    at_rest = plant.read().battery_mv
+    assert at_rest < 8000 - 1000 * P.battery_resistance * P.idle_current + 14       # the brick's own draw
+    plant.write(6.0)
+    plant.advance(0.01)
+    stalled = plant.applied_volts
+    assert 0 < stalled < plant.power / 100 * plant.v_max - 0.3     # 2 x 0.9 A through 0.9 ohm
+    for _ in range(100):                                            # a second on: the host reads it again
+        plant.read()
+        plant.write(6.0)
+        plant.advance(0.01)
+    assert plant.read().battery_mv < at_rest - 100                  # under load, read again
 
 
 def test_nxt_plant_balances_at_10ms_with_v_through_motor_model():
     gains = design_discrete(M, PoleSpec(zeta=0.707, wn=5.0), sample_time=0.01).gains
-    traj = simulate_sampled(make_plant("nxt", params=P, input_mode="v"), gains, 0.01, 3.0, phi0=0.01)
+    traj = simulate_sampled(make_plant("nxt", params=P.ideal_gearbox(), input_mode="v"), gains, 0.01, 3.0, phi0=0.01)
     assert not traj.fell
     assert np.max(np.abs(traj.phi[len(traj.phi) // 2:])) < math.radians(3)
 

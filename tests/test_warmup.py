@@ -8,12 +8,13 @@ PROBE = r'''
 import math, sys, tempfile
 from pathlib import Path
 import sim
-from sim import batch_kernel, dynamics, laws, nxt_io
+from sim import batch_kernel, drivetrain, dynamics, laws, nxt_io
+from sim.balance import hybrid
 from sim.warmup import warm_up
 
 def signatures():
     out = {}
-    for module in (dynamics, laws, nxt_io, batch_kernel):
+    for module in (dynamics, laws, nxt_io, batch_kernel, drivetrain, hybrid):
         for name in dir(module):
             fn = getattr(module, name)
             if hasattr(fn, "signatures") and hasattr(fn, "py_func"):

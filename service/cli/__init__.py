@@ -65,6 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--foxglove-control", action=argparse.BooleanOptionalAction, default=None,
                        help="let Foxglove set parameters and start runs (default: yes on sim and emulated "
                             "plants, no on the real robot); stop and emergency stop are always offered")
+    serve.add_argument("--robot", action="append", default=[], metavar="NAME=VALUE",
+                       help="a physical parameter of the robot that differs from the defaults (Table 1 and the "
+                            "measured gearbox), e.g. gap_deg=0 coulomb=0 static=0 for an ideal gearbox; the "
+                            "simulated or emulated robot's physics, and the model of a real one (repeatable; also "
+                            "PUT /api/plant {\"robot\": {...}})")
     serve.add_argument("--no-shadow", dest="shadow", action="store_false", default=None,
                        help="do not step the design model beside each run (the dashboard's dashed series)")
     serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",

@@ -13,6 +13,7 @@ from sim.control_law import DesignSpec, LoopContext
 from sim.errors import SimError
 from sim.law_registry import default_kind, kind_of
 from sim.law_registry import design as design_law
+from sim.params import parse_robot
 from sim.poles import parse_poles
 from sim.simulate import Disturbance, simulate_continuous
 
@@ -39,11 +40,16 @@ def add_design_args(p: argparse.ArgumentParser) -> None:
                    help="extra poles: one s-plane value (continuous, default -20) or two z-plane "
                         "values (discrete, default exp(-20 T0) and 0.6)")
     p.add_argument("--allow-unstable", action="store_true", help="place poles outside the stable region anyway")
+    p.add_argument("--robot", action="append", default=[], metavar="NAME=VALUE",
+                   help="a physical parameter of the robot that differs from the defaults (Table 1 and the measured "
+                        "gearbox), e.g. gap_deg=0, coulomb=0.02 (repeatable)")
     b = p.add_argument_group("balance controller (--kind balance)")
     b.add_argument("--delay", type=float, default=0.003, help="s from reading the sensors to the motors (0.003)")
     b.add_argument("--weight", action="append", default=[], metavar="STATE=VALUE",
                    help="LQR weight of a state: phi, phi_dot, theta, theta_dot, theta_integral (repeatable)")
     b.add_argument("--r", type=float, default=2e3, help="LQR weight of u^2, 1/V^2 (2000)")
+    b.add_argument("--no-gearbox", dest="gearbox", action="store_false",
+                   help="the linear law alone, without the part for gear play and dry friction")
 
 
 def _kind(args: argparse.Namespace) -> str:
@@ -70,13 +76,14 @@ def spec_of(args: argparse.Namespace) -> DesignSpec:
                       discretization=args.discretization,
                       poles=tuple(parse_poles(args.poles)) if args.poles else None, zeta=args.zeta, wn=args.wn,
                       extra=tuple(args.extra) if args.extra else None, allow_unstable=args.allow_unstable,
-                      delay=args.delay, weights=_weights(args.weight), r=args.r)
+                      delay=args.delay, weights=_weights(args.weight), r=args.r, gearbox=args.gearbox)
 
 
 def context_of(args: argparse.Namespace, fidelity: str | None = None) -> LoopContext:
     """The simulated plant the command runs on (the fidelity given, or the options')."""
     fid = fidelity or getattr(args, "fidelity", None) or "full"
-    plant = PlantConfig(kind="sim", fidelity=fid, model=args.model, input_mode=getattr(args, "input_mode", None))
+    plant = PlantConfig(kind="sim", fidelity=fid, model=args.model, input_mode=getattr(args, "input_mode", None),
+                        robot=parse_robot(getattr(args, "robot", [])))
     plant.validate()
     return plant.loop_context()
 
@@ -99,6 +106,10 @@ def _print_law(out: dict[str, Any]) -> None:
         if k in out:
             print(f"  {k:12s} = {out[k]:.6g}")
     print(f"  closed-loop |z| max {out['max_pole_magnitude']:.5f} (controller and estimator); stable: {out['stable']}")
+    gb = out.get("gearbox")
+    if gb:
+        print(f"  gearbox part: play and Coulomb friction searched from {gb['search_start']['gap_deg']:g} deg and "
+              f"{gb['search_start']['coulomb']:g} N m; gap crossings at most {gb['catch_up_volts']:g} V")
 
 
 def cmd_design(args: argparse.Namespace) -> int:
@@ -170,8 +181,17 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 def _print_robustness(r: dict[str, Any]) -> None:
     s = r["spread"]
     print(f"{r['runs']} Monte Carlo runs x {r['duration']:g} s on the nxt physics (battery {s['battery_mv'][0]:g}-"
-          f"{s['battery_mv'][1]:g} mV, M and L +-{s['mass_and_length']:.0%}, delay {s['delay_factor'][0]:g}-"
+          f"{s['battery_mv'][1]:g} mV, M and L +-{s['mass_and_length']:.0%}, gear play {s['gap_deg'][0]:g}-"
+          f"{s['gap_deg'][1]:g} deg, Coulomb {s['coulomb'][0]:g}-{s['coulomb'][1]:g} N m, static "
+          f"{s['static_ratio'][0]:g}-{s['static_ratio'][1]:g} x Coulomb, delay {s['delay_factor'][0]:g}-"
           f"{s['delay_factor'][1]:g} x, gyro offset +-{s['offset_error_counts']:g} count, noise "
           f"{s['noise_counts'][0]:g}-{s['noise_counts'][1]:g} counts, start within +-{s['phi0_deg']:g} deg):")
     print(f"  stayed up: {r['stayed_up']:.1%}")
-    print(f"  p95 max |phi| after 2 s: {r['p95_abs_phi_deg']:.3f} deg;  p95 wheel travel: {r['p95_travel_m']:.3f} m")
+    print(f"  of those, 95 % keep (after 2 s): p95 |phi| <= {r['p95_abs_phi_deg']:.3f} deg (median robot "
+          f"{r['median_abs_phi_deg']:.3f}), max |phi| <= {r['p95_max_abs_phi_deg']:.3f} deg, wheel travel <= "
+          f"{r['p95_travel_m']:.3f} m, p99 |volts| <= {r['p99_abs_volts']:.2f} V")
+    found = r.get("gearbox_found")
+    if found:
+        print(f"  the balancer's search for the play and friction: off by {found['gap_error_deg_median']:.2f} deg "
+              f"(median; p95 {found['gap_error_deg_p95']:.2f}) and {found['coulomb_error_median'] * 1e3:.1f} mN m "
+              f"(p95 {found['coulomb_error_p95'] * 1e3:.1f})")

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
-from sim.params import table1
+from sim.params import parse_robot, table1
 from sim.warmup import warm_up
 
 from .. import __version__
@@ -40,7 +40,8 @@ class ServiceCore:
         self.runs = RunManager(self.store, self.hub, settings.shadow)
         self.runs.on_finished = lambda _session: self.hub.publish("status", self.status())
         fidelity = settings.fidelity if settings.plant == "sim" else "nxt"
-        self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity), FaultSpec.parse(settings.faults))
+        self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity,
+                                            robot=parse_robot(settings.robot)), FaultSpec.parse(settings.faults))
         self.tuner = Tuner.for_plant(self.context(), self.runs, self.hub, self.context)
         self.modeling = Modeling(ComputePool())
         self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
@@ -55,8 +56,9 @@ class ServiceCore:
         """A new plant starts with its own default controller (the tuner's policy)."""
         with self.lock:
             self.runs.check_idle("the plant can be changed")
+            before = (self.plant.config.model, self.plant.config.robot)
             if self.plant.replace(config):
-                self.tuner.plant_changed(self.context())
+                self.tuner.plant_changed(self.context(), robot_changed=(config.model, config.robot) != before)
         return self.plant.info()
 
     def set_faults(self, spec: FaultSpec) -> dict[str, Any]:

@@ -60,7 +60,7 @@ def preview(law: ControlLaw, ctx: LoopContext, spec: PreviewSpec, live_u_limit: 
                        input_mode=spec.input_mode)
     fidelity = "nxt" if law.outputs_volts else (spec.fidelity or ctx.fidelity)
     return {"kind": law.kind, "gains": law.gains(), "sample_time": law.sample_time, "fidelity": fidelity,
-            "u_limit": limit, **traj.as_dict(max_points=1000)}
+            "u_limit": limit, **traj.as_dict(max_points=1000), "limit_cycle": law.limit_cycle(ctx)}
 
 
 def robustness(law: ControlLaw, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:

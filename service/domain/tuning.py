@@ -152,12 +152,16 @@ class Tuner:
             self.u_limit = u_limit
         self._notify()
 
-    def plant_changed(self, ctx: LoopContext) -> None:
+    def plant_changed(self, ctx: LoopContext, robot_changed: bool = False) -> None:
         """A new plant brings its default kind (the balancing controller on the `nxt` physics, the paper's
-        PID elsewhere): the last law of that kind, or its default design; and that kind's output limit."""
+        PID elsewhere): the last law of that kind, or its default design; and that kind's output limit.
+        Another robot (its physical parameters changed) gets its kind's default design for that robot: a law
+        designed for other physics (another gearbox, say) is not carried over."""
         with self.lock:
             kind = default_kind(ctx)
-            if self.law.kind != kind.kind:
+            if robot_changed:
+                self._last_of_kind.clear()
+            if self.law.kind != kind.kind or robot_changed:
                 law = self._last_of_kind.get(kind.kind) or kind.default(ctx)
                 self.check(law, ctx, force=True)
                 self._commit(law, "plant", None)

@@ -5,7 +5,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim.control_law import LoopContext
-from sim.params import LinearReducedModel, PhysicalParams, linear_model_from_params, model_preset, table1
+from sim.errors import ParameterError
+from sim.params import (
+    LinearReducedModel,
+    PhysicalParams,
+    linear_model_from_params,
+    model_preset,
+    robot_params,
+)
 from sim.plants import make_plant
 
 PLANT_KINDS = ("sim", "emulated", "nxt")
@@ -17,6 +24,9 @@ class PlantConfig:
     fidelity: str = "full"            # sim only: reduced | full | nxt
     model: str = "table1"             # table1 | published (published: reduced fidelity only)
     input_mode: str | None = None     # v | u | volts (default per plant)
+    robot: dict[str, float] = field(default_factory=dict)     # physical parameters that differ from the
+    #                                   defaults (Table 1, the measured gearbox): the emulated or simulated
+    #                                   robot's physics, and on a real NXT the model of the robot one owns
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -31,10 +41,16 @@ class PlantConfig:
         return self.fidelity if self.kind == "sim" else "nxt"
 
     def linear_model(self) -> LinearReducedModel:
-        return model_preset(self.model) if self.model == "published" else linear_model_from_params(table1())
+        params = self.params()
+        return model_preset(self.model) if params is None else linear_model_from_params(params)
 
     def params(self) -> PhysicalParams | None:
-        return None if self.model == "published" else table1()
+        if self.model == "published":
+            if self.robot:
+                raise ParameterError("robot", "the published model has no physical parameters to change "
+                                              "(model table1)")
+            return None
+        return robot_params(self.robot)
 
     def loop_context(self, measured_delay: float | None = None) -> LoopContext:
         """What a control law needs to know of this plant (sim/control_law.py): its sim/ model, its input
@@ -47,4 +63,6 @@ class PlantConfig:
         make_plant(self.sim_fidelity, model=self.linear_model(), params=self.params(), input_mode=self.mode)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "fidelity": self.fidelity, "model": self.model, "input_mode": self.mode}
+        return {"kind": self.kind, "fidelity": self.fidelity, "model": self.model, "input_mode": self.mode,
+                "robot": dict(self.robot)}
+

@@ -1,6 +1,7 @@
 """The hardware interface the control loop reads and writes (ros2_control's split), and what a read returns."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -30,6 +31,7 @@ class Measurement:
     tacho_deg: int | None = None
     round_trip: float | None = None           # s for the sensor telegrams, NXT plants
     gyro_offset: float | None = None          # counts: the tracked gyro offset, NXT plants
+    battery_mv: float = math.nan              # NXT plants: the battery's last reading, mV
 
 
 class Hardware(Protocol):

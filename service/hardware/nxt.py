@@ -32,6 +32,7 @@ from .interface import HardwareError, Measurement
 CALIBRATION_SAMPLES = 30
 CALIBRATION_INTERVAL = 0.002      # s between the calibration readings
 BATTERY_UNKNOWN_MV = 8000.0
+BATTERY_PERIOD = 1.0              # s between battery readings during a run (one telegram, after a write)
 
 
 class NxtHardware:
@@ -40,12 +41,13 @@ class NxtHardware:
         self.kind = config.kind
         self.sample_time = sample_time
         self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))))
-        self.params = table1()
+        self.params = config.params() or table1()        # the model of the robot (v -> volts on a v-mode plant)
         self.host = NxtHostEstimator()
         self._state = np.zeros(4)
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
         self._last_volts = 0.0
+        self._battery_read_at = -math.inf
         # the loop reads and writes from its thread, an emergency stop turns the motors off from another:
         # one lock orders them on the link, and ``_halted`` (set by motors_off, cleared by start) makes
         # the stop final: a write the loop computed before the stop never reaches the brick after it
@@ -77,6 +79,8 @@ class NxtHardware:
             self._hold(phi0, phi_dot0)
             time.sleep(0.03)              # the gyro port is valid ~20 ms after SETINPUTMODE
             cal = calibrate(self.brick.gyro_raw, samples=CALIBRATION_SAMPLES, interval=CALIBRATION_INTERVAL)
+            self.brick.battery()                # the run's first volts -> PWM uses the battery as it is now
+            self._battery_read_at = time.perf_counter()
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
@@ -103,7 +107,7 @@ class NxtHardware:
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
         return Measurement(phi, rate, theta, theta_dot, self._true_state(), sensors.gyro_raw, tacho,
-                           round_trip=sensors.round_trip_s, gyro_offset=self.host.offset)
+                           round_trip=sensors.round_trip_s, gyro_offset=self.host.offset, battery_mv=self.battery_mv)
 
     def write(self, u: float, volts: bool = False) -> None:
         v = u if volts or self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
@@ -114,6 +118,12 @@ class NxtHardware:
                     return
                 self._last_volts = volts_for_power(power, max_motor_voltage(self.battery_mv))
                 self.brick.drive(power)
+                # the battery sags with the load and runs down: read it again now and then, after the motor
+                # telegram so that the read-to-write latency does not grow; the next conversion uses it
+                now = time.perf_counter()
+                if now - self._battery_read_at >= BATTERY_PERIOD:
+                    self.brick.battery()
+                    self._battery_read_at = now
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc

@@ -49,7 +49,8 @@ class SimulatedHardware:
             r = self.plant.read()
             offset = self.plant.host.offset if isinstance(self.plant, NxtPlant) else None
             return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
-                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset)
+                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset,
+                               battery_mv=r.battery_mv)
 
     def write(self, u: float, volts: bool = False) -> None:
         with self.lock:

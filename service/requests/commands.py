@@ -31,7 +31,7 @@ PID_GAINS = ("q0", "q1", "q2", "gamma")       # the fields of a PID given by its
 
 def plant_config(body: PlantRequest) -> PlantConfig:
     return PlantConfig(kind=body.kind, fidelity=body.fidelity if body.kind == "sim" else "nxt", model=body.model,
-                       input_mode=body.input_mode)
+                       input_mode=body.input_mode, robot=dict(body.robot))
 
 
 def design_spec(body: DesignRequest) -> DesignSpec:
@@ -39,7 +39,8 @@ def design_spec(body: DesignRequest) -> DesignSpec:
                       discretization=body.discretization,
                       poles=tuple(body.poles) if body.poles is not None else None, zeta=body.zeta, wn=body.wn,
                       extra=tuple(body.extra) if body.extra is not None else None,
-                      allow_unstable=body.allow_unstable, delay=body.delay, weights=body.weights or {}, r=body.r)
+                      allow_unstable=body.allow_unstable, delay=body.delay, weights=body.weights or {}, r=body.r,
+                      gearbox=body.gearbox)
 
 
 def candidate_spec(body: DesignRequest) -> DesignSpec:

@@ -43,6 +43,9 @@ class DesignRequest(Strict):
     weights: dict[str, float] | None = Field(None, description="balance LQR: Q's diagonal by state name "
                                              "(phi, phi_dot, theta, theta_dot, theta_integral)")
     r: float = Field(2e3, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2")
+    gearbox: bool = Field(True, description="balance: on a robot with gear play or dry friction, add the part "
+                                            "that searches for them and crosses the play (docs/balance.md, "
+                                            "section 6); false: the linear law alone")
     discretization: Literal["zoh", "paper"] = "zoh"
     poles: list[PoleValue] | None = Field(None, min_length=1, max_length=8,
                                           description="numbers or [re, im] pairs; 3 s-plane or 4 z-plane poles")
@@ -106,9 +109,15 @@ class PlantRequest(Strict):
     fidelity: Literal["reduced", "full", "nxt"] = "full"
     model: Literal["table1", "published"] = "table1"
     input_mode: Literal["v", "u", "volts"] | None = None
+    robot: dict[str, float] = Field(default_factory=dict, description=(
+        "physical parameters that differ from the defaults (Table 1 and the measured gearbox), by name: "
+        "gap_deg (gear backlash, deg), coulomb and static (gearbox friction per motor, N m), fm (viscous, "
+        "N m s/rad), battery_resistance (ohm), idle_current (A), M, L, H, m, R, Jphi, Jw, jm, Rm, Kb, Kt, n, fw, "
+        "g: the simulated or emulated robot's physics, on a real NXT the model of the robot"))
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"kind": "sim", "fidelity": "full"}, {"kind": "emulated", "input_mode": "v"}]})
+        {"kind": "sim", "fidelity": "full"}, {"kind": "emulated", "input_mode": "v"},
+        {"kind": "emulated", "robot": {"gap_deg": 0, "coulomb": 0, "static": 0}}]})
 
 
 class RunStartRequest(Strict):

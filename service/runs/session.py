@@ -268,6 +268,8 @@ class RunSession:
                                      fall_limit=r.fall_limit, gain_changes=self.gain_changes)
         except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
             self.summary = {"error": f"summary failed: {exc}"}
+        if self.step is not None:                     # what the controller learned of the robot (its gearbox)
+            self.summary["controller_found"] = self.step.controller.findings()
         if self.shadow is not None:
             self.shadow.close()                       # its last records before the file closes
             last = self.shadow.last

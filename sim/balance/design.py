@@ -15,6 +15,7 @@ from ..params import PhysicalParams
 from ..poles import PoleInput, as_complex_list, check_conjugate_pairs
 from .estimator import Estimator, design_estimator
 from .gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_R, DEFAULT_SAMPLE_TIME, BalanceGains, Matrix
+from .gearbox import GearboxDesign, design_gearbox
 from .loop import closed_loop_poles
 
 
@@ -28,6 +29,7 @@ class BalanceDesign:
     closed_loop_poles: list[complex]             # the loop that runs: controller and estimator
     stable: bool
     weights: dict[str, float] = field(default_factory=dict)
+    gearbox: GearboxDesign | None = None         # play and dry friction: the hybrid observer and compensator
 
     def as_dict(self) -> dict[str, Any]:
         def pairs(ps: list[complex] | None) -> list[list[float]] | None:
@@ -37,7 +39,7 @@ class BalanceDesign:
                 "estimator_poles": pairs(self.estimator.poles), "desired_poles": pairs(self.desired_poles),
                 "design_poles": pairs(self.design_poles), "closed_loop_poles": pairs(self.closed_loop_poles),
                 "max_pole_magnitude": max(abs(p) for p in self.closed_loop_poles), "stable": self.stable,
-                "weights": self.weights}
+                "weights": self.weights, "gearbox": None if self.gearbox is None else self.gearbox.as_dict()}
 
 
 def _gains_from_vector(K: Matrix, model: DelayedModel) -> BalanceGains:
@@ -50,11 +52,13 @@ def _gains_from_vector(K: Matrix, model: DelayedModel) -> BalanceGains:
 
 def design_lqr(p: PhysicalParams, sample_time: float = DEFAULT_SAMPLE_TIME, delay: float = DEFAULT_DELAY,
                weights: dict[str, float] | None = None, r: float = DEFAULT_R,
-               noise: dict[str, float] | None = None) -> BalanceDesign:
+               noise: dict[str, float] | None = None, gearbox: bool = True) -> BalanceDesign:
     """Discrete LQR (python-control ``dlqr``) on the delayed, integral-augmented nxt model.
 
     ``weights``: Q's diagonal by state name (phi, phi_dot, theta, theta_dot, theta_integral;
-    the command-history states get 0); ``r``: the weight of u^2 (V^-2).
+    the command-history states get 0); ``r``: the weight of u^2 (V^-2).  ``gearbox``: on a robot with
+    play or dry friction, add the hybrid observer and compensator (sim/balance/gearbox.py); False: the
+    linear law alone, as on an ideal gearbox.
     """
     import control
     q = {**DEFAULT_Q, **(weights or {})}
@@ -76,12 +80,12 @@ def design_lqr(p: PhysicalParams, sample_time: float = DEFAULT_SAMPLE_TIME, dela
         raise DesignError("weights", f"the LQR problem has no stabilizing solution ({exc}); every state the "
                                      "loop must hold (theta, theta_integral) needs a weight > 0") from exc
     return finish(_gains_from_vector(K, model), design_estimator(model, noise), "lqr", None,
-                   [complex(z) for z in poles], p, {**q, "r": r})
+                   [complex(z) for z in poles], p, {**q, "r": r}, design_gearbox(p, model) if gearbox else None)
 
 
 def design_poles(p: PhysicalParams, poles: list[PoleInput], sample_time: float = DEFAULT_SAMPLE_TIME,
                  delay: float = DEFAULT_DELAY, noise: dict[str, float] | None = None,
-                 allow_unstable: bool = False) -> BalanceDesign:
+                 allow_unstable: bool = False, gearbox: bool = True) -> BalanceDesign:
     """Every closed-loop pole of the state feedback placed (python-control ``place``): 5 + l z-plane
     poles for the 4 states, the wheel-angle integral and the l delayed commands."""
     import control
@@ -100,11 +104,12 @@ def design_poles(p: PhysicalParams, poles: list[PoleInput], sample_time: float =
         raise DesignError("poles", f"cannot be placed: {exc}") from exc
     achieved = [complex(z) for z in np.linalg.eigvals(Pa - Ga @ np.atleast_2d(K))]
     return finish(_gains_from_vector(K, model), design_estimator(model, noise), "poles", desired, achieved,
-                   p, {})
+                   p, {}, design_gearbox(p, model) if gearbox else None)
 
 
 def finish(gains: BalanceGains, estimator: Estimator, method: str, desired: list[complex] | None,
-            design_poles: list[complex], p: PhysicalParams, weights: dict[str, float]) -> BalanceDesign:
+            design_poles: list[complex], p: PhysicalParams, weights: dict[str, float],
+            gearbox: GearboxDesign | None = None) -> BalanceDesign:
     running = closed_loop_poles(p, gains, estimator)
     return BalanceDesign(gains, estimator, method, desired, design_poles, running,
-                         max(abs(z) for z in running) < 1, weights)
+                         max(abs(z) for z in running) < 1, weights, gearbox)

@@ -1,5 +1,5 @@
-"""Changing one gain of a balancing design (the balancing controller's 'q0 + 3 %'): the estimator stays,
-the running loop is checked again."""
+"""Changing one gain of a balancing design (the balancing controller's 'q0 + 3 %'): the estimator (and the
+gearbox part) stays, the running loop is checked again."""
 from __future__ import annotations
 
 import dataclasses
@@ -24,7 +24,8 @@ def with_gains(design: BalanceDesign, gains: BalanceGains, p: PhysicalParams) ->
     model = design.estimator.model
     Pa, Ga = augment(model, max(model.lag, len(gains.k_u)))
     controller = [complex(z) for z in np.linalg.eigvals(Pa - Ga @ gains.vector()[None, :])]
-    return finish(gains, design.estimator, "tuned", design.desired_poles, controller, p, design.weights)
+    return finish(gains, design.estimator, "tuned", design.desired_poles, controller, p, design.weights,
+                  design.gearbox)
 
 
 def scaled(design: BalanceDesign, gain: str, factor: float, p: PhysicalParams) -> BalanceDesign:

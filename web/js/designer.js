@@ -18,7 +18,8 @@ export function parsePoles(text) {
 
 export function designBody() {
   if ($("kind").value === "balance") {
-    const body = { kind: "balance", sample_time: Number($("b-sample-time").value), delay: Number($("b-delay").value) };
+    const body = { kind: "balance", sample_time: Number($("b-sample-time").value), delay: Number($("b-delay").value),
+      gearbox: $("b-gearbox").checked };
     if ($("b-poles").value.trim()) { body.poles = parsePoles($("b-poles").value); return body; }
     const weights = {};
     for (const name of ["phi", "phi_dot", "theta", "theta_dot", "theta_integral"]) {
@@ -72,7 +73,34 @@ export function defineMetrics(sim, design, phi0deg) {
     rows.push(["dominant pair estimate", `settling ${fmt(pred.dominant_settling_time_2pct)} s, overshoot ${fmtPct(pred.dominant_overshoot)}`,
       "from zeta and wn alone (4 / zeta wn, exp(-pi zeta / sqrt(1 - zeta²))): the second-order figures; the loop has more poles"]);
   }
+  rows.push(...limitCycleRows(sim.limit_cycle, unit));
   $("preview-metrics").innerHTML = rows.map(([k, v, why]) => `<dt>${k}</dt><dd>${v}${why ? `<br><small>${why}</small>` : ""}</dd>`).join("");
+  $("preview-metrics").dataset.limitCycle = JSON.stringify(sim.limit_cycle || null);
+}
+
+function cycleText(c, unit) {
+  return `phi ±${fmt(c.phi_amplitude_deg)} deg, u ±${fmt(c.u_amplitude_v)} ${unit} at ${fmt(c.frequency_hz)} Hz`;
+}
+
+// what the gear play will keep the robot doing: simulated, and the describing function of the play beside it
+export function limitCycleRows(lc, unit) {
+  if (!lc) return [];
+  const rows = [];
+  const s = lc.simulated || {};
+  rows.push(["limit cycle (simulated)", s.measured ? cycleText(s, unit) : (s.reason || "not simulated"),
+    s.measured ? `the ${fmt(s.from_s)} s after the start left out; p95 |phi| ${fmt(s.p95_abs_phi_deg)} deg, p99 |u| ` +
+      `${fmt(s.p99_abs_u)} ${unit} (the nxt physics: gear play, friction, quantization)` : ""]);
+  const df = lc.describing_function || {};
+  if (df.applies && df.limit_cycle) {
+    rows.push(["limit cycle (describing function)", cycleText(df, unit),
+      `the play as a dead zone in the mesh: deflection ±${fmt(df.deflection_amplitude_deg)} deg (play and Coulomb ` +
+      "friction of the simulation aside: the backlash alone)"]);
+  } else {
+    const alone = df.linear_law_alone;
+    rows.push(["limit cycle (describing function)", df.applies ? (df.reason || "none") : `does not apply: ${df.reason}`,
+      alone && alone.limit_cycle ? `the linear law without its gearbox part would keep ${cycleText(alone, unit)}` : ""]);
+  }
+  return rows;
 }
 
 export async function showPreview(sim, design, source) {
@@ -90,8 +118,9 @@ export async function showRobustness(body) {
   el.textContent = "Robustness: estimating (200 runs x 10 s over battery, mass, delay and sensor spreads)...";
   const r = await api("POST", "/api/robustness", { runs: 200, duration: 10, ...(body ? { design: body } : {}) });
   const e = r.robustness;
-  el.textContent = `Robustness (${e.runs} runs x ${fmt(e.duration)} s on the NXT physics): ${fmtPct(e.stayed_up)} stay up; ` +
-    `p95 |phi| ${fmt(e.p95_abs_phi_deg)} deg after 2 s, p95 wheel travel ${fmt(100 * e.p95_travel_m)} cm.`;
+  el.textContent = `Robustness (${e.runs} runs x ${fmt(e.duration)} s on the NXT physics, gear play and friction ` +
+    `spread): ${fmtPct(e.stayed_up)} stay up; 95 % of them keep p95 |phi| under ${fmt(e.p95_abs_phi_deg)} deg ` +
+    `after 2 s, wheel travel under ${fmt(100 * e.p95_travel_m)} cm, p99 |volts| under ${fmt(e.p99_abs_volts)} V.`;
   el.dataset.stayedUp = String(e.stayed_up);
 }
 
