@@ -1,9 +1,12 @@
 """Robustness estimate benchmark (not part of the test suite).
 
-1,000 Monte Carlo runs x 30 s of the default balancing design on the `nxt` physics (T0 = 10 ms,
-1 ms RK4 inner step) through the compiled kernel, against a baseline measured in the same run:
-the step-by-step NxtPlant + BalanceController (sim/simulate.py, simulate_balance) for a few runs.
-Target: 1,000 x 30 s in <= 3 s on this 2-core machine.
+1,000 Monte Carlo runs x 30 s of the default balancing design on the `nxt` physics (T0 = 10 ms, the
+drivetrain at 1 ms ticks) over the extended spread (gear play 0-4 deg, Coulomb 0-0.02 N m, static 1-2 x,
+plus battery, mass, delay and sensor spreads) through the compiled kernel, against baselines measured in
+the same run: the step-by-step NxtPlant + BalanceController (sim/simulate.py, simulate_balance) for a
+few runs, and the kernel with the linear law alone (the balancer without its gearbox part, whose cost
+is the robot's physics only).  Target (issue 17): >= 95 % stay up, p95 |phi| <= 1 deg, 1,000 x 30 s in
+<= 3 s on this 2-core machine.
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_robustness
 """
@@ -14,17 +17,40 @@ import statistics
 import time
 
 from sim import robustness
-from sim.balance import design_lqr, offset_tracking_alpha
+from sim.balance import design_lqr
+from sim.nxt_host import offset_tracking_alpha
 from sim.params import table1
 from sim.plants import NxtConfig, make_plant
 from sim.simulate import simulate_balance
 
 
+def timed(design, seeds=(0, 1, 2)) -> tuple[float, robustness.Robustness]:
+    times, r = [], None
+    for seed in seeds:
+        t0 = time.perf_counter()
+        r = robustness.estimate(design, runs=1000, duration=30.0, seed=seed)
+        times.append(time.perf_counter() - t0)
+    assert r is not None
+    return statistics.median(times), r
+
+
+def show(name: str, seconds: float, r: robustness.Robustness) -> None:
+    print(f"{name}: {seconds:.2f} s; stayed up {r.stayed_up:.1%}; 95 % of those keep p95 |phi| <= "
+          f"{r.p95_abs_phi_deg:.3f} deg (median {r.median_abs_phi_deg:.3f}), max |phi| <= "
+          f"{r.p95_max_abs_phi_deg:.2f} deg, travel <= {r.p95_travel_m * 100:.1f} cm, p99 |volts| <= "
+          f"{r.p99_abs_volts:.2f} V")
+    if r.gearbox_found:
+        f = r.gearbox_found
+        print(f"  the search's error: play {f['gap_error_deg_median']:.2f} deg median, {f['gap_error_deg_p95']:.2f} "
+              f"p95; Coulomb {f['coulomb_error_median'] * 1e3:.1f} mN m median, {f['coulomb_error_p95'] * 1e3:.1f} p95")
+
+
 def main() -> None:
     p = table1()
-    design = design_lqr(p)
+    design, linear = design_lqr(p), design_lqr(p, gearbox=False)
     t0 = time.perf_counter()
     robustness.estimate(design, runs=4, duration=1.0)
+    robustness.estimate(linear, runs=4, duration=1.0)
     compile_s = time.perf_counter() - t0
     baseline = []
     for seed in range(3):
@@ -34,19 +60,16 @@ def main() -> None:
         simulate_balance(plant, design, 30.0, phi0=math.radians(1))
         baseline.append(time.perf_counter() - t0)
     per_run = statistics.median(baseline)
-    times = []
-    for seed in range(3):
-        t0 = time.perf_counter()
-        r = robustness.estimate(design, runs=1000, duration=30.0, seed=seed)
-        times.append(time.perf_counter() - t0)
-    kernel = statistics.median(times)
-    print("== robustness estimate: default balancing design, 1,000 runs x 30 s, nxt physics, T0 = 10 ms")
+    quiet_s, quiet = timed(design)
+    linear_s, lin = timed(linear)
+    print("== robustness estimate: 1,000 runs x 30 s, nxt physics with gear play and friction, extended spread")
     print(f"step-by-step NxtPlant + BalanceController (baseline): {per_run:.3f} s per 30 s run "
           f"(=> {per_run * 1000:.0f} s for 1,000)")
-    print(f"compiled kernel, 1,000 runs: median {kernel:.2f} s (min {min(times):.2f}); target <= 3 s -> "
-          f"{'met' if kernel <= 3 else 'NOT met'}; {per_run * 1000 / kernel:.0f} x the baseline")
-    print(f"last estimate: stayed up {r.stayed_up:.1%}, p95 |phi| {r.p95_abs_phi_deg:.3f} deg, "
-          f"p95 travel {r.p95_travel_m:.3f} m; compile/cache load {compile_s:.2f} s")
+    show("default balancer (gearbox part), kernel", quiet_s, quiet)
+    show("linear law alone (the physics' own cost), kernel", linear_s, lin)
+    print(f"default balancer: {per_run * 1000 / quiet_s:.0f} x the step-by-step baseline, {quiet_s / linear_s:.1f} x "
+          f"the linear law's kernel; target <= 3 s -> {'met' if quiet_s <= 3 else 'NOT met'}; compile/cache load "
+          f"{compile_s:.2f} s")
 
 
 if __name__ == "__main__":

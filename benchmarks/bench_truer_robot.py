@@ -49,8 +49,12 @@ def one_run(args: list[str], gearbox: bool, seconds: float) -> dict:
                        timeout=30).raise_for_status()
         predicted = httpx.post(url + "/api/simulate", json={"phi0_deg": 0.6, "duration": 5}, timeout=60).json()
         run = httpx.post(url + "/api/runs", json={"duration": seconds}).json()
+        run_url = f"{url}/api/runs/{run['id']}"
         time.sleep(seconds / 2)
-        httpx.post(url + "/api/plant/disturb", json={"phi_dot_change": 0.3}).raise_for_status()
+        pushed = httpx.post(url + "/api/plant/disturb", json={"phi_dot_change": 0.3})
+        if pushed.status_code != 200:
+            raise SystemExit(f"the push was refused: {pushed.status_code} {pushed.text}; the run: "
+                             f"{httpx.get(run_url).json()}")
         while httpx.get(f"{url}/api/runs/{run['id']}").json()["status"] != "ended":
             time.sleep(0.5)
         info = httpx.get(f"{url}/api/runs/{run['id']}").json()
@@ -68,7 +72,8 @@ def one_run(args: list[str], gearbox: bool, seconds: float) -> dict:
     after2 = t > 2
     quiet = (t < push - 0.05)
     measured = measured_oscillation(t[quiet], phi[quiet], volts[quiet], settle=4.0)
-    return {"end": info["end_reason"], "samples": info["samples"], "missed": info["summary"]["measured"]["timing"]["missed"],
+    missed = info["summary"]["measured"]["timing"]["missed"]
+    return {"end": info["end_reason"], "samples": info["samples"], "missed": missed,
             "p95_phi": math.degrees(float(np.percentile(np.abs(phi[after2]), 95))),
             "max_phi": math.degrees(float(np.max(np.abs(phi[after2])))),
             "p99_volts": float(np.percentile(np.abs(volts), 99)),

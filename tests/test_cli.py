@@ -51,9 +51,14 @@ def test_reproduce_writes_report(tmp_path, capsys):
     assert all(r["explanation"] for r in report["rows"] if not r["agrees"])
     zoh = [s for s in report["stability"] if s["gains"] == "discrete (64)-(67)" and "exact ZOH" in s["model"]]
     assert zoh and not any(s["stable"] for s in zoh)
-    pid, balance = report["on_the_robot"]
-    assert pid["fell_at"] is not None and pid["stayed_up_30s"] < 0.5          # the paper's PID on the robot
-    assert balance["fell_at"] is None and balance["stayed_up_30s"] >= 0.95 and balance["max_wheel_travel_m"] < 0.3
+    pid_ideal, pid, linear_ideal, linear, quiet = report["on_the_robot"]
+    for row in (pid_ideal, pid):                                           # the paper's PID on the robot
+        assert row["fell_at"] is not None and row["stayed_up_30s"] < 0.5
+    assert linear_ideal["fell_at"] is None and linear_ideal["p95_abs_phi_deg"] < 0.3
+    # on the gearbox as it is the linear law keeps a limit cycle its gearbox part removes
+    assert linear["fell_at"] is None and linear["p95_abs_phi_deg"] > 1.0 and linear["p99_abs_volts"] > 3.0
+    assert quiet["fell_at"] is None and quiet["stayed_up_30s"] >= 0.95 and quiet["max_wheel_travel_m"] < 0.3
+    assert quiet["p95_abs_phi_deg"] < linear["p95_abs_phi_deg"] / 2 and quiet["p99_abs_volts"] < 2.5
     for name in ("figure4.png", "figure5.png", "figure6.png", "region_of_attraction.png", "on_the_robot.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| quantity |" in (tmp_path / "report.md").read_text()

@@ -87,7 +87,8 @@ def render_figures(rep: Report, out: Path) -> list[str]:
         ax.axvline(30.0, color="grey", ls=":", lw=0.8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle("On the robot (nxt physics, T0 = 10 ms): 2 deg start, 0.3 rad/s push at 30 s")
+    fig.suptitle("On the robot (nxt physics, T0 = 10 ms; ideal gearbox and as it is): 2 deg start, "
+                 "0.3 rad/s push at 30 s")
     fig.tight_layout()
     fig.savefig(out / "on_the_robot.png", dpi=110)
     plt.close(fig)

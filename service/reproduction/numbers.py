@@ -328,8 +328,9 @@ ROBOT_PUSH = (30.0, 0.3)            # s, rad/s
 
 
 def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
-    """The paper's PID and the balancing controller on the `nxt` physics (motors, sensors, link delay):
-    60 s from a 2 deg lean with a push at 30 s, and how often each stays up for 30 s."""
+    """The paper's PID and the balancing controller on the `nxt` physics (motors, sensors, link delay), on the
+    ideal gearbox the design model assumes and on the robot as it is (gear play, dry friction, battery sag:
+    docs/physics.md): 60 s from a 2 deg lean with a push at 30 s, and how often each stays up for 30 s."""
     from sim.balance import design_lqr
     from sim.nxt_host import offset_tracking_alpha
     from sim.plants import NxtConfig
@@ -338,26 +339,43 @@ def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
     push = Disturbance(*ROBOT_PUSH)
     alpha = offset_tracking_alpha(ROBOT_T0)
     pid = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0), sample_time=ROBOT_T0).gains
-    balance = design_lqr(p)
-    runs = {
-        "paper's PID (v through the motor model)": simulate_sampled(
-            make_plant("nxt", params=p, input_mode="v", nxt_config=NxtConfig(gyro_drift_alpha=alpha)), pid,
-            ROBOT_T0, 60.0, phi0=math.radians(2), disturbance=push),
-        "balancing controller (LQR + estimator)": simulate_balance(
-            make_plant("nxt", params=p, input_mode="volts", nxt_config=NxtConfig(gyro_drift_alpha=alpha)),
-            balance, 60.0, phi0=math.radians(2), disturbance=push),
-    }
-    # the PID step by step over 20 noise seeds (the batch kernel runs the balancer only)
-    pid_up = sum(not simulate_sampled(
-        make_plant("nxt", params=p, input_mode="v", nxt_config=NxtConfig(seed=seed, gyro_drift_alpha=alpha)),
-        pid, ROBOT_T0, 30.0, phi0=math.radians(1)).fell for seed in range(20)) / 20
-    balance_up = estimate(balance, runs=1000, duration=30.0).stayed_up
-    for (label, tr), up, over in zip(runs.items(), (pid_up, balance_up),
-                                     ("20 noise seeds", "1,000 robots over the robustness spread"), strict=True):
+    ideal = p.ideal_gearbox()
+
+    def nxt(robot, mode: str, seed: int = 0):
+        return make_plant("nxt", params=robot, input_mode=mode, nxt_config=NxtConfig(seed=seed, gyro_drift_alpha=alpha))
+
+    def pid_up(robot) -> float:
+        # step by step over 20 noise seeds (the batch kernel runs the balancer only)
+        return sum(not simulate_sampled(nxt(robot, "v", seed), pid, ROBOT_T0, 30.0, phi0=math.radians(1)).fell
+                   for seed in range(20)) / 20
+
+    linear_ideal, linear, quiet = design_lqr(ideal), design_lqr(p, gearbox=False), design_lqr(p)
+    cases = [  # label, gearbox, run, stays up, over what
+        ("paper's PID (v through the motor model)", "ideal",
+         simulate_sampled(nxt(ideal, "v"), pid, ROBOT_T0, 60.0, phi0=math.radians(2), disturbance=push),
+         pid_up(ideal), "20 noise seeds"),
+        ("paper's PID (v through the motor model)", "as it is",
+         simulate_sampled(nxt(p, "v"), pid, ROBOT_T0, 60.0, phi0=math.radians(2), disturbance=push),
+         pid_up(p), "20 noise seeds"),
+        ("balancing controller, linear law (LQR + estimator)", "ideal",
+         simulate_balance(nxt(ideal, "volts"), linear_ideal, 60.0, phi0=math.radians(2), disturbance=push),
+         None, ""),
+        ("balancing controller, linear law (LQR + estimator)", "as it is",
+         simulate_balance(nxt(p, "volts"), linear, 60.0, phi0=math.radians(2), disturbance=push),
+         estimate(linear, runs=1000, duration=30.0).stayed_up, "1,000 robots over the robustness spread"),
+        ("balancing controller with its gearbox part (the default)", "as it is",
+         simulate_balance(nxt(p, "volts"), quiet, 60.0, phi0=math.radians(2), disturbance=push),
+         estimate(quiet, runs=1000, duration=30.0).stayed_up, "1,000 robots over the robustness spread"),
+    ]
+    runs = {}
+    for label, gearbox, tr, up, over in cases:
         settled = (tr.t > 2.0) & (tr.t < ROBOT_PUSH[0])
+        volts = np.abs(np.asarray(tr.sample_u)) if label.startswith("balancing") else None
         rep.on_the_robot.append({
-            "controller": label, "fell_at": tr.fell_at,
+            "controller": label, "gearbox": gearbox, "fell_at": tr.fell_at,
             "p95_abs_phi_deg": float(np.percentile(np.degrees(np.abs(tr.phi[settled])), 95)) if settled.any()
             else None,
+            "p99_abs_volts": float(np.percentile(volts, 99)) if volts is not None and volts.size else None,
             "max_wheel_travel_m": float(np.max(np.abs(tr.theta)) * p.R), "stayed_up_30s": up, "over": over})
+        runs[f"{label}, {gearbox} gearbox"] = tr
     return runs

@@ -56,9 +56,14 @@ def write_markdown(rep: Report, path: Path) -> None:
               "## The paper's controller on the robot", "",
               "The `nxt` physics (two DC motors, quantized gyro and tacho, 3 ms link delay, T0 = 10 ms), 60 s from "
               "a 2 deg lean with a 0.3 rad/s push at 30 s. The paper's PID acts on phi alone: the wheels run away "
-              "until the motors saturate. The balancing controller (docs/balance.md) feeds back the wheels too.", "",
-              "| controller | falls at | p95 abs(phi) 2-30 s (deg) | max wheel travel (m) | stays up 30 s | over |",
-              "|---|---|---|---|---|---|",
+              "until the motors saturate. The balancing controller (docs/balance.md) feeds back the wheels too. "
+              "Each on the ideal gearbox the design model assumes and on the robot as it is (4 deg of gear play, "
+              "dry friction, battery sag: docs/physics.md): there the linear law keeps a limit cycle (the gears "
+              "cross the play blind and without torque), which the balancer's gearbox part (docs/balance.md, "
+              "section 6) removes.", "",
+              "| controller | gearbox | falls at | p95 abs(phi) 2-30 s (deg) | p99 abs(volts) | max wheel travel (m) "
+              "| stays up 30 s | over |",
+              "|---|---|---|---|---|---|---|---|",
               *[_robot_row(r) for r in rep.on_the_robot],
               "",
               "## Region of attraction", "",
@@ -73,8 +78,10 @@ def write_markdown(rep: Report, path: Path) -> None:
 def _robot_row(r: dict) -> str:
     fell = "-" if r["fell_at"] is None else f"{r['fell_at']:.2f} s"
     phi = "-" if r["p95_abs_phi_deg"] is None else f"{r['p95_abs_phi_deg']:.3f}"
-    return (f"| {r['controller']} | {fell} | {phi} | {r['max_wheel_travel_m']:.3f} | {r['stayed_up_30s']:.0%} | "
-            f"{r['over']} |")
+    volts = "-" if r["p99_abs_volts"] is None else f"{r['p99_abs_volts']:.2f} V"
+    up = "not run" if r["stayed_up_30s"] is None else f"{r['stayed_up_30s']:.0%}"
+    return (f"| {r['controller']} | {r['gearbox']} | {fell} | {phi} | {volts} | {r['max_wheel_travel_m']:.3f} | "
+            f"{up} | {r['over'] or '-'} |")
 
 
 def reproduce(out_dir: str | Path, with_figures: bool = True) -> Report:
