@@ -1,6 +1,7 @@
 """Browser tests: Python Playwright driving Debian's chromium against a real server."""
 import contextlib
 import json
+import re
 import shutil
 import time
 from pathlib import Path
@@ -315,6 +316,41 @@ def test_the_header_keeps_why_the_run_ended(page):
     page.wait_for_timeout(2000)
     assert page.text_content("#run-status") == "ended: emergency_stop"
     assert page.is_enabled("#start") and page.is_disabled("#stop")
+
+
+def test_after_an_emergency_stop_the_runs_row_shows_ended_and_its_files_without_a_reload(page):
+    """run_ended comes when the motors are off, while the run still finishes its file (status "ending": on
+    the emulated brick after a long run, several tenths of a second of summary and shadow), so the table the
+    page fetches on it may show the run unfinished.  The race, made certain: the page hears run_ended
+    (delivered through Playwright's WebSocket route) before the service has ended the run; every answer the
+    page gets is the real service's (the real run_ended, which the early one stands for, is not passed on).
+    The row must still turn ended, with its files, without a reload."""
+    routes = []
+
+    def through(ws):
+        server = ws.connect_to_server()
+
+        def to_page(message):
+            if not (isinstance(message, str) and '"run_ended"' in message):
+                ws.send(message)
+        server.on_message(to_page)
+        routes.append(ws)
+    page.route_web_socket(re.compile(r".*/ws/telemetry.*"), through)
+    page.reload()
+    page.wait_for_selector("#conn.on", timeout=10000)
+    _start(page, 30)
+    run_id = httpx.get(page.server.url + "/api/status").json()["run"]["id"]
+    routes[-1].send(json.dumps({"type": "event", "event": {"run": run_id, "type": "run_ended", "k": 30, "t": 0.3,
+                                                           "reason": "emergency_stop",
+                                                           "message": "emergency_stop: emergency stop"}}))
+    row = "#runs-table tbody tr:first-child"
+    page.wait_for_function(f"document.querySelector('{row} td[data-label=status]').textContent === 'running'")
+    assert httpx.post(page.server.url + "/api/estop").status_code == 200
+    page.wait_for_function(f"document.querySelector('{row} td[data-label=status]').textContent === 'ended'",
+                           timeout=10000)
+    assert page.text_content(f"{row} td[data-label=end]") == "emergency_stop"
+    links = page.eval_on_selector_all(f"{row} td[data-label=files] a", "els => els.map(e => e.textContent)")
+    assert links == ["MCAP", "CSV"]
 
 
 def test_the_designer_shows_the_live_design_on_load(page):

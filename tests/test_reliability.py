@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import errno
 import io
+import json
 import math
 import os
 import random
@@ -102,13 +103,26 @@ def test_cross_site_simple_requests_cannot_drive_the_robot(client):
         r = client.post("/api/runs", content=body, headers=headers)
         assert r.status_code == status and why in r.json()["detail"], (headers, r.status_code, r.text)
     assert client.get("/api/status").json()["run"] is None              # nothing started
-    for path in ("/api/estop", "/api/controller/undo"):
-        assert client.post(path, headers={"origin": EVIL}, json={}).status_code == 403
-        assert client.post(path).status_code == 415                       # no type, no custom header
-    assert client.post("/api/estop", headers={"x-nxt-balance": "1"}).status_code == 200
+    assert client.post("/api/controller/undo", headers={"origin": EVIL}, json={}).status_code == 403
+    assert client.post("/api/controller/undo").status_code == 415      # no type, no custom header
     own = client.post("/api/controller/adjust", json={"gain": "q0", "percent": 1},
                       headers={"origin": "http://127.0.0.1"})            # the dashboard's own origin
     assert own.status_code == 200
+
+
+def test_a_stop_is_never_refused_for_a_header_a_body_or_an_origin(client):
+    """`curl -X POST .../api/estop` (no Content-Type, no body) during a run ends it emergency_stop; a page on
+    any origin, or any host name that reaches the service, may stop it too: stopping only makes it safer."""
+    run_id = client.post("/api/runs", json={"duration": 30}).json()["id"]
+    r = client.post("/api/estop")
+    assert r.status_code == 200, r.text
+    assert wait_ended(client.get, run_id)["end_reason"] == "emergency_stop"
+    for headers in ({"origin": EVIL, "content-type": "text/plain"}, {"host": "rebind.evil.example"}, {}):
+        run_id = client.post("/api/runs", json={"duration": 30}).json()["id"]
+        r = client.post(f"/api/runs/{run_id}/stop", headers=headers, content=b"not json")
+        assert r.status_code == 200, (headers, r.text)
+        assert wait_ended(client.get, run_id)["end_reason"] == "stopped"
+        assert client.post("/api/estop", headers=headers).status_code == 200
 
 
 def test_foreign_host_headers_are_refused_dns_rebinding(client):
@@ -270,6 +284,47 @@ def test_a_disk_that_fills_mid_run_ends_the_file_not_the_run(client, monkeypatch
     assert is_complete(path)                                # repaired: readable up to where it ended
     assert not list(path.parent.glob("*.tmp"))
     assert client.get(f"/api/runs/{run_id}/csv").status_code == 200
+
+
+def test_a_run_whose_disk_stayed_full_downloads_as_a_readable_file(client, monkeypatch):
+    """The disk fills mid-run and stays full, so the repair at the run's end fails too: the download is still
+    a readable MCAP of what was recorded up to the failure (repaired in memory), and the CSV answers; once
+    there is room again the download repairs the file on disk."""
+    import builtins
+
+    from mcap.reader import make_reader
+
+    from service.runs import mcap_files, recorder
+    class FullDisk(FillingDisk):
+        room = 0
+
+    def disk_full_for_writing(path, mode="r", *a, **k):
+        return _opener(FullDisk)(path, mode) if "w" in mode else builtins.open(path, mode, *a, **k)
+    monkeypatch.setattr(recorder, "open", _opener(FillingDisk), raising=False)
+    monkeypatch.setattr(mcap_files, "open", disk_full_for_writing, raising=False)
+    monkeypatch.setattr(FillingDisk, "full_after", 1.0)
+    run_id = client.post("/api/runs", json={"duration": 2.0}).json()["id"]
+    info = wait_ended(client.get, run_id)
+    assert info["recording"] == "failed" and "could not repair" in info["recording_error"]
+    path = client.app.state.core.store.path(run_id)
+    assert not is_complete(path)                        # cut in the middle of a record, as the disk left it
+    for _ in range(2):                                  # the disk still full: a copy repaired in memory
+        r = client.get(f"/api/runs/{run_id}/mcap")
+        assert r.status_code == 200
+        reader = make_reader(io.BytesIO(r.content))
+        states = [m for _s, c, m in reader.iter_messages() if c.topic == "/pendulum/state"]
+        ks = [json.loads(m.data)["k"] for m in states]
+        assert ks and ks == list(range(len(ks))) and len(ks) < 100   # the first second's, of 200 samples
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert "recording stopped mid-run" in meta["recording_cut"]["message"]
+        assert meta["summary"]["recording"] == "failed"
+    csv_rows = client.get(f"/api/runs/{run_id}/csv")
+    assert csv_rows.status_code == 200 and len(csv_rows.text.splitlines()) == len(states) + 1
+    assert not list(path.parent.glob("*.tmp")) and not is_complete(path)
+    monkeypatch.undo()                                  # room again: the download repairs the file itself
+    assert client.get(f"/api/runs/{run_id}/mcap").status_code == 200 and is_complete(path)
+    with open(path, "rb") as f:                         # the same messages as the copy made in memory
+        assert sum(c.topic == "/pendulum/state" for _s, c, _m in make_reader(f).iter_messages()) == len(states)
 
 
 def test_a_stalled_disk_never_blocks_finishing_nor_the_next_start(client, monkeypatch):

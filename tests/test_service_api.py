@@ -277,6 +277,8 @@ def test_token_required_beyond_loopback_on_every_route_and_the_websocket(tmp_pat
         assert c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3}).status_code == 401
         ok = c.post("/api/controller/adjust", json={"gain": "q0", "percent": 3}, headers=auth)
         assert ok.status_code == 200
+        assert c.post("/api/estop").status_code == 401                     # stops pass every rule but the token
+        assert c.post("/api/estop", headers=auth).status_code == 200
         wrong = c.get("/api/status", headers={"authorization": "Bearer t\u00f6ken".encode()})
         assert wrong.status_code == 401                                    # non-ASCII: refused, not a 500
         assert c.get("/").status_code == 200                               # the page loads, to ask for it

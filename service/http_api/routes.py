@@ -10,7 +10,7 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Query, Request, WebSocket
 from fastapi import Path as PathParam
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import FileResponse, PlainTextResponse, Response
 
 from ..domain import ServiceCore
 from ..hardware import FaultSpec
@@ -161,9 +161,13 @@ async def estop(c: ServiceCore = Depends(core)) -> dict[str, Any]:
 
 
 @router.get("/runs/{run_id}/mcap", summary="Download the run's MCAP file")
-def download_mcap(run_id: str = RunId, c: ServiceCore = Depends(core)) -> FileResponse:
-    return FileResponse(c.store.finished_path(run_id), media_type="application/octet-stream",
-                        filename=f"{run_id}.mcap")
+def download_mcap(run_id: str = RunId, c: ServiceCore = Depends(core)) -> Response:
+    """Always a readable file: one the recording left cut off is repaired first (service/runs/store.py)."""
+    found = c.store.mcap_download(run_id)
+    if isinstance(found, bytes):
+        return Response(found, media_type="application/octet-stream",
+                        headers={"content-disposition": f'attachment; filename="{run_id}.mcap"'})
+    return FileResponse(found, media_type="application/octet-stream", filename=f"{run_id}.mcap")
 
 
 @router.get("/runs/{run_id}/csv", summary="The run's state samples as CSV")

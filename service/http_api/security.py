@@ -10,12 +10,16 @@ resolves to 127.0.0.1.  So, in front of every route:
   (its Host) and the configured CORS origins.  Requests without Origin (curl, scripts) pass.
 - State-changing requests must be ``application/json`` or carry ``X-NXT-Balance``: both make a
   browser ask first (preflight), which a foreign origin fails.
+- Stopping only makes the robot safer: ``POST /api/estop`` and ``POST /api/runs/{id}/stop`` pass the Host,
+  Origin and Content-Type rules (a bare ``curl -X POST``, any page, any host name that reaches the
+  service may stop it); the token still applies to them beyond loopback.
 - Beyond loopback, every /api route needs ``Authorization: Bearer <token>`` (the WebSocket checks
   it itself: header or first message, service/api.py); the token never travels in a URL, so the
   access log never prints it.
 """
 from __future__ import annotations
 
+import re
 import secrets
 from typing import Any
 
@@ -28,6 +32,12 @@ from ..settings import Settings
 SAFE_METHODS = {"GET", "HEAD", "OPTIONS"}
 LOOPBACK_HOSTS = {"localhost", "127.0.0.1", "::1"}
 CUSTOM_HEADER = "x-nxt-balance"
+STOP_PATHS = re.compile(r"^/api/(estop|runs/[^/]+/stop)/?$")
+
+
+def is_stop(scope: Scope) -> bool:
+    """A stop or an emergency stop: never refused for a missing header or body, nor for its origin."""
+    return scope["type"] == "http" and scope.get("method") == "POST" and bool(STOP_PATHS.match(scope.get("path", "")))
 
 
 def host_name(host: str) -> str:
@@ -74,6 +84,8 @@ class BrowserGuard:
         return await JSONResponse({"detail": message}, status)(scope, receive, send)
 
     def _refusal(self, scope: Scope, headers: Headers, host: str) -> tuple[int, str] | None:
+        if is_stop(scope):
+            return self._token_refusal(scope, headers)
         if not self.any_host and host_name(host) not in self.hosts:
             return 400, (f"Host {host!r} is not served; allowed: {', '.join(sorted(self.hosts))} "
                          "(add names with NXT_BALANCE_ALLOWED_HOSTS)")
@@ -89,9 +101,12 @@ class BrowserGuard:
             if content_type != "application/json" and CUSTOM_HEADER not in headers:
                 return 415, ("a request that changes state must have Content-Type: application/json "
                              "(or an X-NXT-Balance header)")
+        return self._token_refusal(scope, headers)
+
+    def _token_refusal(self, scope: Scope, headers: Headers) -> tuple[int, str] | None:
         token = self.settings.token
-        if token is not None and scope["type"] == "http" and path.startswith("/api") and method != "OPTIONS" \
-                and not token_matches(bearer(headers), token):
+        if token is not None and scope["type"] == "http" and scope.get("path", "").startswith("/api") \
+                and scope.get("method") != "OPTIONS" and not token_matches(bearer(headers), token):
             return 401, "a valid token is required: Authorization: Bearer <token>"
         return None
 

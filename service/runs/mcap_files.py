@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import struct
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -75,9 +76,25 @@ def repair(path: Path, extra_metadata: dict[str, dict] | None = None) -> int:
 
 
 def _rewrite(path: Path, tmp: Path, extra_metadata: dict[str, dict] | None) -> int:
+    with open(tmp, "wb") as out:
+        kept = rewrite_into(path, out, extra_metadata)
+        out.flush()
+        os.fsync(out.fileno())          # on disk before it replaces the original
+    return kept
+
+
+def readable_copy(path: Path, extra_metadata: dict[str, dict] | None = None) -> bytes:
+    """What ``repair`` would make of a file, in memory: for a download when the disk has no room for it."""
+    out = io.BytesIO()
+    rewrite_into(path, out, extra_metadata)
+    return out.getvalue()
+
+
+def rewrite_into(path: Path, out: BinaryIO, extra_metadata: dict[str, dict] | None) -> int:
+    """The readable prefix of ``path`` as a complete, indexed MCAP written to ``out``; returns messages kept."""
     kept = 0
     smap, cmap = {0: 0}, {}
-    with open(path, "rb") as src, open(tmp, "wb") as out:
+    with open(path, "rb") as src:
         w = Writer(out, chunk_size=CHUNK_SIZE)
         w.start(profile="", library=LIBRARY + " (repaired)")
         try:
@@ -98,8 +115,6 @@ def _rewrite(path: Path, tmp: Path, extra_metadata: dict[str, dict] | None) -> i
         for name, data in (extra_metadata or {}).items():
             w.add_metadata(name, str_map(data))
         w.finish()
-        out.flush()
-        os.fsync(out.fileno())          # on disk before it replaces the original
     return kept
 
 
@@ -108,9 +123,9 @@ def read_metadata(path: Path) -> dict[str, dict[str, str]]:
         return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
-def read_messages(path: Path, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    """(topic, log_time_ns, decoded dict) in log-time order."""
-    with open(path, "rb") as f:
+def read_messages(path: Path | bytes, topics: list[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """(topic, log_time_ns, decoded dict) in log-time order, from a file or a file's bytes."""
+    with (io.BytesIO(path) if isinstance(path, bytes) else open(path, "rb")) as f:
         reader = make_reader(f, validate_crcs=True)          # a flipped bit raises, never reads as data
         for _schema, channel, message in reader.iter_messages(topics=topics):
             yield channel.topic, message.log_time, json.loads(message.data)

@@ -19,12 +19,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
-from ..errors import Conflict, NotFound, Unprocessable
+from ..errors import Conflict, NotFound, StorageFailure, Unprocessable
 from ..records import RUN_ID, RunInfo, StateRecord, csv_columns
-from .mcap_files import damage, is_complete, read_messages, read_metadata, repair
+from .mcap_files import RepairFailed, damage, is_complete, read_messages, read_metadata, readable_copy, repair
 
-START_RECORD, END_RECORD, CRASH_RECORD = "run", "summary", "crash"
+START_RECORD, END_RECORD, CRASH_RECORD, CUT_RECORD = "run", "summary", "crash", "recording_cut"
 CRASH_MESSAGE = "the service stopped without finishing this run; the file was repaired at start-up"
+CUT_MESSAGE = "the recording stopped mid-run (the disk failed); this file holds what was recorded until then"
+MAX_MEMORY_COPY = 512 * 1024 * 1024     # bytes of a cut-off file repaired in memory for a download
 T = TypeVar("T")
 _TEXT_FIELDS = {"id", "status", "end_reason", "end_message"}   # stored raw, not as JSON
 
@@ -140,13 +142,33 @@ class RunStore:
             raise Conflict(f"the file of run {run_id} is damaged: {info.end_message}")
         return path
 
+    def mcap_download(self, run_id: str) -> Path | bytes:
+        """The run's file to download: always a readable MCAP.  A file the recording left cut off (a disk that
+        filled mid-run, and no room to repair it then) is repaired now; if the disk still has no room, the
+        repaired copy is made in memory (up to MAX_MEMORY_COPY bytes of original; beyond, a clear refusal)."""
+        path = self.finished_path(run_id)
+        if is_complete(path):
+            return path
+        extra = {END_RECORD: info_metadata(self.info(run_id)), CUT_RECORD: {"message": CUT_MESSAGE}}
+        try:
+            repair(path, extra)
+            return path
+        except RepairFailed as exc:
+            if path.stat().st_size > MAX_MEMORY_COPY:
+                raise StorageFailure(f"the file of run {run_id} was cut off and cannot be repaired now ({exc}); "
+                                     "free space in the runs directory and download it again") from exc
+            try:
+                return readable_copy(path, extra)
+            except Exception as copy_exc:  # noqa: BLE001 - the file, not the service
+                raise Conflict(f"the file of run {run_id} is damaged: {copy_exc}") from copy_exc
+
     def csv_export(self, run_id: str) -> str:
-        self.finished_path(run_id)
-        return self.read(run_id, self.csv)
+        source = self.mcap_download(run_id)
+        return self.read(run_id, lambda rid: self.csv(rid, source))
 
     def series_export(self, run_id: str, fields: list[str], max_points: int) -> dict[str, list[Any]]:
-        self.finished_path(run_id)
-        return self.read(run_id, lambda rid: self.series(rid, fields, max_points))
+        source = self.mcap_download(run_id)
+        return self.read(run_id, lambda rid: self.series(rid, fields, max_points, source))
 
     def read(self, run_id: str, export: Callable[[str], T]) -> T:
         """An export of a finished run's file; a file that turns out damaged is listed unreadable and
@@ -164,22 +186,24 @@ class RunStore:
             raise Conflict(f"the file of run {run_id} is damaged: {message}") from exc
 
     # -- exports --------------------------------------------------------------------------------
-    def csv(self, run_id: str) -> str:
-        """The state samples, one row each, columns from the record contract."""
+    def csv(self, run_id: str, source: Path | bytes | None = None) -> str:
+        """The state samples, one row each, columns from the record contract (from ``source``: the run's file
+        or a repaired copy of it)."""
         out = io.StringIO()
         writer = csv.DictWriter(out, fieldnames=csv_columns(), extrasaction="ignore")
         writer.writeheader()
-        for _topic, _ns, msg in read_messages(self.path(run_id), ["/pendulum/state"]):
+        for _topic, _ns, msg in read_messages(source or self.path(run_id), ["/pendulum/state"]):
             writer.writerow(msg)
         return out.getvalue()
 
-    def series(self, run_id: str, fields: list[str], max_points: int) -> dict[str, list[Any]]:
+    def series(self, run_id: str, fields: list[str], max_points: int,
+               source: Path | bytes | None = None) -> dict[str, list[Any]]:
         """Columns of the state samples (decimated to at most ``max_points``), for charts."""
         unknown = [f for f in fields if f not in StateRecord.model_fields]
         if unknown:
             raise Unprocessable("fields", f"{', '.join(unknown)} not in the state record; "
                                           f"fields are {', '.join(StateRecord.model_fields)}")
-        rows = [msg for _t, _ns, msg in read_messages(self.path(run_id), ["/pendulum/state"])]
+        rows = [msg for _t, _ns, msg in read_messages(source or self.path(run_id), ["/pendulum/state"])]
         step = max(1, -(-len(rows) // max_points))
         kept = rows[::step]
         return {f: [row.get(f) for row in kept] for f in fields}

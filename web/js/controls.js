@@ -40,6 +40,14 @@ export function showStatus(st) {
   $("plant").value = `${st.plant.kind}:${st.plant.kind === "sim" ? st.plant.fidelity : "nxt"}`;
   render();
   updateLiveRunRow();
+  if (runsTableIsStale(st.run)) refreshRuns().catch(() => {});
+}
+
+// run_ended arrives when the motors are off, while the run still finishes its file ("ending"): the table fetched
+// then may show it unfinished.  The status message after the file is done says so: fetch the table again.
+function runsTableIsStale(run) {
+  const active = document.querySelectorAll('#runs-table tr[data-status="running"], #runs-table tr[data-status="ending"]');
+  return [...active].some((tr) => !run || tr.dataset.run !== run.id || tr.dataset.status !== run.status);
 }
 
 export function onEvent(ev) {

@@ -27,7 +27,7 @@ export async function refreshRuns() {
     const files = r.status === "ended" && r.recording !== "failed"
       ? `<a href="/api/runs/${r.id}/mcap" download>MCAP</a> <a href="/api/runs/${r.id}/csv" download>CSV</a>`
       : (r.recording === "failed" ? `recording failed` : "");
-    return `<tr data-run="${r.id}"><td data-label="overlay"><input type="checkbox" class="overlay" value="${r.id}" ${overlay.includes(r.id) ? "checked" : ""} ${active ? "disabled" : ""} aria-label="overlay ${r.id}"></td>` +
+    return `<tr data-run="${r.id}" data-status="${r.status}"><td data-label="overlay"><input type="checkbox" class="overlay" value="${r.id}" ${overlay.includes(r.id) ? "checked" : ""} ${active ? "disabled" : ""} aria-label="overlay ${r.id}"></td>` +
       `<td data-label="run"><button class="link details" data-run="${r.id}">${r.id}</button></td><td data-label="status">${r.status}</td>` +
       `<td data-label="duration" class="${active ? "live-duration" : ""}">${fmt(r.duration, 3)} s</td>` +
       `<td data-label="end">${r.end_reason ?? "–"}</td><td data-label="settling meas. / pred.">${metric(s, "measured", "settling_time")} / ${metric(s, "predicted", "settling_time")} s</td>` +
