@@ -62,6 +62,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench_robustness
 	$(BIN)/python -m benchmarks.bench_balance_emulated
 	$(BIN)/python -m benchmarks.bench_truer_robot
+	$(BIN)/python -m benchmarks.bench_loop_isolation
 
 # every safety scenario of issue 12 at full size (~4 min): a table of expected vs observed
 soak: $(STAMP)

@@ -29,9 +29,9 @@ import httpx
 from nxt_link.brick import ALL_COAST
 from service.domain import ServiceCore, modeling
 from service.records import RunRequest
+from service.records.mcap_files import is_complete, read_metadata
 from service.requests import commands
 from service.requests.schemas import SimulateRequest
-from service.runs.mcap_files import is_complete, read_metadata
 from service.settings import Settings
 from sim.control_law import DesignSpec
 from sim.gains import DiscreteGains

@@ -9,6 +9,7 @@ from pathlib import Path
 import web
 
 PLANT_KINDS = ("sim", "emulated", "nxt")
+LOOP_PLACES = ("process", "thread")     # the loop's own process, or a thread of the service's
 
 
 @dataclass
@@ -29,6 +30,8 @@ class Settings:
     foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
     foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
     shadow: bool = True                                      # step the design model beside each run
+    loop: str = "thread"                                     # where realtime runs loop: process | thread
+    #                                                          (`serve`: process, NXT_BALANCE_LOOP)
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:
@@ -47,6 +50,7 @@ class Settings:
             foxglove_host=env.get("NXT_BALANCE_FOXGLOVE_HOST", "127.0.0.1"),
             foxglove_control={"1": True, "0": False}.get(env.get("NXT_BALANCE_FOXGLOVE_CONTROL", "")),
             shadow=env.get("NXT_BALANCE_SHADOW", "1") != "0",
+            loop=env.get("NXT_BALANCE_LOOP", "process"),
             robot=[r.strip() for r in env.get("NXT_BALANCE_ROBOT", "").split(",") if r.strip()],
         )
         for key, value in overrides.items():
@@ -58,6 +62,8 @@ class Settings:
     def validate(self) -> None:
         if self.plant not in PLANT_KINDS:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
+        if self.loop not in LOOP_PLACES:
+            raise ValueError(f"loop must be one of {', '.join(LOOP_PLACES)}; got {self.loop!r}")
         if not 0 <= self.foxglove_port <= 65535:
             raise ValueError(f"foxglove port must be within [0, 65535] (0 = off); got {self.foxglove_port}")
         if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)

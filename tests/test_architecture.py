@@ -24,7 +24,7 @@ SERVICE_FLOORS: dict[str, set[str]] = {
     "requests": {"domain", "hardware", "records", "errors"},
     "domain": {"runs", "hardware", "telemetry", "records", "errors", "settings"},
     "runs": {"loop", "hardware", "telemetry", "records", "errors"},
-    "loop": {"hardware"},
+    "loop": {"hardware", "records"},     # records: the loop's process finishes a file whose service died
     "hardware": set(),
     "telemetry": set(),
     "reproduction": set(),

@@ -10,7 +10,7 @@ import pytest
 
 from service.domain import ServiceCore
 from service.records import RunRequest
-from service.runs.mcap_files import read_messages
+from service.records.mcap_files import read_messages
 from service.settings import Settings
 from sim import law_registry
 from sim.control_law import ControlLaw, DesignSpec, LoopContext, State

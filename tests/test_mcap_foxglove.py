@@ -35,7 +35,7 @@ def test_finished_run_is_an_indexed_file_with_json_schema_channels(client, tmp_p
 
 
 def test_repaired_crash_file_reads_indexed(client, tmp_path):
-    from service.runs.mcap_files import repair
+    from service.records.mcap_files import repair
     run_id = client.post("/api/runs", json={"duration": 1}).json()["id"]
     wait_ended(client.get, run_id)
     data = client.get(f"/api/runs/{run_id}/mcap").content

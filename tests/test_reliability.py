@@ -24,7 +24,7 @@ from service.domain import ServiceCore
 from service.hardware import Measurement
 from service.loop import LoopEnd, Scheduler, SimulatedClock, Tick
 from service.records import RunRequest
-from service.runs.mcap_files import is_complete, read_messages, read_metadata
+from service.records.mcap_files import is_complete, read_messages, read_metadata
 from service.settings import Settings
 from tests.helpers import LOOPBACK, half_sent_request, nonzero_power_sets, silent_websocket, wait_ended
 
@@ -294,7 +294,9 @@ def test_a_run_whose_disk_stayed_full_downloads_as_a_readable_file(client, monke
 
     from mcap.reader import make_reader
 
-    from service.runs import mcap_files, recorder
+    from service.records import mcap_files
+    from service.runs import recorder
+
     class FullDisk(FillingDisk):
         room = 0
 
@@ -343,7 +345,7 @@ def test_a_stalled_disk_never_blocks_finishing_nor_the_next_start(client, monkey
 
 
 def test_repair_on_a_full_disk_leaves_no_temporary_file_and_the_original_intact(tmp_path, monkeypatch):
-    from service.runs import mcap_files
+    from service.records import mcap_files
     path = tmp_path / "20261213-000000-abcdef.mcap"
     path.write_bytes(mcap_files.MAGIC + b"\x01" * 100)       # an unfinished file
     before = path.read_bytes()

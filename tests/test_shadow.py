@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from service.runs.mcap_files import read_messages
+from service.records.mcap_files import read_messages
 from sim.balance import design_lqr
 from sim.design import PoleSpec, design_discrete
 from sim.params import linear_model_from_params, table1

@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "measured gearbox), e.g. gap_deg=0 coulomb=0 static=0 for an ideal gearbox; the "
                             "simulated or emulated robot's physics, and the model of a real one (repeatable; also "
                             "PUT /api/plant {\"robot\": {...}})")
+    serve.add_argument("--loop", choices=("process", "thread"), default=None,
+                       help="where the control loop runs: its own process (default; nothing the service does "
+                            "can move a deadline, and either side dying leaves the motors off) or a thread of the "
+                            "service's (NXT_BALANCE_LOOP)")
     serve.add_argument("--no-shadow", dest="shadow", action="store_false", default=None,
                        help="do not step the design model beside each run (the dashboard's dashed series)")
     serve.add_argument("--fault", action="append", default=[], metavar="NAME=VALUE",

@@ -1,8 +1,8 @@
 """CPU-heavy requests (previews: seconds of a run simulated offline) away from the control loop.
 
-The loop is a thread of the service's process (service/loop/scheduler.py): anything else that computes in
-that process in pure Python takes the GIL from it (``POST /api/simulate`` during a run at T0 = 10 ms
-cost 27 missed deadlines and 56 ms of lateness).  While a run is active those computations go to a
+With `--loop thread` the loop is a thread of the service's process (service/loop/thread_run.py): anything
+else that computes in that process in pure Python takes the GIL from it (``POST /api/simulate`` during a
+run at T0 = 10 ms cost 27 missed deadlines and 56 ms of lateness).  While a run is active those computations go to a
 separate process, which can only compete for a core, never for the GIL; between runs they run in
 place (no process to start, no arguments to pickle).  At most ``MAX_IN_FLIGHT`` wait at a time:
 more is answered 429, so a client hammering the route cannot queue unbounded work.

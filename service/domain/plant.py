@@ -5,14 +5,39 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import Conflict
-from ..hardware import FaultSpec, Hardware, PlantConfig, make_hardware
+from ..hardware import FaultSpec, Hardware, NxtHardware, PlantConfig, make_hardware
+from ..hardware.brick_process import BrickHost
 
 
 class PlantOwner:
-    def __init__(self, config: PlantConfig, faults: FaultSpec) -> None:
+    """``brick_process``: the emulated brick runs in a process of its own (when the loop does, so that a loop
+    that dies leaves a brick the service can still reach), else in this one."""
+
+    def __init__(self, config: PlantConfig, faults: FaultSpec, brick_process: bool = False) -> None:
         self.config = config
         self.faults = faults
         self.hardware: Hardware | None = None
+        self.brick_process = brick_process
+        self.brick_host: BrickHost | None = None
+
+    def brick_address(self) -> tuple[str, bytes] | None:
+        """The emulated brick's process (started on first need), for the loop's process to connect to."""
+        if self.config.kind != "emulated" or not self.brick_process:
+            return None
+        host = self._brick_host()
+        return host.address, host.authkey
+
+    def _brick_host(self) -> BrickHost:
+        if self.brick_host is None:
+            self.brick_host = BrickHost(self.config.robot)
+        return self.brick_host
+
+    def motors_off_through_link(self) -> None:
+        """The loop's process died with the motors as it left them: a real or emulated brick keeps driving
+        them, so the service turns them off itself, over its own connection to the brick."""
+        hw = self.hardware
+        if isinstance(hw, NxtHardware):
+            hw.take_over_motors_off()
 
     def info(self) -> dict[str, Any]:
         return self.config.as_dict()
@@ -31,8 +56,9 @@ class PlantOwner:
         applied from this start on (times and counts start now)."""
         hw = self.hardware
         if hw is None or hw.sample_time != sample_time or hw.config != self.config:
-            self.close()
-            self.hardware = hw = make_hardware(self.config, sample_time)
+            self._close_hardware()
+            brick = self._brick_host().connect() if self.config.kind == "emulated" and self.brick_process else None
+            self.hardware = hw = make_hardware(self.config, sample_time, brick=brick)
         if self.config.kind == "emulated":
             hw.apply_faults(self.faults)
         return hw
@@ -52,7 +78,13 @@ class PlantOwner:
         if self.hardware is not None:
             self.hardware.motors_off()
 
-    def close(self) -> None:
+    def _close_hardware(self) -> None:
         if self.hardware is not None:
             self.hardware.close()
             self.hardware = None
+
+    def close(self) -> None:
+        self._close_hardware()
+        if self.brick_host is not None:
+            self.brick_host.close()
+            self.brick_host = None

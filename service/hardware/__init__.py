@@ -2,6 +2,8 @@
 emulated brick's faults."""
 from __future__ import annotations
 
+from typing import Any
+
 from .config import PLANT_KINDS, PlantConfig
 from .emulated import EmulatedNxtHardware
 from .faults import FaultSpec
@@ -13,11 +15,13 @@ __all__ = ["PLANT_KINDS", "EmulatedNxtHardware", "FaultSpec", "Hardware", "Hardw
            "NxtHardware", "PlantConfig", "SimulatedHardware", "make_hardware"]
 
 
-def make_hardware(config: PlantConfig, sample_time: float) -> Hardware:
+def make_hardware(config: PlantConfig, sample_time: float, brick: Any = None) -> Hardware:
+    """The plant's hardware; ``brick``: the emulated brick to drive (a RemoteBrick of its own process), else
+    one in this process."""
     if config.kind == "sim":
         return SimulatedHardware(config, sample_time)
     if config.kind == "emulated":
-        return EmulatedNxtHardware(config, sample_time)
+        return EmulatedNxtHardware(config, sample_time, brick)
     if config.kind == "nxt":
         return NxtHardware(config, sample_time)
     raise ValueError(f"unknown plant kind {config.kind!r}")

@@ -3,14 +3,18 @@ inside nxt_link's EmulatedBrick, reached over the real USB code path (the emulat
 
 What it adds to a real brick is what only a rehearsal has: the robot is held and let go by the
 software (calibration), its true state travels with each measurement, it can be pushed, and the
-link's faults can be injected (service/hardware/faults.py).
+link's faults can be injected (service/hardware/faults.py).  The brick is a ``LocalBrick`` in this
+process, or a ``RemoteBrick`` (service/hardware/brick_process.py): the same brick in a process of its own,
+which outlives the loop's process as a real brick outlives its host.
 """
 from __future__ import annotations
+
+from typing import Any, Protocol, cast
 
 from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.usb_backend import EmulatedUsbBackend
 from sim.nxt_robot import NxtRobot
-from sim.params import table1
+from sim.params import PhysicalParams, table1
 
 from . import faults
 from .config import PlantConfig
@@ -20,17 +24,79 @@ from .nxt import NxtHardware
 FIRMWARE_TELEGRAM_PERIOD = 0.001        # s: the firmware handles one telegram per 1 ms tick
 
 
+class BrickEndpoint(Protocol):
+    """The emulated brick as the hardware sees it: a device for the USB backend, and the rehearsal's extras."""
+
+    def hold(self, phi0: float, phi_dot0: float) -> None: ...
+    def release(self) -> None: ...
+    def true_state(self) -> list[float]: ...
+    def push(self, phi_dot_change: float) -> None: ...
+    def apply_faults(self, spec: faults.FaultSpec) -> None: ...
+    def park(self) -> None: ...
+
+
+class LocalBrick:
+    """The brick and its robot in this process."""
+
+    def __init__(self, params: PhysicalParams) -> None:
+        self.robot = NxtRobot(params)
+        self.device = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD))
+
+    def hold(self, phi0: float, phi_dot0: float) -> None:
+        with self.device.lock:
+            self.device.sync()
+            self.robot.reset(phi0, phi_dot0)
+
+    def release(self) -> None:
+        with self.device.lock:
+            self.device.sync()                  # held until now
+            self.robot.release()
+
+    def true_state(self) -> list[float]:
+        with self.device.lock:
+            return [float(v) for v in self.robot.x]
+
+    def push(self, phi_dot_change: float) -> None:
+        with self.device.lock:
+            self.device.sync()                  # the push lands now, not at the last telegram
+            self.robot.push(phi_dot_change)
+
+    def apply_faults(self, spec: faults.FaultSpec) -> None:
+        faults.apply(spec, self.device)
+
+    def park(self) -> None:
+        """Motors off: someone picks the robot up (it moved freely until now)."""
+        with self.device.lock:
+            self.device.sync()
+            self.robot.hold()
+
+    def motor_duties(self) -> list[float]:
+        with self.device.lock:
+            return [self.device.motor_duty(p) for p in range(3)]
+
+    def telegrams(self, since: int) -> tuple[int, list[bytes]]:
+        """(telegrams handled so far, the ones handled after the first ``since`` that the log still holds)."""
+        with self.device.lock:
+            handled, log = self.device.handled, list(self.device.log)
+        return handled, log[max(0, len(log) - (handled - since)):]
+
+    def state(self) -> dict[str, Any]:
+        with self.device.lock:
+            return {"handled": self.device.handled, "held": bool(self.robot.held)}
+
+
 class EmulatedNxtHardware(NxtHardware):
-    def __init__(self, config: PlantConfig, sample_time: float) -> None:
-        self.robot = NxtRobot(config.params() or table1())       # the robot's physics: its ``robot`` settings
+    def __init__(self, config: PlantConfig, sample_time: float, brick: Any = None) -> None:
+        self.brick_endpoint: Any = brick if brick is not None else LocalBrick(config.params() or table1())
+        local = isinstance(self.brick_endpoint, LocalBrick)
+        self.robot = self.brick_endpoint.robot if local else None       # in-process tests reach the robot
+        self.emulated: Any = self.brick_endpoint.device if local else self.brick_endpoint
         self._let_go = False
-        self.emulated = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD))
-        super().__init__(config, sample_time, EmulatedUsbBackend([self.emulated]))
+        device = cast(EmulatedBrick, self.emulated)      # a RemoteBrick has the same face for the backend
+        super().__init__(config, sample_time, EmulatedUsbBackend([device]))
 
     def _hold(self, phi0: float, phi_dot0: float) -> None:
-        with self.emulated.lock:
-            self.emulated.sync()
-            self.robot.reset(phi0, phi_dot0)
+        self.brick_endpoint.hold(phi0, phi_dot0)
 
     def _release(self) -> None:
         """The person holding the robot lets go when the loop runs: at the run's first reading, not when the
@@ -40,26 +106,22 @@ class EmulatedNxtHardware(NxtHardware):
 
     def read(self) -> Measurement:
         if self._let_go:
-            with self.emulated.lock:
-                self.emulated.sync()                  # held until now
-                self.robot.release()
+            self.brick_endpoint.release()
             self._let_go = False
         return super().read()
 
     def _true_state(self) -> list[float] | None:
-        with self.emulated.lock:
-            return [float(v) for v in self.robot.x]
+        return self.brick_endpoint.true_state()
 
     def disturb(self, phi_dot_change: float) -> None:
-        with self.emulated.lock:
-            self.emulated.sync()                      # the push lands now, not at the last telegram
-            self.robot.push(phi_dot_change)
+        self.brick_endpoint.push(phi_dot_change)
 
     def apply_faults(self, spec: faults.FaultSpec) -> None:
-        faults.apply(spec, self.emulated)
+        self.brick_endpoint.apply_faults(spec)
 
     def motors_off(self) -> None:
         super().motors_off()
-        with self.emulated.lock:
-            self.emulated.sync()                      # it moved freely until now
-            self.robot.hold()
+        try:
+            self.brick_endpoint.park()
+        except Exception:  # noqa: BLE001 - motors_off never raises; the telegram above is what turned them off
+            pass

@@ -153,7 +153,8 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
                                      foxglove_port=getattr(args, "foxglove_port", None),
                                      foxglove_host=getattr(args, "foxglove_host", None),
                                      foxglove_control=getattr(args, "foxglove_control", None),
-                                     shadow=getattr(args, "shadow", None), robot=getattr(args, "robot", []))
+                                     shadow=getattr(args, "shadow", None), robot=getattr(args, "robot", []),
+                                     loop=getattr(args, "loop", None))
         FaultSpec.parse(settings.faults)
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)

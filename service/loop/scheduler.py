@@ -1,17 +1,11 @@
 """When the control step runs: a fixed period with absolute deadlines, on its own thread.
 
-It runs in a thread, not in the asyncio event loop and not in a process: a
-thread shares the plant objects (the emulated brick, the USB handle) and the
-controller with the API without any serialization, and gain changes are a
-pointer swap at a sample boundary.  The price is the GIL: the event loop can
-delay the loop thread by up to the interpreter's switch interval, so the
-service lowers it to 0.2 ms (``sys.setswitchinterval``), the loop asks for
-SCHED_FIFO where allowed, and the wall clock sleeps until ~1.5 ms before each
-deadline, then spins.  benchmarks/bench_loop.py measured, at 10 ms with 50
-WebSocket clients and MCAP recording: p99 period jitter 0.3 ms, no missed
-deadline (with SCHED_FIFO; at normal priority the 2-core machine missed 5 in
-60 s).  A process would isolate the GIL completely but needs every gain
-change, sample and plant call marshalled across; not worth it at these rates.
+A realtime run's scheduler runs in the loop's own process (service/loop/worker.py), where nothing else
+takes the interpreter: the service's web server, WebSocket hub, Foxglove server, shadow, recorder and
+model computations are in another process (issue 18: on a thread of the service they moved deadlines by
+up to 70 ms under load).  There it asks for SCHED_FIFO where allowed, and the wall clock sleeps until
+~1.5 ms before each deadline, then spins.  Offline runs (simulated time), tests that reach into the plant
+and `serve --loop thread` run it on a thread of the service's process (service/loop/thread_run.py).
 
 With a ``SimulatedClock`` the same code runs in simulated time: no waiting,
 no missed deadline, every tick exactly on its deadline.
@@ -20,7 +14,6 @@ Consumers get each tick through ``on_sample``, which must hand off and return.
 from __future__ import annotations
 
 import gc
-import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..hardware import HardwareError
+from ..hardware.realtime import raise_priority
 from .clock import Clock
 from .control_step import ControlStep, LoopEnd, Tick
 
@@ -93,7 +87,7 @@ class Scheduler:
         """The loop; ends on the step's end conditions, a stop, a hardware failure or a crash,
         and always with the motors off before anyone hears of the end."""
         if self.clock.realtime:
-            self.priority = _raise_priority()
+            self.priority = raise_priority()
         T = self.sample_time
         end: LoopEnd | None = None
         t_start = deadline = self.clock.now()
@@ -154,21 +148,3 @@ class Scheduler:
         if len(tm.lateness) < MAX_TIMING_KEPT:
             tm.lateness.append(timing.lateness)
             tm.compute.append(tick.compute)
-
-
-def _raise_priority() -> str:
-    """Ask for a real-time (SCHED_FIFO) or at least a higher-priority slot for this thread.
-
-    On a loaded 2-core machine the kernel otherwise deschedules the loop for whole time
-    slices.  Needs root or CAP_SYS_NICE; without them the loop runs at normal priority.
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))   # 0 = this thread on Linux
-        return "SCHED_FIFO 10"
-    except (AttributeError, PermissionError, OSError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
-        return "nice -10"
-    except (AttributeError, PermissionError, OSError):
-        return "normal"

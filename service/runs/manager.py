@@ -10,10 +10,11 @@ from sim.control_law import ControlLaw, LoopContext
 
 from ..errors import Conflict, StorageFailure, Unprocessable
 from ..hardware import Hardware, HardwareError, PlantConfig
+from ..loop.process import LoopProcess
 from ..records import RunInfo, RunRequest
 from ..telemetry import TelemetryHub
 from .recorder import RecordingError
-from .session import ControllerSnapshot, RecordSink, RunSession, SinkFactory
+from .session import ControllerSnapshot, LoopPlace, RecordSink, RunSession, SinkFactory
 from .store import RunStore
 
 MAX_OFFLINE_SAMPLES = 360_000   # one hour at 10 ms: a few seconds of computing
@@ -21,8 +22,11 @@ STOP_WAIT = 10.0                # s a stop waits for the run to finish its file
 
 
 class RunManager:
-    def __init__(self, store: RunStore, hub: TelemetryHub, shadow: bool = True) -> None:
+    def __init__(self, store: RunStore, hub: TelemetryHub, shadow: bool = True, loop_process: bool = False) -> None:
         self.store, self.hub, self.shadow = store, hub, shadow
+        # realtime runs loop in a process of their own (service/loop/process.py), else on a thread of this one
+        self.loop_process: LoopProcess | None = LoopProcess() if loop_process else None
+        self.loop_place: Callable[[], LoopPlace | None] = lambda: None   # set by the core (it knows the plant)
         self.active: RunSession | None = None
         self.measured_delay: float | None = None     # s, median read-to-write of the last NXT run
         self.estops = 0            # emergency stops so far: a start they interrupt must not go on
@@ -67,7 +71,8 @@ class RunManager:
             run_id = self.store.new_id()
             session = RunSession(run_id, self.store.path(run_id), request, hw, plant, ctx,
                                  ControllerSnapshot(law, u_limit), self.hub, on_finished=self._finished,
-                                 on_gains_applied=on_law_applied, more_sinks=self._more_sinks, shadow=self.shadow)
+                                 on_gains_applied=on_law_applied, more_sinks=self._more_sinks, shadow=self.shadow,
+                                 loop_place=self.loop_place() if request.realtime else None)
             estops = self.estops
             try:
                 session.start(metadata, geometry, cancelled=lambda: self.estops != estops)
@@ -103,15 +108,17 @@ class RunManager:
         interrupts (calibrating) is cancelled."""
         self.estops += 1
         run = self.active
-        if hw is not None:
-            hw.motors_off()                      # at once, from this thread, before the loop notices
+        if run is not None:
+            run.motors_off()                     # at once, from this thread, before the loop notices
+        elif hw is not None:
+            hw.motors_off()
         if run is None:
             return {"stopped": None, "motors": "off"}
         return self._stop(run, True, hw).model_dump()
 
     def _stop(self, run: RunSession, emergency: bool, hw: Hardware | None) -> RunInfo:
-        if emergency and hw is not None:
-            hw.motors_off()
+        if emergency:
+            run.motors_off()
         run.stop("emergency_stop" if emergency else "stopped", "emergency stop" if emergency else "stopped by request")
         run.wait(STOP_WAIT)
         return run.info()
@@ -121,10 +128,9 @@ class RunManager:
         if run is None or hw is None:
             raise Conflict("a push needs an active run")
         try:
-            hw.disturb(phi_dot_change)
+            k = run.push(phi_dot_change)
         except HardwareError as exc:
             raise Conflict(str(exc)) from exc
-        k = run.k
         run.publish_event({"type": "push", "k": k, "t": k * run.controller.sample_time,
                            "phi_dot_change": phi_dot_change, "message": f"push of {phi_dot_change:+.3f} rad/s"})
         return {"k": k, "phi_dot_change": phi_dot_change}
@@ -142,10 +148,10 @@ class RunManager:
     def status(self) -> dict[str, Any]:
         run = self.active
         timing = last = None
-        if run is not None and run.scheduler is not None:
+        if run is not None and run.runner is not None:
             state = run.last_state
             last = state.model_dump(exclude_none=True) if state is not None else None
-            tm = run.scheduler.timing
+            tm = run.runner.timing
             if tm.ticks:
                 timing = {"ticks": tm.ticks, "missed": tm.missed,
                           "lateness_ms_p99_recent": tm.lateness_ms(99, recent=500)}
@@ -156,11 +162,14 @@ class RunManager:
         """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
         self.closing = True
         run = self.active
-        if hw is not None:
-            hw.motors_off()
         if run is not None:
+            run.motors_off()
             run.stop("shutdown", "the service is shutting down")
             run.wait(timeout)
+        elif hw is not None:
+            hw.motors_off()
+        if self.loop_process is not None:
+            self.loop_process.close()
 
     # -- the loop's thread, the run's file closed --------------------------------------------------------
     def _more_sinks(self, t0_ns: int) -> list[RecordSink]:
@@ -171,7 +180,7 @@ class RunManager:
             self.store.put(session.info())
             if self.active is session:
                 self.active = None
-            timing = session.scheduler.timing if session.scheduler is not None else None
+            timing = session.runner.timing if session.runner is not None else None
             if session.plant.kind in ("emulated", "nxt") and timing is not None and timing.compute:
                 self.measured_delay = timing.compute_median()
         if self.on_finished is not None:

@@ -23,7 +23,7 @@ from typing import Any, BinaryIO
 from mcap.writer import Writer
 
 from ..records import ENCODING, SCHEMA_ENCODING, channel_schemas, log_time_ns, schema_bytes
-from .mcap_files import CHUNK_SIZE, LIBRARY, RepairFailed, repair, str_map
+from ..records.mcap_files import CHUNK_SIZE, LIBRARY, RepairFailed, repair, str_map
 
 FLUSH_INTERVAL = 0.5
 

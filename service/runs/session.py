@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +19,10 @@ from typing import Any, Protocol
 from sim.control_law import ControlLaw, LoopContext
 
 from ..hardware import Hardware, HardwareError, PlantConfig
-from ..loop import Clock, ControlStep, LoopEnd, Scheduler, SimulatedClock, StepConfig, Tick, TickTiming, WallClock
+from ..loop import Clock, LoopEnd, SimulatedClock, StepConfig, Tick, TickTiming, WallClock
+from ..loop.process import LoopProcess, ProcessRun
+from ..loop.thread_run import ThreadRun
+from ..loop.worker import RunSpec
 from ..records import (
     ControllerRecord,
     EventRecord,
@@ -62,12 +66,21 @@ class ControllerSnapshot:
         return self.law.sample_time
 
 
+@dataclass
+class LoopPlace:
+    """Where a realtime run's loop runs: the loop's own process, and what it needs of the service's plant."""
+
+    process: LoopProcess
+    brick: tuple[str, bytes] | None          # the emulated brick's process
+    motors_off_through_link: Callable[[], None]    # after the loop's process died
+
+
 class RunSession:
     def __init__(self, run_id: str, path: Path, request: RunRequest, hardware: Hardware, plant: PlantConfig,
                  ctx: LoopContext, controller: ControllerSnapshot, hub: TelemetryHub,
                  on_finished: Callable[[RunSession], None],
                  on_gains_applied: Callable[[int, int], None], more_sinks: SinkFactory | None = None,
-                 shadow: bool = True) -> None:
+                 shadow: bool = True, loop_place: LoopPlace | None = None) -> None:
         self.id, self.path, self.request = run_id, path, request
         self.hw, self.plant, self.ctx, self.controller, self.hub = hardware, plant, ctx, controller, hub
         self.on_finished, self.on_gains_applied = on_finished, on_gains_applied
@@ -93,24 +106,30 @@ class RunSession:
         self.t0_ns = 0
         self._last_tf_t: float | None = None
         self._last_scene_t: float | None = None
-        self.step: ControlStep | None = None
-        self.scheduler: Scheduler | None = None
+        self.loop_place = loop_place if request.realtime else None    # offline runs: in this process
+        self.runner: ThreadRun | ProcessRun | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
               cancelled: Callable[[], bool] = lambda: False) -> None:
         """Calibrate (HardwareError if that fails: nothing has started), then open the recording; ``go``
         runs it.  ``cancelled`` is asked after calibrating: an emergency stop meanwhile ends the start there."""
-        self.calibration = self.hw.start(self.request.phi0, self.request.phi_dot0) or {}
+        c, r = self.controller, self.request
+        clock: Clock = WallClock() if r.realtime else SimulatedClock()
+        place = self.loop_place
+        if place is not None:
+            spec = RunSpec(self.plant, c.sample_time, c.law, c.u_limit, r.duration, r.fall_limit, r.phi0, r.phi_dot0,
+                           None, place.brick, str(self.path), os.getpid())
+            self.runner = ProcessRun(place.process, spec, on_sample=self._on_tick, on_event=self.publish_event,
+                                     on_end=self._finish, on_crash=place.motors_off_through_link)
+        else:
+            self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit),
+                                    clock, r.phi0, r.phi_dot0, on_sample=self._on_tick, on_event=self.publish_event,
+                                    on_end=self._finish)
+        self.calibration = self.runner.prepare()
         if cancelled():
-            self.hw.motors_off()
+            self.runner.motors_off()
             raise HardwareError("emergency_stop", "an emergency stop arrived while the run was starting")
-        c = self.controller
-        clock: Clock = WallClock() if self.request.realtime else SimulatedClock()
-        self.step = ControlStep(self.hw, c.law, StepConfig(c.sample_time, self.request.duration, c.u_limit,
-                                                           self.request.fall_limit), on_event=self.publish_event,
-                                phi0=self.request.phi0)
-        self.scheduler = Scheduler(self.step, clock, c.sample_time, on_sample=self._on_tick, on_end=self._finish)
         metadata = {START_RECORD: info_metadata(self.info()), **extra_metadata, "calibration": self.calibration}
         self.geometry, self.t0_ns = geometry, clock.unix_ns()
         self.recorder = McapRecorder(self.path, metadata, self.t0_ns, visual=True,
@@ -118,7 +137,7 @@ class RunSession:
         try:
             self.recorder.start()
         except RecordingError:
-            self.hw.motors_off()
+            self.runner.motors_off()
             raise
         self.sinks = [self.recorder, *(self.more_sinks(self.t0_ns) if self.more_sinks is not None else [])]
         if self.shadow_enabled:
@@ -129,13 +148,26 @@ class RunSession:
     def go(self) -> None:
         """Announce the run (before its first sample exists, so no client clears that away) and start the
         loop.  Separate from ``start``: whoever lists runs must know this one before a client hears of it."""
-        assert self.scheduler is not None
+        assert self.runner is not None
         self.publish_event({"type": "run_started", "k": 0, "t": 0.0, "message": f"run {self.id} started"})
-        self.scheduler.start()
+        self.runner.go()
 
     def stop(self, reason: str, message: str) -> None:
-        if self.step is not None:
-            self.step.stop(reason, message)
+        if self.runner is not None:
+            self.runner.stop(reason, message)
+
+    def motors_off(self) -> None:
+        """At once, from the caller's thread (an emergency stop): in the loop's process if it runs there."""
+        if self.runner is not None:
+            self.runner.motors_off()
+        else:
+            self.hw.motors_off()
+
+    def push(self, phi_dot_change: float) -> int:
+        """The robot pushed (the emulated brick or a simulation); the sample index it landed at."""
+        if self.runner is None:
+            raise HardwareError("not_running", "a push needs an active run")
+        return self.runner.push(phi_dot_change)
 
     def wait(self, timeout: float) -> bool:
         return self.finished.wait(timeout)
@@ -143,20 +175,20 @@ class RunSession:
     def request_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
         if event.get("entry") is not None:
             self._laws[int(event["entry"])] = law
-        if self.step is not None:
-            self.step.request_law(law, event)
+        if self.runner is not None:
+            self.runner.request_law(law, event)
 
     @property
     def k(self) -> int:
-        return self.scheduler.k if self.scheduler is not None else 0
+        return self.runner.k if self.runner is not None else 0
 
     @property
     def last_state(self) -> StateRecord | None:
-        tick = self.scheduler.last_tick if self.scheduler is not None else None
+        tick = self.runner.last_tick if self.runner is not None else None
         return None if tick is None else self._state(tick)
 
     def info(self) -> RunInfo:
-        last = self.scheduler.last_tick if self.scheduler is not None else None
+        last = self.runner.last_tick if self.runner is not None else None
         duration = self.end.t if self.end is not None else (last.t if last is not None else 0.0)
         return RunInfo(id=self.id, status=self.status, started_at=self.started_at, duration=duration,
                        end_reason=self.end.reason if self.end else None,
@@ -260,16 +292,21 @@ class RunSession:
         self.publish_event({"type": "run_ended", "k": end.k, "t": end.t, "reason": end.reason,
                             "message": f"{end.reason}: {end.message}"})
         try:
-            assert self.scheduler is not None
+            assert self.runner is not None
             r, c = self.request, self.controller
             self.summary = summarize(self._t, self._phi, self._u, self._theta, fell=end.reason == "fell",
-                                     timing=self.scheduler.timing, priority=self.scheduler.priority,
+                                     timing=self.runner.timing, priority=self.runner.priority,
                                      ctx=self.ctx, law=c.law, u_limit=c.u_limit, phi0=r.phi0, phi_dot0=r.phi_dot0,
                                      fall_limit=r.fall_limit, gain_changes=self.gain_changes)
         except Exception as exc:  # noqa: BLE001 - a summary failure must not lose the file
             self.summary = {"error": f"summary failed: {exc}"}
-        if self.step is not None:                     # what the controller learned of the robot (its gearbox)
-            self.summary["controller_found"] = self.step.controller.findings()
+        if self.runner is not None:                   # what the controller learned of the robot (its gearbox)
+            self.summary["controller_found"] = self.runner.findings()
+            self.summary["loop"] = "process" if isinstance(self.runner, ProcessRun) else "thread"   # where it ran
+            if isinstance(self.runner, ProcessRun):
+                self.summary["boundary_ms"] = self.runner.crossing_ms()
+                if self.runner.lost:
+                    self.summary["samples_lost"] = self.runner.lost
         if self.shadow is not None:
             self.shadow.close()                       # its last records before the file closes
             last = self.shadow.last

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 
 from ..errors import Conflict, NotFound, StorageFailure, Unprocessable
 from ..records import RUN_ID, RunInfo, StateRecord, csv_columns
-from .mcap_files import RepairFailed, damage, is_complete, read_messages, read_metadata, readable_copy, repair
+from ..records.mcap_files import RepairFailed, damage, is_complete, read_messages, read_metadata, readable_copy, repair
 
 START_RECORD, END_RECORD, CRASH_RECORD, CUT_RECORD = "run", "summary", "crash", "recording_cut"
 CRASH_MESSAGE = "the service stopped without finishing this run; the file was repaired at start-up"

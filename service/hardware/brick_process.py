@@ -1,0 +1,198 @@
+"""The emulated brick as a device of its own: a process that outlives whoever drives it.
+
+A real NXT keeps running its motors when the host process that commanded them dies; only a telegram
+turns them off.  So that rehearsal is true to that, the service runs the emulated brick (nxt_link's
+EmulatedBrick with the robot of sim/nxt_robot.py) in a process of its own, and every process that talks
+to it (the loop's, the service's for faults and for turning the motors off after the loop died) does so
+over the real USB code path: the emulated pyusb backend, whose device forwards each telegram here.
+
+``BrickHost`` (in the service) starts and stops the process; ``RemoteBrick`` is one connection to it, with
+the interface of ``LocalBrick`` (service/hardware/emulated.py): the telegram handler the backend calls and
+the rehearsal's extras (hold, let go, push, true state, faults).
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import secrets
+import tempfile
+import threading
+from multiprocessing.connection import Client, Connection, Listener
+from pathlib import Path
+from typing import Any
+
+from nxt_link.emulator import Unplugged
+
+from .faults import FaultSpec
+
+CALLS = ("hold", "release", "true_state", "push", "apply_faults", "park", "motor_duties", "state", "telegrams")
+
+
+class _Address:
+    def __init__(self, value: bytes) -> None:
+        self.value = value
+
+
+class RemoteBrick:
+    """One connection to the brick's process (thread-safe: one call at a time)."""
+
+    def __init__(self, address: str, authkey: bytes) -> None:
+        self.conn: Connection = Client(address, family="AF_UNIX", authkey=authkey)
+        self._lock = threading.Lock()
+        self.unplugged = False
+        self.config = _Address(self._call("address"))
+
+    def _call(self, op: str, *args: Any) -> Any:
+        with self._lock:
+            try:
+                self.conn.send((op, args))
+                ok, value = self.conn.recv()
+            except (EOFError, OSError) as exc:       # the brick's process is gone: as if unplugged
+                self.unplugged = True
+                raise Unplugged() from exc
+        if not ok:
+            if value == "unplugged":
+                self.unplugged = True
+                raise Unplugged()
+            raise RuntimeError(value)
+        return value
+
+    # -- what the pyusb backend calls ---------------------------------------------------------------
+    def handle(self, telegram: bytes) -> bytes | None:
+        reply: bytes | None = self._call("handle", bytes(telegram))
+        return reply
+
+    # -- the rehearsal's extras (LocalBrick's interface) -------------------------------------------
+    def hold(self, phi0: float, phi_dot0: float) -> None:
+        self._call("hold", phi0, phi_dot0)
+
+    def release(self) -> None:
+        self._call("release")
+
+    def true_state(self) -> list[float]:
+        state: list[float] = self._call("true_state")
+        return state
+
+    def push(self, phi_dot_change: float) -> None:
+        self._call("push", phi_dot_change)
+
+    def apply_faults(self, spec: FaultSpec) -> None:
+        self._call("apply_faults", spec.model_dump())
+
+    def park(self) -> None:
+        self._call("park")
+
+    def motor_duties(self) -> list[float]:
+        """What the brick's three outputs drive now (PWM percent): what a test asks after a crash."""
+        duties: list[float] = self._call("motor_duties")
+        return duties
+
+    def telegrams(self, since: int) -> tuple[int, list[bytes]]:
+        """(telegrams the brick has handled, those after the first ``since``): what a test checks reached it."""
+        result: tuple[int, list[bytes]] = self._call("telegrams", since)
+        return result
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+ORPHAN_LINGER = 5.0        # s the brick runs on after the service died (a test can still ask it), then exits
+
+
+def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) -> None:
+    """The brick's process: one thread per connection, every call under the brick's own lock."""
+    import os
+    import signal
+    import time
+
+    from sim.params import robot_params
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which ends the run in order
+    # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
+    # priority (every thread inherits it), or a busy service would delay its replies (17 missed deadlines
+    # and a run ended by the deadline guard in 60 s at T0 = 10 ms under the issue-18 load)
+    from .realtime import raise_priority
+    raise_priority()
+
+    from .emulated import LocalBrick
+    brick = LocalBrick(robot_params(robot))
+    listener = Listener(address, family="AF_UNIX", authkey=authkey)
+    parent = os.getppid()
+
+    def exit_when_orphaned() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        time.sleep(ORPHAN_LINGER)
+        os._exit(0)
+    threading.Thread(target=exit_when_orphaned, daemon=True).start()
+    ready.set()
+
+    def serve_one(conn: Connection) -> None:
+        while True:
+            try:
+                op, args = conn.recv()
+            except (EOFError, OSError):
+                return
+            try:
+                if op == "handle":
+                    result: Any = brick.device.handle(args[0])
+                elif op == "address":
+                    result = brick.device.config.address
+                elif op == "apply_faults":
+                    brick.apply_faults(FaultSpec.model_validate(args[0]))
+                    result = None
+                elif op in CALLS:
+                    result = getattr(brick, op)(*args)
+                else:
+                    raise ValueError(f"unknown call {op!r}")
+                reply: tuple[bool, Any] = (True, result)
+            except Unplugged:
+                reply = (False, "unplugged")
+            except Exception as exc:  # noqa: BLE001 - the caller hears of it; the brick goes on
+                reply = (False, f"{type(exc).__name__}: {exc}")
+            try:
+                conn.send(reply)
+            except OSError:
+                return
+
+    while True:
+        conn = listener.accept()
+        threading.Thread(target=serve_one, args=(conn,), daemon=True).start()
+
+
+class BrickHost:
+    """The emulated brick's process, started by the service for `--plant emulated`."""
+
+    def __init__(self, robot: dict[str, float]) -> None:
+        self.authkey = secrets.token_bytes(16)
+        self.dir = tempfile.mkdtemp(prefix="nxt-brick-")         # 0700: only this user reaches the brick
+        self.address = str(Path(self.dir) / "brick.sock")
+        # the key beside the socket, for rehearsal tools and tests that ask the brick what its motors do
+        key = Path(self.dir) / "key"
+        key.touch(mode=0o600)
+        key.write_text(self.authkey.hex())
+        ctx = mp.get_context("spawn")
+        ready = ctx.Event()
+        self.process = ctx.Process(target=_serve, args=(self.address, self.authkey, dict(robot), ready),
+                                   name="nxt-balance-brick", daemon=True)
+        self.process.start()
+        if not ready.wait(60):
+            self.close()
+            raise RuntimeError("the emulated brick's process did not start")
+        self.robot = dict(robot)
+
+    def connect(self) -> RemoteBrick:
+        return RemoteBrick(self.address, self.authkey)
+
+    def close(self) -> None:
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(5)
+        for name in ("brick.sock", "key"):
+            (Path(self.dir) / name).unlink(missing_ok=True)
+        if Path(self.dir).exists():
+            Path(self.dir).rmdir()
+
+    def info(self) -> dict[str, Any]:
+        return {"pid": self.process.pid, "socket": self.address, "key_file": str(Path(self.dir) / "key")}

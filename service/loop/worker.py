@@ -1,0 +1,241 @@
+"""The control loop's own process: hardware, law, step and scheduler, and nothing else.
+
+Nothing of the service runs here (no web server, no WebSocket, no recorder, no shadow, no model
+computation), so nothing of it can take the interpreter from the loop.  The service (service/loop/process.py)
+sends commands over a pipe: prepare (build the hardware, calibrate), go, stop, law, push, motors_off,
+faults, close.  Samples go out through shared memory (service/loop/ring.py), which the loop never waits on;
+events (a gain change applied at k, the end) through a queue that a sender thread of this process drains
+into the pipe.  A watchdog ends the run with the motors off when the service stops answering (its
+heartbeat in the shared block is older than ``heartbeat_timeout``); when the service is dead it also
+finishes the run's file (the repair start-up would make), since no one else will.
+"""
+from __future__ import annotations
+
+import gc
+import os
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sim.control_law import ControlLaw
+
+from ..hardware import FaultSpec, Hardware, HardwareError, PlantConfig, make_hardware
+from ..hardware.realtime import raise_priority
+from .clock import WallClock
+from .control_step import ControlStep, LoopEnd, StepConfig, Tick
+from .ring import SampleRing
+from .scheduler import Scheduler, TickTiming
+
+WATCH_PERIOD = 0.02          # s between the watchdog's looks at the heartbeat
+
+
+@dataclass
+class RunSpec:
+    """What a run needs in the loop's process (all of it picklable)."""
+
+    plant: PlantConfig
+    sample_time: float
+    law: ControlLaw
+    u_limit: float | None
+    duration: float | None
+    fall_limit: float
+    phi0: float
+    phi_dot0: float
+    faults: FaultSpec | None
+    brick: tuple[str, bytes] | None          # the emulated brick's process: (address, authkey)
+    path: str                                # the run's MCAP file (finished here only if the service died)
+    service_pid: int
+
+
+def service_alive(pid: int) -> bool:
+    """The service's process exists and is not a zombie (a killed one that its parent has not reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+class LoopWorker:
+    def __init__(self, conn: Any, ring: SampleRing, heartbeat_timeout: float) -> None:
+        self.conn, self.ring, self.heartbeat_timeout = conn, ring, heartbeat_timeout
+        self.out: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self.hw: Hardware | None = None
+        self.spec: RunSpec | None = None
+        self.step: ControlStep | None = None
+        self.scheduler: Scheduler | None = None
+        self.running = False
+        self.service_lost = False
+
+    # -- commands (this process's main thread) -----------------------------------------------------
+    def serve(self) -> None:
+        threading.Thread(target=self._send_out, name="loop-sender", daemon=True).start()
+        threading.Thread(target=self._watch, name="loop-watchdog", daemon=True).start()
+        while True:
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                self._service_gone("the service's end of the pipe closed")
+                self._wait_for_the_run()          # its end (motors off, the file finished) before the process exits
+                return
+            op, rid, args = msg
+            if op == "close":
+                self._halt()
+                return
+            try:
+                result = getattr(self, f"cmd_{op}")(*args)
+                self.out.put(("reply", rid, True, result))
+            except HardwareError as exc:
+                self.out.put(("reply", rid, False, (exc.reason, str(exc))))
+            except Exception as exc:  # noqa: BLE001 - the service hears of it; the loop goes on
+                self.out.put(("reply", rid, False, ("error", f"{type(exc).__name__}: {exc}")))
+
+    def cmd_prepare(self, spec: RunSpec) -> dict[str, Any]:
+        """Build the hardware for the run and calibrate it (HardwareError if that fails: nothing started)."""
+        self._close_hardware()
+        self.spec = spec
+        brick = None
+        if spec.brick is not None:
+            from ..hardware.brick_process import RemoteBrick
+            brick = RemoteBrick(*spec.brick)
+        self.hw = make_hardware(spec.plant, spec.sample_time, brick=brick)
+        if spec.faults is not None and spec.plant.kind == "emulated":
+            self.hw.apply_faults(spec.faults)
+        calibration = self.hw.start(spec.phi0, spec.phi_dot0) or {}
+        self.step = ControlStep(self.hw, spec.law, StepConfig(spec.sample_time, spec.duration, spec.u_limit,
+                                                              spec.fall_limit),
+                                on_event=lambda e: self.out.put(("event", e)), phi0=spec.phi0)
+        self.scheduler = Scheduler(self.step, WallClock(), spec.sample_time, on_sample=self._on_sample,
+                                   on_end=self._on_end)
+        return calibration
+
+    def cmd_go(self) -> None:
+        assert self.scheduler is not None
+        self.running = True
+        # no cyclic garbage collection while the loop runs: this process makes almost only acyclic garbage,
+        # which reference counting frees at once, and a collection pass is a pause the loop would wait for
+        gc.disable()
+        self.scheduler.start()
+
+    def cmd_stop(self, reason: str, message: str) -> None:
+        if self.step is not None:
+            self.step.stop(reason, message)
+
+    def cmd_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
+        if self.step is not None:
+            self.step.request_law(law, event)
+
+    def cmd_motors_off(self) -> None:
+        if self.hw is not None:
+            self.hw.motors_off()
+
+    def cmd_push(self, phi_dot_change: float) -> int:
+        if self.hw is None or not self.running:
+            raise HardwareError("not_running", "a push needs an active run")
+        self.hw.disturb(phi_dot_change)
+        return self.scheduler.k if self.scheduler is not None else 0
+
+    def cmd_faults(self, spec: FaultSpec) -> None:
+        if self.hw is not None:
+            self.hw.apply_faults(spec)
+
+    def cmd_ping(self) -> int:
+        return os.getpid()
+
+    # -- the loop's thread: hand off only ---------------------------------------------------------------
+    def _on_sample(self, tick: Tick, timing: TickTiming) -> None:
+        self.ring.write(tick, timing)
+
+    def _on_end(self, end: LoopEnd) -> None:
+        """After motors off (the scheduler's finally): tell the service, close the link."""
+        self.running = False
+        findings = self.step.controller.findings() if self.step is not None else {}
+        priority = self.scheduler.priority if self.scheduler is not None else "normal"
+        self.out.put(("ended", end, priority, findings, self.ring.written()))
+        self._close_hardware()
+        gc.enable()
+        if self.service_lost and self.spec is not None and not service_alive(self.spec.service_pid):
+            _finish_orphaned_file(Path(self.spec.path), end)
+
+    def _close_hardware(self) -> None:
+        hw, self.hw = self.hw, None
+        if hw is not None:
+            try:
+                hw.close()
+            except Exception:  # noqa: BLE001 - closing a lost link must not stop the next run
+                pass
+
+    # -- the sender and the watchdog ------------------------------------------------------------------
+    def _send_out(self) -> None:
+        while True:
+            item = self.out.get()
+            if item is None:
+                return
+            try:
+                self.conn.send(item)
+            except (OSError, ValueError):
+                return               # the service is gone: the watchdog ends the run
+
+    def _watch(self) -> None:
+        while True:
+            time.sleep(WATCH_PERIOD)
+            spec = self.spec
+            dead = spec is not None and not service_alive(spec.service_pid)
+            if dead or self.ring.heartbeat_age() > self.heartbeat_timeout:
+                self._service_gone("the service died" if dead else
+                                   f"the service has not answered for {self.ring.heartbeat_age():.2f} s")
+                if dead:
+                    return
+            else:
+                self.service_lost = False
+
+    def _service_gone(self, why: str) -> None:
+        """Motors off now and the run ended; nobody could stop it otherwise."""
+        if not self.running or self.service_lost:
+            return
+        self.service_lost = True
+        if self.hw is not None:
+            self.hw.motors_off()
+        if self.step is not None:
+            self.step.stop("service_lost", f"{why}: the loop turned the motors off and ended the run")
+
+    def _wait_for_the_run(self) -> None:
+        if self.scheduler is not None and self.scheduler.thread.is_alive():
+            self.scheduler.thread.join(10)
+
+    def _halt(self) -> None:
+        if self.step is not None:
+            self.step.stop("shutdown", "the service is shutting down")
+        if self.scheduler is not None and self.scheduler.thread.is_alive():
+            self.scheduler.thread.join(5)
+        self._close_hardware()
+        self.out.put(None)
+
+
+def _finish_orphaned_file(path: Path, end: LoopEnd) -> None:
+    """The service died mid-run: its recorder is gone, so finish the file here (what it had flushed)."""
+    from ..records.mcap_files import RepairFailed, is_complete, repair
+    if not path.exists() or is_complete(path):
+        return
+    try:
+        repair(path, {"crash": {"message": f"the service died during the run; the loop ended it ({end.reason}: "
+                                           f"{end.message}) and finished this file"}})
+    except RepairFailed:
+        pass                     # the next start-up repairs it
+
+
+def main(conn: Any, ring_name: str, heartbeat_timeout: float) -> None:
+    """The loop process's entry point (service/loop/process.py starts it)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which stops the run in order
+    # every thread of this process at the loop's priority (threads inherit it): a normal-priority thread
+    # (the watchdog, the sender) preempted by the busy service while it holds the interpreter lock would
+    # hold up the loop thread behind it (measured: 7 missed deadlines in 60 s at T0 = 2 ms under load)
+    raise_priority()
+    from sim.warmup import warm_up
+    warm_up()                                         # compiled code loaded before the first tick
+    ring = SampleRing.attach(ring_name)
+    LoopWorker(conn, ring, heartbeat_timeout).serve()

@@ -1,0 +1,161 @@
+"""The control loop in its own process (issue 18): what crosses the boundary, and what either side dying does.
+
+Both SIGKILL scenarios run on the emulated brick, which lives in a process of its own (as a real brick
+outlives its host): the test asks the brick itself what its motors do 100 ms after the kill.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from service.domain import ServiceCore
+from service.hardware.brick_process import RemoteBrick
+from service.records import RunRequest
+from service.records.mcap_files import is_complete, read_messages, read_metadata
+from service.settings import Settings
+from tests.helpers import Server, wait_ended
+
+pytestmark = pytest.mark.slow
+
+
+def _brick(info: dict) -> RemoteBrick:
+    b = info["emulated_brick"]
+    return RemoteBrick(b["socket"], bytes.fromhex(Path(b["key_file"]).read_text()))
+
+
+def _wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError(f"{what} within {timeout} s")
+
+
+def test_a_run_loops_in_its_own_process_and_every_sample_and_gain_change_crosses_in_order(tmp_path):
+    core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
+    try:
+        run = core.start_run(RunRequest(phi0=math.radians(0.6), duration=2.0))
+        assert core.status()["loop"]["pid"] != os.getpid()
+        time.sleep(0.5)
+        entry = core.tuner.adjust("k_phi", 2.0, force=False)            # lands at a sample boundary there
+        info = wait_ended(lambda path: _get(core, path), run.id, 10)
+        assert info["end_reason"] == "duration" and info["summary"]["loop"] == "process"
+        path = core.store.path(run.id)
+        ks = [m["k"] for topic, _ns, m in read_messages(path, ["/pendulum/state"])]
+        timing = [m["k"] for topic, _ns, m in read_messages(path, ["/pendulum/timing"])]
+        # every tick the loop ran reached the file, in order (k skips only a deadline the loop missed)
+        assert ks == timing == sorted(set(ks)) and len(ks) == info["samples"] and len(ks) > 100
+        assert ks[-1] >= 195
+        changes = info["gain_changes"]
+        assert len(changes) == 1 and 40 <= changes[0]["k"] <= 80           # journaled with the k it landed at
+        assert entry.k == changes[0]["k"]
+    finally:
+        core.shutdown()
+
+
+def _get(core, path):
+    class Answer:
+        def __init__(self, body):
+            self.body = body
+
+        def json(self):
+            return self.body
+    run_id = path.rsplit("/", 1)[1]
+    return Answer(core.store.info(run_id).model_dump())
+
+
+def test_no_write_reaches_the_brick_after_an_emergency_stop_returns_across_the_boundary(tmp_path):
+    """The emergency stop's promise with the loop in another process: once POST /api/estop has returned, no
+    motor command reaches the brick (whose own log, in its own process, says what arrived)."""
+    from nxt_link.brick import ALL_COAST
+    from tests.helpers import nonzero_power_sets
+    core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
+    rng = random.Random(2)
+    late = []
+    try:
+        for _ in range(8):
+            run = core.start_run(RunRequest(phi0=0.01))
+            brick = _brick(core.status()["loop"])
+            time.sleep(rng.uniform(0.05, 0.3))
+            before, _ = brick.telegrams(0)
+            core.emergency_stop()
+            assert core.store.info(run.id).end_reason == "emergency_stop"
+            time.sleep(0.05)                                 # anything still in flight would have landed
+            _handled, since = brick.telegrams(before)
+            stop_at = since.index(ALL_COAST)
+            late += nonzero_power_sets(since[stop_at:])
+            assert brick.motor_duties() == [0.0, 0.0, 0.0]
+            brick.close()
+    finally:
+        core.shutdown()
+    assert late == []
+
+
+def test_sigkill_of_the_loop_process_leaves_the_motors_off_and_the_service_running(tmp_path):
+    core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
+    try:
+        run = core.start_run(RunRequest(phi0=math.radians(0.6)))
+        time.sleep(1.0)
+        brick = _brick(core.status()["loop"])
+        before = brick.motor_duties()
+        pid = core.status()["loop"]["pid"]
+        os.kill(pid, signal.SIGKILL)
+        killed = time.monotonic()
+        time.sleep(0.1)
+        after = brick.motor_duties()
+        print(f"motor duties (PWM %) just before the SIGKILL {before}, 100 ms after {after}")
+        assert any(d != 0 for d in before) and after == [0.0, 0.0, 0.0]
+        info = _wait(lambda: core.store.info(run.id).status == "ended" and core.store.info(run.id), 5,
+                     "the run did not end")
+        assert info.end_reason == "loop_crashed" and "motors off" in info.end_message
+        print(f"run ended loop_crashed {time.monotonic() - killed:.3f} s after the kill")
+        assert is_complete(core.store.path(run.id))
+        again = core.start_run(RunRequest(phi0=math.radians(0.6), duration=0.5))     # a fresh loop process
+        assert core.status()["loop"]["pid"] != pid
+        assert _wait(lambda: core.store.info(again.id).status == "ended", 10, "the next run did not end")
+        assert core.store.info(again.id).end_reason == "duration"
+    finally:
+        core.shutdown()
+
+
+def test_sigkill_of_the_service_leaves_the_motors_off_and_the_runs_file_finished(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    server = Server(runs, plant="emulated")
+    try:
+        run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
+        time.sleep(1.0)
+        loop = httpx.get(server.url + "/api/status").json()["loop"]
+        brick = _brick(loop)
+        before = brick.motor_duties()
+        server.proc.send_signal(signal.SIGKILL)
+        server.proc.wait(5)
+        time.sleep(0.1)
+        after = brick.motor_duties()
+        print(f"motor duties (PWM %) just before the SIGKILL {before}, 100 ms after {after}")
+        assert any(d != 0 for d in before) and after == [0.0, 0.0, 0.0]
+        path = runs / f"{run_id}.mcap"
+        _wait(lambda: is_complete(path), 5, "the loop did not finish the run's file")
+        meta = read_metadata(path)
+        assert "the loop ended it (service_lost" in json.loads(json.dumps(meta["crash"]))["message"]
+        _wait(lambda: not _alive(loop["pid"]), 5, "the loop's process did not exit")
+    finally:
+        server.stop()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
