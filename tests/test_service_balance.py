@@ -86,6 +86,12 @@ def test_design_the_balancer_over_rest(emulated, client):
 
 @pytest.mark.realtime          # the emulated robot keeps its deadlines only on a quiet machine
 def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
+    # on the ideal gearbox: there 0.3 s of the paper's PID (forced: unstable on the robot) only leans the robot
+    # a few degrees; with the default 4 deg of play it fell within those 0.3 s in 5 of 11 tries (its velocity
+    # form takes over at the ~450 rad/s^2 the balancer's last volts give a wheel at rest, and the play decides)
+    ideal = {"kind": "emulated", "robot": {"gap_deg": 0, "coulomb": 0, "static": 0, "battery_resistance": 0,
+                                           "fm": 0.0022}}
+    assert emulated.put("/api/plant", json=ideal).status_code == 200
     run = emulated.post("/api/runs", json={"duration": 1.6, "phi0_deg": 1}).json()
     time.sleep(0.4)
     k_phi = emulated.get("/api/controller").json()["k_phi"]

@@ -362,7 +362,7 @@ def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
          None, ""),
         ("balancing controller, linear law (LQR + estimator)", "as it is",
          simulate_balance(nxt(p, "volts"), linear, 60.0, phi0=math.radians(2), disturbance=push),
-         estimate(linear, runs=1000, duration=30.0).stayed_up, "1,000 robots over the robustness spread"),
+         estimate(linear, runs=300, duration=30.0).stayed_up, "300 robots over the robustness spread"),
         ("balancing controller with its gearbox part (the default)", "as it is",
          simulate_balance(nxt(p, "volts"), quiet, 60.0, phi0=math.radians(2), disturbance=push),
          estimate(quiet, runs=1000, duration=30.0).stayed_up, "1,000 robots over the robustness spread"),
