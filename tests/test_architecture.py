@@ -22,7 +22,7 @@ SERVICE_FLOORS: dict[str, set[str]] = {
     "http_api": {"requests", "domain", "hardware", "telemetry", "records", "errors", "settings"},
     "foxglove_server": {"requests", "domain", "runs", "records", "errors", "settings"},
     "requests": {"domain", "hardware", "records", "errors"},
-    "domain": {"runs", "hardware", "telemetry", "records", "errors", "settings"},
+    "domain": {"runs", "loop", "hardware", "telemetry", "records", "errors", "settings"},
     "runs": {"loop", "hardware", "telemetry", "records", "errors"},
     "loop": {"hardware", "records"},     # records: the loop's process finishes a file whose service died
     "hardware": set(),

@@ -22,7 +22,6 @@ from ..errors import Unprocessable
 from ..hardware import FaultSpec, PlantConfig
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
-from ..runs.session import LoopPlace
 from ..settings import Settings
 from ..telemetry import TelemetryHub
 from .compute_pool import ComputePool
@@ -38,24 +37,18 @@ class ServiceCore:
         self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change
         self.store, self.hub = RunStore(settings.runs_dir), TelemetryHub()
         self.hub.status_provider = self.status
-        in_process = settings.loop == "process"
-        self.runs = RunManager(self.store, self.hub, settings.shadow, loop_process=in_process)
+        own_process = settings.loop == "process"         # the loop's, and the emulated brick's
+        self.runs = RunManager(self.store, self.hub, settings.shadow, loop_process=own_process)
         self.runs.on_finished = lambda _session: self.hub.publish("status", self.status())
         fidelity = settings.fidelity if settings.plant == "sim" else "nxt"
         self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity,
                                             robot=parse_robot(settings.robot)), FaultSpec.parse(settings.faults),
-                                brick_process=in_process)
-        self.runs.loop_place = self._loop_place
+                                brick_process=own_process)
+        self.runs.loop_place = lambda: self.plant.loop_place(self.runs.loop_process)
         self.tuner = Tuner.for_plant(self.context(), self.runs, self.hub, self.context)
         self.modeling = Modeling(ComputePool())
         self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
         self.store.rebuild_index()
-
-    def _loop_place(self) -> LoopPlace | None:
-        """Realtime runs loop in the loop's own process (settings.loop), with the brick's address if emulated."""
-        if self.runs.loop_process is None:
-            return None
-        return LoopPlace(self.runs.loop_process, self.plant.brick_address(), self.plant.motors_off_through_link)
 
     def context(self) -> LoopContext:
         """The loop a law would run in now: the plant's model and the delay measured on it."""
@@ -142,11 +135,9 @@ class ServiceCore:
 
     # -- status and shutdown ------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
-        loop = self.runs.loop_process
-        where: dict[str, Any] = {"place": "process", "pid": loop.pid} if loop is not None else {"place": "thread"}
-        if self.plant.brick_host is not None:
-            where["emulated_brick"] = self.plant.brick_host.info()
-        return {"plant": self.plant.info(), **self.runs.status(), "controller": self.tuner.as_dict(), "loop": where,
+        runs = self.runs.status()
+        runs["loop"].update(self.plant.brick_info())
+        return {"plant": self.plant.info(), **runs, "controller": self.tuner.as_dict(),
                 "clients": len(self.hub.clients), **{name: show() for name, show in self.extras.items()}}
 
     def shutdown(self, timeout: float = 5.0) -> None:

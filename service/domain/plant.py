@@ -7,6 +7,8 @@ from typing import Any
 from ..errors import Conflict
 from ..hardware import FaultSpec, Hardware, NxtHardware, PlantConfig, make_hardware
 from ..hardware.brick_process import BrickHost
+from ..loop.process import LoopProcess
+from ..runs.session import LoopPlace
 
 
 class PlantOwner:
@@ -19,6 +21,13 @@ class PlantOwner:
         self.hardware: Hardware | None = None
         self.brick_process = brick_process
         self.brick_host: BrickHost | None = None
+
+    def loop_place(self, process: LoopProcess | None) -> LoopPlace | None:
+        """Where a realtime run loops: the loop's own process (None: a thread here), told where the brick is."""
+        return None if process is None else LoopPlace(process, self.brick_address(), self.motors_off_through_link)
+
+    def brick_info(self) -> dict[str, Any]:
+        return {"emulated_brick": self.brick_host.info()} if self.brick_host is not None else {}
 
     def brick_address(self) -> tuple[str, bytes] | None:
         """The emulated brick's process (started on first need), for the loop's process to connect to."""

@@ -155,8 +155,10 @@ class RunManager:
             if tm.ticks:
                 timing = {"ticks": tm.ticks, "missed": tm.missed,
                           "lateness_ms_p99_recent": tm.lateness_ms(99, recent=500)}
+        loop = self.loop_process
         return {"run": run.info().model_dump() if run is not None else None, "measured_delay": self.measured_delay,
-                "last_sample": last, "timing": timing}
+                "last_sample": last, "timing": timing,
+                "loop": {"place": "process", "pid": loop.pid} if loop is not None else {"place": "thread"}}
 
     def shutdown(self, hw: Hardware | None, timeout: float) -> None:
         """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
