@@ -10,17 +10,14 @@ Run (from the project root): .venv/bin/python -m benchmarks.bench_balance_emulat
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import tempfile
 import time
 from pathlib import Path
 
 import httpx
-from mcap.reader import make_reader
 
-from tests.helpers import Server
+from tests.helpers import Server, finished_run, mcap_topic
 
 R = 0.04
 
@@ -37,16 +34,10 @@ def main() -> None:
         run = httpx.post(server.url + "/api/runs", json={"duration": args.seconds}).json()
         time.sleep(args.seconds / 2)
         httpx.post(server.url + "/api/plant/disturb", json={"phi_dot_change": 0.3}).raise_for_status()
-        while httpx.get(f"{server.url}/api/runs/{run['id']}").json()["status"] != "ended":
-            time.sleep(0.5)
-        info = httpx.get(f"{server.url}/api/runs/{run['id']}").json()
-        data = httpx.get(f"{server.url}/api/runs/{run['id']}/mcap").content
+        info, data = finished_run(server.url, run["id"])
     finally:
         server.stop()
-
-    def messages(topic: str) -> list[dict]:
-        return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
-    states, events = messages("/pendulum/state"), messages("/pendulum/events")
+    states, events = mcap_topic(data, "/pendulum/state"), mcap_topic(data, "/pendulum/events")
     push = next(e["t"] for e in events if e["type"] == "push")
     deg = math.degrees
     settled = max(abs(s["true_phi"]) for s in states if 2 < s["t"] < push)

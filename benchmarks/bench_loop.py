@@ -24,6 +24,7 @@ import os
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -42,7 +43,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[int]) -> None:
+async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[int],
+                          first_sees: Callable[[str], None] | None = None) -> None:
+    """n WebSocket clients counting sample batches until ``stop``; ``first_sees`` gets client 0's batches."""
     async def one(i: int) -> None:
         async with websockets.connect(url, max_size=None) as ws:
             while not stop.is_set():
@@ -53,6 +56,8 @@ async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[in
                 # the load generator shares the 2 cores with the server: keep it cheap (no parse)
                 if msg.startswith('{"type": "samples"'):
                     counts[i] += 1
+                    if i == 0 and first_sees is not None:
+                        first_sees(msg)
     await asyncio.gather(*(one(i) for i in range(n)))
 
 

@@ -27,33 +27,26 @@ import json
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
 import numpy as np
-import websockets
 from mcap.reader import make_reader
 
 from tests.helpers import Server, free_port
 
-from .bench_loop import foxglove_reader
+from .bench_loop import clients_reading, foxglove_reader
 
 CASES = {"sim": ("sim", 0.002), "emulated": ("emulated", 0.01)}
 
 
-async def _readers(url: str, n: int, stop: asyncio.Event, arrivals: dict[int, float]) -> None:
-    async def one(i: int) -> None:
-        async with websockets.connect(url, max_size=None) as ws:
-            while not stop.is_set():
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    continue
-                if i == 0 and msg.startswith('{"type": "samples"'):      # one client stamps; the rest only read
-                    now = time.time()
-                    for s in json.loads(msg)["samples"]:
-                        arrivals.setdefault(int(s["k"]), now)
-    await asyncio.gather(*(one(i) for i in range(n)))
+def _stamp(arrivals: dict[int, float]) -> Callable[[str], None]:
+    def seen(msg: str) -> None:
+        now = time.time()
+        for sample in json.loads(msg)["samples"]:
+            arrivals.setdefault(int(sample["k"]), now)
+    return seen
 
 
 def _hammer(url: str, path: str, stop: threading.Event, body: dict | None, counter: list[int]) -> None:
@@ -88,7 +81,8 @@ def run_case(plant: str, sample_time: float, seconds: float, clients: int) -> di
         arrivals: dict[int, float] = {}
         ws_stop = asyncio.Event()
         loop = asyncio.new_event_loop()
-        reading = loop.create_task(_readers(url.replace("http", "ws") + "/ws/telemetry", clients, ws_stop, arrivals))
+        reading = loop.create_task(clients_reading(url.replace("http", "ws") + "/ws/telemetry", clients, ws_stop,
+                                                   [0] * clients, _stamp(arrivals)))
         loop.run_until_complete(asyncio.sleep(1.0))
         for w in workers:
             w.start()

@@ -14,8 +14,6 @@ Run (from the project root): .venv/bin/python -m benchmarks.bench_truer_robot [-
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import tempfile
 import time
@@ -23,10 +21,9 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from mcap.reader import make_reader
 
 from sim.limit_cycle import measured_oscillation
-from tests.helpers import Server
+from tests.helpers import Server, finished_run, mcap_topic
 
 R = 0.04
 IDEAL = ["gap_deg=0", "coulomb=0", "static=0"]
@@ -55,16 +52,10 @@ def one_run(args: list[str], gearbox: bool, seconds: float) -> dict:
         if pushed.status_code != 200:
             raise SystemExit(f"the push was refused: {pushed.status_code} {pushed.text}; the run: "
                              f"{httpx.get(run_url).json()}")
-        while httpx.get(f"{url}/api/runs/{run['id']}").json()["status"] != "ended":
-            time.sleep(0.5)
-        info = httpx.get(f"{url}/api/runs/{run['id']}").json()
-        data = httpx.get(f"{url}/api/runs/{run['id']}/mcap").content
+        info, data = finished_run(url, run["id"])
     finally:
         server.stop()
-
-    def messages(topic: str) -> list[dict]:
-        return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
-    states, events = messages("/pendulum/state"), messages("/pendulum/events")
+    states, events = mcap_topic(data, "/pendulum/state"), mcap_topic(data, "/pendulum/events")
     push = next(e["t"] for e in events if e["type"] == "push")
     t = np.array([s["t"] for s in states])
     phi = np.array([s["true_phi"] for s in states])

@@ -6,6 +6,8 @@ A module of the ``tests`` package: tests import it as ``tests.helpers`` and the 
 from __future__ import annotations
 
 import base64
+import io
+import json
 import os
 import shutil
 import socket
@@ -31,6 +33,19 @@ def wait_ended(get, run_id, timeout=20):
             return info
         time.sleep(0.05)
     raise AssertionError(f"run {run_id} did not end within {timeout} s")
+
+
+def finished_run(url: str, run_id: str) -> tuple[dict, bytes]:
+    """Wait (polling) until a run on a real server has ended; its info and its MCAP file's bytes."""
+    while httpx.get(f"{url}/api/runs/{run_id}").json()["status"] != "ended":
+        time.sleep(0.2)
+    return httpx.get(f"{url}/api/runs/{run_id}").json(), httpx.get(f"{url}/api/runs/{run_id}/mcap").content
+
+
+def mcap_topic(data: bytes, topic: str) -> list[dict]:
+    """A recorded topic's JSON messages, in log-time order."""
+    from mcap.reader import make_reader
+    return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
 
 
 def free_port() -> int:
