@@ -10,6 +10,7 @@ from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
+from service.loop.worker import service_alive
 from tests.helpers import Server
 from tests.helpers import wait_ended as _wait_ended
 
@@ -75,9 +76,30 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
         s.stop()
 
 
+def descendants(pid: int) -> list[int]:
+    """Every live process below ``pid`` (from /proc)."""
+    parents: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    parents[int(entry)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    found, frontier = [], [pid]
+    while frontier:
+        p = frontier.pop()
+        children = [c for c, parent in parents.items() if parent == p]
+        found += children
+        frontier += children
+    return found
+
+
 def test_kill_9_mid_run_leaves_a_readable_file(server):
     run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}).json()["id"]
     time.sleep(1.6)                  # past three 0.5 s flushes
+    family = descendants(server.proc.pid)      # the loop's process (via the forkserver), the compute pool, ...
+    assert len(family) >= 2
     killed_at_ns = time.time_ns()
     os.kill(server.proc.pid, signal.SIGKILL)
     server.proc.wait(10)
@@ -87,6 +109,11 @@ def test_kill_9_mid_run_leaves_a_readable_file(server):
     last_ns = states[-1][0]
     assert (killed_at_ns - last_ns) / 1e9 <= 1.0          # at most 1 s lost
     assert [s["k"] for _, s in states] == list(range(len(states)))
+    # nothing the service started outlives it for long (a pool worker used to wait on its queue for good)
+    deadline = time.monotonic() + 5
+    while [p for p in family if service_alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert [p for p in family if service_alive(p)] == []
     # the next start repairs it and marks the crash
     s2 = Server(server.runs_dir)
     try:

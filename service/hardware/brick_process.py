@@ -108,6 +108,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
     import time
 
     from sim.params import robot_params
+    from sim.warmup import warm_up
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which ends the run in order
     # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
     # priority (every thread inherits it), or a busy service would delay its replies (17 missed deadlines
@@ -116,6 +117,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
     raise_priority()
 
     from .emulated import LocalBrick
+    warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
     brick = LocalBrick(robot_params(robot))
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
     parent = os.getppid()
@@ -126,6 +128,14 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
         time.sleep(ORPHAN_LINGER)
         os._exit(0)
     threading.Thread(target=exit_when_orphaned, daemon=True).start()
+    # no collector pauses in a device: everything alive now (numpy, numba, the robot) frozen out of the cyclic
+    # collector's reach, which is then off (a telegram's garbage is acyclic; reference counting frees it).
+    # Without this a full collection over the imported modules stalled a reply for ~100 ms: a run on the
+    # emulated brick ended by the deadline guard (100 ms of missed deadlines) 42 s in.
+    import gc
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     ready.set()
 
     def serve_one(conn: Connection) -> None:
