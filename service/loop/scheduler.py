@@ -3,7 +3,8 @@
 A realtime run's scheduler runs in the loop's own process (service/loop/worker.py), where nothing else
 takes the interpreter: the service's web server, WebSocket hub, Foxglove server, shadow, recorder and
 model computations are in another process (issue 18: on a thread of the service they moved deadlines by
-up to 70 ms under load).  There it asks for SCHED_FIFO where allowed, and the wall clock sleeps until
+up to 70 ms under load; in its own process at T0 = 2 ms under the same load 0-26 deadlines a minute are
+still missed, cause not found).  There it asks for SCHED_FIFO where allowed, and the wall clock sleeps until
 ~1.5 ms before each deadline, then spins.  Offline runs (simulated time), tests that reach into the plant
 and `serve --loop thread` run it on a thread of the service's process (service/loop/thread_run.py).
 
