@@ -67,6 +67,7 @@ class RunStore:
             self.dir.mkdir(parents=True, exist_ok=True)
         self._runs: dict[str, RunInfo] = {}
         self._lock = threading.Lock()
+        self._repair_lock = threading.Lock()
         self.active_info: Callable[[], RunInfo | None] = lambda: None     # the run now recording (RunManager)
 
     # -- identity and paths -------------------------------------------------------------------
@@ -151,7 +152,9 @@ class RunStore:
             return path
         extra = {END_RECORD: info_metadata(self.info(run_id)), CUT_RECORD: {"message": CUT_MESSAGE}}
         try:
-            repair(path, extra)
+            with self._repair_lock:                  # two downloads at once must not write one temporary file
+                if not is_complete(path):
+                    repair(path, extra)
             return path
         except RepairFailed as exc:
             if path.stat().st_size > MAX_MEMORY_COPY:
