@@ -56,7 +56,7 @@ def _hammer(url: str, path: str, stop: threading.Event, body: dict | None, count
             counter[0] += r.status_code < 300
 
 
-def run_case(plant: str, sample_time: float, seconds: float, clients: int) -> dict:
+def run_case(plant: str, sample_time: float, seconds: float, clients: int, keep: Path | None = None) -> dict:
     runs = Path(tempfile.mkdtemp()) / "runs"
     runs.mkdir()
     fox_port = free_port()
@@ -101,6 +101,9 @@ def run_case(plant: str, sample_time: float, seconds: float, clients: int) -> di
         data = httpx.get(f"{url}/api/runs/{run['id']}/mcap").content
     finally:
         server.stop()
+    if keep is not None:                          # the run's file, to look at a miss afterwards
+        keep.mkdir(parents=True, exist_ok=True)
+        (keep / f"{plant}-{run['id']}.mcap").write_bytes(data)
     timing: dict[int, dict] = {}
     logged: dict[int, int] = {}
     for _s, channel, msg in make_reader(io.BytesIO(data)).iter_messages(topics=["/pendulum/timing",
@@ -138,13 +141,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60)
     ap.add_argument("--clients", type=int, default=100)
     ap.add_argument("--only", choices=list(CASES))
+    ap.add_argument("--keep", type=Path, help="a directory to keep each run's MCAP file in")
     a = ap.parse_args()
     print(f"== the loop under load: {a.clients} WebSocket clients + a Foxglove client + shadow + 2 x POST "
           f"/api/simulate + a CSV download loop, {a.seconds:g} s")
     for name, (plant, T0) in CASES.items():
         if a.only and name != a.only:
             continue
-        r = run_case(plant, T0, a.seconds, a.clients)
+        r = run_case(plant, T0, a.seconds, a.clients, a.keep)
         j, late, lat = r["jitter"], r["late"], r["latency"]
         print(f"{name} (T0 = {T0 * 1e3:g} ms): ended {r['end']}, {r['samples']} samples, missed {r['missed']}; "
               f"period jitter p50 {j[0]:.3f} p99 {j[1]:.3f} max {j[2]:.3f} ms; lateness p50 {late[0]:.3f} "
