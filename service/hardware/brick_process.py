@@ -111,8 +111,9 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
     from sim.warmup import warm_up
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which ends the run in order
     # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
-    # priority (every thread inherits it), or a busy service would delay its replies (17 missed deadlines
-    # and a run ended by the deadline guard in 60 s at T0 = 10 ms under the issue-18 load)
+    # priority (every thread inherits it), so that a busy service cannot delay its replies (under the
+    # issue-18 load, before this and the collector fix below: 17 missed deadlines in 60 s at T0 = 10 ms and
+    # a run ended by the deadline guard; the two fixes were not measured apart)
     from .realtime import raise_priority
     raise_priority()
 
