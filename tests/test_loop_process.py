@@ -18,7 +18,7 @@ import pytest
 
 from service.domain import ServiceCore
 from service.hardware.brick_process import RemoteBrick
-from service.loop.worker import service_alive
+from service.hardware.lifetime import process_alive
 from service.records import RunRequest
 from service.records.mcap_files import is_complete, read_messages, read_metadata
 from service.settings import Settings
@@ -149,6 +149,6 @@ def test_sigkill_of_the_service_leaves_the_motors_off_and_the_runs_file_finished
         _wait(lambda: is_complete(path), 5, "the loop did not finish the run's file")
         meta = read_metadata(path)
         assert "the loop ended it (service_lost" in json.loads(json.dumps(meta["crash"]))["message"]
-        _wait(lambda: not service_alive(loop["pid"]), 5, "the loop's process did not exit")
+        _wait(lambda: not process_alive(loop["pid"]), 5, "the loop's process did not exit")
     finally:
         server.stop()

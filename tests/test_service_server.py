@@ -10,7 +10,7 @@ from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
-from service.loop.worker import service_alive
+from service.hardware.lifetime import process_alive
 from tests.helpers import Server
 from tests.helpers import wait_ended as _wait_ended
 
@@ -111,9 +111,9 @@ def test_kill_9_mid_run_leaves_a_readable_file(server):
     assert [s["k"] for _, s in states] == list(range(len(states)))
     # nothing the service started outlives it for long (a pool worker used to wait on its queue for good)
     deadline = time.monotonic() + 5
-    while [p for p in family if service_alive(p)] and time.monotonic() < deadline:
+    while [p for p in family if process_alive(p)] and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert [p for p in family if service_alive(p)] == []
+    assert [p for p in family if process_alive(p)] == []
     # the next start repairs it and marks the crash
     s2 = Server(server.runs_dir)
     try:

@@ -16,6 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from ..errors import Busy
+from ..hardware.lifetime import exit_when_orphaned
 
 T = TypeVar("T")
 
@@ -24,23 +25,11 @@ TIMEOUT = 60.0         # s: no preview takes that long (30 s of simulated time i
 
 
 def _warm_worker() -> None:
-    _exit_when_orphaned()
+    # the worker ends when the service is gone: a SIGKILLed service's pool worker otherwise waited on its
+    # queue for good (24 of them, 5.4 GB, after a few suite runs that kill servers)
+    exit_when_orphaned(poll=0.5)
     from sim.warmup import warm_up
     warm_up()
-
-
-def _exit_when_orphaned(poll: float = 0.5) -> None:
-    """The worker ends when the service is gone: a SIGKILLed service's pool worker otherwise waited on its
-    queue for good (24 of them, 5.4 GB, after a few suite runs that kill servers)."""
-    import os
-    import time
-    parent = os.getppid()
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(poll)
-        os._exit(0)
-    threading.Thread(target=watch, name="orphan-watch", daemon=True).start()
 
 
 class ComputePool:

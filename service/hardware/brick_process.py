@@ -24,7 +24,7 @@ from nxt_link.emulator import Unplugged
 
 from .faults import FaultSpec
 
-CALLS = ("hold", "release", "true_state", "push", "apply_faults", "park", "motor_duties", "state", "telegrams")
+CALLS = ("hold", "release", "true_state", "push", "apply_faults", "park", "motor_duties", "telegrams")
 
 
 class _Address:
@@ -103,9 +103,7 @@ ORPHAN_LINGER = 5.0        # s the brick runs on after the service died (a test 
 
 def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) -> None:
     """The brick's process: one thread per connection, every call under the brick's own lock."""
-    import os
     import signal
-    import time
 
     from sim.params import robot_params
     from sim.warmup import warm_up
@@ -114,6 +112,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
     # priority (every thread inherits it), so that a busy service cannot delay its replies (under the
     # issue-18 load, before this and the collector fix below: 17 missed deadlines in 60 s at T0 = 10 ms and
     # a run ended by the deadline guard; the two fixes were not measured apart)
+    from .lifetime import exit_when_orphaned
     from .realtime import raise_priority
     raise_priority()
 
@@ -121,14 +120,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
     warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
     brick = LocalBrick(robot_params(robot))
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
-    parent = os.getppid()
-
-    def exit_when_orphaned() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.2)
-        time.sleep(ORPHAN_LINGER)
-        os._exit(0)
-    threading.Thread(target=exit_when_orphaned, daemon=True).start()
+    exit_when_orphaned(linger=ORPHAN_LINGER)
     # no collector pauses in a device: everything alive now (numpy, numba, the robot) frozen out of the cyclic
     # collector's reach, which is then off (a telegram's garbage is acyclic; reference counting frees it).
     # Without this a full collection over the imported modules stalled a reply for ~100 ms: a run on the

@@ -80,17 +80,15 @@ class LocalBrick:
             handled, log = self.device.handled, list(self.device.log)
         return handled, log[max(0, len(log) - (handled - since)):]
 
-    def state(self) -> dict[str, Any]:
-        with self.device.lock:
-            return {"handled": self.device.handled, "held": bool(self.robot.held)}
 
 
 class EmulatedNxtHardware(NxtHardware):
-    def __init__(self, config: PlantConfig, sample_time: float, brick: Any = None) -> None:
-        self.brick_endpoint: Any = brick if brick is not None else LocalBrick(config.params() or table1())
-        local = isinstance(self.brick_endpoint, LocalBrick)
-        self.robot = self.brick_endpoint.robot if local else None       # in-process tests reach the robot
-        self.emulated: Any = self.brick_endpoint.device if local else self.brick_endpoint
+    def __init__(self, config: PlantConfig, sample_time: float, brick: BrickEndpoint | None = None) -> None:
+        endpoint = brick if brick is not None else LocalBrick(config.params() or table1())
+        self.brick_endpoint: BrickEndpoint = endpoint
+        local = endpoint if isinstance(endpoint, LocalBrick) else None
+        self.robot = local.robot if local is not None else None          # in-process tests reach the robot
+        self.emulated: Any = local.device if local is not None else endpoint
         self._let_go = False
         device = cast(EmulatedBrick, self.emulated)      # a RemoteBrick has the same face for the backend
         super().__init__(config, sample_time, EmulatedUsbBackend([device]))

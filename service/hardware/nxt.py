@@ -152,14 +152,12 @@ class NxtHardware:
         """Turn the motors off over this process's own link, opening it if it is not (the loop's process,
         which had it, died); never raises."""
         with self.lock:
-            self._halted = True
-            self._last_volts = 0.0
             try:
                 if not self.brick.transport.connected:
                     self.brick.transport.connect()
-                self.brick.coast()
             except Exception:  # noqa: BLE001 - a link that is gone: nothing more to do from here
-                self.brick.motors_off_quietly()
+                pass
+            self.motors_off()
             self.brick.close()
 
     def close(self) -> None:

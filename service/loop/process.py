@@ -40,11 +40,6 @@ REPLY_TIMEOUT = 30.0         # s a command waits for its answer (prepare calibra
 PRELOAD = ["service.loop.worker", "service.hardware", "sim.warmup"]
 
 
-class LoopProcessDied(HardwareError):
-    def __init__(self, message: str) -> None:
-        super().__init__("loop_crashed", message)
-
-
 class LoopProcess:
     def __init__(self, heartbeat_timeout: float = HEARTBEAT_TIMEOUT) -> None:
         self.heartbeat_timeout = heartbeat_timeout
@@ -205,9 +200,6 @@ class ProcessRun:
         k: int = self.loop.call("push", phi_dot_change, timeout=2.0)
         return k
 
-    def apply_faults(self, spec: Any) -> None:
-        self.loop.call("faults", spec, timeout=2.0)
-
     def findings(self) -> dict[str, Any] | None:
         return self._findings
 
@@ -245,7 +237,8 @@ class ProcessRun:
             self.lost += lost
             for slot in slots:
                 self._deliver_events(slot.tick.k)
-                self._account(slot.tick, slot.timing)
+                self.timing.add(slot.timing.lateness, slot.tick.compute, slot.timing.missed)
+                self.k, self.last_tick = slot.tick.k, slot.tick
                 if len(self.crossing) < MAX_TIMING_KEPT:
                     self.crossing.append(time.monotonic() - slot.written_at)
                 self.on_sample(slot.tick, slot.timing)
@@ -270,14 +263,5 @@ class ProcessRun:
         for event in ready:
             self.on_event(event)
 
-    def _account(self, tick: Tick, timing: TickTiming) -> None:
-        tm = self.timing
-        tm.ticks += 1
-        tm.missed = timing.missed
-        if len(tm.lateness) < MAX_TIMING_KEPT:
-            tm.lateness.append(timing.lateness)
-            tm.compute.append(tick.compute)
-        self.k, self.last_tick = tick.k, tick
 
-
-__all__ = ["LoopProcess", "LoopProcessDied", "ProcessRun", "RunSpec"]
+__all__ = ["LoopProcess", "ProcessRun", "RunSpec"]

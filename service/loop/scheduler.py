@@ -46,6 +46,16 @@ class Timing:
     lateness: list[float] = field(default_factory=list)
     compute: list[float] = field(default_factory=list)
 
+    def add(self, lateness: float, compute: float, missed: int | None = None) -> None:
+        """One tick: its lateness and read -> write, s (kept up to MAX_TIMING_KEPT); ``missed`` so far, where
+        the caller counts them elsewhere (the loop's own process)."""
+        self.ticks += 1
+        if missed is not None:
+            self.missed = missed
+        if len(self.lateness) < MAX_TIMING_KEPT:
+            self.lateness.append(lateness)
+            self.compute.append(compute)
+
     def lateness_ms(self, q: float, recent: int | None = None) -> float:
         """The q-th percentile of the lateness, ms (over the last ``recent`` ticks if given)."""
         values = self.lateness[-recent:] if recent else self.lateness
@@ -107,7 +117,7 @@ class Scheduler:
                 timing = TickTiming(started - deadline, T if previous_start is None else started - previous_start,
                                     self.timing.missed)
                 previous_start = started
-                self._account(tick, timing)
+                self.timing.add(timing.lateness, tick.compute)
                 self.last_tick = tick
                 self.on_sample(tick, timing)
                 end = self.step.after(tick)
@@ -142,10 +152,3 @@ class Scheduler:
                 # frozen objects are never collected: without this every finished run (its samples, its
                 # reference cycles) stayed in memory for good, ~350 MB per hour at 500 Hz
                 gc.unfreeze()
-
-    def _account(self, tick: Tick, timing: TickTiming) -> None:
-        tm = self.timing
-        tm.ticks += 1
-        if len(tm.lateness) < MAX_TIMING_KEPT:
-            tm.lateness.append(timing.lateness)
-            tm.compute.append(tick.compute)

@@ -41,9 +41,6 @@ class ThreadRun:
         self.hw.disturb(phi_dot_change)
         return self.scheduler.k
 
-    def apply_faults(self, spec: Any) -> None:
-        self.hw.apply_faults(spec)
-
     def findings(self) -> dict[str, Any] | None:
         return self.step.controller.findings()
 

@@ -23,7 +23,8 @@ from typing import Any
 
 from sim.control_law import ControlLaw
 
-from ..hardware import FaultSpec, Hardware, HardwareError, PlantConfig, make_hardware
+from ..hardware import Hardware, HardwareError, PlantConfig, make_hardware
+from ..hardware.lifetime import process_alive
 from ..hardware.realtime import raise_priority
 from .clock import WallClock
 from .control_step import ControlStep, LoopEnd, StepConfig, Tick
@@ -45,19 +46,9 @@ class RunSpec:
     fall_limit: float
     phi0: float
     phi_dot0: float
-    faults: FaultSpec | None
     brick: tuple[str, bytes] | None          # the emulated brick's process: (address, authkey)
     path: str                                # the run's MCAP file (finished here only if the service died)
     service_pid: int
-
-
-def service_alive(pid: int) -> bool:
-    """The service's process exists and is not a zombie (a killed one that its parent has not reaped)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 class LoopWorker:
@@ -102,9 +93,7 @@ class LoopWorker:
         if spec.brick is not None:
             from ..hardware.brick_process import RemoteBrick
             brick = RemoteBrick(*spec.brick)
-        self.hw = make_hardware(spec.plant, spec.sample_time, brick=brick)
-        if spec.faults is not None and spec.plant.kind == "emulated":
-            self.hw.apply_faults(spec.faults)
+        self.hw = make_hardware(spec.plant, spec.sample_time, brick=brick)   # faults: the service sets them
         calibration = self.hw.start(spec.phi0, spec.phi_dot0) or {}
         self.step = ControlStep(self.hw, spec.law, StepConfig(spec.sample_time, spec.duration, spec.u_limit,
                                                               spec.fall_limit),
@@ -139,10 +128,6 @@ class LoopWorker:
         self.hw.disturb(phi_dot_change)
         return self.scheduler.k if self.scheduler is not None else 0
 
-    def cmd_faults(self, spec: FaultSpec) -> None:
-        if self.hw is not None:
-            self.hw.apply_faults(spec)
-
     def cmd_ping(self) -> int:
         return os.getpid()
 
@@ -158,7 +143,7 @@ class LoopWorker:
         self.out.put(("ended", end, priority, findings, self.ring.written()))
         self._close_hardware()
         gc.enable()
-        if self.service_lost and self.spec is not None and not service_alive(self.spec.service_pid):
+        if self.service_lost and self.spec is not None and not process_alive(self.spec.service_pid):
             _finish_orphaned_file(Path(self.spec.path), end)
 
     def _close_hardware(self) -> None:
@@ -184,7 +169,7 @@ class LoopWorker:
         while True:
             time.sleep(WATCH_PERIOD)
             spec = self.spec
-            dead = spec is not None and not service_alive(spec.service_pid)
+            dead = spec is not None and not process_alive(spec.service_pid)
             if dead or self.ring.heartbeat_age() > self.heartbeat_timeout:
                 self._service_gone("the service died" if dead else
                                    f"the service has not answered for {self.ring.heartbeat_age():.2f} s")
@@ -210,8 +195,7 @@ class LoopWorker:
     def _halt(self) -> None:
         if self.step is not None:
             self.step.stop("shutdown", "the service is shutting down")
-        if self.scheduler is not None and self.scheduler.thread.is_alive():
-            self.scheduler.thread.join(5)
+        self._wait_for_the_run()
         self._close_hardware()
         self.out.put(None)
 

@@ -108,13 +108,11 @@ class RunManager:
         interrupts (calibrating) is cancelled."""
         self.estops += 1
         run = self.active
-        if run is not None:
-            run.motors_off()                     # at once, from this thread, before the loop notices
-        elif hw is not None:
-            hw.motors_off()
         if run is None:
+            if hw is not None:
+                hw.motors_off()
             return {"stopped": None, "motors": "off"}
-        return self._stop(run, True, hw).model_dump()
+        return self._stop(run, True, hw).model_dump()   # motors off first, from this thread, then the end
 
     def _stop(self, run: RunSession, emergency: bool, hw: Hardware | None) -> RunInfo:
         if emergency:

@@ -119,7 +119,7 @@ class RunSession:
         place = self.loop_place
         if place is not None:
             spec = RunSpec(self.plant, c.sample_time, c.law, c.u_limit, r.duration, r.fall_limit, r.phi0, r.phi_dot0,
-                           None, place.brick, str(self.path), os.getpid())
+                           place.brick, str(self.path), os.getpid())
             self.runner = ProcessRun(place.process, spec, on_sample=self._on_tick, on_event=self.publish_event,
                                      on_end=self._finish, on_crash=place.motors_off_through_link)
         else:

@@ -1,0 +1,28 @@
+"""How long the service's helper processes live: whether a process is still there, and ending one whose
+parent is gone (the emulated brick, the compute pool's worker: a SIGKILLed service leaves them behind)."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+
+def process_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (a killed one that its parent has not reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def exit_when_orphaned(poll: float = 0.2, linger: float = 0.0) -> None:
+    """A daemon thread that ends this process ``linger`` s after its parent is gone."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        time.sleep(linger)
+        os._exit(0)
+    threading.Thread(target=watch, name="orphan-watch", daemon=True).start()
