@@ -3,9 +3,16 @@ import warnings
 
 import pytest
 
-from tests.helpers import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, Server
+from tests.helpers import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, MachineStalls, Server
 
 warnings.filterwarnings("ignore", message=".*httpx2.*")
+
+
+@pytest.fixture
+def machine_stalls():
+    """The machine's own stalls during a wall-clock test (tests/helpers.py, MachineStalls)."""
+    with MachineStalls() as stalls:
+        yield stalls
 
 
 @pytest.fixture

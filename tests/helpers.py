@@ -48,6 +48,64 @@ def mcap_topic(data: bytes, topic: str) -> list[dict]:
     return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
 
 
+class MachineStalls:
+    """What the machine itself did during a wall-clock test: a SCHED_FIFO thread that sleeps 1 ms and notes
+    every wake-up more than 5 ms late.  It runs no code of the project, so a stall it sees is the machine's:
+    on these virtual machines the host takes a CPU away for milliseconds now and then, even with the CPUs
+    kept out of halt (benchmarks/bench_idle_wakeup.py: up to 26 ms on an idle machine), and a CI host can
+    do it for longer.  The loop's deadline guard then ends a run (100 ms of overruns), as it should on a
+    robot; a test that needs the run to reach its duration can tell that case from a fault of ours."""
+
+    LATE = 0.005            # s past the 1 ms sleep that counts as a stall
+    PROVEN_WORST = 0.020    # s: one stall this long, or
+    PROVEN_TOTAL = 0.050    # s of stalls in all, is the machine's doing, not ours
+
+    def __init__(self) -> None:
+        import threading
+        self.stalls: list[tuple[float, float]] = []         # (perf_counter at the sleep, s late)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="machine-stalls", daemon=True)
+
+    def _watch(self) -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))     # as the loop's threads
+        except (AttributeError, PermissionError, OSError):
+            pass
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            time.sleep(0.001)
+            late = time.perf_counter() - t0 - 0.001
+            if late > self.LATE:
+                self.stalls.append((t0, late))
+
+    def __enter__(self) -> MachineStalls:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def proven(self) -> bool:
+        lates = [late for _t, late in self.stalls]
+        return bool(lates) and (max(lates) >= self.PROVEN_WORST or sum(lates) >= self.PROVEN_TOTAL)
+
+    def describe(self) -> str:
+        lates = [late * 1e3 for _t, late in self.stalls]
+        return (f"{len(lates)} stalls of the machine, worst {max(lates):.0f} ms, {sum(lates):.0f} ms in all"
+                if lates else "no stall of the machine")
+
+
+def require_duration_end(info: dict, stalls: MachineStalls) -> None:
+    """The run reached its duration; or the deadline guard ended it while the machine (seen by ``stalls``)
+    stalled: then the test cannot be made on this machine now, and is skipped saying so."""
+    import pytest
+    if info["end_reason"] == "deadline_misses" and stalls.proven():
+        pytest.skip(f"the machine stalled during the run ({stalls.describe()}); the deadline guard ended it "
+                    f"({info.get('end_message') or info.get('message')})")
+    assert info["end_reason"] == "duration", (info, stalls.describe())
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

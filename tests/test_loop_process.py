@@ -64,6 +64,36 @@ def test_a_run_loops_in_its_own_process_and_every_sample_and_gain_change_crosses
         core.shutdown()
 
 
+def _holds_cpu_wake_request(pid: int) -> bool:
+    from service.hardware.realtime import CPU_LATENCY_DEVICE
+    fds = Path(f"/proc/{pid}/fd")
+    return any(os.readlink(fd) == CPU_LATENCY_DEVICE for fd in fds.iterdir() if fd.is_symlink())
+
+
+@pytest.mark.skipif(not os.access("/dev/cpu_dma_latency", os.W_OK), reason="needs write access to PM QoS")
+def test_the_loop_keeps_the_cpus_awake_during_a_run_and_only_then(tmp_path, monkeypatch):
+    core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
+    try:
+        pid = core.status()["loop"]["pid"]
+        assert not _holds_cpu_wake_request(pid)                       # an idle service lets its CPUs sleep
+        run = core.start_run(RunRequest(phi0=math.radians(0.6), duration=0.6))
+        _wait(lambda: _holds_cpu_wake_request(pid), 1.0, "the loop's process holds the PM QoS request")
+        info = wait_ended(lambda path: _get(core, path), run.id, 10)
+        assert "CPU wake-up <= 0 us" in info["summary"]["measured"]["timing"]["priority"]
+        _wait(lambda: not _holds_cpu_wake_request(pid), 1.0, "the request is dropped when the run ends")
+    finally:
+        core.shutdown()
+
+
+def test_a_wrong_cpu_wake_setting_stops_the_service_from_starting(tmp_path, monkeypatch):
+    monkeypatch.setenv("NXT_BALANCE_CPU_WAKE_US", "-5")
+    with pytest.raises(ValueError, match="NXT_BALANCE_CPU_WAKE_US must be >= 0"):
+        ServiceCore(Settings(plant="sim", runs_dir=tmp_path))
+    monkeypatch.setenv("NXT_BALANCE_CPU_WAKE_US", "soon")
+    with pytest.raises(ValueError, match="whole number of µs"):
+        ServiceCore(Settings(plant="sim", runs_dir=tmp_path))
+
+
 def _get(core, path):
     class Answer:
         def __init__(self, body):

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from service.http_api.app import create_app
 from service.settings import Settings
-from tests.helpers import LOOPBACK, wait_ended
+from tests.helpers import LOOPBACK, require_duration_end, wait_ended
 
 
 def topic(data: bytes, name: str) -> list[dict]:
@@ -85,7 +85,7 @@ def test_design_the_balancer_over_rest(emulated, client):
 
 
 @pytest.mark.realtime          # the emulated robot keeps its deadlines only on a quiet machine
-def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
+def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated, machine_stalls):
     # on the ideal gearbox: there 0.3 s of the paper's PID (forced: unstable on the robot) only leans the robot
     # a few degrees; with the default 4 deg of play it fell within those 0.3 s in 5 of 11 tries (its velocity
     # form takes over at the ~450 rad/s^2 the balancer's last volts give a wheel at rest, and the play decides)
@@ -103,7 +103,7 @@ def test_tuning_and_switching_kind_mid_run_are_recorded_and_bumpless(emulated):
     time.sleep(0.3)
     assert emulated.post("/api/design", json={"kind": "balance", "apply": True}).status_code == 200
     info = wait_ended(emulated.get, run["id"])
-    assert info["end_reason"] == "duration"
+    require_duration_end(info, machine_stalls)
     data = emulated.get(f"/api/runs/{run['id']}/mcap").content
     changes = topic(data, "/pendulum/controller")
     assert [c["kind"] for c in changes] == ["balance", "pid", "balance"]

@@ -11,7 +11,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from service.hardware.lifetime import process_alive
-from tests.helpers import Server
+from tests.helpers import Server, require_duration_end
 from tests.helpers import wait_ended as _wait_ended
 
 pytestmark = pytest.mark.slow
@@ -47,7 +47,7 @@ def test_whole_run_on_a_real_server(server):
 
 
 @pytest.mark.realtime          # the emulated robot balancing in wall-clock time
-def test_whole_run_on_the_emulated_nxt(tmp_path):
+def test_whole_run_on_the_emulated_nxt(tmp_path, machine_stalls):
     runs = tmp_path / "runs"
     runs.mkdir()
     s = Server(runs, plant="emulated")
@@ -57,7 +57,7 @@ def test_whole_run_on_the_emulated_nxt(tmp_path):
         run = httpx.post(s.url + "/api/runs", json={"phi0_deg": 0.6, "duration": 1}).json()
         assert run["calibration"]["gyro_offset"] == pytest.approx(600, abs=5)
         info = wait_ended(s.url, run["id"])
-        assert info["end_reason"] == "duration", info
+        require_duration_end(info, machine_stalls)
         assert info["samples"] >= 95
         data = httpx.get(f"{s.url}/api/runs/{run['id']}/mcap").content
         (tmp_path / "run.mcap").write_bytes(data)

@@ -8,7 +8,7 @@ from sim.balance import design_lqr
 from sim.design import PoleSpec, design_discrete
 from sim.params import linear_model_from_params, table1
 from sim.shadow import BalanceShadow, PidShadow
-from tests.helpers import wait_ended
+from tests.helpers import require_duration_end, wait_ended
 
 
 def _topic(client, run_id, topic):
@@ -47,7 +47,7 @@ def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):
 
 
 @pytest.mark.realtime          # a wall-clock run
-def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_shadow(client):
+def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_shadow(client, machine_stalls):
     assert client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
     run_id = client.post("/api/runs", json={"phi0_deg": 1, "duration": 4}).json()["id"]
     import time
@@ -56,7 +56,7 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
     time.sleep(0.5)
     assert client.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 5}).status_code == 200
     info = wait_ended(client.get, run_id)
-    assert info["end_reason"] == "duration"
+    require_duration_end(info, machine_stalls)
     gap = info["summary"]["shadow"]["gap_rms_deg_max"]
     assert 0.02 < gap < 5, gap                                                # motors, noise, quantization
     shadow = _topic(client, run_id, "/pendulum/shadow")
@@ -67,7 +67,7 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
 
 
 @pytest.mark.realtime          # a wall-clock run on the emulated brick
-def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(tmp_path):
+def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(tmp_path, machine_stalls):
     from fastapi.testclient import TestClient
 
     from service.http_api.app import create_app
@@ -76,7 +76,7 @@ def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(
     with TestClient(create_app(Settings(plant="emulated", runs_dir=tmp_path)), base_url=LOOPBACK) as c:
         run_id = c.post("/api/runs", json={"phi0_deg": 1, "duration": 3}).json()["id"]
         info = wait_ended(c.get, run_id)
-    assert info["end_reason"] == "duration"
+    require_duration_end(info, machine_stalls)
     assert info["summary"]["shadow"]["gap_rms_deg_max"] > 0.05      # vs < 0.01 on the simulated full model
 
 

@@ -9,6 +9,7 @@ Framework-free: nothing here knows HTTP (tests/test_architecture.py checks it).
 """
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -20,6 +21,7 @@ from sim.warmup import warm_up
 from .. import __version__
 from ..errors import Unprocessable
 from ..hardware import FaultSpec, PlantConfig
+from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
 from ..settings import Settings
@@ -33,6 +35,7 @@ from .tuning import JournalEntry, Tuner
 class ServiceCore:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))   # the loop reads it at each run: wrong -> no start
         warm_up()                        # compiled plant and law code loaded (0.3 s) before any run's first tick
         self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change
         self.store, self.hub = RunStore(settings.runs_dir), TelemetryHub()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import os
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -16,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from .. import __version__
 from ..domain import ServiceCore
 from ..hardware import FaultSpec
+from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..settings import Settings
 from .handlers import FiniteJSONResponse, install_handlers
 from .routes import router, telemetry
@@ -156,6 +158,7 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
                                      shadow=getattr(args, "shadow", None), robot=getattr(args, "robot", []),
                                      loop=getattr(args, "loop", None))
         FaultSpec.parse(settings.faults)
+        cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2

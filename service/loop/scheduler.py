@@ -4,9 +4,11 @@ A realtime run's scheduler runs in the loop's own process (service/loop/worker.p
 takes the interpreter: the service's web server, WebSocket hub, Foxglove server, shadow, recorder and
 model computations are in another process (issue 18: on a thread of the service they moved deadlines by
 up to 70 ms under load; in its own process at T0 = 2 ms under the same load 0-26 deadlines a minute are
-still missed, cause not found).  There it asks for SCHED_FIFO where allowed, and the wall clock sleeps until
-~1.5 ms before each deadline, then spins.  Offline runs (simulated time), tests that reach into the plant
-and `serve --loop thread` run it on a thread of the service's process (service/loop/thread_run.py).
+still missed).  There it asks for SCHED_FIFO where allowed and, for the run only, that CPUs wake at once
+(a PM QoS request: on these virtual machines a halted CPU came back up to 15 ms late; the host can still
+take a CPU away, up to 26 ms seen, which no process can prevent: benchmarks/bench_idle_wakeup.py), and the
+wall clock sleeps until ~1.5 ms before each deadline, then spins.  Offline runs (simulated time), tests that
+reach into the plant and `serve --loop thread` run it on a thread of the service's process (service/loop/thread_run.py).
 
 With a ``SimulatedClock`` the same code runs in simulated time: no waiting,
 no missed deadline, every tick exactly on its deadline.
@@ -22,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..hardware import HardwareError
-from ..hardware.realtime import raise_priority
+from ..hardware.realtime import CpuWakeLatency, raise_priority
 from .clock import Clock
 from .control_step import ControlStep, LoopEnd, Tick
 
@@ -97,8 +99,13 @@ class Scheduler:
     def run(self) -> None:
         """The loop; ends on the step's end conditions, a stop, a hardware failure or a crash,
         and always with the motors off before anyone hears of the end."""
+        wake: CpuWakeLatency | None = None
         if self.clock.realtime:
-            self.priority = raise_priority()
+            try:
+                wake = CpuWakeLatency.from_env()     # held for the run only: an idle service lets its CPUs sleep
+            except ValueError:                       # (the service refused to start with a wrong setting)
+                wake = CpuWakeLatency(None)
+            self.priority = f"{raise_priority()}, {wake.describe()}"
         T = self.sample_time
         end: LoopEnd | None = None
         t_start = deadline = self.clock.now()
@@ -145,6 +152,8 @@ class Scheduler:
             end = LoopEnd("error", f"{type(exc).__name__}: {exc}", self.k, self.clock.now() - t_start)
         finally:
             self.step.hw.motors_off()
+            if wake is not None:
+                wake.release()
             self.end = end or LoopEnd("error", "loop ended unexpectedly", self.k, 0.0)
             try:
                 self.on_end(self.end)
