@@ -25,7 +25,8 @@ class Settings:
     max_body_bytes: int = 64 * 1024
     web_dir: Path = web.DIR
     faults: list[str] = field(default_factory=list)          # emulated plant: NAME=VALUE (service/faults.py)
-    robot: list[str] = field(default_factory=list)           # NAME=VALUE: the robot's physical parameters
+    robot: list[str] = field(default_factory=list)           # a profile FILE and/or NAME=VALUE changes
+    emulated_robot: str | None = None                        # emulated: FILE or random:SEED[,wiring=...]
     foxglove_port: int = 0                                   # Foxglove live server (0 = off; serve: 8765)
     foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
     foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
@@ -52,6 +53,7 @@ class Settings:
             shadow=env.get("NXT_BALANCE_SHADOW", "1") != "0",
             loop=env.get("NXT_BALANCE_LOOP", "process"),
             robot=[r.strip() for r in env.get("NXT_BALANCE_ROBOT", "").split(",") if r.strip()],
+            emulated_robot=env.get("NXT_BALANCE_EMULATED_ROBOT") or None,
         )
         for key, value in overrides.items():
             if value is not None and value != []:
@@ -69,16 +71,50 @@ class Settings:
         if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)
             raise ValueError(f"--fault needs --plant emulated (faults are injected into the emulated brick); "
                              f"the plant is {self.plant}")
+        from sim.errors import SimError
         if self.robot:
-            from sim.errors import SimError
-            from sim.params import parse_robot
             try:
-                parse_robot(self.robot)
+                self.robot_profile()
             except SimError as exc:
                 raise ValueError(f"--robot: {exc}") from None
+        if self.emulated_robot is not None:
+            if self.plant != "emulated":
+                raise ValueError(f"--emulated-robot needs --plant emulated (it is the robot inside the emulated "
+                                 f"brick); the plant is {self.plant}")
+            try:
+                self.rehearsal_robot()
+            except SimError as exc:
+                raise ValueError(f"--emulated-robot: {exc}") from None
         if not self.is_loopback and not self.token:
             raise ValueError(f"bound to {self.host}, which is not loopback: set NXT_BALANCE_TOKEN so that "
                              "every /api route and the WebSocket require it")
+
+    @property
+    def robot_file(self) -> Path | None:
+        """The profile file given with --robot (the one item that is not NAME=VALUE), where changes are saved."""
+        files = [item for item in self.robot if "=" not in item]
+        if len(files) > 1:
+            raise ValueError(f"--robot: one profile file at most; got {', '.join(files)}")
+        return Path(files[0]) if files else None
+
+    def robot_profile(self):  # -> sim.profile.RobotProfile (imported late: settings load before sim)
+        """The profile the service starts with: the file's (or the defaults), then the NAME=VALUE changes."""
+        from sim.errors import ParameterError
+        from sim.params import parse_robot
+        from sim.profile import Provenance, RobotProfile
+        path = self.robot_file
+        profile = RobotProfile()
+        if path is not None:
+            try:
+                profile = RobotProfile.from_toml(path.read_text())
+            except OSError as exc:
+                raise ParameterError("robot", f"cannot read the profile {str(path)!r}: {exc.strerror}") from None
+        changes = parse_robot([item for item in self.robot if "=" in item])
+        return profile.with_values(changes, Provenance("user", "--robot")) if changes else profile
+
+    def rehearsal_robot(self):  # -> sim.profile.RobotProfile | None
+        from sim.profile import parse_rehearsal
+        return parse_rehearsal(self.emulated_robot) if self.emulated_robot is not None else None
 
     @property
     def is_loopback(self) -> bool:

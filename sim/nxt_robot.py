@@ -27,6 +27,7 @@ from .params import PhysicalParams
 
 BATTERY_DEFAULT_MV = 8000.0
 WHEEL_PORTS = (1, 2)               # B and C (nxtOSEK wiring); both wheels get their mean until yaw exists
+NXTWAY_WHEELS = ((1, 1), (2, 1))   # (port, polarity) of the right and the left wheel's motor
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,12 @@ class NxtRobot:
     PWM duties in, counts out.  ``battery_mv``: the cells' open-circuit voltage."""
 
     def __init__(self, params: PhysicalParams, gyro: GyroConfig | None = None,
-                 battery_mv: float = BATTERY_DEFAULT_MV, seed: int = 0, tick: float = TICK) -> None:
+                 battery_mv: float = BATTERY_DEFAULT_MV, seed: int = 0, tick: float = TICK,
+                 wheels: tuple[tuple[int, int], ...] = NXTWAY_WHEELS) -> None:
+        """``wheels``: (output port, polarity) of each wheel's motor as the robot is wired: polarity -1 is a
+        cable plugged the other way round (positive power rolls that wheel backwards, its tacho counts down)."""
         self.params = params
+        self.wheels = tuple((int(p), int(s)) for p, s in wheels)
         self.constants = drivetrain.robot_constants(params)
         self.gyro = gyro or GyroConfig()
         self.battery_mv = battery_mv
@@ -120,8 +125,8 @@ class NxtRobot:
         self._pending.append((first_tick_at_or_after(arrives, self.tick), port, float(duty)))
 
     def duty_fraction(self) -> float:
-        """The PWM both wheels get now, -1..1 (the mean of the wheel ports' duties)."""
-        return sum(self.duty[p] for p in WHEEL_PORTS) / len(WHEEL_PORTS) / 100.0
+        """The PWM both wheels get now, -1..1 (the mean of the wheels' motors' duties, each as its cable turns it)."""
+        return sum(sign * self.duty[p] for p, sign in self.wheels) / len(self.wheels) / 100.0
 
     def volts(self) -> float:
         """The motor voltage in the last tick (the battery as it sagged)."""
@@ -163,5 +168,9 @@ class NxtRobot:
                            self.ticks)
 
     def motor_angle_deg(self, port: int) -> float:
-        """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it)."""
-        return math.degrees(float(self.state[drivetrain.PSI_M]))
+        """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it);
+        0 on a port with no wheel's motor."""
+        for p, sign in self.wheels:
+            if p == port:
+                return sign * math.degrees(float(self.state[drivetrain.PSI_M]))
+        return 0.0

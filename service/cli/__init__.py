@@ -65,11 +65,16 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--foxglove-control", action=argparse.BooleanOptionalAction, default=None,
                        help="let Foxglove set parameters and start runs (default: yes on sim and emulated "
                             "plants, no on the real robot); stop and emergency stop are always offered")
-    serve.add_argument("--robot", action="append", default=[], metavar="NAME=VALUE",
-                       help="a physical parameter of the robot that differs from the defaults (Table 1 and the "
-                            "measured gearbox), e.g. gap_deg=0 coulomb=0 static=0 for an ideal gearbox; the "
-                            "simulated or emulated robot's physics, and the model of a real one (repeatable; also "
-                            "PUT /api/plant {\"robot\": {...}})")
+    serve.add_argument("--robot", action="append", default=[], metavar="FILE|NAME=VALUE",
+                       help="the robot profile (a TOML file: every physical parameter with its provenance; "
+                            "changes through PUT /api/robot are saved back to it), and/or a parameter that "
+                            "differs, e.g. gap_deg=0 coulomb=0 static=0 for an ideal gearbox: the simulated or "
+                            "emulated robot's physics, and the model of a real one (repeatable)")
+    serve.add_argument("--emulated-robot", default=None, metavar="FILE|random:SEED[,KEY=VALUE...]",
+                       help="--plant emulated: the robot inside the brick, when it is not the profile (hidden "
+                            "from the API: a truth to rehearse bring-up and identification on); random:SEED "
+                            "draws one within +-25%% of Table 1 with a 2-4 deg gap; ,gyro=S2 ,gyro_sign=-1 "
+                            ",left_sign=-1 ,right_motor=A wire it wrongly on purpose")
     serve.add_argument("--loop", choices=("process", "thread"), default=None,
                        help="where the control loop runs: its own process (default; nothing the service does "
                             "can move a deadline, and either side dying leaves the motors off) or a thread of the "

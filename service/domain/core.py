@@ -12,14 +12,16 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
-from sim.params import parse_robot, table1
+from sim.params import table1
+from sim.profile import Provenance, RobotProfile
 from sim.warmup import warm_up
 
 from .. import __version__
-from ..errors import Unprocessable
+from ..errors import Conflict, Unprocessable
 from ..hardware import FaultSpec, PlantConfig
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
@@ -29,6 +31,7 @@ from ..telemetry import TelemetryHub
 from .compute_pool import ComputePool
 from .modeling import Modeling, PreviewSpec, model_info
 from .plant import PlantOwner
+from .robot import RobotOwner
 from .tuning import JournalEntry, Tuner
 
 
@@ -44,9 +47,12 @@ class ServiceCore:
         self.runs = RunManager(self.store, self.hub, settings.shadow, loop_process=own_process)
         self.runs.on_finished = lambda _session: self.hub.publish("status", self.status())
         fidelity = settings.fidelity if settings.plant == "sim" else "nxt"
-        self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity,
-                                            robot=parse_robot(settings.robot)), FaultSpec.parse(settings.faults),
-                                brick_process=own_process)
+        profile = settings.robot_profile()
+        self.robot = RobotOwner(profile, settings.robot_file)
+        self.rehearsal = settings.rehearsal_robot()          # the emulated brick's hidden robot, if any
+        self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity, robot=profile.physics_changes(),
+                                            profile=profile, rehearsal=self.rehearsal),
+                                FaultSpec.parse(settings.faults), brick_process=own_process)
         self.runs.loop_place = lambda: self.plant.loop_place(self.runs.loop_process)
         self.tuner = Tuner.for_plant(self.context(), self.runs, self.hub, self.context)
         self.modeling = Modeling(ComputePool())
@@ -59,13 +65,61 @@ class ServiceCore:
 
     # -- plant ----------------------------------------------------------------------------------
     def set_plant(self, config: PlantConfig) -> dict[str, Any]:
-        """A new plant starts with its own default controller (the tuner's policy)."""
+        """A new plant starts with its own default controller (the tuner's policy).  Its ``robot`` settings are
+        the profile's physical parameters: the profile follows them (journaled as a change of the profile)."""
         with self.lock:
             self.runs.check_idle("the plant can be changed")
-            before = (self.plant.config.model, self.plant.config.robot)
-            if self.plant.replace(config):
-                self.tuner.plant_changed(self.context(), robot_changed=(config.model, config.robot) != before)
+            before = self.robot.profile
+            profile = before if config.robot == before.physics_changes() else before.with_robot_settings(config.robot)
+            config = replace(config, profile=profile, rehearsal=self.rehearsal if config.kind == "emulated" else None)
+            self._replace_plant(config)
+            if profile is not before:
+                self.robot.save(profile)
+                self.robot.record(before, profile, "plant", "PUT /api/plant robot settings")
         return self.plant.info()
+
+    def _replace_plant(self, config: PlantConfig) -> None:
+        before = (self.plant.config.model, self.plant.config.robot)
+        if self.plant.replace(config):
+            self.tuner.plant_changed(self.context(), robot_changed=(config.model, config.robot) != before)
+
+    # -- the robot profile --------------------------------------------------------------------------
+    def robot_info(self) -> dict[str, Any]:
+        return self.robot.info()
+
+    def change_robot(self, profile: RobotProfile, source: str, note: str) -> dict[str, Any]:
+        """Make ``profile`` the live one: checked, saved to the profile file, the plant's model changed, journaled;
+        nothing changes when any step before the last fails."""
+        with self.lock:
+            self.runs.check_idle("the robot profile can be changed")
+            before = self.robot.profile
+            config = replace(self.plant.config, robot=profile.physics_changes(), profile=profile)
+            config.validate()
+            self.robot.save(profile)
+            self._replace_plant(config)
+            entry = self.robot.record(before, profile, source, note)
+        self.hub.publish("status", self.status())
+        return {"profile": self.robot.info(), "change": entry.as_dict() if entry else None}
+
+    def set_robot_parameters(self, changes: dict[str, Any], note: str = "", name: str | None = None) -> dict[str, Any]:
+        profile = self.robot.profile.with_values(changes, Provenance("user", note or "PUT /api/robot"))
+        if name is not None:
+            profile = replace(profile, name=name)
+        return self.change_robot(profile, "put", note or "PUT /api/robot")
+
+    def undo_robot(self) -> dict[str, Any]:
+        with self.lock:
+            entry = self.robot.last_undoable()
+            out = self.change_robot(entry.before, "undo", f"undo of change {entry.id} ({entry.source})")
+            self.robot.undone()
+            return out
+
+    def check_bring_up(self, config: PlantConfig) -> None:
+        """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring)."""
+        b = config.profile.bring_up
+        if config.kind != "sim" and b.checked and not b.passed:
+            raise Conflict("the robot failed its bring-up check: " + "; ".join(b.reasons)
+                           + " (fix it and run the check again: POST /api/robot/bring-up)")
 
     def set_faults(self, spec: FaultSpec) -> dict[str, Any]:
         with self.lock:
@@ -109,6 +163,7 @@ class ServiceCore:
             if law is not None:
                 self.tuner.check(law[0], target.loop_context(self.runs.measured_delay), law[1])
             self.runs.check_request(request, target, (law[0] if law else self.tuner.law).sample_time)
+            self.check_bring_up(target if plant is None else replace(plant, profile=self.robot.profile))
             if plant is not None:                      # everything checked: now change what was asked for
                 self.set_plant(plant)
             if law is not None:

@@ -38,7 +38,7 @@ class PlantOwner:
 
     def _brick_host(self) -> BrickHost:
         if self.brick_host is None:
-            self.brick_host = BrickHost(self.config.robot)
+            self.brick_host = BrickHost(self.config.brick_robot())
         return self.brick_host
 
     def motors_off_through_link(self) -> None:
@@ -54,7 +54,8 @@ class PlantOwner:
     def replace(self, config: PlantConfig) -> bool:
         """Switch to another plant (the caller checked that no run is active); False if it is the same."""
         config.validate()
-        if config.as_dict() == self.config.as_dict() and config.extra == self.config.extra:
+        if (config.as_dict(), config.extra, config.profile, config.rehearsal) == (
+                self.config.as_dict(), self.config.extra, self.config.profile, self.config.rehearsal):
             return False
         self.close()
         self.config = config

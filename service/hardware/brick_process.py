@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from nxt_link.emulator import Unplugged
+from sim.profile import RobotProfile
 
 from .faults import FaultSpec
 
@@ -101,11 +102,10 @@ class RemoteBrick:
 ORPHAN_LINGER = 5.0        # s the brick runs on after the service died (a test can still ask it), then exits
 
 
-def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) -> None:
+def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any) -> None:
     """The brick's process: one thread per connection, every call under the brick's own lock."""
     import signal
 
-    from sim.params import robot_params
     from sim.warmup import warm_up
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which ends the run in order
     # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
@@ -118,7 +118,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
 
     from .emulated import LocalBrick
     warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
-    brick = LocalBrick(robot_params(robot))
+    brick = LocalBrick(robot)
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
     exit_when_orphaned(linger=ORPHAN_LINGER)
     # no collector pauses in a device: everything alive now (numpy, numba, the robot) frozen out of the cyclic
@@ -167,7 +167,7 @@ def _serve(address: str, authkey: bytes, robot: dict[str, float], ready: Any) ->
 class BrickHost:
     """The emulated brick's process, started by the service for `--plant emulated`."""
 
-    def __init__(self, robot: dict[str, float]) -> None:
+    def __init__(self, robot: RobotProfile) -> None:
         self.authkey = secrets.token_bytes(16)
         self.dir = tempfile.mkdtemp(prefix="nxt-brick-")         # 0700: only this user reaches the brick
         self.address = str(Path(self.dir) / "brick.sock")
@@ -177,13 +177,13 @@ class BrickHost:
         key.write_text(self.authkey.hex())
         ctx = mp.get_context("spawn")
         ready = ctx.Event()
-        self.process = ctx.Process(target=_serve, args=(self.address, self.authkey, dict(robot), ready),
+        self.process = ctx.Process(target=_serve, args=(self.address, self.authkey, robot, ready),
                                    name="nxt-balance-brick", daemon=True)
         self.process.start()
         if not ready.wait(60):
             self.close()
             raise RuntimeError("the emulated brick's process did not start")
-        self.robot = dict(robot)
+        self.robot = robot
 
     def connect(self) -> RemoteBrick:
         return RemoteBrick(self.address, self.authkey)

@@ -14,6 +14,7 @@ from sim.params import (
     robot_params,
 )
 from sim.plants import make_plant
+from sim.profile import RobotProfile, Wiring
 
 PLANT_KINDS = ("sim", "emulated", "nxt")
 
@@ -28,6 +29,11 @@ class PlantConfig:
     #                                   defaults (Table 1, the measured gearbox): the emulated or simulated
     #                                   robot's physics, and on a real NXT the model of the robot one owns
     extra: dict[str, Any] = field(default_factory=dict)
+    # the live robot profile: its gyro and wiring (what the host reads where and how) and, for the emulated
+    # brick, the whole robot; its physical parameters are ``robot``'s (the service keeps the two one)
+    profile: RobotProfile = field(default_factory=RobotProfile)
+    # emulated only: the robot inside the brick when it is not the profile (a rehearsal; never shown)
+    rehearsal: RobotProfile | None = None
 
     @property
     def mode(self) -> str:
@@ -62,7 +68,19 @@ class PlantConfig:
         """Refuse an impossible combination (SimError naming the field) before anything changes."""
         make_plant(self.sim_fidelity, model=self.linear_model(), params=self.params(), input_mode=self.mode)
 
+    def brick_robot(self) -> RobotProfile:
+        """The robot the emulated brick holds: the rehearsal's, else the one the profile describes."""
+        if self.rehearsal is not None:
+            return self.rehearsal
+        return self.profile.with_robot_settings(self.robot) if self.robot != self.profile.physics_changes() \
+            else self.profile
+
+    @property
+    def wiring(self) -> Wiring:
+        return self.profile.wiring
+
     def as_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "fidelity": self.fidelity, "model": self.model, "input_mode": self.mode,
                 "robot": dict(self.robot)}
+
 

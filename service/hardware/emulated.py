@@ -14,7 +14,7 @@ from typing import Any, Protocol, cast
 from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.usb_backend import EmulatedUsbBackend
 from sim.nxt_robot import NxtRobot
-from sim.params import PhysicalParams, table1
+from sim.profile import RobotProfile
 
 from . import faults
 from .config import PlantConfig
@@ -38,9 +38,13 @@ class BrickEndpoint(Protocol):
 class LocalBrick:
     """The brick and its robot in this process."""
 
-    def __init__(self, params: PhysicalParams) -> None:
-        self.robot = NxtRobot(params)
-        self.device = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD))
+    def __init__(self, profile: RobotProfile) -> None:
+        """The robot ``profile`` describes, wired as its wiring says (a rehearsal may wire it wrongly)."""
+        w = profile.wiring
+        self.robot = NxtRobot(profile.params(), gyro=profile.gyro(), battery_mv=profile.values["battery_mv"],
+                              wheels=((w.right_motor, w.right_sign), (w.left_motor, w.left_sign)))
+        self.device = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD,
+                                                            gyro_port=w.gyro_port))
 
     def hold(self, phi0: float, phi_dot0: float) -> None:
         with self.device.lock:
@@ -84,7 +88,7 @@ class LocalBrick:
 
 class EmulatedNxtHardware(NxtHardware):
     def __init__(self, config: PlantConfig, sample_time: float, brick: BrickEndpoint | None = None) -> None:
-        endpoint = brick if brick is not None else LocalBrick(config.params() or table1())
+        endpoint = brick if brick is not None else LocalBrick(config.brick_robot())
         self.brick_endpoint: BrickEndpoint = endpoint
         local = endpoint if isinstance(endpoint, LocalBrick) else None
         self.robot = local.robot if local is not None else None          # in-process tests reach the robot

@@ -40,9 +40,12 @@ class NxtHardware:
         self.config = config
         self.kind = config.kind
         self.sample_time = sample_time
-        self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))))
+        w = config.wiring            # where the profile says the gyro and the wheels' motors are
+        self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))), gyro_port=w.gyro_port,
+                           wheel_ports=(w.right_motor, w.left_motor))
+        self.tacho_sign = w.right_sign
         self.params = config.params() or table1()        # the model of the robot (v -> volts on a v-mode plant)
-        self.host = NxtHostEstimator()
+        self.host = self._estimator()
         self._state = np.zeros(4)
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
@@ -53,6 +56,11 @@ class NxtHardware:
         # the stop final: a write the loop computed before the stop never reaches the brick after it
         self.lock = threading.RLock()
         self._halted = True
+
+    def _estimator(self, drift_alpha: float | None = None) -> NxtHostEstimator:
+        """The host's estimate with the profile's gyro: its scale and which way round it is mounted."""
+        return NxtHostEstimator(self.config.profile.values["gyro_scale"], float(self.config.wiring.gyro_sign),
+                                drift_alpha)
 
     # -- what an emulated brick adds (service/hardware/emulated.py) -----------------------------------
     def _hold(self, phi0: float, phi_dot0: float) -> None:
@@ -86,7 +94,7 @@ class NxtHardware:
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
         # the offset wanders with temperature and battery: track it with the slow low-pass of working
         # balancers (NXTway-GS: a = 0.999 per 4 ms, a 4 s time constant), from the calibrated value on
-        self.host = NxtHostEstimator(drift_alpha=offset_tracking_alpha(self.sample_time))
+        self.host = self._estimator(offset_tracking_alpha(self.sample_time))
         self.host.start(cal.offset, cal.noise, phi0)         # the person holding the robot knows its angle
         self.calibration = {"gyro_offset": cal.offset, "gyro_noise": cal.noise, "samples": cal.samples,
                             "battery_mv": self.brick.battery_mv}
@@ -102,7 +110,7 @@ class NxtHardware:
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
-        tacho = sensors.tacho
+        tacho = self.tacho_sign * sensors.tacho
         phi, rate, theta, theta_dot = self.host.update(time.perf_counter(), sensors.gyro_raw, tacho)
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])

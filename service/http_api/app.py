@@ -156,6 +156,7 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
                                      foxglove_host=getattr(args, "foxglove_host", None),
                                      foxglove_control=getattr(args, "foxglove_control", None),
                                      shadow=getattr(args, "shadow", None), robot=getattr(args, "robot", []),
+                                     emulated_robot=getattr(args, "emulated_robot", None),
                                      loop=getattr(args, "loop", None))
         FaultSpec.parse(settings.faults)
         cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))

@@ -23,6 +23,7 @@ from ..requests.schemas import (
     GainsRequest,
     LimitRequest,
     PlantRequest,
+    RobotRequest,
     RobustnessRequest,
     RunStartRequest,
     SimulateRequest,
@@ -74,6 +75,29 @@ def get_faults(c: ServiceCore = Depends(core)) -> dict[str, Any]:
                                      "wrong-status replies, unplug); {} clears them")
 def put_faults(body: FaultSpec, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.set_faults(body)
+
+
+# -------------------------------------------------------------------------- the robot profile
+@router.get("/robot", summary="The robot profile: every physical parameter with its unit and provenance, the "
+                              "wiring, the bring-up check, the recent changes")
+def get_robot(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.robot_info()
+
+
+@router.put("/robot", summary="Change the robot profile (between runs): parameters entered, or a whole TOML file")
+def put_robot(body: RobotRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return commands.robot(c, body)
+
+
+@router.post("/robot/undo", summary="Go back one change of the robot profile")
+def undo_robot(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.undo_robot()
+
+
+@router.get("/robot/profile.toml", summary="The robot profile as a file to keep (TOML)")
+def robot_file(c: ServiceCore = Depends(core)) -> Response:
+    return PlainTextResponse(c.robot.profile.to_toml(), media_type="application/toml",
+                             headers={"content-disposition": 'attachment; filename="robot.toml"'})
 
 
 @router.get("/model", summary="The current plant's model, discretization and controllability")

@@ -6,6 +6,7 @@ adjust or a design means the same whether it comes over HTTP or from Foxglove.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 from sim.control_law import ControlLaw, DesignSpec
@@ -21,12 +22,28 @@ from .schemas import (
     DesignRequest,
     GainsRequest,
     PlantRequest,
+    RobotRequest,
     RobustnessRequest,
     RunStartRequest,
     SimulateRequest,
 )
 
 PID_GAINS = ("q0", "q1", "q2", "gamma")       # the fields of a PID given by its gains (PUT /api/controller)
+
+
+def robot(core: ServiceCore, body: RobotRequest) -> dict[str, Any]:
+    """PUT /api/robot: a whole profile (TOML) and/or parameters entered."""
+    from sim.errors import ParameterError
+    from sim.profile import RobotProfile
+    if body.toml is not None:
+        if body.parameters:
+            raise ParameterError("parameters", "give either a whole profile (toml) or parameters, not both")
+        profile = RobotProfile.from_toml(body.toml)
+        return core.change_robot(profile if body.name is None else replace(profile, name=body.name), "put",
+                                 body.note or "a whole profile (PUT /api/robot)")
+    if not body.parameters and body.name is None:
+        raise ParameterError("parameters", "give at least one parameter to change (or a name, or toml)")
+    return core.set_robot_parameters(dict(body.parameters), body.note, body.name)
 
 
 def plant_config(body: PlantRequest) -> PlantConfig:

@@ -167,3 +167,17 @@ class SimulateRequest(Strict):
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"q0": -687.45, "q1": 912.55, "q2": -238.49, "gamma": 0.5006, "phi0_deg": 0.6, "duration": 5}]})
+
+
+class RobotRequest(Strict):
+    """A change of the robot profile: some parameters entered by the user, or a whole profile as TOML."""
+
+    parameters: dict[str, float] = Field(default_factory=dict, description=(
+        "parameter -> value in the profile's units (GET /api/robot lists them with their units and limits), "
+        "e.g. {\"R\": 0.028} for the NXT kit's 56 mm tyres; they become source \"user\""))
+    note: str = Field("", max_length=200, description="why (kept as the parameters' provenance)")
+    name: str | None = Field(None, min_length=1, max_length=100)
+    toml: str | None = Field(None, max_length=32_000, description="a whole profile file (replaces the profile)")
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, json_schema_extra={"examples": [
+        {"parameters": {"R": 0.028}, "note": "56 mm tyres"}, {"parameters": {"M": 0.65, "gap_deg": 3}}]})
