@@ -144,6 +144,16 @@ class Brick:
         """HiTechnic gyro: LIGHT_INACTIVE keeps pin 1 unpowered; RAW mode."""
         self._call(P.set_input_mode(self.gyro_port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
 
+    def setup_raw_input(self, port: int) -> None:
+        """Any sensor port as the gyro's is set (unpowered, RAW): what the bring-up check reads each port with."""
+        self._call(P.set_input_mode(port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
+
+    def raw_input(self, port: int) -> int:
+        return self._typed_call(P.get_input_values(port), P.InputValues).raw
+
+    def coast_port(self, port: int) -> None:
+        self.transport.send(P.set_output_state(port, 0, 0, run_state=P.RUN_IDLE))
+
     def _typed_call(self, telegram: bytes, kind: type[T]) -> T:
         reply = self._call(telegram)
         if not isinstance(reply, kind):

@@ -41,6 +41,9 @@ class BalanceRuntime:
     def set_law(self, law: BalanceLaw) -> None:
         self.balance.set_design(law.balance)
 
+    def excited(self, extra: float) -> None:
+        self.balance.excited(extra)
+
     def take_over(self, r: Sensed, u: float) -> None:
         self.balance.take_over(r.phi, r.phi_dot, r.theta, r.theta_dot, u, r.battery_mv)
 

@@ -22,7 +22,7 @@ from .drivetrain import COULOMB, GAP, N_CONSTANTS, N_STATE
 from .errors import DesignError
 from .gains import DiscreteGains
 from .laws import balance_law, pid_with_delay, saturate
-from .nxt_io import TICK, first_tick_at_or_after, max_motor_voltage
+from .nxt_io import TICK, first_tick_at_or_after, max_motor_voltage, power_for_volts
 from .nxt_robot import BATTERY_DEFAULT_MV
 
 
@@ -199,7 +199,20 @@ class BalanceController:
             applied, u = balance_law(K, M, Phi, g0, g1, lag, T, limit, self.estimate, self.history,
                                      phi, phi_dot, theta)
         self.saturated = applied != u
+        self._last = (float(applied), battery_mv)
         return float(applied)
+
+    def excited(self, extra: float) -> None:
+        """An identification experiment added ``extra`` volts to the last output: what the motors got is
+        what the estimator must predict with (its command memory, and the gearbox law's duties).  Without
+        this the estimator's model drifted from the robot it excited: 0.15-0.3 V of PRBS tipped 3 of 6
+        balancing runs of a robot 25 % off Table 1 (the gearbox search settled on 5 deg for 3.6)."""
+        applied, battery_mv = getattr(self, "_last", (0.0, math.nan))
+        self.history[0] += extra
+        if self._design.gearbox is not None:
+            mem = self._bank[4]
+            v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else mem[hybrid.M_VOC])
+            mem[hybrid.M_DUTIES] = power_for_volts(applied + extra, v_max) / 100.0
 
 
 def hybrid_bank() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

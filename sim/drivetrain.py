@@ -52,6 +52,20 @@ def robot_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE) 
         p.idle_current, event_tolerance], dtype=np.float64)])
 
 
+LYING_BODY_INERTIA = 1e3   # kg m^2: a body this heavy does not turn (the robot lying on its back)
+
+
+def lying_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE) -> Vector:
+    """The drivetrain of a robot lying on its back, wheels in the air (the wheels-free motor test): the same
+    motor, gear play and friction, each wheel turning about its axle alone (inertia 2 Jw for the pair the
+    equations hold, no translation, no floor friction), the body held still (no gravity torque, no coupling,
+    an inertia no motor moves).  One state with these constants is one wheel driven by its own motor: the
+    equations' two identical motors and wheels behave exactly as one of them does."""
+    c = robot_constants(p, event_tolerance)
+    c[0], c[1], c[2], c[3], c[7] = 2 * p.Jw, LYING_BODY_INERTIA, 0.0, 0.0, 0.0
+    return c
+
+
 def initial_state(phi0: float, phi_dot0: float, gap: float) -> Vector:
     """At rest relative to the body, the motor side in the middle of the gap (in contact when there is none)."""
     x = np.zeros(N_STATE)

@@ -20,6 +20,8 @@ import collections
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from . import drivetrain
 from .dynamics import Vector
 from .nxt_io import TICK, drifted_offset, first_tick_at_or_after, gyro_counts, max_motor_voltage
@@ -65,6 +67,7 @@ class NxtRobot:
         self.ticks = 0                            # ticks integrated so far: the robot's own clock
         self.now = 0.0                            # s: the last time it was advanced to
         self.held = True
+        self.held_rate = 0.0                      # rad/s the person holding the robot tilts it at (bring-up)
         self.state = drivetrain.initial_state(0.0, 0.0, self.constants[drivetrain.GAP])
         self.applied = 0.0                        # V at the motors during the last tick
         self.terminal_mv = drivetrain.battery_terminal_mv(self.constants, battery_mv, 0.0, 0.0)
@@ -72,6 +75,9 @@ class NxtRobot:
         self._pending: collections.deque[tuple[int, int, float]] = collections.deque()   # (tick, port, duty)
         self.gyro_offset = self.gyro.offset       # the sensor's true offset now (it wanders)
         self._offset_tick = 0
+        # lying on its back, wheels free (the wheels-free motor test): one drivetrain state per wheel, or None
+        self.lying: list[np.ndarray] | None = None
+        self._lying_constants = drivetrain.lying_constants(params)
 
     # -- state ----------------------------------------------------------------------------------
     @property
@@ -98,12 +104,25 @@ class NxtRobot:
         go on)."""
         self.state = drivetrain.initial_state(float(phi0), float(phi_dot0), self.constants[drivetrain.GAP])
         self.held = True
+        self.held_rate = 0.0
+        self.lying = None
 
     def release(self) -> None:
         self.held = False
 
     def hold(self) -> None:
         self.held = True
+
+    def lie_down(self) -> None:
+        """The robot on its back, wheels in the air, each turned by its own motor alone (the body still)."""
+        gap = self._lying_constants[drivetrain.GAP]
+        self.lying = [drivetrain.initial_state(0.0, 0.0, gap) for _ in self.wheels]
+        self.held = False
+
+    def stand_up(self) -> None:
+        """Back on its wheels, held upright (as after reset)."""
+        self.lying = None
+        self.reset(0.0, 0.0)
 
     def push(self, phi_dot_change: float) -> None:
         """A disturbance impulse: an instantaneous change of the body rate, rad/s."""
@@ -142,7 +161,15 @@ class NxtRobot:
         while self._pending and self._pending[0][0] <= self.ticks:     # arrivals come in order
             _tick, port, duty = self._pending.popleft()
             self.duty[port] = duty
-        if self.held:
+        if self.lying is not None:
+            applied = []
+            for (port, sign), x in zip(self.wheels, self.lying, strict=True):
+                duty = sign * self.duty[port] / 100.0
+                volts, self.terminal_mv = drivetrain.robot_tick(self._lying_constants, x, duty, self.battery_mv,
+                                                                self.tick)
+                applied.append(volts)
+            self.applied = sum(applied) / len(applied)
+        elif self.held:
             self.applied, self.terminal_mv = 0.0, drivetrain.battery_terminal_mv(self.constants, self.battery_mv,
                                                                                  0.0, 0.0)
         else:
@@ -163,14 +190,18 @@ class NxtRobot:
         self.gyro_offset = drifted_offset(self.gyro_offset, g.drift_counts_per_sqrt_s,
                                           (self.ticks - self._offset_tick) * self.tick, self.seed, self.ticks)
         self._offset_tick = self.ticks
-        rate = 0.0 if self.held else float(self.state[drivetrain.PHI_DOT])
+        if self.lying is not None:
+            rate = 0.0
+        else:
+            rate = self.held_rate if self.held else float(self.state[drivetrain.PHI_DOT])
         return gyro_counts(self.gyro_offset, g.counts_per_deg_s, g.sign, rate, g.noise_counts, self.seed,
                            self.ticks)
 
     def motor_angle_deg(self, port: int) -> float:
         """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it);
         0 on a port with no wheel's motor."""
-        for p, sign in self.wheels:
+        for i, (p, sign) in enumerate(self.wheels):
             if p == port:
-                return sign * math.degrees(float(self.state[drivetrain.PSI_M]))
+                x = self.state if self.lying is None else self.lying[i]
+                return sign * math.degrees(float(x[drivetrain.PSI_M]))
         return 0.0

@@ -155,9 +155,11 @@ class BringUp:
     reasons: tuple[str, ...] = ()
     battery_mv: float | None = None
     at: str = ""                                  # ISO time of the check
+    done: tuple[str, ...] = ()                    # the steps made: motors, gyro_sign
 
     def as_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"checked": self.checked, "passed": self.passed, "reasons": list(self.reasons)}
+        out: dict[str, Any] = {"checked": self.checked, "passed": self.passed, "reasons": list(self.reasons),
+                               "done": list(self.done)}
         if self.battery_mv is not None:
             out["battery_mv"] = self.battery_mv
         if self.at:
@@ -307,7 +309,8 @@ class RobotProfile:
         wiring = Wiring.from_dict(doc.get("wiring", {}) or {})
         b = doc.get("bring_up", {}) or {}
         bring_up = BringUp(bool(b.get("checked", False)), bool(b.get("passed", False)),
-                           tuple(str(r) for r in b.get("reasons", [])), b.get("battery_mv"), str(b.get("at", "")))
+                           tuple(str(r) for r in b.get("reasons", [])), b.get("battery_mv"), str(b.get("at", "")),
+                           tuple(str(d) for d in b.get("done", [])))
         return replace(profile, wiring=wiring, bring_up=bring_up)
 
 

@@ -116,6 +116,24 @@ def test_preview_then_apply_shows_in_the_controller(page):
     assert after["q0"] != before["q0"] and after["design"]["zeta"] == 0.8
 
 
+def test_the_robot_panel_shows_the_profile_with_provenance_and_saves_an_edit(page):
+    row = page.locator('#robot-table tr[data-param="R"]')
+    row.wait_for()
+    assert "default" in row.inner_text() and "m" in row.inner_text()
+    row.locator("input").fill("0.028")
+    page.fill("#robot-note", "56 mm tyres")
+    page.click("#robot-save")
+    page.wait_for_selector('#robot-table tr[data-param="R"] td.source-user')
+    assert "entered: 56 mm tyres" in row.inner_text()
+    r = httpx.get(page.server.url + "/api/robot").json()["parameters"]["R"]
+    assert r["value"] == 0.028 and r["note"] == "56 mm tyres"
+    page.screenshot(path=str(OUTPUT / "dashboard-robot.png"), full_page=True)
+    page.click("#robot-undo")
+    page.wait_for_selector('#robot-table tr[data-param="R"] td.source-default')
+    assert httpx.get(page.server.url + "/api/robot").json()["parameters"]["R"]["value"] == 0.04
+    assert page.errors == []
+
+
 def test_q0_plus_3_button(page):
     q0 = httpx.get(page.server.url + "/api/controller").json()["q0"]
     page.click("#q0plus3")

@@ -22,7 +22,7 @@ from service.hardware.lifetime import process_alive
 from service.records import RunRequest
 from service.records.mcap_files import is_complete, read_messages, read_metadata
 from service.settings import Settings
-from tests.helpers import Server, wait_ended
+from tests.helpers import Server, require_duration_end, wait_ended
 
 pytestmark = pytest.mark.slow
 
@@ -42,7 +42,8 @@ def _wait(predicate, timeout: float, what: str):
     raise AssertionError(f"{what} within {timeout} s")
 
 
-def test_a_run_loops_in_its_own_process_and_every_sample_and_gain_change_crosses_in_order(tmp_path):
+@pytest.mark.realtime          # a wall-clock run that must reach its duration: alone on the machine
+def test_a_run_loops_in_its_own_process_and_every_sample_and_gain_change_crosses_in_order(tmp_path, machine_stalls):
     core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
     try:
         run = core.start_run(RunRequest(phi0=math.radians(0.6), duration=2.0))
@@ -50,7 +51,8 @@ def test_a_run_loops_in_its_own_process_and_every_sample_and_gain_change_crosses
         time.sleep(0.5)
         entry = core.tuner.adjust("k_phi", 2.0, force=False)            # lands at a sample boundary there
         info = wait_ended(lambda path: _get(core, path), run.id, 10)
-        assert info["end_reason"] == "duration" and info["summary"]["loop"] == "process"
+        require_duration_end(info, machine_stalls)
+        assert info["summary"]["loop"] == "process"
         path = core.store.path(run.id)
         ks = [m["k"] for topic, _ns, m in read_messages(path, ["/pendulum/state"])]
         timing = [m["k"] for topic, _ns, m in read_messages(path, ["/pendulum/timing"])]

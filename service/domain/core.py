@@ -16,19 +16,21 @@ from dataclasses import replace
 from typing import Any
 
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
+from sim.excitation import Excitation
 from sim.params import table1
 from sim.profile import Provenance, RobotProfile
 from sim.warmup import warm_up
 
 from .. import __version__
 from ..errors import Conflict, Unprocessable
-from ..hardware import FaultSpec, PlantConfig
+from ..hardware import FaultSpec, NxtHardware, PlantConfig
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
 from ..settings import Settings
 from ..telemetry import TelemetryHub
 from .compute_pool import ComputePool
+from .identification import Identification
 from .modeling import Modeling, PreviewSpec, model_info
 from .plant import PlantOwner
 from .robot import RobotOwner
@@ -58,6 +60,7 @@ class ServiceCore:
         self.modeling = Modeling(ComputePool())
         self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
         self.store.rebuild_index()
+        self.identification = Identification(self.store)
 
     def context(self) -> LoopContext:
         """The loop a law would run in now: the plant's model and the delay measured on it."""
@@ -112,6 +115,92 @@ class ServiceCore:
             entry = self.robot.last_undoable()
             out = self.change_robot(entry.before, "undo", f"undo of change {entry.id} ({entry.source})")
             self.robot.undone()
+            return out
+
+    def fit_robot(self, run_ids: list[str]) -> dict[str, Any]:
+        """Fit the profile to recorded experiments (kept under an id; the profile changes when applied)."""
+        return self.identification.fit(run_ids, self.robot.profile)
+
+    def apply_fit(self, fit_id: str, redesign: bool = False) -> dict[str, Any]:
+        """A fit's values into the profile (identified, with their runs and intervals; journaled, undoable),
+        then, if asked, the controller redesigned on it."""
+        profile = self.robot.profile
+        for result in self.identification.get(fit_id):
+            profile = result.applied_to(profile)
+        out = self.change_robot(profile, "identified", f"fit {fit_id}")
+        if redesign:
+            out["redesign"] = self.redesign()
+        return out
+
+    def redesign(self) -> dict[str, Any]:
+        """The balancer designed on the live profile and applied; beside it the paper's PID by pole placement on
+        the reduced model the profile implies (applied on a simulated plant, shown on an NXT one)."""
+        ctx = self.context()
+        on_nxt = ctx.fidelity == "nxt"
+        balance = self.design(DesignSpec(kind="balance", sample_time=0.01), apply=on_nxt, force=False)
+        pid = self.design(DesignSpec(kind="pid", domain="discrete", sample_time=0.1, zeta=0.707, wn=5.0),
+                          apply=not on_nxt, force=False)             # (the paper's T0, zeta and wn)
+        return {"balance": balance, "pid": pid}
+
+    def bring_up(self, step: str, robot_lying: bool = False, seconds: float = 5.0,
+                 on_ready: Callable[[], None] = lambda: None) -> dict[str, Any]:
+        """One step of the bring-up check (service/hardware/bring_up.py), its findings into the profile's wiring
+        and bring-up result (journaled).  On the emulated brick the service lays the robot down and tilts it
+        as the user of a real one would."""
+        from nxt_link.errors import NxtError
+
+        from ..hardware import bring_up as check
+        with self.lock:
+            self.runs.check_idle("the bring-up check")
+            kind = self.plant.config.kind
+            if kind == "sim":
+                raise Unprocessable("plant", "the bring-up check needs an NXT (--plant emulated or nxt)")
+            if step == "motors" and kind == "nxt" and not robot_lying:
+                raise Unprocessable("robot_lying", "lay the robot on its back, wheels free, then say so with "
+                                                   "robot_lying: true (each motor turns for a moment)")
+            hw = self.plant.hardware_for(self.tuner.law.sample_time)
+            assert isinstance(hw, NxtHardware)            # (the plant is an NXT: checked above)
+            emulated = getattr(hw, "brick_endpoint", None)
+            profile = self.robot.profile
+            try:
+                with hw.lock:
+                    if not hw.brick.transport.connected:
+                        hw.brick.open()
+                    if step == "motors":
+                        if emulated is not None:
+                            emulated.lie_down()
+                        found = check.check_motors(hw.brick)
+                        profile = _with_motor_findings(profile, found)
+                        result: dict[str, Any] = {"battery_mv": found.battery_mv, "gyro_port": found.gyro_port,
+                                                  "motors": {"ABC"[p]: s for p, s in found.motors.items()},
+                                                  "reasons": found.reasons}
+                    elif step == "directions":
+                        w = profile.wiring
+                        motors = [w.right_motor, w.left_motor]
+                        release = (lambda: emulated.release()) if emulated is not None else (lambda: None)
+                        hold = (lambda: emulated.hold(0.0, 0.0)) if emulated is not None else (lambda: None)
+                        directions, reasons = check.check_directions(hw.brick, w.gyro_port, w.gyro_sign, motors,
+                                                                     release, hold)
+                        profile = _with_directions(profile, directions, reasons)
+                        result = {"directions": {"ABC"[p]: s for p, s in directions.items()}, "reasons": reasons}
+                    else:
+                        def ready() -> None:
+                            on_ready()
+                            if emulated is not None:
+                                emulated.tilt(0.35)          # ~20 deg/s forward, as a hand tilts it
+                        if emulated is not None:
+                            emulated.tilt(0.0)
+                        sign, total = check.check_gyro_sign(hw.brick, profile.wiring.gyro_port, seconds, ready)
+                        if emulated is not None:
+                            emulated.tilt(0.0)
+                        profile = _with_gyro_sign(profile, sign, total)
+                        result = {"gyro_sign": sign, "tilt_counts_s": total}
+            except NxtError as exc:
+                raise Conflict(f"the bring-up check lost the brick: {exc}") from None
+            finally:
+                self.plant.close_hardware()           # the link is the loop's again (a real NXT takes one)
+            out = self.change_robot(profile, "bring_up", f"bring-up check: {step}")
+            out["found"] = result
             return out
 
     def check_bring_up(self, config: PlantConfig) -> None:
@@ -174,6 +263,26 @@ class ServiceCore:
                                    self.tuner.u_limit, self._run_metadata(), (geometry.R, geometry.L),
                                    self.tuner.applied_at)
 
+    def start_experiment(self, excitation: Excitation, robot_lying: bool = False) -> RunInfo:
+        """An identification experiment (sim/excitation.py), recorded as a run with its excitation: the
+        wheels-free motor test (the robot on its back: the emulated brick's is laid down by the service, a
+        real one by its user, who says so with ``robot_lying``) or a balancing run with a PRBS added."""
+        kind = self.plant.config.kind
+        if excitation.open_loop:
+            if kind == "sim":
+                raise Unprocessable("experiment", "the wheels-free motor test needs an NXT (--plant emulated or "
+                                                  "nxt): a simulated plant has no robot to lay down")
+            if kind == "nxt" and not robot_lying:
+                raise Unprocessable("robot_lying", "lay the robot on its back, wheels free of anything, then say "
+                                                   "so with robot_lying: true (the motors will turn both ways)")
+            request = RunRequest(phi0=0.0, duration=excitation.duration, excitation=excitation)
+        else:
+            if not self.tuner.law.outputs_volts:
+                raise Unprocessable("experiment", f"balance_prbs adds volts to a balancing controller's output; "
+                                                  f"the live controller is {self.tuner.law.kind}")
+            request = RunRequest(duration=excitation.duration, excitation=excitation)
+        return self.start_run(request)
+
     def _run_metadata(self) -> dict[str, dict[str, Any]]:
         linear, params, law = self.plant.config.linear_model(), self.plant.config.params(), self.tuner.law
         return {"software": {"name": "nxt-balance", "version": __version__},
@@ -206,3 +315,48 @@ class ServiceCore:
 
 
 __all__ = ["JournalEntry", "ServiceCore"]
+
+
+BRING_UP_STEPS = ("motors", "gyro_sign", "directions")
+
+
+def _with_motor_findings(profile: RobotProfile, found: Any) -> RobotProfile:
+    """The wiring the motors step found; its reasons replace the earlier ones of that step."""
+    w = profile.wiring
+    motors = sorted(found.motors)
+    if len(motors) >= 2:
+        right, left = (w.right_motor, w.left_motor) if {w.right_motor, w.left_motor} <= set(motors) else motors[:2]
+        w = replace(w, right_motor=right, left_motor=left)
+    if found.gyro_port is not None:
+        w = replace(w, gyro_port=found.gyro_port)
+    return _with_step(replace(profile, wiring=w), "motors", tuple(found.reasons), float(found.battery_mv))
+
+
+def _with_directions(profile: RobotProfile, directions: dict[int, int | None], reasons: list[str]) -> RobotProfile:
+    w = profile.wiring
+    right, left = directions.get(w.right_motor), directions.get(w.left_motor)
+    w = replace(w, right_sign=right if right is not None else w.right_sign,
+                left_sign=left if left is not None else w.left_sign)
+    return _with_step(replace(profile, wiring=w), "directions", tuple(reasons))
+
+
+def _with_gyro_sign(profile: RobotProfile, sign: int | None, total: float) -> RobotProfile:
+    if sign is None:
+        reasons: tuple[str, ...] = (f"no forward tilt seen on the gyro ({total:+.1f} counts s): tilt the robot "
+                                    f"forward, nose down, while the check reads",)
+        return _with_step(profile, "gyro_sign", reasons)
+    return _with_step(replace(profile, wiring=replace(profile.wiring, gyro_sign=sign)), "gyro_sign", ())
+
+
+def _with_step(profile: RobotProfile, step: str, reasons: tuple[str, ...], battery: float | None = None
+               ) -> RobotProfile:
+    import datetime
+    b = profile.bring_up
+    done = tuple(sorted(set(b.done) | {step}))
+    kept = tuple(r for r in b.reasons if not r.startswith(f"[{step}]"))
+    all_reasons = kept + tuple(f"[{step}] {r}" for r in reasons)
+    passed = set(done) >= set(BRING_UP_STEPS) and not all_reasons
+    return replace(profile, bring_up=replace(b, checked=True, passed=passed, reasons=all_reasons, done=done,
+                                             battery_mv=battery if battery is not None else b.battery_mv,
+                                             at=datetime.datetime.now(datetime.UTC).isoformat(
+                                                 timespec="seconds")))

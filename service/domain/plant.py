@@ -88,6 +88,10 @@ class PlantOwner:
         if self.hardware is not None:
             self.hardware.motors_off()
 
+    def close_hardware(self) -> None:
+        """The service's own link to the brick closed (a run's loop, or the next call, opens one again)."""
+        self._close_hardware()
+
     def _close_hardware(self) -> None:
         if self.hardware is not None:
             self.hardware.close()

@@ -25,7 +25,8 @@ from sim.profile import RobotProfile
 
 from .faults import FaultSpec
 
-CALLS = ("hold", "release", "true_state", "push", "apply_faults", "park", "motor_duties", "telegrams")
+CALLS = ("hold", "lie_down", "tilt", "release", "true_state", "push", "apply_faults", "park", "motor_duties",
+         "telegrams")
 
 
 class _Address:
@@ -65,6 +66,12 @@ class RemoteBrick:
     # -- the rehearsal's extras (LocalBrick's interface) -------------------------------------------
     def hold(self, phi0: float, phi_dot0: float) -> None:
         self._call("hold", phi0, phi_dot0)
+
+    def lie_down(self) -> None:
+        self._call("lie_down")
+
+    def tilt(self, rate: float) -> None:
+        self._call("tilt", rate)
 
     def release(self) -> None:
         self._call("release")

@@ -28,6 +28,8 @@ class BrickEndpoint(Protocol):
     """The emulated brick as the hardware sees it: a device for the USB backend, and the rehearsal's extras."""
 
     def hold(self, phi0: float, phi_dot0: float) -> None: ...
+    def lie_down(self) -> None: ...
+    def tilt(self, rate: float) -> None: ...
     def release(self) -> None: ...
     def true_state(self) -> list[float]: ...
     def push(self, phi_dot_change: float) -> None: ...
@@ -50,6 +52,20 @@ class LocalBrick:
         with self.device.lock:
             self.device.sync()
             self.robot.reset(phi0, phi_dot0)
+
+    def lie_down(self) -> None:
+        """The person lays the robot on its back, wheels in the air (the wheels-free motor test)."""
+        with self.device.lock:
+            self.device.sync()
+            self.robot.lie_down()
+
+    def tilt(self, rate: float) -> None:
+        """The person holding the robot tilts it at ``rate`` rad/s (> 0: forward), 0 to stop (bring-up)."""
+        with self.device.lock:
+            self.device.sync()
+            if self.robot.lying is not None or not self.robot.held:      # picked up, upright, held still
+                self.robot.reset(0.0, 0.0)
+            self.robot.held_rate = float(rate)
 
     def release(self) -> None:
         with self.device.lock:
@@ -97,8 +113,11 @@ class EmulatedNxtHardware(NxtHardware):
         device = cast(EmulatedBrick, self.emulated)      # a RemoteBrick has the same face for the backend
         super().__init__(config, sample_time, EmulatedUsbBackend([device]))
 
-    def _hold(self, phi0: float, phi_dot0: float) -> None:
-        self.brick_endpoint.hold(phi0, phi_dot0)
+    def _hold(self, phi0: float, phi_dot0: float, lying: bool = False) -> None:
+        if lying:
+            self.brick_endpoint.lie_down()
+        else:
+            self.brick_endpoint.hold(phi0, phi_dot0)
 
     def _release(self) -> None:
         """The person holding the robot lets go when the loop runs: at the run's first reading, not when the

@@ -41,7 +41,7 @@ class Hardware(Protocol):
     config: PlantConfig       # what it was built for (input_mode: how write()'s u reaches the motors)
     sample_time: float
 
-    def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
+    def start(self, phi0: float, phi_dot0: float, lying: bool = False) -> dict[str, Any]:
         """Prepare a run (reset, calibrate); returns the calibration, raises HardwareError."""
 
     def read(self) -> Measurement: ...

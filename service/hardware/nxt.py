@@ -63,8 +63,8 @@ class NxtHardware:
                                 drift_alpha)
 
     # -- what an emulated brick adds (service/hardware/emulated.py) -----------------------------------
-    def _hold(self, phi0: float, phi_dot0: float) -> None:
-        """Before calibrating: a real robot is held still by its user."""
+    def _hold(self, phi0: float, phi_dot0: float, lying: bool = False) -> None:
+        """Before calibrating: a real robot is held still by its user (or lies on its back, wheels free)."""
 
     def _release(self) -> None:
         """After calibrating: the user lets go."""
@@ -77,14 +77,14 @@ class NxtHardware:
     def battery_mv(self) -> float:
         return float(self.brick.battery_mv or BATTERY_UNKNOWN_MV)
 
-    def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
+    def start(self, phi0: float, phi_dot0: float, lying: bool = False) -> dict[str, Any]:
         try:
             if self._link_failed:          # the cable may be back: start from a fresh handshake
                 self.brick.close()
                 self._link_failed = False
             if not self.brick.transport.connected:
                 self.brick.open()
-            self._hold(phi0, phi_dot0)
+            self._hold(phi0, phi_dot0, lying)
             time.sleep(0.03)              # the gyro port is valid ~20 ms after SETINPUTMODE
             cal = calibrate(self.brick.gyro_raw, samples=CALIBRATION_SAMPLES, interval=CALIBRATION_INTERVAL)
             self.brick.battery()                # the run's first volts -> PWM uses the battery as it is now

@@ -27,7 +27,10 @@ class SimulatedHardware:
         self.lock = threading.Lock()
         self._halted = True               # as NxtHardware: no write after motors_off until the next start
 
-    def start(self, phi0: float, phi_dot0: float) -> dict[str, Any]:
+    def start(self, phi0: float, phi_dot0: float, lying: bool = False) -> dict[str, Any]:
+        if lying:
+            raise HardwareError("not_supported", "a wheels-free motor test needs an NXT (the emulated brick or a "
+                                                 "real one): the simulated plants have no robot to lay down")
         with self.lock:
             self.plant.reset(phi0, phi_dot0)
             self._started = False

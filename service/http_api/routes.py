@@ -18,8 +18,12 @@ from ..records import RUN_ID_PATTERN, RunInfo
 from ..requests import commands
 from ..requests.schemas import (
     AdjustRequest,
+    ApplyFitRequest,
+    BringUpRequest,
     DesignRequest,
     DisturbRequest,
+    ExperimentRequest,
+    FitRequest,
     GainsRequest,
     LimitRequest,
     PlantRequest,
@@ -92,6 +96,38 @@ def put_robot(body: RobotRequest, c: ServiceCore = Depends(core)) -> dict[str, A
 @router.post("/robot/undo", summary="Go back one change of the robot profile")
 def undo_robot(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.undo_robot()
+
+
+@router.post("/robot/experiments", status_code=201, response_model=RunInfo,
+             summary="Start an identification experiment (a run recorded with its excitation)")
+def start_experiment(body: ExperimentRequest, c: ServiceCore = Depends(core)) -> RunInfo:
+    return commands.experiment(c, body)
+
+
+@router.post("/robot/bring-up", summary="One step of the bring-up check of a new robot (motors, gyro_sign, then "
+                                        "directions); its findings go into the profile, and a robot that failed is "
+                                        "refused runs")
+async def bring_up(body: BringUpRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    if body.step == "gyro_sign":
+        c.hub.publish("event", {"type": "bring_up", "message": "tilt the robot forward (nose down) now"})
+    return await asyncio.to_thread(c.bring_up, body.step, body.robot_lying, body.seconds)
+
+
+@router.post("/robot/fit", summary="Fit the robot profile to recorded experiments (nothing changes until applied)")
+async def fit_robot(body: FitRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return await asyncio.to_thread(c.fit_robot, list(body.runs))
+
+
+@router.post("/robot/fit/{fit_id}/apply", summary="Put a fit's values into the profile (journaled; undo: POST "
+                                                  "/api/robot/undo), optionally redesigning the controller")
+def apply_fit(fit_id: str = PathParam(..., pattern=r"^\d{1,9}$"), body: ApplyFitRequest | None = None,
+              c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.apply_fit(fit_id, body.redesign if body else False)
+
+
+@router.post("/robot/redesign", summary="Design the balancer (applied) and the paper's PID on the live profile")
+def redesign(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.redesign()
 
 
 @router.get("/robot/profile.toml", summary="The robot profile as a file to keep (TOML)")

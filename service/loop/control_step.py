@@ -16,10 +16,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from sim.control_law import ControlLaw, Controller
+from sim.excitation import Excitation
 
 from ..hardware import Hardware, Measurement
 
 SATURATION_LIMIT_S = 1.0
+# An experiment adds nothing to the balancer's volts while the robot leans past EXCITATION_PAUSE, nor for
+# EXCITATION_HOLD_OFF s after: the balancer alone brings it back (with 8 deg and no hold-off, 1 of 4 60 s
+# runs of 0.3 V PRBS on a robot 25 % off Table 1 ran away and fell)
+EXCITATION_PAUSE = math.radians(3.0)
+EXCITATION_HOLD_OFF = 1.0
 
 
 @dataclass
@@ -29,6 +35,12 @@ class StepConfig:
     u_limit: float | None
     fall_limit: float               # rad
     saturation_limit_s: float = SATURATION_LIMIT_S
+    excitation: Excitation | None = None     # an identification experiment's, in volts (sim/excitation.py)
+
+    @property
+    def lying(self) -> bool:
+        """The wheels-free motor test: the robot lies on its back and the excitation is the whole command."""
+        return self.excitation is not None and self.excitation.open_loop
 
 
 @dataclass
@@ -51,6 +63,7 @@ class Tick:
     saturated: bool
     compute: float                  # s from the start of read to the end of write
     volts: float | None = None      # the motor voltage commanded (NXT plants)
+    excitation: float | None = None  # V an identification experiment added to (or made of) the command
 
 
 class ControlStep:
@@ -68,6 +81,7 @@ class ControlStep:
         self._lock = threading.Lock()
         self._stop: tuple[str, str] | None = None
         self._saturated_since: float | None = None
+        self._excitation_paused_at = -math.inf
 
     # -- requests from other threads ---------------------------------------------
     def request_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
@@ -95,9 +109,24 @@ class ControlStep:
         if self._switch_to is not None:
             self._switch(self._switch_to, reading)
             self._switch_to = None
-        u = self.controller.step(reading)                # law
-        self.hw.write(u, volts=self.law.outputs_volts)   # write
-        return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts)
+        exc = self.config.excitation
+        e = exc.value(t) if exc is not None else None
+        if exc is not None and e is not None and exc.open_loop:     # the motor test: the excitation is the command
+            u = e
+            self.hw.write(u, volts=True)
+        else:
+            u = self.controller.step(reading)            # law
+            if e is not None and (abs(reading.phi) > EXCITATION_PAUSE or self.controller.saturated):
+                self._excitation_paused_at = t
+            if e is not None and t - self._excitation_paused_at < EXCITATION_HOLD_OFF:
+                e = 0.0
+            if e is not None:                            # (a balancing law's output is volts: checked at the start)
+                u += e
+                excited = getattr(self.controller, "excited", None)
+                if excited is not None:                  # the law's estimator predicts with what was sent
+                    excited(e)
+            self.hw.write(u, volts=self.law.outputs_volts)   # write
+        return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts, e)
 
     def after(self, tick: Tick) -> LoopEnd | None:
         """End conditions, judged on what the controller saw."""

@@ -21,7 +21,7 @@ from .scheduler import TickTiming
 
 FIELDS = ("k", "t", "phi", "phi_dot", "theta", "theta_dot", "true_phi", "true_phi_dot", "true_theta",
           "true_theta_dot", "gyro_raw", "tacho_deg", "round_trip", "gyro_offset", "battery_mv", "u", "saturated",
-          "compute", "volts", "lateness", "period", "missed", "written_at")
+          "compute", "volts", "excitation", "lateness", "period", "missed", "written_at")
 F = {name: i for i, name in enumerate(FIELDS)}
 SLOTS = 1 << 16                 # 131 s at T0 = 2 ms: how far the service may fall behind before losing samples
 HEADER = 4                      # [written, heartbeat (monotonic s), -, -]
@@ -85,7 +85,7 @@ class SampleRing:
         row[:] = (tick.k, tick.t, m.phi, m.phi_dot, m.theta, m.theta_dot, _nan(true[0]), _nan(true[1]),
                   _nan(true[2]), _nan(true[3]), _nan(m.gyro_raw), _nan(m.tacho_deg), _nan(m.round_trip),
                   _nan(m.gyro_offset), m.battery_mv, tick.u, float(tick.saturated), tick.compute, _nan(tick.volts),
-                  timing.lateness, timing.period, timing.missed, time.monotonic())
+                  _nan(tick.excitation), timing.lateness, timing.period, timing.missed, time.monotonic())
         self.count[0] = seq + 1
 
     # -- the service's side --------------------------------------------------------------------------
@@ -125,6 +125,6 @@ def decode(r: np.ndarray) -> Slot:
                     tacho_deg=None if tacho is None else int(tacho), round_trip=_opt(r[F["round_trip"]]),
                     gyro_offset=_opt(r[F["gyro_offset"]]), battery_mv=float(r[F["battery_mv"]]))
     tick = Tick(int(r[F["k"]]), float(r[F["t"]]), m, float(r[F["u"]]), bool(r[F["saturated"]]),
-                float(r[F["compute"]]), _opt(r[F["volts"]]))
+                float(r[F["compute"]]), _opt(r[F["volts"]]), _opt(r[F["excitation"]]))
     return Slot(tick, TickTiming(float(r[F["lateness"]]), float(r[F["period"]]), int(r[F["missed"]])),
                 float(r[F["written_at"]]))

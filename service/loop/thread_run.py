@@ -22,7 +22,7 @@ class ThreadRun:
         self.scheduler = Scheduler(self.step, clock, config.sample_time, on_sample=on_sample, on_end=on_end)
 
     def prepare(self) -> dict[str, Any]:
-        calibration: dict[str, Any] = self.hw.start(self.phi0, self.phi_dot0) or {}
+        calibration: dict[str, Any] = self.hw.start(self.phi0, self.phi_dot0, self.step.config.lying) or {}
         return calibration
 
     def go(self) -> None:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.control_law import ControlLaw
+from sim.excitation import Excitation
 
 from ..hardware import Hardware, HardwareError, PlantConfig, make_hardware
 from ..hardware.lifetime import process_alive
@@ -49,6 +50,7 @@ class RunSpec:
     brick: tuple[str, bytes] | None          # the emulated brick's process: (address, authkey)
     path: str                                # the run's MCAP file (finished here only if the service died)
     service_pid: int
+    excitation: Excitation | None = None     # an identification experiment's (sim/excitation.py)
 
 
 class LoopWorker:
@@ -94,9 +96,10 @@ class LoopWorker:
             from ..hardware.brick_process import RemoteBrick
             brick = RemoteBrick(*spec.brick)
         self.hw = make_hardware(spec.plant, spec.sample_time, brick=brick)   # faults: the service sets them
-        calibration = self.hw.start(spec.phi0, spec.phi_dot0) or {}
-        self.step = ControlStep(self.hw, spec.law, StepConfig(spec.sample_time, spec.duration, spec.u_limit,
-                                                              spec.fall_limit),
+        config = StepConfig(spec.sample_time, spec.duration, spec.u_limit, spec.fall_limit,
+                            excitation=spec.excitation)
+        calibration = self.hw.start(spec.phi0, spec.phi_dot0, config.lying) or {}
+        self.step = ControlStep(self.hw, spec.law, config,
                                 on_event=lambda e: self.out.put(("event", e)), phi0=spec.phi0)
         self.scheduler = Scheduler(self.step, WallClock(), spec.sample_time, on_sample=self._on_sample,
                                    on_end=self._on_end)

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
+from sim.excitation import Excitation
 from sim.law_registry import KINDS, gain_names
 
 RUN_ID = re.compile(r"^[0-9]{8}-[0-9]{6}-[0-9a-f]{6}$")     # e.g. 20261213-101500-a1b2c3
@@ -44,6 +45,10 @@ class StateRecord(Record):
                                                           "telegram of this sample (NXT plants)")
     volts: float | None = Field(None, description="motor voltage commanded, V (NXT plants: u itself for the "
                                                   "balancing controller, u through the motor model for the PID)")
+    battery_mv: float | None = Field(None, description="NXT plants: the battery's last reading, mV (the volts -> "
+                                                       "PWM conversion used it)")
+    excitation: float | None = Field(None, description="identification experiments: V added to the command (the "
+                                                       "wheels-free motor test: the command itself)")
     true_phi: float | None = Field(None, description="simulated plants: the true state")
     true_phi_dot: float | None = None
     true_theta: float | None = None
@@ -108,6 +113,7 @@ class RunRequest(BaseModel):
     duration: float | None = Field(None, description="s; null = until stopped")
     fall_limit: float = Field(math.radians(45.0), description="rad")
     realtime: bool = Field(True, description="false: simulated time, as fast as the machine goes")
+    excitation: Excitation | None = Field(None, description="an identification experiment (sim/excitation.py)")
 
 
 class RunInfo(BaseModel):

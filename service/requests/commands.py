@@ -20,6 +20,7 @@ from ..records import RunInfo, RunRequest
 from .schemas import (
     AdjustRequest,
     DesignRequest,
+    ExperimentRequest,
     GainsRequest,
     PlantRequest,
     RobotRequest,
@@ -44,6 +45,17 @@ def robot(core: ServiceCore, body: RobotRequest) -> dict[str, Any]:
     if not body.parameters and body.name is None:
         raise ParameterError("parameters", "give at least one parameter to change (or a name, or toml)")
     return core.set_robot_parameters(dict(body.parameters), body.note, body.name)
+
+
+EXPERIMENT_DEFAULTS = {"motor_test": (6.0, 0.15, 40.0), "balance_prbs": (0.3, 0.05, 60.0)}
+
+
+def experiment(core: ServiceCore, body: ExperimentRequest) -> RunInfo:
+    from sim.excitation import Excitation
+    amplitude, bit_time, duration = EXPERIMENT_DEFAULTS[body.kind]
+    excitation = Excitation(body.kind, body.amplitude or amplitude, body.bit_time or bit_time,
+                            body.duration or duration, body.seed)
+    return core.start_experiment(excitation, body.robot_lying)
 
 
 def plant_config(body: PlantRequest) -> PlantConfig:

@@ -181,3 +181,37 @@ class RobotRequest(Strict):
 
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, json_schema_extra={"examples": [
         {"parameters": {"R": 0.028}, "note": "56 mm tyres"}, {"parameters": {"M": 0.65, "gap_deg": 3}}]})
+
+
+class ExperimentRequest(Strict):
+    """An identification experiment (issue 19), recorded as a run with its excitation."""
+
+    kind: Literal["motor_test", "balance_prbs"] = Field(..., description=(
+        "motor_test: the robot on its back, wheels in the air; steps and a PRBS of volts on both motors, open "
+        "loop (motor constants, friction, gear play). balance_prbs: the live balancer holds the robot up and a "
+        "small PRBS is added to its volts (the body's mass, centre-of-mass height and inertia, the gyro's scale)"))
+    amplitude: float | None = Field(None, gt=0, description="V: motor_test <= 7 (default 6), balance_prbs <= 0.6 "
+                                                            "(default 0.3)")
+    bit_time: float | None = Field(None, ge=0.01, le=2.0, description="s a PRBS value is held (default 0.15 / 0.05)")
+    duration: float | None = Field(None, ge=5, le=120, description="s (default 40 / 60)")
+    seed: int = Field(1, ge=0, le=2**31 - 1)
+    robot_lying: bool = Field(False, description="motor_test on a real NXT: the user laid the robot on its back")
+
+
+class FitRequest(Strict):
+    runs: list[Annotated[str, Field(pattern=r"^\d{8}-\d{6}-[0-9a-f]{6}$")]] = Field(
+        ..., min_length=1, max_length=8, description="recorded experiments to fit (ids of runs)")
+
+
+class ApplyFitRequest(Strict):
+    redesign: bool = Field(False, description="then design the controller on the identified profile and apply it")
+
+
+class BringUpRequest(Strict):
+    step: Literal["motors", "gyro_sign", "directions"] = Field(..., description=(
+        "motors: the robot on its back, wheels free: the battery, the gyro's port, each motor's port and its "
+        "tacho's sense. gyro_sign: the robot held upright, then tilted forward (nose down) by hand while the check "
+        "reads the gyro. directions: the robot upright on the floor, held lightly at the top: each wheel's motor "
+        "pushed forward for 0.15 s, the body's reaction read"))
+    robot_lying: bool = Field(False, description="motors on a real NXT: the user laid the robot on its back")
+    seconds: float = Field(4.0, ge=1.0, le=20.0, description="gyro_sign: how long the check reads the gyro, s")

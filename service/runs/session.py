@@ -119,11 +119,12 @@ class RunSession:
         place = self.loop_place
         if place is not None:
             spec = RunSpec(self.plant, c.sample_time, c.law, c.u_limit, r.duration, r.fall_limit, r.phi0, r.phi_dot0,
-                           place.brick, str(self.path), os.getpid())
+                           place.brick, str(self.path), os.getpid(), r.excitation)
             self.runner = ProcessRun(place.process, spec, on_sample=self._on_tick, on_event=self.publish_event,
                                      on_end=self._finish, on_crash=place.motors_off_through_link)
         else:
-            self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit),
+            self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit,
+                                                               excitation=r.excitation),
                                     clock, r.phi0, r.phi_dot0, on_sample=self._on_tick, on_event=self.publish_event,
                                     on_end=self._finish)
         self.calibration = self.runner.prepare()
@@ -140,7 +141,7 @@ class RunSession:
             self.runner.motors_off()
             raise
         self.sinks = [self.recorder, *(self.more_sinks(self.t0_ns) if self.more_sinks is not None else [])]
-        if self.shadow_enabled:
+        if self.shadow_enabled and self.request.excitation is None:     # (the design model knows no excitation)
             r = self.request
             self.shadow = ShadowRunner(c.law, self.ctx, c.u_limit, (r.phi0, r.phi_dot0, 0.0, 0.0), self._emit_shadow)
             self.shadow.start()
@@ -208,6 +209,8 @@ class RunSession:
                            theta_dot=m.theta_dot, u=tick.u, saturated=tick.saturated, gyro_raw=m.gyro_raw,
                            tacho_deg=m.tacho_deg, gyro_offset=m.gyro_offset,
                            read_to_write=tick.compute if m.round_trip is not None else None, volts=tick.volts,
+                           excitation=tick.excitation,
+                           battery_mv=m.battery_mv if math.isfinite(m.battery_mv) else None,
                            true_phi=true[0] if true else None, true_phi_dot=true[1] if true else None,
                            true_theta=true[2] if true else None, true_theta_dot=true[3] if true else None)
 

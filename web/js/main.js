@@ -6,6 +6,7 @@ import { changePlant, emergencyStopped, onEvent, refreshStatus, render, showStat
   stopRun } from "./controls.js";
 import { adjust, applyDesign, loadLiveDesign, preview, refreshController, showSwitch } from "./designer.js";
 import { drawMimic } from "./mimic.js";
+import { applyFit, bringUp, fitRobot, refreshRobot, saveRobot, startExperiment, undoRobot } from "./robot.js";
 import { refreshRuns } from "./runs.js";
 import { state } from "./state.js";
 import { connect, reconnect } from "./telemetry.js";
@@ -17,6 +18,7 @@ function refreshAll() {
   refreshController().catch(() => {});
   refreshRuns().catch(() => {});
   loadLiveDesign().catch(() => {});
+  refreshRobot().catch(() => {});
 }
 
 function wire() {
@@ -31,6 +33,15 @@ function wire() {
   $("q0plus3").onclick = () => adjust("q0", 3).catch(() => {});
   $("adjust").onclick = () => adjust($("adjust-gain").value, Number($("adjust-percent").value)).catch(() => {});
   $("undo").onclick = () => api("POST", "/api/controller/undo").then(refreshController).catch(() => {});
+  $("robot-save").onclick = () => saveRobot().then(refreshController).catch(() => {});
+  $("robot-undo").onclick = () => undoRobot().then(refreshController).catch(() => {});
+  $("bu-motors").onclick = () => bringUp("motors").catch(() => refreshRobot().catch(() => {}));
+  $("bu-gyro").onclick = () => bringUp("gyro_sign").catch(() => refreshRobot().catch(() => {}));
+  $("bu-directions").onclick = () => bringUp("directions").catch(() => refreshRobot().catch(() => {}));
+  $("exp-motor").onclick = () => startExperiment("motor_test").catch(() => {});
+  $("exp-balance").onclick = () => startExperiment("balance_prbs").catch(() => {});
+  $("fit").onclick = () => fitRobot().catch(() => { $("fit-out").textContent = ""; });
+  $("fit-apply").onclick = () => applyFit().then(refreshController).catch(() => {});
   $("token-form").onsubmit = submitToken;
   whenTokenChanges(() => { reconnect(); refreshAll(); });
 }

@@ -1,0 +1,88 @@
+"""Know your robot, rehearsed end to end on a real server (issue 19's "must show"; not part of the suite).
+
+Starts `nxt-balance serve --plant emulated --emulated-robot random:SEED`: the brick holds a robot drawn
+within +-25 % of Table 1 with a 2-4 deg gap, which the service never shows.  Then, over REST only:
+a 30 s balancing run on the Table 1 profile (its shadow gap: how wrong the model is), the wheels-free motor
+test and the balancing experiment, the fit (each value with its interval beside the hidden truth), apply
+with redesign, and the same 30 s run again.  Prints the shadow gap and p95 |phi| before and after, and the
+robot time the experiments took.
+
+Run (from the project root): .venv/bin/python -m benchmarks.rehearse_identification [--seed 7] [--seconds 30]
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from sim.profile import rehearsal_robot
+from tests.helpers import Server, finished_run, mcap_topic
+
+JSON = {"content-type": "application/json"}
+
+
+def balancing_run(url: str, seconds: float) -> dict:
+    run = httpx.post(url + "/api/runs", json={"phi0_deg": 0.6, "duration": seconds}).json()
+    info, data = finished_run(url, run["id"])
+    states = mcap_topic(data, "/pendulum/state")
+    phi = np.degrees([abs(s["true_phi"]) for s in states if s["t"] > 2])
+    return {"end": info["end_reason"], "gap": (info["summary"].get("shadow") or {}).get("gap_rms_deg_max"),
+            "p95": float(np.percentile(phi, 95)) if phi.size else float("nan"), "id": run["id"]}
+
+
+def experiment(url: str, kind: str) -> tuple[str, float]:
+    r = httpx.post(url + "/api/robot/experiments", json={"kind": kind})
+    r.raise_for_status()
+    info, _ = finished_run(url, r.json()["id"])
+    if info["end_reason"] != "duration":
+        raise SystemExit(f"the {kind} experiment ended {info['end_reason']}: {info.get('end_message')}")
+    return info["id"], float(info["duration"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--seconds", type=float, default=30.0)
+    a = ap.parse_args()
+    truth = rehearsal_robot(a.seed)
+    runs = Path(tempfile.mkdtemp()) / "runs"
+    runs.mkdir()
+    server = Server(runs, plant="emulated", args=["--emulated-robot", f"random:{a.seed}"])
+    url = server.url
+    try:
+        before = balancing_run(url, a.seconds)
+        print(f"== random:{a.seed}, on the Table 1 profile: {a.seconds:g} s run ended {before['end']}, shadow gap "
+              f"{before['gap']:.3f} deg rms, p95 |phi| {before['p95']:.3f} deg")
+        motor, t_motor = experiment(url, "motor_test")
+        balance, t_balance = experiment(url, "balance_prbs")
+        print(f"experiments: motor test {t_motor:.0f} s + balancing with PRBS {t_balance:.0f} s = "
+              f"{t_motor + t_balance:.0f} s of robot time")
+        started = time.perf_counter()
+        r = httpx.post(url + "/api/robot/fit", json={"runs": [motor, balance]}, timeout=120)
+        r.raise_for_status()
+        fit = r.json()
+        print(f"fit {fit['id']} in {time.perf_counter() - started:.1f} s (request to answer):")
+        for f in fit["fits"]:
+            print(f"  {f['kind']}: nrmse {f['nrmse']}, held-out {f['held_out_nrmse']}")
+            for name, p in f["parameters"].items():
+                lo, hi = p["interval"]
+                true = truth.values[name]
+                print(f"    {name:8} {p['value']:.5g} [{lo:.4g}, {hi:.4g}]  truth {true:.5g} "
+                      f"({100 * (p['value'] / true - 1):+.1f} %), start {p['start']:.4g} "
+                      f"({100 * (p['start'] / true - 1):+.1f} %)")
+        r = httpx.post(f"{url}/api/robot/fit/{fit['id']}/apply", json={"redesign": True})
+        r.raise_for_status()
+        after = balancing_run(url, a.seconds)
+        print(f"after apply + redesign: {a.seconds:g} s run ended {after['end']}, shadow gap {after['gap']:.3f} deg "
+              f"rms ({after['gap'] / before['gap']:.2f} x before), p95 |phi| {after['p95']:.3f} deg "
+              f"({after['p95'] / before['p95']:.2f} x before)")
+    finally:
+        server.stop()
+
+
+if __name__ == "__main__":
+    main()

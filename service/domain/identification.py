@@ -1,0 +1,79 @@
+"""Fits of the robot profile to recorded experiments, kept until applied (sim/identify.py does the numbers).
+
+A fit reads the runs' state records, fits what each experiment shows and keeps the result under an id; the
+profile changes only when a fit is applied (ServiceCore.apply_fit: journaled, undone with the profile's
+undo).  From a balancing run it takes the gear play the balancing controller's own search settled on.
+"""
+from __future__ import annotations
+
+import itertools
+import threading
+from typing import Any
+
+from sim.errors import ParameterError
+from sim.identify import FitResult, Recording, fit_motor_test
+from sim.profile import RobotProfile
+
+from ..errors import Conflict, NotFound
+from ..records.mcap_files import read_messages
+from ..runs import RunStore
+
+GAP_SEARCH_STEP = 0.25      # deg: the balancing controller's search grid for the play (sim/balance/hybrid.py)
+KEPT = 20                   # fits kept for applying
+
+
+class Identification:
+    def __init__(self, store: RunStore) -> None:
+        self.store = store
+        self.fits: dict[str, tuple[FitResult, ...]] = {}
+        self._ids = itertools.count(1)
+        self.lock = threading.Lock()
+
+    def fit(self, run_ids: list[str], profile: RobotProfile) -> dict[str, Any]:
+        """Each run's fit, starting from ``profile`` (ParameterError naming the run when it cannot be fitted)."""
+        if not run_ids:
+            raise ParameterError("runs", "give at least one recorded experiment (POST /api/robot/experiments)")
+        results = []
+        for run_id in run_ids:
+            info = self.store.info(run_id)                     # NotFound for a run that does not exist
+            if info.status != "ended":
+                raise Conflict(f"run {run_id} has not ended")
+            excitation = info.request.excitation if info.request is not None else None
+            if excitation is None:
+                raise ParameterError("runs", f"run {run_id} is not an identification experiment (it has no "
+                                             f"excitation): record one with POST /api/robot/experiments")
+            states = [m for _t, _ns, m in read_messages(self.store.path(run_id), ["/pendulum/state"])]
+            try:
+                rec = Recording.from_states(states, info.sample_time or 0.01, excitation.kind, run_id)
+                if excitation.kind == "motor_test":
+                    results.append(fit_motor_test(rec, profile))
+                    profile = results[-1].applied_to(profile)      # the next fit starts from this one's result
+                else:
+                    rec.check_excited()
+                    results.append(_found_by_the_balancer(run_id, info.summary or {}, profile))
+            except ParameterError as exc:
+                raise ParameterError("runs", f"run {run_id}: {exc.message}") from None
+        with self.lock:
+            fit_id = str(next(self._ids))
+            self.fits[fit_id] = tuple(results)
+            for old in list(self.fits)[:-KEPT]:
+                del self.fits[old]
+        return {"id": fit_id, "fits": [r.as_dict() for r in results]}
+
+    def get(self, fit_id: str) -> tuple[FitResult, ...]:
+        with self.lock:
+            if fit_id not in self.fits:
+                raise NotFound(fit_id, f"no fit {fit_id} (fits are kept until the service restarts, the last "
+                                       f"{KEPT})")
+            return self.fits[fit_id]
+
+
+def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile) -> FitResult:
+    found = (summary.get("controller_found") or {}).get("gearbox")
+    if not found:
+        raise ParameterError("runs", f"run {run_id}: the balancing controller reported no gearbox search (an "
+                                     f"ideal-gearbox design?): nothing to take from it")
+    gap = float(found["gap_deg"])
+    return FitResult("balance_prbs", run_id, {"gap_deg": (gap, max(gap - GAP_SEARCH_STEP, 0.0), gap + GAP_SEARCH_STEP)},
+                     {"gap_deg": float(profile.values["gap_deg"])}, {}, {}, 0.0, 0,
+                     fixed={"source": "the balancing controller's search for the play during the run"})

@@ -1,0 +1,151 @@
+"""The bring-up check of a new robot, over the brick's direct commands (the problems NXT balancers hit first).
+
+Three steps, each with the robot as the step needs it:
+
+- ``motors`` (the robot on its back, wheels free): the battery; which sensor port has the gyro (a HiTechnic
+  gyro reads its offset, ~600 counts, with noise; an empty port reads 1023); each output port driven
+  alone for a moment: a port whose own tacho turns has a motor, and the way it turns is its polarity
+  (a cable plugged the other way round turns the wheel backwards: the balancing cycle drives all ports
+  with one telegram, so that motor must be plugged the right way round).
+- ``gyro_sign`` (the robot held upright, then tilted forward by its user): the gyro's counts integrated
+  over the tilt: rising counts on a forward tilt is the mounting the profile calls +1.
+- ``directions`` (the robot upright on the floor, held lightly at the top): each wheel's motor pushed
+  forward alone for a moment; a wheel pushed forward tips the body back (the reaction of its torque), so
+  the gyro turning forward instead means the motor turns its wheel backwards.  A motor mounted the other way
+  round counts its tacho in its own sense, so the wheels-free step cannot see this; only the body can.
+
+Each finding is a value for the profile's wiring, or a reason the robot is not ready.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from nxt_link.brick import Brick
+
+BATTERY_LOW_MV = 6500          # below this the motors lose a fifth of their voltage: change the batteries
+GYRO_REST_RANGE = (300, 900)   # raw counts a HiTechnic gyro reads at rest (its offset; the reference: ~600)
+GYRO_READINGS = 20
+SPIN_POWER = 40                # % PWM of a motor's spin (wheels free)
+SPIN_TIME = 0.4                # s
+MOTOR_MOVED_DEG = 20           # a tacho that turned less did not have its motor driven
+TILT_SEEN_DEG = 5.0            # a forward tilt integrated to less than this was not a tilt
+
+
+@dataclass
+class MotorFindings:
+    battery_mv: int
+    gyro_port: int | None
+    gyro_rest: float | None
+    motors: dict[int, int] = field(default_factory=dict)        # output port -> polarity (+1 / -1)
+    reasons: list[str] = field(default_factory=list)
+
+
+def check_motors(brick: Brick, sleep: Callable[[float], None] = time.sleep) -> MotorFindings:
+    """The battery, the gyro's port and each motor's port and polarity (the robot lying, wheels free)."""
+    battery = brick.battery()
+    reasons = []
+    if battery < BATTERY_LOW_MV:
+        reasons.append(f"the battery reads {battery} mV, below {BATTERY_LOW_MV} mV: change or charge it")
+    gyro_port, gyro_rest = None, None
+    for port in range(4):
+        brick.setup_raw_input(port)
+    sleep(0.03)                                        # an input port is valid ~20 ms after SETINPUTMODE
+    for port in range(4):
+        raw = [brick.raw_input(port) for _ in range(GYRO_READINGS)]
+        mean = sum(raw) / len(raw)
+        if GYRO_REST_RANGE[0] <= mean <= GYRO_REST_RANGE[1] and gyro_port is None:
+            gyro_port, gyro_rest = port, mean
+    if gyro_port is None:
+        reasons.append("no gyro found on S1-S4 (each read 1023 or a value no HiTechnic gyro gives at rest)")
+    motors: dict[int, int] = {}
+    for port in range(3):
+        before = [brick.tacho(p) for p in range(3)]
+        brick.set_power(SPIN_POWER, (port,))
+        sleep(SPIN_TIME)
+        brick.coast_port(port)
+        sleep(0.3)
+        moved = [brick.tacho(p) - before[p] for p in range(3)]
+        if abs(moved[port]) >= MOTOR_MOVED_DEG:
+            motors[port] = 1 if moved[port] > 0 else -1
+    brick.coast()
+    names = "ABC"
+    if len(motors) < 2:
+        reasons.append(f"{len(motors)} motor(s) turned ({', '.join(names[p] for p in motors) or 'none'}): the "
+                       f"balancer needs both wheels' motors (on B and C), and the robot on its back, wheels free")
+    for port, sign in motors.items():
+        if sign < 0:
+            reasons.append(f"motor {names[port]}'s tacho counts backwards on positive power: its encoder is wired "
+                           f"the other way round (the balancer reads it as the wheel's)")
+    return MotorFindings(battery, gyro_port, gyro_rest, motors, reasons)
+
+
+def check_gyro_sign(brick: Brick, gyro_port: int, seconds: float, on_ready: Callable[[], None] = lambda: None,
+                    sleep: Callable[[float], None] = time.sleep) -> tuple[int | None, float]:
+    """(+1 / -1 / None when no tilt was seen, the tilt integrated in counts x s): the rest offset over the
+    first 0.3 s, then ``on_ready`` (the user is told to tilt now) and ``seconds`` of readings."""
+    brick.setup_raw_input(gyro_port)
+    sleep(0.03)
+    rest = [brick.raw_input(gyro_port) for _ in range(30)]
+    offset = sum(rest) / len(rest)
+    on_ready()
+    total, last = 0.0, time.perf_counter()
+    end = last + seconds
+    while time.perf_counter() < end:
+        raw = brick.raw_input(gyro_port)
+        now = time.perf_counter()
+        total += (raw - offset) * (now - last)
+        last = now
+        sleep(0.005)
+    if abs(total) < TILT_SEEN_DEG:
+        return None, total
+    return (1 if total > 0 else -1), total
+
+
+PUSH_POWER = 30                # % PWM of a direction push (robot on the floor)
+PUSH_TIME = 0.15               # s
+REACTION_SEEN = 0.3            # counts x s (~deg) of body pitch a push must give to be read
+
+
+def check_directions(brick: Brick, gyro_port: int, gyro_sign: int, motors: list[int],
+                     release: Callable[[], None] = lambda: None, hold: Callable[[], None] = lambda: None,
+                     sleep: Callable[[float], None] = time.sleep) -> tuple[dict[int, int | None], list[str]]:
+    """Each motor's push's body reaction: port -> +1 (its wheel rolled forward), -1 (backwards), None (no
+    reaction read), and the reasons the robot is not ready."""
+    brick.setup_raw_input(gyro_port)
+    sleep(0.03)
+    out: dict[int, int | None] = {}
+    reasons = []
+    names = "ABC"
+    for port in motors:
+        hold()
+        rest = [brick.raw_input(gyro_port) for _ in range(20)]
+        offset = sum(rest) / len(rest)
+        release()
+        brick.set_power(PUSH_POWER, (port,))
+        total, last = 0.0, time.perf_counter()
+        end, off_at = last + PUSH_TIME + 0.1, last + PUSH_TIME
+        while time.perf_counter() < end:
+            if time.perf_counter() >= off_at:
+                brick.coast_port(port)
+            raw = brick.raw_input(gyro_port)
+            now = time.perf_counter()
+            total += gyro_sign * (raw - offset) * (now - last)
+            last = now
+            sleep(0.002)
+        brick.coast_port(port)
+        hold()
+        if abs(total) < REACTION_SEEN:
+            out[port] = None
+            reasons.append(f"pushing motor {names[port]} did not move the body ({total:+.2f} counts s): is the robot "
+                           f"on the floor, held lightly, and its wheel on that motor?")
+        else:
+            direction = 1 if total < 0 else -1         # the reaction tips the body back when the wheel goes forward
+            out[port] = direction
+            if direction < 0:
+                reasons.append(f"motor {names[port]} turns its wheel backwards on positive power: mount it the other "
+                               f"way round or swap it with a motor that turns forward (the balancing cycle drives "
+                               f"every port with one telegram)")
+    brick.coast()
+    return out, reasons

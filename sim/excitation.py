@@ -1,0 +1,89 @@
+"""Excitation signals for identification experiments: what is added to (or replaces) the motor command.
+
+Two experiments (issue 19), each a run recorded with its excitation in every state record:
+
+- ``motor_test``: the robot lying on its back, wheels in the air; the command *is* the excitation (open
+  loop): small voltage steps around the breakaway voltage (static friction), larger steps both ways (motor
+  gain, back-EMF, Coulomb friction from the steady speeds and the time constants), then a PRBS that
+  reverses the motors again and again (each reversal crosses the gear play: the backlash).
+- ``balance_prbs``: the live balancer keeps the robot up and a small PRBS of ``amplitude`` volts is added
+  to its command: the body's response to it carries its mass, centre-of-mass height and inertia.
+
+A PRBS here is a random binary sequence held for ``bit_time`` s, drawn from ``seed`` (numpy's PCG64): the
+same seed gives the same signal, in the loop and in the fit.  Values in volts.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+
+KINDS = ("motor_test", "balance_prbs")
+MAX_BALANCE_AMPLITUDE = 0.6     # V: on a balancing robot (0.6 V in 0.1 s bits tipped a robot 25 % off Table 1;
+#                                 0.3 V in 0.05 s bits leaned it 6 deg at most; the loop adds nothing past 8 deg)
+MAX_MOTOR_AMPLITUDE = 7.0       # V: wheels in the air (the battery gives ~7.9 V at full PWM)
+
+# (volts, seconds) of the motor test's step part: near breakaway, then both ways at three levels
+MOTOR_STEPS = ((0.25, 1.0), (0.0, 0.5), (0.5, 1.0), (0.0, 0.5), (-0.25, 1.0), (0.0, 0.5), (-0.5, 1.0), (0.0, 0.5),
+               (0.3333, 1.5), (0.0, 1.0), (-0.3333, 1.5), (0.0, 1.0), (0.6667, 1.5), (0.0, 1.0), (-0.6667, 1.5),
+               (0.0, 1.0), (1.0, 1.5), (0.0, 1.0), (-1.0, 1.5), (0.0, 1.0))     # x amplitude (the first four: V)
+
+
+@dataclass(frozen=True)
+class Excitation:
+    kind: str = "balance_prbs"
+    amplitude: float = 0.3          # V
+    bit_time: float = 0.05          # s a PRBS value is held
+    duration: float = 40.0          # s of the experiment
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ParameterError("experiment", f"must be one of {', '.join(KINDS)}; got {self.kind!r}")
+        limit = MAX_MOTOR_AMPLITUDE if self.kind == "motor_test" else MAX_BALANCE_AMPLITUDE
+        if not (0 < self.amplitude <= limit):
+            raise ParameterError("amplitude", f"must be within (0, {limit}] V for {self.kind}; got {self.amplitude}")
+        if not (0.01 <= self.bit_time <= 2.0):
+            raise ParameterError("bit_time", f"must be within [0.01, 2] s; got {self.bit_time}")
+        if not (5.0 <= self.duration <= 120.0):
+            raise ParameterError("duration", f"must be within [5, 120] s; got {self.duration}")
+
+    @property
+    def open_loop(self) -> bool:
+        """The excitation is the whole command (no controller): the wheels-free motor test."""
+        return self.kind == "motor_test"
+
+    def steps_end(self) -> float:
+        return sum(d for _v, d in MOTOR_STEPS) if self.kind == "motor_test" else 0.0
+
+    def bits(self) -> np.ndarray:
+        n = int(math.ceil(self.duration / self.bit_time)) + 1
+        return np.where(np.random.default_rng(self.seed).random(n) < 0.5, -1.0, 1.0)
+
+    def signal(self, t: np.ndarray) -> np.ndarray:
+        """Volts at times t (s since the run started)."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros_like(t)
+        start = 0.0
+        if self.kind == "motor_test":
+            for i, (level, span) in enumerate(MOTOR_STEPS):
+                volts = level if i < 8 else level * self.amplitude        # the first four pairs: fixed small volts
+                out[(t >= start) & (t < start + span)] = volts
+                start += span
+        bits = self.bits()
+        prbs = t >= start
+        idx = np.clip(((t[prbs] - start) / self.bit_time).astype(int), 0, bits.size - 1)
+        scale = self.amplitude * (0.5 if self.kind == "motor_test" else 1.0)
+        out[prbs] = scale * bits[idx]
+        out[t >= self.duration] = 0.0
+        return out
+
+    def value(self, t: float) -> float:
+        return float(self.signal(np.array([t]))[0])
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        return {"kind": self.kind, "amplitude": self.amplitude, "bit_time": self.bit_time, "duration": self.duration,
+                "seed": self.seed}

@@ -1,0 +1,186 @@
+"""Knowing the robot (issue 19): the bring-up check against wrong wiring on purpose, the identification
+experiments recorded with their excitation, the motor fit against a known truth, apply and undo."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from service.http_api.app import create_app
+from service.settings import Settings
+from sim.drivetrain import lying_constants, open_circuit_mv, robot_constants
+from sim.errors import ParameterError
+from sim.excitation import Excitation
+from sim.identify import Recording, fit_motor_test
+from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
+from sim.nxt_robot import NxtRobot
+from sim.params import table1
+from sim.profile import RobotProfile, rehearsal_robot
+from sim.replay_kernels import lying_motor_angles
+from tests.helpers import LOOPBACK, mcap_topic, wait_ended
+
+JSON = {"content-type": "application/json"}
+
+
+def test_an_excitation_is_the_same_signal_for_the_same_seed_and_stays_within_its_amplitude():
+    e = Excitation("balance_prbs", 0.3, 0.05, 30, seed=4)
+    t = np.arange(0, 30, 0.01)
+    v = e.signal(t)
+    assert np.array_equal(v, Excitation("balance_prbs", 0.3, 0.05, 30, seed=4).signal(t))
+    assert not np.array_equal(v, Excitation("balance_prbs", 0.3, 0.05, 30, seed=5).signal(t))
+    assert set(np.round(np.abs(v), 9)) == {0.3} and abs(v.mean()) < 0.05
+    m = Excitation("motor_test", 6.0, 0.15, 40).signal(t)
+    assert np.abs(m).max() == pytest.approx(6.0) and (m > 0).any() and (m < 0).any()
+
+
+@pytest.mark.parametrize("kwargs,field", [({"kind": "balance_prbs", "amplitude": 2.0}, "amplitude"),
+                                          ({"kind": "motor_test", "amplitude": 9.0}, "amplitude"),
+                                          ({"kind": "sweep"}, "experiment"),
+                                          ({"kind": "balance_prbs", "bit_time": 0.001}, "bit_time"),
+                                          ({"kind": "balance_prbs", "duration": 500}, "duration")])
+def test_an_excitation_out_of_its_limits_is_refused_naming_the_field(kwargs, field):
+    with pytest.raises(ParameterError) as err:
+        Excitation(**kwargs)
+    assert err.value.field == field
+
+
+def test_a_lying_robot_turns_each_wheel_by_its_own_motor_and_the_gyro_sees_no_rate():
+    robot = NxtRobot(table1())
+    robot.lie_down()
+    robot.set_duty(1, 50.0)
+    robot.advance(0.5)
+    assert robot.motor_angle_deg(1) > 100 and robot.motor_angle_deg(2) == 0.0
+    counts = [robot.gyro_counts() for _ in range(50)]
+    assert abs(np.mean(counts) - 600) < 1.0
+
+
+def _synthetic_motor_test(truth: RobotProfile, seconds: float = 30.0) -> Recording:
+    """A motor test as the brick would record it: the excitation's whole-percent PWM replayed on the truth's
+    lying drivetrain, the tacho floored, the battery read as the brick reads it."""
+    T = 0.01
+    t = np.arange(0, seconds, T)
+    exc = Excitation("motor_test", 6.0, 0.15, seconds).signal(t)
+    battery = 7948.0
+    vmax = max_motor_voltage(battery)
+    power = np.array([power_for_volts(v, vmax) for v in exc], dtype=float)
+    p = truth.params()
+    voc = open_circuit_mv(robot_constants(p), battery, 0.0, 0.0)
+    angles = lying_motor_angles(lying_constants(p), power, 3, 10, voc, 0.001)
+    volts = np.array([volts_for_power(int(pw), vmax) for pw in power])
+    return Recording(T, np.full(t.size, 600.0), np.full(t.size, 600.0), np.floor(angles), volts,
+                     np.full(t.size, battery), exc, 0.0025, "motor_test", "synthetic")
+
+
+def test_the_motor_fit_finds_the_back_emf_and_the_friction_of_a_known_robot():
+    truth = rehearsal_robot(7)
+    start = RobotProfile().with_values({"R": truth.values["R"], "Kt": truth.values["Kt"]},
+                                       truth.source("R"))     # the wheel size and Kt known, as the fit takes them
+    fit = fit_motor_test(_synthetic_motor_test(truth), start)
+    kb, lo, hi = fit.parameters["Kb"]
+    assert kb == pytest.approx(truth.values["Kb"], rel=0.02) and lo < kb < hi
+    assert fit.parameters["coulomb"][0] == pytest.approx(truth.values["coulomb"], rel=0.15)
+    assert abs(start.values["Kb"] / truth.values["Kb"] - 1) > 0.05              # it moved from a wrong start
+    assert fit.nrmse["wheel_rate"] < 0.1 and fit.held_out_nrmse["wheel_rate"] < 0.15
+    applied = fit.applied_to(start)
+    assert applied.source("Kb").source == "identified" and applied.source("Kb").run == "synthetic"
+
+
+def test_a_fit_of_a_run_without_excitation_is_refused():
+    rec = _synthetic_motor_test(rehearsal_robot(3), 10.0)
+    quiet = Recording(rec.sample_time, rec.gyro_raw, rec.gyro_offset, rec.tacho, rec.volts, rec.battery_mv,
+                      np.zeros_like(rec.excitation), rec.read_to_write, "motor_test")
+    with pytest.raises(ParameterError, match="carries no excitation"):
+        fit_motor_test(quiet, RobotProfile())
+
+
+@pytest.fixture
+def rehearsal(tmp_path, request):
+    spec = getattr(request, "param", "random:7")
+    app = create_app(Settings(plant="emulated", runs_dir=tmp_path / "runs", emulated_robot=spec))
+    with TestClient(app, base_url=LOOPBACK) as c:
+        yield c
+
+
+def test_experiments_are_refused_where_they_cannot_run(client, rehearsal):
+    r = client.post("/api/robot/experiments", json={"kind": "motor_test"})
+    assert r.status_code == 422 and "experiment" in str(r.json()["detail"])         # a simulated plant
+    r = rehearsal.post("/api/robot/experiments", json={"kind": "balance_prbs", "amplitude": 1.0})
+    assert r.status_code == 422 and "amplitude" in str(r.json()["detail"])
+    rehearsal.post("/api/design", json={"zeta": 0.707, "wn": 5, "sample_time": 0.01, "apply": True, "force": True})
+    r = rehearsal.post("/api/robot/experiments", json={"kind": "balance_prbs"})
+    assert r.status_code == 422 and "balancing controller" in r.text                # the PID's output is not volts
+    assert rehearsal.get("/api/runs").json() == []
+
+
+@pytest.mark.realtime            # 20 s of the emulated robot in wall-clock time
+def test_a_motor_test_is_recorded_with_its_excitation_then_fitted_applied_and_undone(rehearsal):
+    run = rehearsal.post("/api/robot/experiments", json={"kind": "motor_test", "duration": 20}).json()
+    info = wait_ended(rehearsal.get, run["id"], timeout=40)
+    assert info["end_reason"] == "duration" and info["request"]["excitation"]["kind"] == "motor_test"
+    states = mcap_topic(rehearsal.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
+    exc = Excitation("motor_test", 6.0, 0.15, 20.0)
+    # the signal at each sample's time (the record's t is rounded to the µs: at a step's edge either side)
+    assert all(s["excitation"] in (pytest.approx(exc.value(s["t"] - 1e-6)), pytest.approx(exc.value(s["t"] + 1e-6)))
+               for s in states)
+    assert max(abs(s["tacho_deg"]) for s in states) > 300 and max(abs(s["phi"]) for s in states) < 0.05   # lying
+
+    quiet = rehearsal.post("/api/runs", json={"duration": 1}).json()
+    wait_ended(rehearsal.get, quiet["id"])
+    r = rehearsal.post("/api/robot/fit", json={"runs": [quiet["id"]]})
+    assert r.status_code == 422 and "not an identification experiment" in r.text
+    assert rehearsal.post("/api/robot/fit", json={"runs": ["20200101-000000-000000"]}).status_code == 404
+
+    r = rehearsal.post("/api/robot/fit", json={"runs": [run["id"]]})
+    assert r.status_code == 200, r.text
+    fit = r.json()
+    kb = fit["fits"][0]["parameters"]["Kb"]
+    truth = rehearsal_robot(7).values["Kb"]
+    assert kb["value"] == pytest.approx(truth, rel=0.05) and kb["start"] == 0.468
+    assert rehearsal.get("/api/robot").json()["parameters"]["Kb"]["value"] == 0.468     # not applied yet
+    r = rehearsal.post(f"/api/robot/fit/{fit['id']}/apply", json={"redesign": True})
+    assert r.status_code == 200, r.text
+    prof = rehearsal.get("/api/robot").json()["parameters"]["Kb"]
+    assert prof["source"] == "identified" and prof["run"] == run["id"] and prof["value"] == kb["value"]
+    assert prof["interval"] == kb["interval"] and r.json()["redesign"]["balance"]["applied"]
+    assert rehearsal.post("/api/robot/undo", headers=JSON).status_code == 200
+    assert rehearsal.get("/api/robot").json()["parameters"]["Kb"]["value"] == 0.468
+    assert rehearsal.post("/api/robot/fit/999/apply", json={}).status_code == 404
+
+
+@pytest.mark.realtime            # the checks drive the emulated motors in wall-clock time
+@pytest.mark.parametrize("rehearsal", ["random:3,gyro=S2,gyro_sign=-1,right_motor=A"], indirect=True)
+def test_the_bring_up_check_finds_a_gyro_and_a_motor_on_other_ports_and_the_gyro_mounted_reversed(rehearsal):
+    found = rehearsal.post("/api/robot/bring-up", json={"step": "motors"}).json()["found"]
+    assert found["gyro_port"] == 1 and found["motors"] == {"A": 1, "C": 1} and found["reasons"] == []
+    assert rehearsal.post("/api/robot/bring-up", json={"step": "gyro_sign", "seconds": 1.5}).json()["found"][
+        "gyro_sign"] == -1
+    out = rehearsal.post("/api/robot/bring-up", json={"step": "directions"}).json()
+    assert out["found"]["directions"] == {"A": 1, "C": 1}
+    robot = rehearsal.get("/api/robot").json()
+    assert robot["wiring"] == {"gyro": "S2", "gyro_sign": -1, "right_motor": "A", "left_motor": "C",
+                               "right_sign": 1, "left_sign": 1}
+    assert robot["bring_up"]["passed"] and robot["bring_up"]["done"] == ["directions", "gyro_sign", "motors"]
+    run = rehearsal.post("/api/runs", json={"phi0_deg": 0.6, "duration": 1.5}).json()     # balances as wired
+    info = wait_ended(rehearsal.get, run["id"])
+    assert info["end_reason"] in ("duration", "deadline_misses") and not info["summary"]["measured"]["fell"]
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("rehearsal", ["random:3,left_sign=-1"], indirect=True)
+def test_a_wheel_that_turns_backwards_fails_the_bring_up_and_its_runs_are_refused(rehearsal):
+    assert rehearsal.post("/api/robot/bring-up", json={"step": "motors"}).status_code == 200
+    assert rehearsal.post("/api/robot/bring-up", json={"step": "gyro_sign", "seconds": 1.5}).status_code == 200
+    out = rehearsal.post("/api/robot/bring-up", json={"step": "directions"}).json()
+    assert out["found"]["directions"] == {"B": 1, "C": -1}
+    robot = rehearsal.get("/api/robot").json()
+    assert not robot["bring_up"]["passed"] and "motor C turns its wheel backwards" in robot["bring_up"]["reasons"][0]
+    r = rehearsal.post("/api/runs", json={"duration": 1})
+    assert r.status_code == 409 and "motor C turns its wheel backwards" in r.text
+    assert rehearsal.get("/api/runs").json() == []
+
+
+def test_the_bring_up_check_needs_an_nxt_and_a_lying_robot_is_said_on_a_real_one(client):
+    r = client.post("/api/robot/bring-up", json={"step": "motors"})
+    assert r.status_code == 422 and "plant" in str(r.json()["detail"])
+    r = client.post("/api/robot/bring-up", json={"step": "spin"})
+    assert r.status_code == 422 and "step" in str(r.json()["detail"])
