@@ -64,6 +64,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench_truer_robot
 	$(BIN)/python -m benchmarks.bench_loop_isolation
 	$(BIN)/python -m benchmarks.bench_idle_wakeup
+	$(BIN)/python -m benchmarks.rehearse_identification
 
 # every safety scenario of issue 12 at full size (~4 min): a table of expected vs observed
 soak: $(STAMP)

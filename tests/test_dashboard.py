@@ -134,6 +134,23 @@ def test_the_robot_panel_shows_the_profile_with_provenance_and_saves_an_edit(pag
     assert page.errors == []
 
 
+def test_a_replay_with_q0_plus_3_is_overlaid_on_the_recorded_run(page):
+    run = httpx.post(page.server.url + "/api/runs", json={"duration": 3, "realtime": False}).json()
+    wait_ended(lambda p: httpx.get(page.server.url + p), run["id"])
+    page.click(f'button.details[data-run="{run["id"]}"]')
+    page.select_option("#adjust-gain", "q0")
+    page.fill("#adjust-percent", "3")
+    page.click("#replay-adjust")
+    page.wait_for_function("document.getElementById('chart-runs').dataset.runs === '2'")
+    page.wait_for_selector(f'text=replay of {run["id"]}')
+    replay = httpx.get(page.server.url + "/api/runs").json()[0]
+    assert replay["request"]["replay_of"] == run["id"] and replay["gains"]["q0"] == pytest.approx(
+        httpx.get(f'{page.server.url}/api/runs/{run["id"]}').json()["gains"]["q0"] * 1.03)
+    assert replay["id"] in page.inner_text("#legend-runs") and run["id"] in page.inner_text("#legend-runs")
+    page.screenshot(path=str(OUTPUT / "dashboard-replay-overlay.png"), full_page=True)
+    assert page.errors == []
+
+
 def test_q0_plus_3_button(page):
     q0 = httpx.get(page.server.url + "/api/controller").json()["q0"]
     page.click("#q0plus3")

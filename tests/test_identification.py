@@ -184,3 +184,31 @@ def test_the_bring_up_check_needs_an_nxt_and_a_lying_robot_is_said_on_a_real_one
     assert r.status_code == 422 and "plant" in str(r.json()["detail"])
     r = client.post("/api/robot/bring-up", json={"step": "spin"})
     assert r.status_code == 422 and "step" in str(r.json()["detail"])
+
+
+@pytest.mark.realtime            # a real server whose emulated motors the check drives in wall-clock time
+def test_the_cli_enters_parameters_runs_the_bring_up_and_prints_the_profile_file(tmp_path):
+    import subprocess
+    import sys
+    import tomllib
+
+    from tests.helpers import ROOT, Server
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated", args=["--emulated-robot", "random:7,left_sign=-1"])
+    try:
+        def cli(*args: str) -> subprocess.CompletedProcess:
+            return subprocess.run([sys.executable, "-m", "service.cli", "robot", "--url", s.url, *args], cwd=ROOT,
+                                  capture_output=True, text=True, timeout=60)
+        bad = cli("set", "R=abc")
+        assert bad.returncode == 2 and "not NAME=NUMBER" in bad.stderr
+        refused = cli("set", "M=-1")
+        assert refused.returncode == 2 and "parameters.M" in refused.stderr
+        assert cli("set", "R=0.045", "--note", "measured tyres").returncode == 0
+        check = cli("bring-up")
+        assert check.returncode == 1 and "motor C turns its wheel backwards" in check.stdout
+        profile = tomllib.loads(cli("show", "--toml").stdout)
+        assert profile["parameters"]["R"] == {"value": 0.045, "source": "user", "note": "measured tyres"}
+        assert profile["wiring"]["left_sign"] == -1 and profile["bring_up"]["passed"] is False
+    finally:
+        s.stop()

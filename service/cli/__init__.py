@@ -1,4 +1,4 @@
-"""The `nxt-balance` command: serve, design, simulate, robustness, reproduce, nxt, foxglove-layout."""
+"""The `nxt-balance` command: serve, design, simulate, robustness, reproduce, nxt, robot, foxglove-layout."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from sim.errors import SimError
 
 from ..errors import Conflict, Unprocessable
-from . import nxt
+from . import nxt, robot
 from .modeling import add_design_args, cmd_design, cmd_robustness, cmd_simulate
 
 
@@ -131,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--interval", type=float, default=0.05, help="s between readings")
         sp.set_defaults(func=func)
 
+    robot.add_parser(sub)
+
     rep = sub.add_parser("reproduce", help="recompute every number of the paper; write a report")
     rep.add_argument("--out", required=True, help="output directory")
     rep.add_argument("--no-figures", action="store_true", help="skip the PNG figures (they need matplotlib)")
@@ -154,6 +156,8 @@ def _join_pole_values(argv: list[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_pole_values(list(sys.argv[1:] if argv is None else argv)))
+    if args.command == "robot":
+        return robot.run(args)
     try:
         return int(args.func(args))
     except (SimError, Unprocessable, Conflict) as exc:

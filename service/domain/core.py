@@ -283,6 +283,38 @@ class ServiceCore:
             request = RunRequest(duration=excitation.duration, excitation=excitation)
         return self.start_run(request)
 
+    def replay(self, run_id: str, design: DesignSpec | None = None,
+               adjust: tuple[str, float] | None = None) -> RunInfo:
+        """A recorded run re-simulated with another controller (a design, or the recorded one with a gain
+        changed by a percentage) on the live profile's model, as an offline run of its own (service/domain/
+        replay.py); the recorded controller itself when neither is given."""
+        from ..hardware import make_hardware
+        from . import replay as rp
+        info = self.store.info(run_id)
+        pushes = rp.recorded_pushes(self.store, run_id) if info.status == "ended" else ()
+        request = rp.replay_request(info, pushes)
+        plant = rp.replay_plant(info, self.plant.config)
+        ctx = plant.loop_context(self.runs.measured_delay)
+        kind = rp.recorded_kind(info.gains or {})
+        like = self.tuner.last_of_kind(kind, ctx)
+        law = rp.rebuilt(like, info.gains or {}, ctx)
+        if adjust is not None:
+            law = law.scaled(adjust[0], 1 + adjust[1] / 100.0, ctx)
+        elif design is not None:
+            law = self.modeling.candidate(design, ctx)
+        changes, skipped = rp.law_changes(info, law, ctx)
+        with self.lock:
+            self.runs.check_startable()
+            self.runs.check_request(request, plant, law.sample_time)
+            hw = make_hardware(plant, law.sample_time)
+            geometry = plant.params() or table1()
+            metadata = {**self._run_metadata(), "controller": {"kind": law.kind, **law.gains(),
+                                                               "design": law.describe()},
+                        "replay": {"of": run_id, "adjust": list(adjust) if adjust else None,
+                                   "design": design is not None, "skipped_changes": skipped}}
+            return self.runs.start(request, hw, plant, ctx, law, self.tuner.u_limit, metadata,
+                                   (geometry.R, geometry.L), lambda *_: None, tuple(changes))
+
     def _run_metadata(self) -> dict[str, dict[str, Any]]:
         linear, params, law = self.plant.config.linear_model(), self.plant.config.params(), self.tuner.law
         return {"software": {"name": "nxt-balance", "version": __version__},

@@ -169,6 +169,12 @@ class Tuner:
             self.u_limit = kind.default_u_limit(ctx)
         self._notify()
 
+    def last_of_kind(self, kind: str, ctx: LoopContext) -> ControlLaw:
+        """The last law of ``kind`` this service had, or that kind's default design on ``ctx``."""
+        from sim.law_registry import kind_of
+        with self.lock:
+            return self._last_of_kind.get(kind) or kind_of(kind).default(ctx)
+
     def applied_at(self, entry_id: int, k: int) -> None:
         """The loop applied journal entry ``entry_id`` at sample ``k``."""
         with self.lock:

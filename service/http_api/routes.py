@@ -27,6 +27,7 @@ from ..requests.schemas import (
     GainsRequest,
     LimitRequest,
     PlantRequest,
+    ReplayRequest,
     RobotRequest,
     RobustnessRequest,
     RunStartRequest,
@@ -218,6 +219,13 @@ async def stop_run(run_id: str = RunId, c: ServiceCore = Depends(core)) -> RunIn
 @router.post("/estop", summary="Emergency stop: motors off now, end the run")
 async def estop(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return await asyncio.to_thread(c.emergency_stop)
+
+
+@router.post("/runs/{run_id}/replay", status_code=201, response_model=RunInfo,
+             summary="Re-simulate a recorded run (its start, pushes and gain changes) with another controller on "
+                     "the live profile's model: an offline run of its own, marked replay_of")
+def replay_run(run_id: str = RunId, body: ReplayRequest | None = None, c: ServiceCore = Depends(core)) -> RunInfo:
+    return commands.replay(c, run_id, body or ReplayRequest())
 
 
 @router.get("/runs/{run_id}/mcap", summary="Download the run's MCAP file")

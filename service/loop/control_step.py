@@ -36,6 +36,8 @@ class StepConfig:
     fall_limit: float               # rad
     saturation_limit_s: float = SATURATION_LIMIT_S
     excitation: Excitation | None = None     # an identification experiment's, in volts (sim/excitation.py)
+    pushes: tuple[tuple[int, float], ...] = ()                   # a replay's: (sample, rad/s), given before its read
+    law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()   # a replay's: (sample, law, event)
 
     @property
     def lying(self) -> bool:
@@ -81,7 +83,11 @@ class ControlStep:
         self._lock = threading.Lock()
         self._stop: tuple[str, str] | None = None
         self._saturated_since: float | None = None
+        self._scheduled: dict[int, list[tuple[ControlLaw, dict[str, Any]]]] = {}
         self._excitation_paused_at = -math.inf
+        self._pushes = dict(config.pushes)
+        for k, law, event in config.law_changes:          # a replay's, queued for the sample they came at
+            self._scheduled.setdefault(k, []).append((law, event))
 
     # -- requests from other threads ---------------------------------------------
     def request_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
@@ -103,7 +109,13 @@ class ControlStep:
         return None
 
     def tick(self, k: int, t: float, now: Callable[[], float]) -> Tick:
+        for law, event in self._scheduled.pop(k, ()):
+            self.request_law(law, event)
         self._apply_pending(k, t)
+        if k in self._pushes:
+            self.hw.disturb(self._pushes[k])
+            self.on_event({"type": "push", "k": k, "t": t, "phi_dot_change": self._pushes[k],
+                           "message": f"replayed push of {self._pushes[k]:+.3f} rad/s"})
         started = now()
         reading = self.hw.read()                         # read
         if self._switch_to is not None:

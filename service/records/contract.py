@@ -87,6 +87,8 @@ class EventRecord(Record):
     t: float
     type: str
     message: str
+    phi_dot_change: float | None = Field(None, description="a push: the body rate's jump, rad/s (what a replay "
+                                                           "gives again)")
 
 
 class _ControllerChange(Record):
@@ -114,6 +116,8 @@ class RunRequest(BaseModel):
     fall_limit: float = Field(math.radians(45.0), description="rad")
     realtime: bool = Field(True, description="false: simulated time, as fast as the machine goes")
     excitation: Excitation | None = Field(None, description="an identification experiment (sim/excitation.py)")
+    replay_of: str | None = Field(None, description="a replay: the recorded run it re-simulates")
+    pushes: tuple[tuple[int, float], ...] = Field((), description="a replay: (sample, rad/s) pushes to give")
 
 
 class RunInfo(BaseModel):

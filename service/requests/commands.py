@@ -23,6 +23,7 @@ from .schemas import (
     ExperimentRequest,
     GainsRequest,
     PlantRequest,
+    ReplayRequest,
     RobotRequest,
     RobustnessRequest,
     RunStartRequest,
@@ -56,6 +57,13 @@ def experiment(core: ServiceCore, body: ExperimentRequest) -> RunInfo:
     excitation = Excitation(body.kind, body.amplitude or amplitude, body.bit_time or bit_time,
                             body.duration or duration, body.seed)
     return core.start_experiment(excitation, body.robot_lying)
+
+
+def replay(core: ServiceCore, run_id: str, body: ReplayRequest) -> RunInfo:
+    if body.design is not None and body.adjust is not None:
+        raise Unprocessable("design", "give either a design or an adjust, not both")
+    adjust = (body.adjust.gain, body.adjust.percent) if body.adjust is not None else None
+    return core.replay(run_id, design_spec(body.design) if body.design is not None else None, adjust)
 
 
 def plant_config(body: PlantRequest) -> PlantConfig:

@@ -215,3 +215,14 @@ class BringUpRequest(Strict):
         "pushed forward for 0.15 s, the body's reaction read"))
     robot_lying: bool = Field(False, description="motors on a real NXT: the user laid the robot on its back")
     seconds: float = Field(4.0, ge=1.0, le=20.0, description="gyro_sign: how long the check reads the gyro, s")
+
+
+class ReplayRequest(Strict):
+    """Another controller on a recorded run: a design, or the recorded controller with one gain changed."""
+
+    design: DesignRequest | None = Field(None, description="a design (as POST /api/design) to replay with")
+    adjust: AdjustRequest | None = Field(None, description="the recorded controller with one gain changed by a "
+                                                           "percentage, e.g. {\"gain\": \"q0\", \"percent\": 3}")
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, json_schema_extra={"examples": [
+        {"adjust": {"gain": "k_phi", "percent": 3}}, {"design": {"kind": "balance", "r": 4000}}]})

@@ -65,7 +65,8 @@ class RunManager:
     # -- start, stop, push ------------------------------------------------------------------------
     def start(self, request: RunRequest, hw: Hardware, plant: PlantConfig, ctx: LoopContext, law: ControlLaw,
               u_limit: float | None, metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
-              on_law_applied: Callable[[int, int], None]) -> RunInfo:
+              on_law_applied: Callable[[int, int], None],
+              law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()) -> RunInfo:
         """Calibrate, record and run (the caller checked with ``check_startable`` and ``check_request``)."""
         with self.lock:
             run_id = self.store.new_id()
@@ -73,6 +74,7 @@ class RunManager:
                                  ControllerSnapshot(law, u_limit), self.hub, on_finished=self._finished,
                                  on_gains_applied=on_law_applied, more_sinks=self._more_sinks, shadow=self.shadow,
                                  loop_place=self.loop_place() if request.realtime else None)
+            session.law_changes = law_changes
             estops = self.estops
             try:
                 session.start(metadata, geometry, cancelled=lambda: self.estops != estops)

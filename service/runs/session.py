@@ -107,6 +107,7 @@ class RunSession:
         self._last_tf_t: float | None = None
         self._last_scene_t: float | None = None
         self.loop_place = loop_place if request.realtime else None    # offline runs: in this process
+        self.law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()    # a replay's, at their samples
         self.runner: ThreadRun | ProcessRun | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -124,7 +125,8 @@ class RunSession:
                                      on_end=self._finish, on_crash=place.motors_off_through_link)
         else:
             self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit,
-                                                               excitation=r.excitation),
+                                                               excitation=r.excitation, pushes=r.pushes,
+                                                               law_changes=self.law_changes),
                                     clock, r.phi0, r.phi_dot0, on_sample=self._on_tick, on_event=self.publish_event,
                                     on_end=self._finish)
         self.calibration = self.runner.prepare()
@@ -278,7 +280,8 @@ class RunSession:
         if event.get("type") == "push" and self.shadow is not None:
             self.shadow.push(k, float(event.get("phi_dot_change", 0.0)))
         message = str(event.get("message", event["type"]))
-        self._emit("/pendulum/events", t, to_json(EventRecord(k=k, t=t, type=str(event["type"]), message=message)))
+        self._emit("/pendulum/events", t, to_json(EventRecord(
+            k=k, t=t, type=str(event["type"]), message=message, phi_dot_change=event.get("phi_dot_change"))))
         level = visual.log_level(str(event["type"]), event.get("reason"))
         self._emit("/log", t, json.dumps(visual.log(log_time_ns(self.t0_ns, t), level,
                                                       f"[{event['type']}] {message}", f"run {self.id}")))

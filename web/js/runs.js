@@ -28,7 +28,8 @@ export async function refreshRuns() {
       ? `<a href="/api/runs/${r.id}/mcap" download>MCAP</a> <a href="/api/runs/${r.id}/csv" download>CSV</a>`
       : (r.recording === "failed" ? `recording failed` : "");
     return `<tr data-run="${r.id}" data-status="${r.status}"><td data-label="overlay"><input type="checkbox" class="overlay" value="${r.id}" ${overlay.includes(r.id) ? "checked" : ""} ${active ? "disabled" : ""} aria-label="overlay ${r.id}"></td>` +
-      `<td data-label="run"><button class="link details" data-run="${r.id}">${r.id}</button></td><td data-label="status">${r.status}</td>` +
+      `<td data-label="run"><button class="link details" data-run="${r.id}">${r.id}</button>` +
+      `${r.request && r.request.replay_of ? ` <small class="hint replay-of">replay of ${r.request.replay_of}</small>` : ""}</td><td data-label="status">${r.status}</td>` +
       `<td data-label="duration" class="${active ? "live-duration" : ""}">${fmt(r.duration, 3)} s</td>` +
       `<td data-label="end">${r.end_reason ?? "–"}</td><td data-label="settling meas. / pred.">${metric(s, "measured", "settling_time")} / ${metric(s, "predicted", "settling_time")} s</td>` +
       `<td data-label="peak |u| meas. / pred.">${metric(s, "measured", "peak_abs_u")} / ${metric(s, "predicted", "peak_abs_u")}</td>` +
@@ -56,8 +57,26 @@ export async function showDetails(id) {
     `<p>model gap (shadow): max ${fmt(s.shadow && s.shadow.gap_rms_deg_max)} deg · gain changes: ${(r.gain_changes || []).length}` +
     (p.note ? ` · ${p.note}` : "") + `</p>` +
     `<p>calibration: ${Object.entries(r.calibration || {}).map(([k, v]) => `${k} ${fmt(v)}`).join(", ") || "none (simulated)"}` +
-    ` · recording: ${r.recording}${r.recording_error ? ` (${r.recording_error})` : ""}</p>`;
+    ` · recording: ${r.recording}${r.recording_error ? ` (${r.recording_error})` : ""}</p>` +
+    (r.status === "ended" ? `<p><button id="replay-adjust" data-run="${r.id}">Replay with ${$("adjust-gain").value} ` +
+      `${fmt(Number($("adjust-percent").value))} %</button> <span class="hint">the same start, pushes and gain ` +
+      `changes on the robot profile's model, overlaid</span></p>` : "");
   $("run-details").hidden = false;
+  const button = $("replay-adjust");
+  if (button) button.onclick = () => replayRun(button.dataset.run).catch(() => {});
+}
+
+export async function replayRun(id) {
+  const gain = $("adjust-gain").value, percent = Number($("adjust-percent").value);
+  const rep = await api("POST", `/api/runs/${id}/replay`, { adjust: { gain, percent } });
+  for (let i = 0; i < 100; i++) {            // an offline run: done in well under a second
+    const r = await api("GET", `/api/runs/${rep.id}`);
+    if (r.status === "ended") break;
+    await new Promise((res) => setTimeout(res, 100));
+  }
+  overlay.splice(0, overlay.length);
+  await toggleOverlay(id, true);
+  await toggleOverlay(rep.id, true);
 }
 
 export async function toggleOverlay(id, on) {

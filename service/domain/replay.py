@@ -1,0 +1,84 @@
+"""What another controller would have done on a recorded run: the same start, pushes and gain changes,
+re-simulated on the live profile's model (the `nxt` physics for NXT runs), recorded as a run of its own.
+
+The recorded controller is rebuilt from its gains on the law of that kind the service has (its design's
+estimator and model stay the live one's: the run's file keeps the gains, not the design objects).  A
+recorded gain change is replayed as the same relative change, at the same sample, when the replay's
+controller is of the recorded change's kind; others are listed as skipped.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from sim.control_law import ControlLaw, LoopContext
+from sim.law_registry import KINDS
+
+from ..errors import Conflict, Unprocessable
+from ..hardware import PlantConfig
+from ..records import RunInfo, RunRequest
+from ..records.mcap_files import read_messages
+from ..runs import RunStore
+
+
+def recorded_kind(gains: dict[str, float]) -> str:
+    """The kind whose gains the run recorded (each kind's gain names are its own)."""
+    for name, kind in KINDS.items():
+        if gains and set(gains) <= set(kind.gain_names):
+            return name
+    raise Unprocessable("run_id", f"the run's gains ({', '.join(gains)}) are of no controller kind this service has")
+
+
+def rebuilt(like: ControlLaw, gains: dict[str, float], ctx: LoopContext) -> ControlLaw:
+    """``like`` (a law of the recorded kind) with the recorded gains."""
+    law = like
+    for name in like.gains():
+        if name in gains and gains[name] != law.gains()[name] and law.gains()[name] != 0.0:
+            law = law.with_gain(name, gains[name], ctx)
+    return law
+
+
+def replay_plant(info: RunInfo, live: PlantConfig) -> PlantConfig:
+    """The live profile's model of the run's plant: the `nxt` physics for NXT runs, the run's fidelity else."""
+    recorded = info.plant or {}
+    fidelity = recorded.get("fidelity", "nxt") if recorded.get("kind") == "sim" else "nxt"
+    return replace(live, kind="sim", fidelity=fidelity, rehearsal=None, extra={})
+
+
+def recorded_pushes(store: RunStore, run_id: str) -> tuple[tuple[int, float], ...]:
+    return tuple((int(e["k"]), float(e["phi_dot_change"])) for _t, _ns, e in
+                 read_messages(store.path(run_id), ["/pendulum/events"])
+                 if e.get("type") == "push" and e.get("phi_dot_change") is not None)
+
+
+def law_changes(info: RunInfo, law: ControlLaw, ctx: LoopContext) -> tuple[list[tuple[int, ControlLaw, dict[str, Any]]],
+                                                                           list[dict[str, Any]]]:
+    """The recorded gain changes as relative changes of ``law`` (same kind), and those skipped."""
+    out, skipped = [], []
+    before = dict(info.gains or {})
+    current = law
+    for change in info.gain_changes:
+        after = {k: v for k, v in change.items() if k in before or k in current.gains()}
+        if change.get("kind") != law.kind or set(before) != set(current.gains()):
+            skipped.append({"k": change.get("k"), "kind": change.get("kind"),
+                            "why": f"a change of the {change.get('kind')} controller; the replay runs {law.kind}"})
+            before = {k: v for k, v in change.items() if isinstance(v, float)}
+            continue
+        for name, value in after.items():
+            if name in before and before[name] not in (0.0, value):
+                current = current.scaled(name, value / before[name], ctx)
+        before = {**before, **after}
+        out.append((int(change["k"]), current, {"type": "gains_changed", "entry": None, "source": "replay",
+                                                "kind": current.kind, **current.gains()}))
+    return out, skipped
+
+
+def replay_request(info: RunInfo, pushes: tuple[tuple[int, float], ...]) -> RunRequest:
+    r = info.request
+    if r is None or info.sample_time is None:
+        raise Unprocessable("run_id", "the run's file has no request to replay (recorded by an older version?)")
+    if info.status != "ended":
+        raise Conflict(f"run {info.id} has not ended: replay it once it has")
+    duration = info.duration if info.duration else r.duration
+    return RunRequest(phi0=r.phi0, phi_dot0=r.phi_dot0, duration=duration, fall_limit=r.fall_limit, realtime=False,
+                      replay_of=info.id, pushes=pushes)
