@@ -11,7 +11,6 @@ import urllib.error
 import urllib.request
 from typing import Any
 
-
 BRING_UP_STEPS = ("motors", "gyro_sign", "directions")
 
 
