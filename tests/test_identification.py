@@ -212,3 +212,42 @@ def test_the_cli_enters_parameters_runs_the_bring_up_and_prints_the_profile_file
         assert profile["wiring"]["left_sign"] == -1 and profile["bring_up"]["passed"] is False
     finally:
         s.stop()
+
+
+@pytest.mark.realtime            # the check spins the emulated motors in wall-clock time
+def test_an_emergency_stop_during_the_bring_up_check_stops_the_motors_at_once_and_ends_the_check(tmp_path):
+    import threading
+    import time
+    from pathlib import Path
+
+    from service.domain import ServiceCore
+    from service.errors import Conflict
+    from service.hardware.brick_process import RemoteBrick
+    core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="process"))
+    try:
+        core.plant.brick_address()                       # the brick's process started (it starts on first need)
+        b = core.plant.brick_info()["emulated_brick"]
+        brick = RemoteBrick(b["socket"], bytes.fromhex(Path(b["key_file"]).read_text()))
+        before = core.robot_info()["bring_up"]
+        outcome: dict = {}
+
+        def check() -> None:
+            try:
+                core.bring_up("motors")
+            except Conflict as exc:
+                outcome["refused"] = str(exc)
+        t = threading.Thread(target=check)
+        t.start()
+        deadline = time.monotonic() + 5
+        while not any(brick.motor_duties()) and time.monotonic() < deadline:     # a motor spinning
+            time.sleep(0.005)
+        assert any(brick.motor_duties())
+        started = time.monotonic()
+        core.emergency_stop()
+        assert time.monotonic() - started < 0.2                                   # did not wait for the check
+        assert brick.motor_duties() == [0.0, 0.0, 0.0]
+        t.join(5)
+        assert "emergency stop ended the bring-up check" in outcome["refused"]
+        assert brick.motor_duties() == [0.0, 0.0, 0.0] and core.robot_info()["bring_up"] == before
+    finally:
+        core.shutdown()

@@ -23,12 +23,13 @@ from sim.warmup import warm_up
 
 from .. import __version__
 from ..errors import Conflict, Unprocessable
-from ..hardware import FaultSpec, NxtHardware, PlantConfig
+from ..hardware import FaultSpec, NxtHardware, PlantConfig, make_hardware
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
 from ..settings import Settings
 from ..telemetry import TelemetryHub
+from . import commissioning, replay
 from .compute_pool import ComputePool
 from .identification import Identification
 from .modeling import Modeling, PreviewSpec, model_info
@@ -144,12 +145,8 @@ class ServiceCore:
 
     def bring_up(self, step: str, robot_lying: bool = False, seconds: float = 5.0,
                  on_ready: Callable[[], None] = lambda: None) -> dict[str, Any]:
-        """One step of the bring-up check (service/hardware/bring_up.py), its findings into the profile's wiring
-        and bring-up result (journaled).  On the emulated brick the service lays the robot down and tilts it
-        as the user of a real one would."""
-        from nxt_link.errors import NxtError
-
-        from ..hardware import bring_up as check
+        """One step of the bring-up check (service/domain/commissioning.py), its findings into the profile's
+        wiring and bring-up result (journaled); an emergency stop meanwhile ends it, motors off."""
         with self.lock:
             self.runs.check_idle("the bring-up check")
             kind = self.plant.config.kind
@@ -160,47 +157,14 @@ class ServiceCore:
                                                    "robot_lying: true (each motor turns for a moment)")
             hw = self.plant.hardware_for(self.tuner.law.sample_time)
             assert isinstance(hw, NxtHardware)            # (the plant is an NXT: checked above)
-            emulated = getattr(hw, "brick_endpoint", None)
-            profile = self.robot.profile
+            estops = self.runs.estops
             try:
-                with hw.lock:
-                    if not hw.brick.transport.connected:
-                        hw.brick.open()
-                    if step == "motors":
-                        if emulated is not None:
-                            emulated.lie_down()
-                        found = check.check_motors(hw.brick)
-                        profile = _with_motor_findings(profile, found)
-                        result: dict[str, Any] = {"battery_mv": found.battery_mv, "gyro_port": found.gyro_port,
-                                                  "motors": {"ABC"[p]: s for p, s in found.motors.items()},
-                                                  "reasons": found.reasons}
-                    elif step == "directions":
-                        w = profile.wiring
-                        motors = [w.right_motor, w.left_motor]
-                        release = (lambda: emulated.release()) if emulated is not None else (lambda: None)
-                        hold = (lambda: emulated.hold(0.0, 0.0)) if emulated is not None else (lambda: None)
-                        directions, reasons = check.check_directions(hw.brick, w.gyro_port, w.gyro_sign, motors,
-                                                                     release, hold)
-                        profile = _with_directions(profile, directions, reasons)
-                        result = {"directions": {"ABC"[p]: s for p, s in directions.items()}, "reasons": reasons}
-                    else:
-                        def ready() -> None:
-                            on_ready()
-                            if emulated is not None:
-                                emulated.tilt(0.35)          # ~20 deg/s forward, as a hand tilts it
-                        if emulated is not None:
-                            emulated.tilt(0.0)
-                        sign, total = check.check_gyro_sign(hw.brick, profile.wiring.gyro_port, seconds, ready)
-                        if emulated is not None:
-                            emulated.tilt(0.0)
-                        profile = _with_gyro_sign(profile, sign, total)
-                        result = {"gyro_sign": sign, "tilt_counts_s": total}
-            except NxtError as exc:
-                raise Conflict(f"the bring-up check lost the brick: {exc}") from None
+                profile, found = commissioning.run_step(step, hw, self.robot.profile, seconds,
+                                                        lambda: self.runs.estops != estops, on_ready)
             finally:
-                self.plant.close_hardware()           # the link is the loop's again (a real NXT takes one)
+                self.plant.close_hardware()           # motors off; the link is the loop's again (a real NXT takes one)
             out = self.change_robot(profile, "bring_up", f"bring-up check: {step}")
-            out["found"] = result
+            out["found"] = found
             return out
 
     def check_bring_up(self, config: PlantConfig) -> None:
@@ -285,35 +249,18 @@ class ServiceCore:
 
     def replay(self, run_id: str, design: DesignSpec | None = None,
                adjust: tuple[str, float] | None = None) -> RunInfo:
-        """A recorded run re-simulated with another controller (a design, or the recorded one with a gain
-        changed by a percentage) on the live profile's model, as an offline run of its own (service/domain/
-        replay.py); the recorded controller itself when neither is given."""
-        from ..hardware import make_hardware
-        from . import replay as rp
-        info = self.store.info(run_id)
-        pushes = rp.recorded_pushes(self.store, run_id) if info.status == "ended" else ()
-        request = rp.replay_request(info, pushes)
-        plant = rp.replay_plant(info, self.plant.config)
-        ctx = plant.loop_context(self.runs.measured_delay)
-        kind = rp.recorded_kind(info.gains or {})
-        like = self.tuner.last_of_kind(kind, ctx)
-        law = rp.rebuilt(like, info.gains or {}, ctx)
-        if adjust is not None:
-            law = law.scaled(adjust[0], 1 + adjust[1] / 100.0, ctx)
-        elif design is not None:
-            law = self.modeling.candidate(design, ctx)
-        changes, skipped = rp.law_changes(info, law, ctx)
+        """A recorded run re-simulated with another controller on the live profile's model, as an offline run
+        of its own (service/domain/replay.py)."""
+        plan = replay.plan(self.store.info(run_id), self.store, self.plant.config, self.runs.measured_delay,
+                           self.tuner.last_of_kind, self.modeling.candidate, design, adjust)
         with self.lock:
             self.runs.check_startable()
-            self.runs.check_request(request, plant, law.sample_time)
-            hw = make_hardware(plant, law.sample_time)
-            geometry = plant.params() or table1()
-            metadata = {**self._run_metadata(), "controller": {"kind": law.kind, **law.gains(),
-                                                               "design": law.describe()},
-                        "replay": {"of": run_id, "adjust": list(adjust) if adjust else None,
-                                   "design": design is not None, "skipped_changes": skipped}}
-            return self.runs.start(request, hw, plant, ctx, law, self.tuner.u_limit, metadata,
-                                   (geometry.R, geometry.L), lambda *_: None, tuple(changes))
+            self.runs.check_request(plan.request, plan.plant, plan.law.sample_time)
+            geometry = plan.plant.params() or table1()
+            metadata = {**self._run_metadata(), **plan.metadata}
+            return self.runs.start(plan.request, make_hardware(plan.plant, plan.law.sample_time), plan.plant, plan.ctx,
+                                   plan.law, self.tuner.u_limit, metadata, (geometry.R, geometry.L), lambda *_: None,
+                                   plan.law_changes)
 
     def _run_metadata(self) -> dict[str, dict[str, Any]]:
         linear, params, law = self.plant.config.linear_model(), self.plant.config.params(), self.tuner.law
@@ -348,47 +295,3 @@ class ServiceCore:
 
 __all__ = ["JournalEntry", "ServiceCore"]
 
-
-BRING_UP_STEPS = ("motors", "gyro_sign", "directions")
-
-
-def _with_motor_findings(profile: RobotProfile, found: Any) -> RobotProfile:
-    """The wiring the motors step found; its reasons replace the earlier ones of that step."""
-    w = profile.wiring
-    motors = sorted(found.motors)
-    if len(motors) >= 2:
-        right, left = (w.right_motor, w.left_motor) if {w.right_motor, w.left_motor} <= set(motors) else motors[:2]
-        w = replace(w, right_motor=right, left_motor=left)
-    if found.gyro_port is not None:
-        w = replace(w, gyro_port=found.gyro_port)
-    return _with_step(replace(profile, wiring=w), "motors", tuple(found.reasons), float(found.battery_mv))
-
-
-def _with_directions(profile: RobotProfile, directions: dict[int, int | None], reasons: list[str]) -> RobotProfile:
-    w = profile.wiring
-    right, left = directions.get(w.right_motor), directions.get(w.left_motor)
-    w = replace(w, right_sign=right if right is not None else w.right_sign,
-                left_sign=left if left is not None else w.left_sign)
-    return _with_step(replace(profile, wiring=w), "directions", tuple(reasons))
-
-
-def _with_gyro_sign(profile: RobotProfile, sign: int | None, total: float) -> RobotProfile:
-    if sign is None:
-        reasons: tuple[str, ...] = (f"no forward tilt seen on the gyro ({total:+.1f} counts s): tilt the robot "
-                                    f"forward, nose down, while the check reads",)
-        return _with_step(profile, "gyro_sign", reasons)
-    return _with_step(replace(profile, wiring=replace(profile.wiring, gyro_sign=sign)), "gyro_sign", ())
-
-
-def _with_step(profile: RobotProfile, step: str, reasons: tuple[str, ...], battery: float | None = None
-               ) -> RobotProfile:
-    import datetime
-    b = profile.bring_up
-    done = tuple(sorted(set(b.done) | {step}))
-    kept = tuple(r for r in b.reasons if not r.startswith(f"[{step}]"))
-    all_reasons = kept + tuple(f"[{step}] {r}" for r in reasons)
-    passed = set(done) >= set(BRING_UP_STEPS) and not all_reasons
-    return replace(profile, bring_up=replace(b, checked=True, passed=passed, reasons=all_reasons, done=done,
-                                             battery_mv=battery if battery is not None else b.battery_mv,
-                                             at=datetime.datetime.now(datetime.UTC).isoformat(
-                                                 timespec="seconds")))

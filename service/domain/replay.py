@@ -8,10 +8,11 @@ controller is of the recorded change's kind; others are listed as skipped.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
-from sim.control_law import ControlLaw, LoopContext
+from sim.control_law import ControlLaw, DesignSpec, LoopContext
 from sim.law_registry import KINDS
 
 from ..errors import Conflict, Unprocessable
@@ -82,3 +83,36 @@ def replay_request(info: RunInfo, pushes: tuple[tuple[int, float], ...]) -> RunR
     duration = info.duration if info.duration else r.duration
     return RunRequest(phi0=r.phi0, phi_dot0=r.phi_dot0, duration=duration, fall_limit=r.fall_limit, realtime=False,
                       replay_of=info.id, pushes=pushes)
+
+
+@dataclass
+class ReplayPlan:
+    request: RunRequest
+    plant: PlantConfig
+    ctx: LoopContext
+    law: ControlLaw
+    law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...]
+    metadata: dict[str, dict[str, Any]]
+
+
+def plan(info: RunInfo, store: RunStore, live: PlantConfig, measured_delay: float | None,
+         last_of_kind: Callable[[str, LoopContext], ControlLaw],
+         candidate: Callable[[DesignSpec, LoopContext], ControlLaw], design: DesignSpec | None = None,
+         adjust: tuple[str, float] | None = None) -> ReplayPlan:
+    """Everything a replay run needs: its request (start, pushes), plant, controller and scheduled changes; the
+    recorded controller itself when neither a design nor an adjust is given."""
+    pushes = recorded_pushes(store, info.id) if info.status == "ended" else ()
+    request = replay_request(info, pushes)
+    plant = replay_plant(info, live)
+    ctx = plant.loop_context(measured_delay)
+    gains = info.gains or {}
+    law = rebuilt(last_of_kind(recorded_kind(gains), ctx), gains, ctx)
+    if adjust is not None:
+        law = law.scaled(adjust[0], 1 + adjust[1] / 100.0, ctx)
+    elif design is not None:
+        law = candidate(design, ctx)
+    changes, skipped = law_changes(info, law, ctx)
+    metadata: dict[str, dict[str, Any]] = {"controller": {"kind": law.kind, **law.gains(), "design": law.describe()},
+                "replay": {"of": info.id, "adjust": list(adjust) if adjust else None, "design": design is not None,
+                           "skipped_changes": skipped}}
+    return ReplayPlan(request, plant, ctx, law, tuple(changes), metadata)
