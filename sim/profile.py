@@ -141,9 +141,15 @@ class Wiring:
             raise ParameterError(f"wiring.{key}", f"must be one of {', '.join(names)}; got {value!r}")
 
         w = cls()
-        return cls(port("gyro", SENSOR_NAMES, w.gyro_port), int(d.get("gyro_sign", 1)),
+        def sign(key: str) -> int:
+            value = d.get(key, 1)
+            if isinstance(value, bool) or value not in (1, -1):
+                raise ParameterError(f"wiring.{key}", f"must be 1 or -1; got {value!r}")
+            return int(value)
+
+        return cls(port("gyro", SENSOR_NAMES, w.gyro_port), sign("gyro_sign"),
                    port("right_motor", PORT_NAMES, w.right_motor), port("left_motor", PORT_NAMES, w.left_motor),
-                   int(d.get("right_sign", 1)), int(d.get("left_sign", 1)))
+                   sign("right_sign"), sign("left_sign"))
 
 
 @dataclass(frozen=True)
@@ -297,21 +303,45 @@ class RobotProfile:
             source = entry.get("source", "user")
             if source not in SOURCES:
                 raise ParameterError(f"parameters.{name}.source", f"must be one of {', '.join(SOURCES)}")
-            interval = entry.get("interval")
-            prov = Provenance(source, str(entry.get("note", "")), entry.get("run"),
-                              (float(interval[0]), float(interval[1])) if interval else None)
+            prov = Provenance(source, str(entry.get("note", "")),
+                              _optional_text(entry.get("run"), f"parameters.{name}.run"),
+                              _interval(entry.get("interval"), f"parameters.{name}.interval"))
             by_source.setdefault(prov, {})[name] = entry["value"]
         for prov, changes in by_source.items():
             profile = profile.with_values(changes, prov)
         # defaults stay "default" in provenance (a file written by to_toml lists every parameter)
         prov_map = {k: v for k, v in profile.provenance.items() if v.source != "default"}
         profile = replace(profile, provenance=prov_map, values=_derive(dict(profile.values), prov_map))
-        wiring = Wiring.from_dict(doc.get("wiring", {}) or {})
+        wiring_doc = doc.get("wiring", {}) or {}
+        if not isinstance(wiring_doc, dict):
+            raise ParameterError("wiring", "must be a table (gyro = \"S4\", right_motor = \"B\", ...)")
+        wiring = Wiring.from_dict(wiring_doc)
         b = doc.get("bring_up", {}) or {}
+        if not isinstance(b, dict) or not isinstance(b.get("reasons", []), list) or not isinstance(
+                b.get("done", []), list):
+            raise ParameterError("bring_up", "must be a table: checked, passed, reasons = [...], done = [...]")
+        battery = b.get("battery_mv")
+        if battery is not None and (isinstance(battery, bool) or not isinstance(battery, (int, float))):
+            raise ParameterError("bring_up.battery_mv", f"must be a number of mV; got {battery!r}")
         bring_up = BringUp(bool(b.get("checked", False)), bool(b.get("passed", False)),
-                           tuple(str(r) for r in b.get("reasons", [])), b.get("battery_mv"), str(b.get("at", "")),
+                           tuple(str(r) for r in b.get("reasons", [])), battery, str(b.get("at", "")),
                            tuple(str(d) for d in b.get("done", [])))
         return replace(profile, wiring=wiring, bring_up=bring_up)
+
+
+def _optional_text(value: Any, field: str) -> str | None:
+    if value is None or isinstance(value, str):
+        return value
+    raise ParameterError(field, f"must be text; got {value!r}")
+
+
+def _interval(value: Any, field: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise ParameterError(field, f"must be [low, high], two numbers; got {value!r}")
+    return float(value[0]), float(value[1])
 
 
 def _toml_value(value: Any) -> str:

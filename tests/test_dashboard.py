@@ -479,3 +479,28 @@ def test_with_a_token_the_page_asks_once_refuses_a_wrong_one_and_then_works(brow
         pg.close()
     finally:
         s.stop()
+
+
+@pytest.mark.realtime            # an emulated motor test in wall-clock time
+def test_a_fit_from_the_robot_card_shows_its_values_and_residuals_and_applies(browser, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated", args=["--emulated-robot", "random:7"])
+    try:
+        run = httpx.post(s.url + "/api/robot/experiments", json={"kind": "motor_test", "duration": 8}).json()
+        wait_ended(lambda p: httpx.get(s.url + p), run["id"], timeout=30)
+        pg = browser.new_page(viewport={"width": 1280, "height": 800})
+        pg.goto(s.url + "/")
+        pg.wait_for_selector('#robot-table tr[data-param="Kb"]')
+        pg.fill("#fit-runs", run["id"])
+        pg.click("#fit")
+        pg.wait_for_function("Number(document.getElementById('chart-fit').dataset.points || 0) > 500", timeout=30000)
+        assert "Kb = " in pg.inner_text("#fit-out") and "held out" in pg.inner_text("#fit-out")
+        pg.click("#fit-apply")
+        pg.wait_for_selector('#robot-table tr[data-param="Kb"] td.source-identified')
+        assert run["id"] in pg.inner_text('#robot-table tr[data-param="Kb"]')
+        assert httpx.get(s.url + "/api/robot").json()["parameters"]["Kb"]["source"] == "identified"
+        pg.locator("#robot").screenshot(path=str(OUTPUT / "dashboard-robot-fit.png"))
+        pg.close()
+    finally:
+        s.stop()

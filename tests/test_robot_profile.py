@@ -117,6 +117,16 @@ def test_a_profile_cannot_change_during_a_run(client):
     assert client.get("/api/robot").json()["parameters"]["M"]["value"] == 0.6
 
 
+def test_a_plant_switch_without_robot_settings_keeps_the_profile_and_its_file(served):
+    c, path = served
+    text = path.read_text()
+    for body in ({"kind": "sim", "fidelity": "nxt"}, {"kind": "sim", "fidelity": "reduced", "model": "published"},
+                 {"kind": "sim", "fidelity": "full"}):
+        assert c.put("/api/plant", json=body).status_code == 200, body
+        assert c.get("/api/robot").json()["parameters"]["gap_deg"]["value"] == 3.0
+    assert path.read_text() == text and c.get("/api/plant").json()["robot"] == {"gap_deg": 3.0}
+
+
 def test_put_plant_robot_settings_are_the_profiles_physics(client):
     r = client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt", "robot": {"gap_deg": 1.5}})
     assert r.status_code == 200
@@ -187,3 +197,23 @@ def test_a_run_on_a_robot_that_failed_its_bring_up_is_refused_with_the_reason(tm
 def test_wrong_robot_settings_stop_the_service_from_starting(tmp_path, kwargs, message):
     with pytest.raises(ValueError, match=message):
         Settings(runs_dir=tmp_path, **kwargs).validate()
+
+
+def test_any_profile_document_is_read_or_refused_with_a_named_field():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    scalars = st.none() | st.booleans() | st.integers(-5, 2000) | st.floats(allow_nan=True) | st.text(max_size=5)
+    values = st.recursive(scalars, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=8), c,
+                                                                                         max_size=3), max_leaves=8)
+    keys = st.sampled_from(["name", "parameters", "wiring", "bring_up", "colour"])
+    entry = st.dictionaries(st.sampled_from(["value", "source", "note", "run", "interval", "x"]), values, max_size=4)
+    params = st.dictionaries(st.sampled_from(["M", "R", "gap_deg", "static", "bogus"]), entry | values, max_size=3)
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.dictionaries(keys, values | params, max_size=4))
+    def read(doc):
+        try:
+            RobotProfile.from_dict(doc)
+        except ParameterError as exc:
+            assert exc.field and exc.message
+    read()

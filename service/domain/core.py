@@ -74,7 +74,8 @@ class ServiceCore:
         with self.lock:
             self.runs.check_idle("the plant can be changed")
             before = self.robot.profile
-            profile = before if config.robot == before.physics_changes() else before.with_robot_settings(config.robot)
+            same = config.robot == before.physics_changes() or config.model == "published"   # (no physics there)
+            profile = before if same else before.with_robot_settings(config.robot)
             config = replace(config, profile=profile, rehearsal=self.rehearsal if config.kind == "emulated" else None)
             self._replace_plant(config)
             if profile is not before:

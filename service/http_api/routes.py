@@ -68,7 +68,7 @@ def _nxt_found() -> bool:
 
 @router.put("/plant", summary="Change the plant (only while no run is active)")
 def put_plant(body: PlantRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.set_plant(commands.plant_config(body))
+    return c.set_plant(commands.plant_config(body, c))
 
 
 @router.get("/plant/faults", summary="Faults injected into the emulated brick")

@@ -66,9 +66,15 @@ def replay(core: ServiceCore, run_id: str, body: ReplayRequest) -> RunInfo:
     return core.replay(run_id, design_spec(body.design) if body.design is not None else None, adjust)
 
 
-def plant_config(body: PlantRequest) -> PlantConfig:
+def plant_config(body: PlantRequest, core: ServiceCore) -> PlantConfig:
+    """The plant asked for; without ``robot`` the live profile's physics (a change of plant kind is not a
+    change of robot: a profile loaded from a file must survive the dashboard's plant switch)."""
+    if body.robot is not None:
+        robot = dict(body.robot)
+    else:                                    # (the published preset has no physics to take them)
+        robot = {} if body.model == "published" else core.robot.profile.physics_changes()
     return PlantConfig(kind=body.kind, fidelity=body.fidelity if body.kind == "sim" else "nxt", model=body.model,
-                       input_mode=body.input_mode, robot=dict(body.robot))
+                       input_mode=body.input_mode, robot=robot)
 
 
 def design_spec(body: DesignRequest) -> DesignSpec:
@@ -95,7 +101,7 @@ def start_run(c: ServiceCore, body: RunStartRequest) -> RunInfo:
     law = (pid_law(c, body.controller), body.controller.force) if body.controller is not None else None
     request = RunRequest(phi0=math.radians(body.phi0_deg), phi_dot0=body.phi_dot0, duration=body.duration,
                          fall_limit=math.radians(body.fall_limit_deg), realtime=body.realtime)
-    return c.start_run(request, plant_config(body.plant) if body.plant is not None else None, law)
+    return c.start_run(request, plant_config(body.plant, c) if body.plant is not None else None, law)
 
 
 def with_entry(c: ServiceCore, entry: JournalEntry) -> dict[str, Any]:

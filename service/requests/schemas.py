@@ -109,8 +109,9 @@ class PlantRequest(Strict):
     fidelity: Literal["reduced", "full", "nxt"] = "full"
     model: Literal["table1", "published"] = "table1"
     input_mode: Literal["v", "u", "volts"] | None = None
-    robot: dict[str, float] = Field(default_factory=dict, description=(
-        "physical parameters that differ from the defaults (Table 1 and the measured gearbox), by name: "
+    robot: dict[str, float] | None = Field(None, description=(
+        "omitted: the robot profile's physics stay as they are. Given: the physical parameters that differ from "
+        "the defaults (Table 1 and the measured gearbox), by name, all others back at their defaults: "
         "gap_deg (gear backlash, deg), coulomb and static (gearbox friction per motor, N m), fm (viscous, "
         "N m s/rad), battery_resistance (ohm), idle_current (A), M, L, H, m, R, Jphi, Jw, jm, Rm, Kb, Kt, n, fw, "
         "g: the simulated or emulated robot's physics, on a real NXT the model of the robot"))

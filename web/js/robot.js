@@ -1,7 +1,20 @@
 // The robot profile: every parameter with its unit and provenance (editable), the bring-up check, the
 // identification experiments, a fit of them and applying it.  Everything goes through /api/robot.
 import { api } from "./api.js";
+import { makeChart } from "./charts.js";
 import { $, fmt } from "./util.js";
+
+let fitChart = null;
+
+function showResiduals(fits) {
+  const withResiduals = fits.find((f) => f.residuals && Object.keys(f.residuals).length);
+  if (!withResiduals) return;
+  const [name, values] = Object.entries(withResiduals.residuals)[0];
+  if (!fitChart) fitChart = makeChart($("chart-fit"), [{ label: name, color: "#7c3aed" }], { yLabel: name, window: false, height: 180 });
+  fitChart.setData([values.map((_, i) => i * 0.01), values.map((v) => -v)]);
+  $("chart-fit").dataset.points = String(values.length);
+  $("fit-caption").textContent = `${withResiduals.kind} ${name}: measured minus fitted, per sample (the last fifth held out)`;
+}
 
 const edits = {};           // parameter -> the value typed, until saved
 
@@ -94,6 +107,7 @@ export async function fitRobot() {
     }
   }
   $("fit-out").textContent = lines.join("\n");
+  showResiduals(lastFit.fits);
   $("fit-apply").disabled = false;
 }
 
