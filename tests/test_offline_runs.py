@@ -39,10 +39,13 @@ def test_a_30_s_offline_run_takes_a_fraction_of_its_duration(client):
     assert [s["k"] for s in states] == list(range(300))          # every record kept, none dropped
 
 
-def test_offline_run_records_the_same_file_as_a_live_run(client):
+def test_offline_run_records_the_same_file_as_a_live_run(client, machine_stalls):
     body = {"duration": 1.5, "phi0_deg": 0.9}
     live = client.post("/api/runs", json=body).json()["id"]
-    wait_ended(client.get, live)
+    info = wait_ended(client.get, live)
+    if info["summary"]["measured"]["timing"]["missed"] and machine_stalls.proven():
+        pytest.skip(f"the live run missed a deadline while the machine stalled ({machine_stalls.describe()}): "
+                    f"there is no sample-for-sample comparison to make")
     offline = client.post("/api/runs", json={**body, "realtime": False}).json()["id"]
     wait_ended(client.get, offline)
     a, b = (client.get(f"/api/runs/{r}/mcap").content for r in (live, offline))
