@@ -54,8 +54,9 @@ class NxtRobot:
     def __init__(self, params: PhysicalParams, gyro: GyroConfig | None = None,
                  battery_mv: float = BATTERY_DEFAULT_MV, seed: int = 0, tick: float = TICK,
                  wheels: tuple[tuple[int, int], ...] = NXTWAY_WHEELS) -> None:
-        """``wheels``: (output port, polarity) of each wheel's motor as the robot is wired: polarity -1 is a
-        cable plugged the other way round (positive power rolls that wheel backwards, its tacho counts down)."""
+        """``wheels``: (output port, polarity) of each wheel's motor as the robot is built: polarity -1 is a motor
+        mounted the other way round: positive power rolls that wheel backwards while its tacho, which turns
+        with the motor, still counts up.  A port with no wheel's motor reads 0."""
         self.params = params
         self.wheels = tuple((int(p), int(s)) for p, s in wheels)
         self.constants = drivetrain.robot_constants(params)
