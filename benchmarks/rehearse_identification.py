@@ -8,6 +8,7 @@ with redesign, and the same 30 s run again.  Prints the shadow gap and p95 |phi|
 robot time the experiments took.
 
 Run (from the project root): .venv/bin/python -m benchmarks.rehearse_identification [--seed 7] [--seconds 30]
+[--runs 3]
 """
 from __future__ import annotations
 
@@ -23,6 +24,15 @@ from sim.profile import rehearsal_robot
 from tests.helpers import Server, finished_run, mcap_topic
 
 JSON = {"content-type": "application/json"}
+
+
+def balancing_runs(url: str, seconds: float, count: int) -> dict:
+    """``count`` runs: the shadow gap and p95 |phi| vary from run to run of one robot (1.5-2.4 deg seen), so one
+    run before and one after is not a comparison."""
+    runs = [balancing_run(url, seconds) for _ in range(count)]
+    gaps = [r["gap"] for r in runs if r["gap"] is not None]
+    return {"end": ", ".join(r["end"] for r in runs), "gap": float(np.median(gaps)) if gaps else float("nan"),
+            "gaps": gaps, "p95": float(np.median([r["p95"] for r in runs]))}
 
 
 def balancing_run(url: str, seconds: float) -> dict:
@@ -47,6 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--runs", type=int, default=3, help="balancing runs before and after (medians)")
     a = ap.parse_args()
     truth = rehearsal_robot(a.seed)
     runs = Path(tempfile.mkdtemp()) / "runs"
@@ -54,9 +65,10 @@ def main() -> None:
     server = Server(runs, plant="emulated", args=["--emulated-robot", f"random:{a.seed}"])
     url = server.url
     try:
-        before = balancing_run(url, a.seconds)
-        print(f"== random:{a.seed}, on the Table 1 profile: {a.seconds:g} s run ended {before['end']}, shadow gap "
-              f"{before['gap']:.3f} deg rms, p95 |phi| {before['p95']:.3f} deg")
+        before = balancing_runs(url, a.seconds, a.runs)
+        print(f"== random:{a.seed}, on the Table 1 profile: {a.runs} x {a.seconds:g} s runs ended {before['end']}; "
+              f"shadow gap median {before['gap']:.3f} deg rms (each: "
+              f"{', '.join(f'{g:.2f}' for g in before['gaps'])}), p95 |phi| median {before['p95']:.3f} deg")
         motor, t_motor = experiment(url, "motor_test")
         balance, t_balance = experiment(url, "balance_prbs")
         print(f"experiments: motor test {t_motor:.0f} s + balancing with PRBS {t_balance:.0f} s = "
@@ -76,10 +88,10 @@ def main() -> None:
                       f"({100 * (p['start'] / true - 1):+.1f} %)")
         r = httpx.post(f"{url}/api/robot/fit/{fit['id']}/apply", json={"redesign": True})
         r.raise_for_status()
-        after = balancing_run(url, a.seconds)
-        print(f"after apply + redesign: {a.seconds:g} s run ended {after['end']}, shadow gap {after['gap']:.3f} deg "
-              f"rms ({after['gap'] / before['gap']:.2f} x before), p95 |phi| {after['p95']:.3f} deg "
-              f"({after['p95'] / before['p95']:.2f} x before)")
+        after = balancing_runs(url, a.seconds, a.runs)
+        print(f"after apply + redesign: runs ended {after['end']}; shadow gap median {after['gap']:.3f} deg rms "
+              f"(each: {', '.join(f'{g:.2f}' for g in after['gaps'])}; {after['gap'] / before['gap']:.2f} x "
+              f"before), p95 |phi| median {after['p95']:.3f} deg ({after['p95'] / before['p95']:.2f} x before)")
     finally:
         server.stop()
 

@@ -113,11 +113,9 @@ class FitResult:
 
     def applied_to(self, profile: RobotProfile) -> RobotProfile:
         """The profile with the fitted values, each marked identified from this run with its interval."""
-        out = profile
-        for name, (value, lo, hi) in self.parameters.items():
-            out = out.with_values({name: value}, Provenance("identified", f"{self.kind} fit", self.run_id or None,
-                                                            (lo, hi)))
-        return out
+        return profile.with_entries({name: (value, Provenance("identified", f"{self.kind} fit", self.run_id or None,
+                                                              (lo, hi)))
+                                     for name, (value, lo, hi) in self.parameters.items()})
 
 
 def _intervals(result: Any, names: list[str], scale: np.ndarray) -> dict[str, tuple[float, float, float]]:

@@ -213,8 +213,13 @@ class RobotProfile:
     def with_values(self, changes: dict[str, Any], provenance: Provenance) -> RobotProfile:
         """A copy with ``changes`` (name -> number), all checked before any is taken (ParameterError naming
         ``parameters.NAME`` and the limit)."""
+        return self.with_entries({name: (value, provenance) for name, value in changes.items()})
+
+    def with_entries(self, changes: dict[str, tuple[Any, Provenance]]) -> RobotProfile:
+        """A copy with ``changes`` (name -> (number, its provenance)), taken together: the checks between
+        parameters (static >= Coulomb) see them all at once."""
         values = dict(self.values)
-        for name, value in changes.items():
+        for name, (value, _prov) in changes.items():
             spec = PARAMETERS.get(name)
             if spec is None:
                 raise ParameterError(f"parameters.{name}", f"is not a parameter of the robot; they are "
@@ -226,7 +231,7 @@ class RobotProfile:
                                                            f"{spec.unit}; got {value:g}")
             values[name] = float(value)
         prov = dict(self.provenance)
-        prov.update({name: provenance for name in changes})
+        prov.update({name: p for name, (_value, p) in changes.items()})
         out = replace(self, values=_derive(values, prov), provenance=prov)
         try:
             out.params()                     # the physics' own checks (static >= coulomb, ...)

@@ -251,3 +251,12 @@ def test_an_emergency_stop_during_the_bring_up_check_stops_the_motors_at_once_an
         assert brick.motor_duties() == [0.0, 0.0, 0.0] and core.robot_info()["bring_up"] == before
     finally:
         core.shutdown()
+
+
+def test_a_fit_whose_coulomb_friction_passes_the_profiles_static_one_is_applied_whole():
+    from sim.identify import FitResult
+    fit = FitResult("motor_test", "r1", {"coulomb": (0.019, 0.018, 0.020), "static": (0.028, 0.027, 0.029)},
+                    {"coulomb": 0.012, "static": 0.018}, {}, {}, 0.0, 0)
+    applied = fit.applied_to(RobotProfile())           # 0.019 alone would be above the profile's 0.018 static
+    assert applied.values["coulomb"] == 0.019 and applied.values["static"] == 0.028
+    assert applied.source("static").interval == (0.027, 0.029)
