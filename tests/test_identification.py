@@ -2,6 +2,8 @@
 experiments recorded with their excitation, the motor fit against a known truth, apply and undo."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -260,3 +262,49 @@ def test_a_fit_whose_coulomb_friction_passes_the_profiles_static_one_is_applied_
     applied = fit.applied_to(RobotProfile())           # 0.019 alone would be above the profile's 0.018 static
     assert applied.values["coulomb"] == 0.019 and applied.values["static"] == 0.028
     assert applied.source("static").interval == (0.027, 0.029)
+
+
+def test_the_balancing_excitation_pauses_on_a_lean_and_stops_after_three_pauses():
+    from service.hardware import Measurement
+    from service.loop.control_step import ControlStep, StepConfig
+
+    class Hw:
+        config = None
+        last_volts = 0.0
+        phi = 0.0
+
+        def read(self):
+            return Measurement(self.phi, 0.0, 0.0, 0.0)
+
+        def write(self, u, volts=False):
+            self.last_volts = u
+
+    class Controller:
+        saturated = False
+        told = []
+
+        def step(self, r):
+            return 0.0
+
+        def excited(self, e):
+            self.told.append(e)
+
+    class Law:
+        kind, outputs_volts = "test", True
+
+        def controller(self, u_limit, phi0):
+            return Controller()
+
+    hw = Hw()
+    exc = Excitation("balance_prbs", 0.3, 0.05, 30, seed=2)
+    step = ControlStep(hw, Law(), StepConfig(0.01, 30, None, math.radians(45), excitation=exc), on_event=lambda e: None)
+    leans = {100, 400, 700}                               # a 5 deg lean at 1 s, 4 s and 7 s
+    sent = []
+    for k in range(1200):
+        hw.phi = math.radians(5.0) if k in leans else 0.0
+        sent.append(step.tick(k, k * 0.01, lambda: 0.0).excitation)
+    sent = np.array(sent)
+    assert np.all(np.abs(sent[:100]) == 0.3)             # before the first lean: the PRBS itself
+    assert np.all(sent[100:200] == 0) and np.all(np.abs(sent[201:400]) == 0.3)    # 1 s pause, then again
+    assert np.all(sent[700:] == 0)                       # the third lean: none for the rest of the run
+    assert len(step.controller.told) == np.count_nonzero(sent)   # the estimator told of every volt added

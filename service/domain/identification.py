@@ -48,9 +48,8 @@ class Identification:
                 if excitation.kind == "motor_test":
                     results.append(fit_motor_test(rec, profile))
                     profile = results[-1].applied_to(profile)      # the next fit starts from this one's result
-                else:
-                    rec.check_excited()
-                    results.append(_found_by_the_balancer(run_id, info.summary or {}, profile))
+                else:        # the play the balancer found: it needs the run, not how much the PRBS got in
+                    results.append(_found_by_the_balancer(run_id, info.summary or {}, profile, rec))
             except ParameterError as exc:
                 raise ParameterError("runs", f"run {run_id}: {exc.message}") from None
         with self.lock:
@@ -68,7 +67,7 @@ class Identification:
             return self.fits[fit_id]
 
 
-def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile) -> FitResult:
+def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile, rec: Recording) -> FitResult:
     found = (summary.get("controller_found") or {}).get("gearbox")
     if not found:
         raise ParameterError("runs", f"run {run_id}: the balancing controller reported no gearbox search (an "
@@ -76,4 +75,6 @@ def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotP
     gap = float(found["gap_deg"])
     return FitResult("balance_prbs", run_id, {"gap_deg": (gap, max(gap - GAP_SEARCH_STEP, 0.0), gap + GAP_SEARCH_STEP)},
                      {"gap_deg": float(profile.values["gap_deg"])}, {}, {}, 0.0, 0,
-                     fixed={"source": "the balancing controller's search for the play during the run"})
+                     fixed={"source": "the balancing controller's search for the play during the run",
+                            "excited_fraction": float((rec.excitation != 0).mean()),
+                            "excitation_rms_v": float((rec.excitation ** 2).mean() ** 0.5)})

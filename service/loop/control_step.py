@@ -26,6 +26,10 @@ SATURATION_LIMIT_S = 1.0
 # runs of 0.3 V PRBS on a robot 25 % off Table 1 ran away and fell)
 EXCITATION_PAUSE = math.radians(3.0)
 EXCITATION_HOLD_OFF = 1.0
+# ... and after EXCITATION_MAX_PAUSES such pauses, none for the rest of the run: a robot whose balancer the
+# excitation keeps pushing that far does not take it (random:1, 25 % off Table 1: calm at 0.2 deg after
+# many pauses, 0.3 V again tipped it into a growing swing and a fall; the fit takes what was recorded)
+EXCITATION_MAX_PAUSES = 3
 
 
 @dataclass
@@ -85,6 +89,7 @@ class ControlStep:
         self._saturated_since: float | None = None
         self._scheduled: dict[int, list[tuple[ControlLaw, dict[str, Any]]]] = {}
         self._excitation_paused_at = -math.inf
+        self._excitation_pauses = 0
         self._pushes = dict(config.pushes)
         for k, law, event in config.law_changes:          # a replay's, queued for the sample they came at
             self._scheduled.setdefault(k, []).append((law, event))
@@ -129,10 +134,14 @@ class ControlStep:
         else:
             u = self.controller.step(reading)            # law
             if e is not None and (abs(reading.phi) > EXCITATION_PAUSE or self.controller.saturated):
+                if t - self._excitation_paused_at >= EXCITATION_HOLD_OFF:
+                    self._excitation_pauses += 1          # a new pause (not the same lean, sample after sample)
                 self._excitation_paused_at = t
+            if self._excitation_pauses >= EXCITATION_MAX_PAUSES:
+                e = 0.0 if e is not None else None
             if e is not None and t - self._excitation_paused_at < EXCITATION_HOLD_OFF:
                 e = 0.0
-            if e is not None:                            # (a balancing law's output is volts: checked at the start)
+            if e:                                        # (a balancing law's output is volts: checked at the start)
                 u += e
                 excited = getattr(self.controller, "excited", None)
                 if excited is not None:                  # the law's estimator predicts with what was sent
