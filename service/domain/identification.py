@@ -15,7 +15,6 @@ from sim.identify import FitResult, Recording, fit_motor_test
 from sim.profile import RobotProfile
 
 from ..errors import Conflict, NotFound
-from ..records.mcap_files import read_messages
 from ..runs import RunStore
 
 GAP_SEARCH_STEP = 0.25      # deg: the balancing controller's search grid for the play (sim/balance/hybrid.py)
@@ -42,7 +41,7 @@ class Identification:
             if excitation is None:
                 raise ParameterError("runs", f"run {run_id} is not an identification experiment (it has no "
                                              f"excitation): record one with POST /api/robot/experiments")
-            states = [m for _t, _ns, m in read_messages(self.store.path(run_id), ["/pendulum/state"])]
+            states = self.store.topic_export(run_id, "/pendulum/state")
             try:
                 rec = Recording.from_states(states, info.sample_time or 0.01, excitation.kind, run_id)
                 if excitation.kind == "motor_test":

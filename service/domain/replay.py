@@ -18,7 +18,6 @@ from sim.law_registry import KINDS
 from ..errors import Conflict, Unprocessable
 from ..hardware import PlantConfig
 from ..records import RunInfo, RunRequest
-from ..records.mcap_files import read_messages
 from ..runs import RunStore
 
 
@@ -47,8 +46,7 @@ def replay_plant(info: RunInfo, live: PlantConfig) -> PlantConfig:
 
 
 def recorded_pushes(store: RunStore, run_id: str) -> tuple[tuple[int, float], ...]:
-    return tuple((int(e["k"]), float(e["phi_dot_change"])) for _t, _ns, e in
-                 read_messages(store.path(run_id), ["/pendulum/events"])
+    return tuple((int(e["k"]), float(e["phi_dot_change"])) for e in store.topic_export(run_id, "/pendulum/events")
                  if e.get("type") == "push" and e.get("phi_dot_change") is not None)
 
 

@@ -173,6 +173,12 @@ class RunStore:
         source = self.mcap_download(run_id)
         return self.read(run_id, lambda rid: self.series(rid, fields, max_points, source))
 
+    def topic_export(self, run_id: str, topic: str) -> list[dict[str, Any]]:
+        """A finished run's messages on ``topic``, in order: from a repaired copy if the file was cut off, 409
+        if it is damaged (what the fits and replays read)."""
+        source = self.mcap_download(run_id)
+        return self.read(run_id, lambda _rid: [m for _t, _ns, m in read_messages(source, [topic])])
+
     def read(self, run_id: str, export: Callable[[str], T]) -> T:
         """An export of a finished run's file; a file that turns out damaged is listed unreadable and
         answered 409 (its index entry said ended until this read found the damage)."""
