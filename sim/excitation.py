@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -56,33 +57,29 @@ class Excitation:
         """The excitation is the whole command (no controller): the wheels-free motor test."""
         return self.kind == "motor_test"
 
-    def steps_end(self) -> float:
-        return sum(d for _v, d in MOTOR_STEPS) if self.kind == "motor_test" else 0.0
-
-    def bits(self) -> np.ndarray:
+    @cached_property
+    def _bits(self) -> np.ndarray:
+        """The PRBS's values, drawn once (not at every sample of the loop)."""
         n = int(math.ceil(self.duration / self.bit_time)) + 1
         return np.where(np.random.default_rng(self.seed).random(n) < 0.5, -1.0, 1.0)
 
-    def signal(self, t: np.ndarray) -> np.ndarray:
-        """Volts at times t (s since the run started)."""
-        t = np.asarray(t, dtype=float)
-        out = np.zeros_like(t)
+    def value(self, t: float) -> float:
+        """Volts at time t (s since the run started): what the loop adds at each sample."""
+        if t < 0 or t >= self.duration:
+            return 0.0
         start = 0.0
         if self.kind == "motor_test":
             for i, (level, span) in enumerate(MOTOR_STEPS):
-                volts = level if i < 8 else level * self.amplitude        # the first four pairs: fixed small volts
-                out[(t >= start) & (t < start + span)] = volts
+                if t < start + span:
+                    return level if i < 8 else level * self.amplitude        # the first four pairs: fixed small volts
                 start += span
-        bits = self.bits()
-        prbs = t >= start
-        idx = np.clip(((t[prbs] - start) / self.bit_time).astype(int), 0, bits.size - 1)
+        idx = min(int((t - start) / self.bit_time), self._bits.size - 1)
         scale = self.amplitude * (0.5 if self.kind == "motor_test" else 1.0)
-        out[prbs] = scale * bits[idx]
-        out[t >= self.duration] = 0.0
-        return out
+        return float(scale * self._bits[idx])
 
-    def value(self, t: float) -> float:
-        return float(self.signal(np.array([t]))[0])
+    def signal(self, t: np.ndarray) -> np.ndarray:
+        """Volts at times t (the fits' and tests' view of ``value``)."""
+        return np.array([self.value(float(x)) for x in np.asarray(t, dtype=float).ravel()])
 
     def as_dict(self) -> dict[str, float | int | str]:
         return {"kind": self.kind, "amplitude": self.amplitude, "bit_time": self.bit_time, "duration": self.duration,
