@@ -18,9 +18,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -29,32 +27,20 @@ import numpy as np
 from mcap.reader import make_reader
 
 from service.hardware.realtime import CPU_WAKE_SETTING, CpuWakeLatency
-from tests.helpers import Server
+from tests.helpers import MachineStalls, Server
 
 
 def probe(seconds: float, request: bool) -> tuple[int, int, float]:
-    """(wake-ups, wake-ups more than 5 ms late, the worst in ms) of a FIFO thread sleeping 1 ms."""
-    out: list = []
-
-    def body() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        except (PermissionError, OSError):
-            pass
-        wake = CpuWakeLatency(0 if request else None)
-        n, late, worst = 0, 0, 0.0
-        end = time.perf_counter() + seconds
-        while time.perf_counter() < end:
-            t0 = time.perf_counter()
-            time.sleep(0.001)
-            dt = time.perf_counter() - t0
-            n, late, worst = n + 1, late + (dt > 0.006), max(worst, dt)
+    """(wake-ups, wake-ups more than 5 ms late, the worst of those in ms late) of the tests' probe: a FIFO
+    thread sleeping 1 ms (tests/helpers.py MachineStalls); the PM QoS request is system-wide, held here."""
+    wake = CpuWakeLatency(0 if request else None)
+    try:
+        with MachineStalls() as stalls:
+            time.sleep(seconds)
+    finally:
         wake.release()
-        out.append((n, late, worst * 1e3))
-    t = threading.Thread(target=body)
-    t.start()
-    t.join()
-    return out[0]
+    lates = [late for _t, late in stalls.stalls]
+    return stalls.wakeups, len(lates), max(lates, default=0.0) * 1e3
 
 
 def emulated_run(seconds: float, request: bool) -> dict:
@@ -88,7 +74,7 @@ def main() -> None:
           f"{a.seconds:g} s each way (alternating)")
     for label, request in (("off", False), ("on", True), ("off", False), ("on", True)):
         n, late, worst = probe(a.probe, request)
-        print(f"probe, request {label:3}: {n} wake-ups, {late} more than 5 ms late, worst {worst:.1f} ms")
+        print(f"probe, request {label:3}: {n} wake-ups, {late} more than 5 ms late, the worst {worst:.1f} ms late")
     totals = {False: [0, 0.0, 0.0], True: [0, 0.0, 0.0]}
     for i in range(a.runs):
         for label, request in (("off", False), ("on", True)):

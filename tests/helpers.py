@@ -63,6 +63,7 @@ class MachineStalls:
     def __init__(self) -> None:
         import threading
         self.stalls: list[tuple[float, float]] = []         # (perf_counter at the sleep, s late)
+        self.wakeups = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="machine-stalls", daemon=True)
 
@@ -75,6 +76,7 @@ class MachineStalls:
             t0 = time.perf_counter()
             time.sleep(0.001)
             late = time.perf_counter() - t0 - 0.001
+            self.wakeups += 1
             if late > self.LATE:
                 self.stalls.append((t0, late))
 
