@@ -78,7 +78,7 @@ class NxtRobot:
         self._offset_tick = 0
         # lying on its back, wheels free (the wheels-free motor test): one drivetrain state per wheel, or None
         self.lying: list[np.ndarray] | None = None
-        self._lying_constants = drivetrain.lying_constants(params)
+        self._lying_constants: np.ndarray | None = None      # its drivetrain's constants, made when first needed
 
     # -- state ----------------------------------------------------------------------------------
     @property
@@ -116,6 +116,8 @@ class NxtRobot:
 
     def lie_down(self) -> None:
         """The robot on its back, wheels in the air, each turned by its own motor alone (the body still)."""
+        if self._lying_constants is None:
+            self._lying_constants = drivetrain.lying_constants(self.params)
         gap = self._lying_constants[drivetrain.GAP]
         self.lying = [drivetrain.initial_state(0.0, 0.0, gap) for _ in self.wheels]
         self.held = False
@@ -162,7 +164,7 @@ class NxtRobot:
         while self._pending and self._pending[0][0] <= self.ticks:     # arrivals come in order
             _tick, port, duty = self._pending.popleft()
             self.duty[port] = duty
-        if self.lying is not None:
+        if self.lying is not None and self._lying_constants is not None:
             applied = []
             for (port, sign), x in zip(self.wheels, self.lying, strict=True):
                 duty = sign * self.duty[port] / 100.0

@@ -81,14 +81,18 @@ def check_motors(brick: Brick, sleep: Callable[[float], None] = time.sleep) -> M
     return MotorFindings(battery, gyro_port, gyro_rest, motors, reasons)
 
 
+def _rest_offset(brick: Brick, gyro_port: int, readings: int) -> float:
+    """The gyro's mean count with the body still: the zero its rates are counted from."""
+    return sum(brick.raw_input(gyro_port) for _ in range(readings)) / readings
+
+
 def check_gyro_sign(brick: Brick, gyro_port: int, seconds: float, on_ready: Callable[[], None] = lambda: None,
                     sleep: Callable[[float], None] = time.sleep) -> tuple[int | None, float]:
     """(+1 / -1 / None when no tilt was seen, the tilt integrated in counts x s): the rest offset over the
     first 0.3 s, then ``on_ready`` (the user is told to tilt now) and ``seconds`` of readings."""
     brick.setup_raw_input(gyro_port)
     sleep(0.03)
-    rest = [brick.raw_input(gyro_port) for _ in range(30)]
-    offset = sum(rest) / len(rest)
+    offset = _rest_offset(brick, gyro_port, 30)
     on_ready()
     total, last = 0.0, time.perf_counter()
     end = last + seconds
@@ -120,8 +124,7 @@ def check_directions(brick: Brick, gyro_port: int, gyro_sign: int, motors: list[
     names = "ABC"
     for port in motors:
         hold()
-        rest = [brick.raw_input(gyro_port) for _ in range(20)]
-        offset = sum(rest) / len(rest)
+        offset = _rest_offset(brick, gyro_port, 20)
         release()
         brick.set_power(PUSH_POWER, (port,))
         total, last = 0.0, time.perf_counter()
