@@ -181,6 +181,18 @@ def test_a_wheel_that_turns_backwards_fails_the_bring_up_and_its_runs_are_refuse
     assert rehearsal.get("/api/runs").json() == []
 
 
+@pytest.mark.parametrize("body,field", [({"step": "spin"}, "step"), ({}, "step"),
+                                        ({"step": "gyro_sign", "seconds": 0.5}, "seconds"),
+                                        ({"step": "gyro_sign", "seconds": 30}, "seconds"),
+                                        ({"step": "motors", "robot_lying": "yes"}, "robot_lying"),
+                                        ({"step": "motors", "colour": 1}, "colour")])
+def test_a_bad_bring_up_request_is_refused_naming_the_field_and_drives_nothing(rehearsal, body, field):
+    before = rehearsal.get("/api/robot").json()
+    r = rehearsal.post("/api/robot/bring-up", json=body)
+    assert r.status_code == 422 and field in str(r.json()["detail"])
+    assert rehearsal.get("/api/robot").json() == before
+
+
 def test_the_bring_up_check_needs_an_nxt_and_a_lying_robot_is_said_on_a_real_one(client):
     r = client.post("/api/robot/bring-up", json={"step": "motors"})
     assert r.status_code == 422 and "plant" in str(r.json()["detail"])
