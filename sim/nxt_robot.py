@@ -69,6 +69,7 @@ class NxtRobot:
         self.now = 0.0                            # s: the last time it was advanced to
         self.held = True
         self.held_rate = 0.0                      # rad/s the person holding the robot tilts it at (bring-up)
+        self.held_turn: tuple[float, float] | None = None    # (start s, duration s) of a full turn by hand
         self.state = drivetrain.initial_state(0.0, 0.0, self.constants[drivetrain.GAP])
         self.applied = 0.0                        # V at the motors during the last tick
         self.terminal_mv = drivetrain.battery_terminal_mv(self.constants, battery_mv, 0.0, 0.0)
@@ -106,6 +107,7 @@ class NxtRobot:
         self.state = drivetrain.initial_state(float(phi0), float(phi_dot0), self.constants[drivetrain.GAP])
         self.held = True
         self.held_rate = 0.0
+        self.held_turn = None
         self.lying = None
 
     def release(self) -> None:
@@ -187,6 +189,23 @@ class NxtRobot:
             self.step()
         self.now = max(self.now, t)
 
+    def turn_over(self, duration: float) -> None:
+        """The person holding the robot turns it one full turn about its axle, forward, in ``duration`` s, from
+        now, and holds it as it was (the gyro-scale step of the bring-up check)."""
+        self.held = True
+        self.lying = None
+        self.held_turn = (self.t, float(duration))
+
+    def held_body_rate(self) -> float:
+        """rad/s the held body turns at: a tilt, or a full turn's smooth rate (2 pi / D (1 - cos 2 pi t / D): no
+        jerk at its ends, as a hand turns)."""
+        if self.held_turn is not None:
+            start, span = self.held_turn
+            u = (self.t - start) / span
+            if 0.0 <= u <= 1.0:
+                return 2 * math.pi / span * (1 - math.cos(2 * math.pi * u))
+        return self.held_rate
+
     # -- sensors (the last tick's sample) -------------------------------------------------------------
     def gyro_counts(self) -> int:
         g = self.gyro
@@ -196,7 +215,7 @@ class NxtRobot:
         if self.lying is not None:
             rate = 0.0
         else:
-            rate = self.held_rate if self.held else float(self.state[drivetrain.PHI_DOT])
+            rate = self.held_body_rate() if self.held else float(self.state[drivetrain.PHI_DOT])
         return gyro_counts(self.gyro_offset, g.counts_per_deg_s, g.sign, rate, g.noise_counts, self.seed,
                            self.ticks)
 

@@ -11,7 +11,8 @@ import urllib.error
 import urllib.request
 from typing import Any
 
-BRING_UP_STEPS = ("motors", "gyro_sign", "directions")
+BRING_UP_STEPS = ("motors", "gyro_sign", "directions", "gyro_scale")
+REQUIRED_STEPS = BRING_UP_STEPS[:3]          # gyro_scale calibrates; it is made when asked for
 
 
 class ServiceError(Exception):
@@ -87,13 +88,16 @@ def cmd_set(args: argparse.Namespace) -> int:
 
 
 def cmd_bring_up(args: argparse.Namespace) -> int:
-    steps = args.steps or BRING_UP_STEPS
+    steps = args.steps or REQUIRED_STEPS
     wrong = [s for s in steps if s not in BRING_UP_STEPS]
     if wrong:
         raise ServiceError(f"bring-up: unknown step {wrong[0]!r}; the steps are {', '.join(BRING_UP_STEPS)}")
     for step in steps:
         if step == "gyro_sign":
             print("tilt the robot forward (nose down) now ...", file=sys.stderr)
+        if step == "gyro_scale":
+            print("hold the robot still, then turn it one full turn about its axle, slowly, and hold it as it was ...",
+                  file=sys.stderr)
         out = _call(args, "POST", "/api/robot/bring-up", {"step": step, "robot_lying": args.robot_lying})
         print(f"{step}: {json.dumps(out['found'])}")
     b = _call(args, "GET", "/api/robot")["bring_up"]
@@ -117,8 +121,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
     for f in fit["fits"]:
         print(f"{f['kind']} ({f['run']}): nrmse {f['nrmse']}, held out {f['held_out_nrmse']}")
         for name, p in f["parameters"].items():
-            print(f"  {name:10} {p['value']:.5g}  [{p['interval'][0]:.4g}, {p['interval'][1]:.4g}]  "
-                  f"(was {p['start']:.4g})")
+            low_high = (f"[{p['interval'][0]:.4g}, {p['interval'][1]:.4g}]" if p["interval"]
+                        else "(not pinned by the run)")
+            print(f"  {name:10} {p['value']:.5g}  {low_high}  (was {p['start']:.4g})")
+        if f["fixed"].get("not_pinned"):
+            print(f"  {f['fixed']['not_pinned']}")
     if args.apply:
         out = _call(args, "POST", f"/api/robot/fit/{fit['id']}/apply", {"redesign": args.redesign})
         print(f"applied fit {fit['id']}: {', '.join(out['change']['changed']) if out['change'] else 'nothing new'}"
@@ -148,9 +155,11 @@ def add_parser(sub: Any) -> None:
     st.add_argument("--note", help="why (kept as the provenance)")
     st.set_defaults(func=cmd_set)
     bu = rs.add_parser("bring-up", help="the bring-up check (motors: robot on its back; gyro_sign: tilt it "
-                                        "forward when asked; directions: robot on the floor, held lightly)")
+                                        "forward when asked; directions: robot on the floor, held lightly; "
+                                        "gyro_scale: turn it one full turn when asked)")
     bu.add_argument("steps", nargs="*", metavar="STEP",
-                    help="motors, gyro_sign, directions: the steps to make (default: all three, in order)")
+                    help="motors, gyro_sign, directions, gyro_scale: the steps to make (default: the first three, "
+                         "in order; gyro_scale calibrates the gyro for identification)")
     bu.add_argument("--robot-lying", action="store_true", help="a real NXT: the robot is on its back, wheels free")
     bu.set_defaults(func=cmd_bring_up)
     ex = rs.add_parser("experiment", help="an identification experiment, recorded as a run")

@@ -13,14 +13,16 @@ from dataclasses import replace
 from typing import Any
 
 from nxt_link.errors import NxtError
-from sim.profile import RobotProfile
+from sim.profile import Provenance, RobotProfile
 
 from ..errors import Conflict, Unprocessable
 from ..hardware import NxtHardware
 from ..hardware import bring_up as check
 
-STEPS = ("motors", "gyro_sign", "directions")
+REQUIRED = ("motors", "gyro_sign", "directions")     # a robot must pass these before it runs
+STEPS = REQUIRED + ("gyro_scale",)                   # a calibration for identification, not a condition
 TILT_RATE = 0.35            # rad/s (~20 deg/s): how the service tilts the emulated robot, as a hand would
+TURN_TIME = 3.0             # s the service takes to turn the emulated robot over, as a hand would (peak 240 deg/s)
 
 
 class Stopped(Exception):
@@ -75,6 +77,18 @@ def run_step(step: str, hw: NxtHardware, profile: RobotProfile, seconds: float, 
             return _with_directions(profile, directions, reasons), {
                 "directions": {"ABC"[p]: s for p, s in directions.items()}, "reasons": reasons}
 
+        if step == "gyro_scale":
+            def turn() -> None:
+                on_ready()
+                if emulated is not None:
+                    emulated.turn_over(TURN_TIME)
+            if emulated is not None:
+                emulated.tilt(0.0)            # picked up and held still
+            turned = check.check_gyro_scale(brick, profile.wiring.gyro_port, seconds, turn)
+            return _with_gyro_scale(profile, turned), {
+                "gyro_scale": turned.scale, "interval": list(turned.interval()) if turned.scale else None,
+                "turn_counts_s": turned.counts_s, "reasons": turned.reasons}
+
         def ready() -> None:
             on_ready()
             if emulated is not None:
@@ -120,13 +134,24 @@ def _with_gyro_sign(profile: RobotProfile, sign: int | None, total: float) -> Ro
     return _with_step(replace(profile, wiring=replace(profile.wiring, gyro_sign=sign)), "gyro_sign", ())
 
 
+def _with_gyro_scale(profile: RobotProfile, turned: check.TurnFindings) -> RobotProfile:
+    """The scale the turn gave, marked identified with its interval, the step done; a turn not read changes
+    nothing (the answer says why).  A calibration, not a condition: it neither passes nor fails the robot."""
+    if turned.scale is None:
+        return profile
+    profile = profile.with_entries({"gyro_scale": (turned.scale, Provenance(
+        "identified", "bring-up: one full turn by hand", None, turned.interval()))})
+    b = profile.bring_up
+    return replace(profile, bring_up=replace(b, done=tuple(sorted(set(b.done) | {"gyro_scale"}))))
+
+
 def _with_step(profile: RobotProfile, step: str, reasons: tuple[str, ...], battery: float | None = None
                ) -> RobotProfile:
     b = profile.bring_up
     done = tuple(sorted(set(b.done) | {step}))
     kept = tuple(r for r in b.reasons if not r.startswith(f"[{step}]"))
     all_reasons = kept + tuple(f"[{step}] {r}" for r in reasons)
-    passed = set(done) >= set(STEPS) and not all_reasons
+    passed = set(done) >= set(REQUIRED) and not all_reasons
     return replace(profile, bring_up=replace(b, checked=True, passed=passed, reasons=all_reasons, done=done,
                                              battery_mv=battery if battery is not None else b.battery_mv,
                                              at=datetime.datetime.now(datetime.UTC).isoformat(

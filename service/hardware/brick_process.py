@@ -25,8 +25,8 @@ from sim.profile import RobotProfile
 
 from .faults import FaultSpec
 
-CALLS = ("hold", "lie_down", "tilt", "release", "true_state", "push", "apply_faults", "park", "motor_duties",
-         "telegrams")
+CALLS = ("hold", "lie_down", "tilt", "turn_over", "release", "true_state", "push", "apply_faults", "park",
+         "motor_duties", "telegrams")
 
 
 class _Address:
@@ -72,6 +72,9 @@ class RemoteBrick:
 
     def tilt(self, rate: float) -> None:
         self._call("tilt", rate)
+
+    def turn_over(self, duration: float) -> None:
+        self._call("turn_over", duration)
 
     def release(self) -> None:
         self._call("release")

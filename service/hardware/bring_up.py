@@ -9,6 +9,10 @@ Three steps, each with the robot as the step needs it:
   with one telegram, so that motor must be plugged the right way round).
 - ``gyro_sign`` (the robot held upright, then tilted forward by its user): the gyro's counts integrated
   over the tilt: rising counts on a forward tilt is the mounting the profile calls +1.
+- ``gyro_scale`` (the robot held still, then turned by its user one full turn about its axle and held as it
+  was): the counts integrated over the turn are 360 deg times the gyro's counts per deg/s.  The balancing
+  experiments cannot give this: a body with its centre of mass, inertia and wheel all scaled together and a
+  gyro scaled to match reads and moves exactly alike (docs/identification.md), so only a known angle can.
 - ``directions`` (the robot upright on the floor, held lightly at the top): each wheel's motor pushed
   forward alone for a moment; a wheel pushed forward tips the body back (the reaction of its torque), so
   the gyro turning forward instead means the motor turns its wheel backwards.  A motor mounted the other way
@@ -18,6 +22,7 @@ Each finding is a value for the profile's wiring, or a reason the robot is not r
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -105,6 +110,66 @@ def check_gyro_sign(brick: Brick, gyro_port: int, seconds: float, on_ready: Call
     if abs(total) < TILT_SEEN_DEG:
         return None, total
     return (1 if total > 0 else -1), total
+
+
+FULL_TURN_DEG = 360.0
+SCALE_RANGE = (0.2, 5.0)       # counts per deg/s the profile allows a gyro: a full turn integrates to 72..1800
+GYRO_RAIL = (0, 1023)          # the ADC's ends: a reading there is a rate past the gyro's range
+
+
+@dataclass
+class TurnFindings:
+    scale: float | None          # counts per deg/s, None when no full turn was read
+    counts_s: float              # the turn integrated, counts x s
+    offset: float                # the rest offset it was counted from
+    offset_sd: float             # its readings' standard deviation
+    seconds: float
+    reasons: list[str] = field(default_factory=list)
+
+    def interval(self) -> tuple[float, float]:
+        """95 % of the scale: the user's turn within +-3 deg of a full one (the robot put back as it was) and the
+        offset's error of the mean over the whole reading time."""
+        if self.scale is None:
+            return (0.0, 0.0)
+        offset_error = 1.96 * self.offset_sd / math.sqrt(REST_READINGS) * self.seconds
+        rel = math.hypot(3.0 / FULL_TURN_DEG, offset_error / max(abs(self.counts_s), 1e-9))
+        return (self.scale * (1 - rel), self.scale * (1 + rel))
+
+
+REST_READINGS = 60
+
+
+def check_gyro_scale(brick: Brick, gyro_port: int, seconds: float, on_ready: Callable[[], None] = lambda: None,
+                     sleep: Callable[[float], None] = time.sleep) -> TurnFindings:
+    """The gyro's counts per deg/s from one full turn by hand: the rest offset first (the robot still), then
+    ``on_ready`` (the user is told to turn it now) and ``seconds`` of readings integrated."""
+    brick.setup_raw_input(gyro_port)
+    sleep(0.03)
+    rest = [brick.raw_input(gyro_port) for _ in range(REST_READINGS)]
+    offset = sum(rest) / len(rest)
+    sd = math.sqrt(sum((r - offset) ** 2 for r in rest) / max(len(rest) - 1, 1))
+    on_ready()
+    total, last, railed = 0.0, time.perf_counter(), False
+    end = last + seconds
+    while time.perf_counter() < end:
+        raw = brick.raw_input(gyro_port)
+        now = time.perf_counter()
+        total += (raw - offset) * (now - last)
+        railed = railed or raw in GYRO_RAIL
+        last = now
+        sleep(0.005)
+    reasons = []
+    if railed:
+        reasons.append("the gyro read the end of its range during the turn: turn the robot more slowly (a full turn "
+                       "in 3 s or more)")
+    scale = abs(total) / FULL_TURN_DEG
+    if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+        reasons.append(f"no full turn seen on the gyro ({total:+.0f} counts s, {scale:.2f} counts per deg/s if it was "
+                       f"one; a gyro gives {SCALE_RANGE[0]}-{SCALE_RANGE[1]}): turn the robot one full turn about its "
+                       f"axle while the check reads, and put it back as it was")
+    if reasons:
+        return TurnFindings(None, total, offset, sd, seconds, reasons)
+    return TurnFindings(scale, total, offset, sd, seconds)
 
 
 PUSH_POWER = 30                # % PWM of a direction push (robot on the floor)

@@ -105,13 +105,19 @@ def start_experiment(body: ExperimentRequest, c: ServiceCore = Depends(core)) ->
     return commands.experiment(c, body)
 
 
+BRING_UP_PROMPTS = {"gyro_sign": "tilt the robot forward (nose down) now",
+                    "gyro_scale": "hold the robot still, then turn it one full turn about its axle, slowly (3 s or "
+                                  "more), and hold it as it was"}
+
+
 @router.post("/robot/bring-up", summary="One step of the bring-up check of a new robot (motors, gyro_sign, then "
-                                        "directions); its findings go into the profile, and a robot that failed is "
-                                        "refused runs")
+                                        "directions; gyro_scale calibrates the gyro); its findings go into the "
+                                        "profile, and a robot that failed is refused runs")
 async def bring_up(body: BringUpRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    if body.step == "gyro_sign":
-        c.hub.publish("event", {"type": "bring_up", "message": "tilt the robot forward (nose down) now"})
-    return await asyncio.to_thread(c.bring_up, body.step, body.robot_lying, body.seconds)
+    prompt = BRING_UP_PROMPTS.get(body.step)
+    if prompt:
+        c.hub.publish("event", {"type": "bring_up", "message": prompt})
+    return await asyncio.to_thread(c.bring_up, body.step, body.robot_lying, body.reading_time())
 
 
 @router.post("/robot/fit", summary="Fit the robot profile to recorded experiments (nothing changes until applied)")

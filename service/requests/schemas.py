@@ -189,8 +189,9 @@ class ExperimentRequest(Strict):
 
     kind: Literal["motor_test", "balance_prbs"] = Field(..., description=(
         "motor_test: the robot on its back, wheels in the air; steps and a PRBS of volts on both motors, open "
-        "loop (motor constants, friction, gear play). balance_prbs: the live balancer holds the robot up and a "
-        "small PRBS is added to its volts (the body's mass, centre-of-mass height and inertia, the gyro's scale)"))
+        "loop (the back-EMF, the friction). balance_prbs: the live balancer holds the robot up and a small PRBS "
+        "is added to its volts after 5 s of balancing (the gear play; the gyro's scale comes from the bring-up's "
+        "full turn; what the experiments cannot give: docs/identification.md)"))
     amplitude: float | None = Field(None, gt=0, description="V: motor_test <= 7 (default 6), balance_prbs <= 0.6 "
                                                             "(default 0.3)")
     bit_time: float | None = Field(None, ge=0.01, le=2.0, description="s a PRBS value is held (default 0.15 / 0.05)")
@@ -209,13 +210,19 @@ class ApplyFitRequest(Strict):
 
 
 class BringUpRequest(Strict):
-    step: Literal["motors", "gyro_sign", "directions"] = Field(..., description=(
+    step: Literal["motors", "gyro_sign", "directions", "gyro_scale"] = Field(..., description=(
         "motors: the robot on its back, wheels free: the battery, the gyro's port, each motor's port and its "
         "tacho's sense. gyro_sign: the robot held upright, then tilted forward (nose down) by hand while the check "
         "reads the gyro. directions: the robot upright on the floor, held lightly at the top: each wheel's motor "
-        "pushed forward for 0.15 s, the body's reaction read"))
+        "pushed forward for 0.15 s, the body's reaction read. gyro_scale (a calibration, not a condition for "
+        "runs): the robot held still, then turned one full turn about its axle, slowly (3 s or more), and held as "
+        "it was: the gyro's counts per deg/s"))
     robot_lying: bool = Field(False, description="motors on a real NXT: the user laid the robot on its back")
-    seconds: float = Field(4.0, ge=1.0, le=20.0, description="gyro_sign: how long the check reads the gyro, s")
+    seconds: float | None = Field(None, ge=1.0, le=20.0, description=(
+        "gyro_sign and gyro_scale: how long the check reads the gyro, s (default 4 and 8)"))
+
+    def reading_time(self) -> float:
+        return self.seconds if self.seconds is not None else (8.0 if self.step == "gyro_scale" else 4.0)
 
 
 class ReplayRequest(Strict):

@@ -38,6 +38,7 @@ function wire() {
   $("bu-motors").onclick = () => bringUp("motors").catch(() => refreshRobot().catch(() => {}));
   $("bu-gyro").onclick = () => bringUp("gyro_sign").catch(() => refreshRobot().catch(() => {}));
   $("bu-directions").onclick = () => bringUp("directions").catch(() => refreshRobot().catch(() => {}));
+  $("bu-gyro-scale").onclick = () => bringUp("gyro_scale").catch(() => refreshRobot().catch(() => {}));
   $("exp-motor").onclick = () => startExperiment("motor_test").catch(() => {});
   $("exp-balance").onclick = () => startExperiment("balance_prbs").catch(() => {});
   $("fit").onclick = () => fitRobot().catch(() => { $("fit-out").textContent = ""; });

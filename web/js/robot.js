@@ -80,9 +80,13 @@ export async function undoRobot() {
 }
 
 export async function bringUp(step) {
-  $("bring-up-result").textContent = step === "gyro_sign" ? "tilt the robot forward (nose down) now..."
-    : step === "motors" ? "each motor turns for a moment (robot on its back, wheels free)..."
-      : "each wheel is pushed forward for a moment (robot on the floor, held lightly)...";
+  const prompts = {
+    gyro_sign: "tilt the robot forward (nose down) now...",
+    gyro_scale: "hold the robot still, then turn it one full turn about its axle, slowly, and hold it as it was...",
+    motors: "each motor turns for a moment (robot on its back, wheels free)...",
+    directions: "each wheel is pushed forward for a moment (robot on the floor, held lightly)...",
+  };
+  $("bring-up-result").textContent = prompts[step];
   const out = await api("POST", "/api/robot/bring-up", { step, robot_lying: step === "motors" });
   showRobot(out.profile);
 }
@@ -103,8 +107,10 @@ export async function fitRobot() {
   for (const f of lastFit.fits) {
     lines.push(`${f.kind} (run ${f.run}): nrmse ${JSON.stringify(f.nrmse)}, held out ${JSON.stringify(f.held_out_nrmse)}`);
     for (const [k, p] of Object.entries(f.parameters)) {
-      lines.push(`  ${k} = ${fmt(p.value)}  [${fmt(p.interval[0])}, ${fmt(p.interval[1])}]  (was ${fmt(p.start)})`);
+      const range = p.interval ? `[${fmt(p.interval[0])}, ${fmt(p.interval[1])}]` : "(not pinned by the run)";
+      lines.push(`  ${k} = ${fmt(p.value)}  ${range}  (was ${fmt(p.start)})`);
     }
+    if (f.fixed && f.fixed.not_pinned) lines.push(`  ${f.fixed.not_pinned}`);
   }
   $("fit-out").textContent = lines.join("\n");
   showResiduals(lastFit.fits);
