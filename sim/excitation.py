@@ -7,7 +7,10 @@ Two experiments (issue 19), each a run recorded with its excitation in every sta
   gain, back-EMF, Coulomb friction from the steady speeds and the time constants), then a PRBS that
   reverses the motors again and again (each reversal crosses the gear play: the backlash).
 - ``balance_prbs``: the live balancer keeps the robot up and a small PRBS of ``amplitude`` volts is added
-  to its command: the body's response to it carries its mass, centre-of-mass height and inertia.
+  to its command, from ``settle`` s on: the body's response carries its mass, centre-of-mass height and
+  inertia.  The first seconds are the balancer's own (the release and its search for the gear play lean the
+  robot past the loop's 3 deg pause three times within 4 s on every one of four robots drawn 25 % off Table 1,
+  which used up the pauses an experiment is allowed before its PRBS had begun).
 
 A PRBS here is a random binary sequence held for ``bit_time`` s, drawn from ``seed`` (numpy's PCG64): the
 same seed gives the same signal, in the loop and in the fit.  Values in volts.
@@ -26,6 +29,7 @@ KINDS = ("motor_test", "balance_prbs")
 MAX_BALANCE_AMPLITUDE = 0.6     # V: on a balancing robot (0.6 V in 0.1 s bits tipped a robot 25 % off Table 1;
 #                                 0.3 V in 0.05 s bits leaned it 6 deg at most; the loop adds nothing past 8 deg)
 MAX_MOTOR_AMPLITUDE = 7.0       # V: wheels in the air (the battery gives ~7.9 V at full PWM)
+BALANCE_SETTLE = 5.0            # s of balancing before the PRBS starts
 
 # (volts, seconds) of the motor test's step part: near breakaway, then both ways at three levels
 MOTOR_STEPS = ((0.25, 1.0), (0.0, 0.5), (0.5, 1.0), (0.0, 0.5), (-0.25, 1.0), (0.0, 0.5), (-0.5, 1.0), (0.0, 0.5),
@@ -40,8 +44,11 @@ class Excitation:
     bit_time: float = 0.05          # s a PRBS value is held
     duration: float = 40.0          # s of the experiment
     seed: int = 1
+    settle: float | None = None     # s before the excitation starts (default: BALANCE_SETTLE balancing, 0 lying)
 
     def __post_init__(self) -> None:
+        if self.settle is None:
+            object.__setattr__(self, "settle", 0.0 if self.kind == "motor_test" else BALANCE_SETTLE)
         if self.kind not in KINDS:
             raise ParameterError("experiment", f"must be one of {', '.join(KINDS)}; got {self.kind!r}")
         limit = MAX_MOTOR_AMPLITUDE if self.kind == "motor_test" else MAX_BALANCE_AMPLITUDE
@@ -51,6 +58,13 @@ class Excitation:
             raise ParameterError("bit_time", f"must be within [0.01, 2] s; got {self.bit_time}")
         if not (5.0 <= self.duration <= 120.0):
             raise ParameterError("duration", f"must be within [5, 120] s; got {self.duration}")
+        if not (0.0 <= self.start < self.duration):
+            raise ParameterError("settle", f"must be within [0, duration) s; got {self.settle}")
+
+    @property
+    def start(self) -> float:
+        """s since the run started when the excitation begins."""
+        return float(self.settle or 0.0)
 
     @property
     def open_loop(self) -> bool:
@@ -65,9 +79,9 @@ class Excitation:
 
     def value(self, t: float) -> float:
         """Volts at time t (s since the run started): what the loop adds at each sample."""
-        if t < 0 or t >= self.duration:
+        if t < self.start or t >= self.duration:
             return 0.0
-        start = 0.0
+        start = self.start
         if self.kind == "motor_test":
             for i, (level, span) in enumerate(MOTOR_STEPS):
                 if t < start + span:
@@ -83,4 +97,4 @@ class Excitation:
 
     def as_dict(self) -> dict[str, float | int | str]:
         return {"kind": self.kind, "amplitude": self.amplitude, "bit_time": self.bit_time, "duration": self.duration,
-                "seed": self.seed}
+                "seed": self.seed, "settle": self.start}

@@ -133,7 +133,8 @@ class ControlStep:
             self.hw.write(u, volts=True)
         else:
             u = self.controller.step(reading)            # law
-            if e is not None and (abs(reading.phi) > EXCITATION_PAUSE or self.controller.saturated):
+            begun = exc is not None and t >= exc.start            # (no pause counts while it has not begun)
+            if e is not None and begun and (abs(reading.phi) > EXCITATION_PAUSE or self.controller.saturated):
                 if t - self._excitation_paused_at >= EXCITATION_HOLD_OFF:
                     self._excitation_pauses += 1          # a new pause (not the same lean, sample after sample)
                 self._excitation_paused_at = t
