@@ -2,13 +2,14 @@
 
 Starts `nxt-balance serve --plant emulated --emulated-robot random:SEED`: the brick holds a robot drawn
 within +-25 % of Table 1 with a 2-4 deg gap, which the service never shows.  Then, over REST only:
-a 30 s balancing run on the Table 1 profile (its shadow gap: how wrong the model is), the wheels-free motor
-test and the balancing experiment, the fit (each value with its interval beside the hidden truth), apply
-with redesign, and the same 30 s run again.  Prints the shadow gap and p95 |phi| before and after, and the
-robot time the experiments took.
+balancing runs on the Table 1 profile (their shadow gap: how wrong the model is), the gyro-scale step of
+the bring-up check, the wheels-free motor test and the balancing experiment, the fit (each value with its
+interval beside the hidden truth), apply with redesign, and the same runs again.  Prints the shadow gap and
+p95 |phi| before and after, and the robot time the experiments took.  ``--floor``: the same runs on a
+second server whose profile *is* the hidden truth (what a perfect identification would give).
 
 Run (from the project root): .venv/bin/python -m benchmarks.rehearse_identification [--seed 7] [--seconds 30]
-[--runs 3]
+[--runs 3] [--floor]
 """
 from __future__ import annotations
 
@@ -58,8 +59,22 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--runs", type=int, default=3, help="balancing runs before and after (medians)")
+    ap.add_argument("--floor", action="store_true", help="also the runs with the hidden truth as the profile")
     a = ap.parse_args()
     truth = rehearsal_robot(a.seed)
+    if a.floor:
+        floor_dir = Path(tempfile.mkdtemp())
+        (floor_dir / "runs").mkdir()
+        (floor_dir / "truth.toml").write_text(truth.to_toml())
+        floor = Server(floor_dir / "runs", plant="emulated", args=["--emulated-robot", f"random:{a.seed}",
+                                                                   "--robot", str(floor_dir / "truth.toml")])
+        try:
+            best = balancing_runs(floor.url, a.seconds, a.runs)
+        finally:
+            floor.stop()
+        print(f"== the floor, the profile = the hidden truth: runs ended {best['end']}; shadow gap median "
+              f"{best['gap']:.3f} deg rms (each: {', '.join(f'{g:.2f}' for g in best['gaps'])}), p95 |phi| median "
+              f"{best['p95']:.3f} deg")
     runs = Path(tempfile.mkdtemp()) / "runs"
     runs.mkdir()
     server = Server(runs, plant="emulated", args=["--emulated-robot", f"random:{a.seed}"])
@@ -69,6 +84,12 @@ def main() -> None:
         print(f"== random:{a.seed}, on the Table 1 profile: {a.runs} x {a.seconds:g} s runs ended {before['end']}; "
               f"shadow gap median {before['gap']:.3f} deg rms (each: "
               f"{', '.join(f'{g:.2f}' for g in before['gaps'])}), p95 |phi| median {before['p95']:.3f} deg")
+        r = httpx.post(url + "/api/robot/bring-up", json={"step": "gyro_scale", "seconds": 5}, timeout=30)
+        r.raise_for_status()
+        scale = r.json()["found"]
+        print(f"bring-up, one full turn: gyro_scale {scale['gyro_scale']:.4f} [{scale['interval'][0]:.4f}, "
+              f"{scale['interval'][1]:.4f}], truth {truth.values['gyro_scale']:.4f} "
+              f"({100 * (scale['gyro_scale'] / truth.values['gyro_scale'] - 1):+.2f} %)")
         motor, t_motor = experiment(url, "motor_test")
         balance, t_balance = experiment(url, "balance_prbs")
         print(f"experiments: motor test {t_motor:.0f} s + balancing with PRBS {t_balance:.0f} s = "
@@ -81,7 +102,7 @@ def main() -> None:
         for f in fit["fits"]:
             print(f"  {f['kind']}: nrmse {f['nrmse']}, held-out {f['held_out_nrmse']}")
             for name, p in f["parameters"].items():
-                lo, hi = p["interval"]
+                lo, hi = p["interval"] or (float("nan"), float("nan"))
                 true = truth.values[name]
                 print(f"    {name:8} {p['value']:.5g} [{lo:.4g}, {hi:.4g}]  truth {true:.5g} "
                       f"({100 * (p['value'] / true - 1):+.1f} %), start {p['start']:.4g} "

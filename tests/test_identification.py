@@ -13,11 +13,11 @@ from service.settings import Settings
 from sim.drivetrain import lying_constants, open_circuit_mv, robot_constants
 from sim.errors import ParameterError
 from sim.excitation import Excitation
-from sim.identify import Recording, fit_motor_test
+from sim.identify import Recording, fit_gear_play, fit_motor_test
 from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
 from sim.nxt_robot import NxtRobot
 from sim.params import table1
-from sim.profile import RobotProfile, rehearsal_robot
+from sim.profile import Provenance, RobotProfile, rehearsal_robot
 from sim.replay_kernels import lying_motor_angles
 from tests.helpers import LOOPBACK, mcap_topic, wait_ended
 
@@ -30,7 +30,13 @@ def test_an_excitation_is_the_same_signal_for_the_same_seed_and_stays_within_its
     v = e.signal(t)
     assert np.array_equal(v, Excitation("balance_prbs", 0.3, 0.05, 30, seed=4).signal(t))
     assert not np.array_equal(v, Excitation("balance_prbs", 0.3, 0.05, 30, seed=5).signal(t))
-    assert set(np.round(np.abs(v), 9)) == {0.3} and abs(v.mean()) < 0.05
+    assert np.all(v[t < 5.0] == 0)                    # the balancer's own first 5 s (its release, its search)
+    assert set(np.round(np.abs(v[t >= 5.0]), 9)) == {0.3} and abs(v.mean()) < 0.05
+    mid_bits = 0.025 + 0.05 * np.arange(100)
+    at_once = Excitation("balance_prbs", 0.3, 0.05, 30, seed=4, settle=0.0).signal(mid_bits)
+    assert np.array_equal(at_once, e.signal(5.0 + mid_bits))    # the same PRBS, from its start
+    with pytest.raises(ParameterError, match="settle"):
+        Excitation("balance_prbs", 0.3, 0.05, 30, settle=30.0)
     m = Excitation("motor_test", 6.0, 0.15, 40).signal(t)
     assert np.abs(m).max() == pytest.approx(6.0) and (m > 0).any() and (m < 0).any()
 
@@ -67,10 +73,11 @@ def _synthetic_motor_test(truth: RobotProfile, seconds: float = 30.0) -> Recordi
     power = np.array([power_for_volts(v, vmax) for v in exc], dtype=float)
     p = truth.params()
     voc = open_circuit_mv(robot_constants(p), battery, 0.0, 0.0)
-    angles = lying_motor_angles(lying_constants(p), power, 3, 10, voc, 0.001)
+    gyro_tick = np.arange(t.size, dtype=np.int64) * 10
+    angles = lying_motor_angles(lying_constants(p), power, gyro_tick, gyro_tick + 3, voc, 0.001)
     volts = np.array([volts_for_power(int(pw), vmax) for pw in power])
     return Recording(T, np.full(t.size, 600.0), np.full(t.size, 600.0), np.floor(angles), volts,
-                     np.full(t.size, battery), exc, 0.0025, "motor_test", "synthetic")
+                     np.full(t.size, battery), exc, t, np.full(t.size, 0.0025), "motor_test", "synthetic")
 
 
 def test_the_motor_fit_finds_the_back_emf_and_the_friction_of_a_known_robot():
@@ -90,7 +97,7 @@ def test_the_motor_fit_finds_the_back_emf_and_the_friction_of_a_known_robot():
 def test_a_fit_of_a_run_without_excitation_is_refused():
     rec = _synthetic_motor_test(rehearsal_robot(3), 10.0)
     quiet = Recording(rec.sample_time, rec.gyro_raw, rec.gyro_offset, rec.tacho, rec.volts, rec.battery_mv,
-                      np.zeros_like(rec.excitation), rec.read_to_write, "motor_test")
+                      np.zeros_like(rec.excitation), rec.read_at, rec.read_to_write, "motor_test")
     with pytest.raises(ParameterError, match="carries no excitation"):
         fit_motor_test(quiet, RobotProfile())
 
@@ -162,6 +169,13 @@ def test_the_bring_up_check_finds_a_gyro_and_a_motor_on_other_ports_and_the_gyro
     assert robot["wiring"] == {"gyro": "S2", "gyro_sign": -1, "right_motor": "A", "left_motor": "C",
                                "right_sign": 1, "left_sign": 1}
     assert robot["bring_up"]["passed"] and robot["bring_up"]["done"] == ["directions", "gyro_sign", "motors"]
+    # the gyro's scale from one full turn by hand (the service turns the emulated robot in 3 s)
+    out = rehearsal.post("/api/robot/bring-up", json={"step": "gyro_scale", "seconds": 4.5}).json()
+    truth = rehearsal_robot(3).values["gyro_scale"]
+    lo, hi = out["found"]["interval"]
+    assert out["found"]["gyro_scale"] == pytest.approx(truth, rel=0.01) and lo <= truth <= hi
+    robot = rehearsal.get("/api/robot").json()
+    assert robot["parameters"]["gyro_scale"]["source"] == "identified" and robot["bring_up"]["passed"]
     run = rehearsal.post("/api/runs", json={"phi0_deg": 0.6, "duration": 1.5}).json()     # balances as wired
     info = wait_ended(rehearsal.get, run["id"])
     assert info["end_reason"] in ("duration", "deadline_misses") and not info["summary"]["measured"]["fell"]
@@ -179,6 +193,34 @@ def test_a_wheel_that_turns_backwards_fails_the_bring_up_and_its_runs_are_refuse
     r = rehearsal.post("/api/runs", json={"duration": 1})
     assert r.status_code == 409 and "motor C turns its wheel backwards" in r.text
     assert rehearsal.get("/api/runs").json() == []
+
+
+class ScriptedGyro:
+    """A brick whose gyro port reads a given sequence (then its last value): the gyro-scale step's input."""
+
+    def __init__(self, readings):
+        self.readings = list(readings)
+
+    def setup_raw_input(self, port):
+        pass
+
+    def raw_input(self, port):
+        return self.readings.pop(0) if len(self.readings) > 1 else self.readings[0]
+
+
+def test_the_gyro_scale_step_wants_a_full_turn_and_a_gyro_in_range_and_is_no_condition_for_runs():
+    from service.domain.commissioning import _with_gyro_scale
+    from service.hardware.bring_up import check_gyro_scale
+    still = check_gyro_scale(ScriptedGyro([600] * 5000), 3, 0.2, sleep=lambda s: None)
+    assert still.scale is None and "no full turn" in still.reasons[0]
+    railed = check_gyro_scale(ScriptedGyro([600] * 60 + [1023] * 5000), 3, 0.2, sleep=lambda s: None)
+    assert railed.scale is None and "more slowly" in railed.reasons[0]
+    fresh = RobotProfile()
+    assert _with_gyro_scale(fresh, still) == fresh                     # a turn not read changes nothing
+    turned = check_gyro_scale(ScriptedGyro([600] * 60 + [1000] * 2000), 3, 0.25, sleep=lambda s: None)
+    after = _with_gyro_scale(fresh, turned)
+    assert after.values["gyro_scale"] == pytest.approx(turned.scale) and after.source("gyro_scale").interval
+    assert not after.bring_up.checked and after.bring_up.done == ("gyro_scale",)   # runs are not refused for it
 
 
 @pytest.mark.parametrize("body,field", [({"step": "spin"}, "step"), ({}, "step"),
@@ -308,7 +350,7 @@ def test_the_balancing_excitation_pauses_on_a_lean_and_stops_after_three_pauses(
             return Controller()
 
     hw = Hw()
-    exc = Excitation("balance_prbs", 0.3, 0.05, 30, seed=2)
+    exc = Excitation("balance_prbs", 0.3, 0.05, 30, seed=2, settle=0.0)
     step = ControlStep(hw, Law(), StepConfig(0.01, 30, None, math.radians(45), excitation=exc), on_event=lambda e: None)
     leans = {100, 400, 700}                               # a 5 deg lean at 1 s, 4 s and 7 s
     sent = []
@@ -320,3 +362,93 @@ def test_the_balancing_excitation_pauses_on_a_lean_and_stops_after_three_pauses(
     assert np.all(sent[100:200] == 0) and np.all(np.abs(sent[201:400]) == 0.3)    # 1 s pause, then again
     assert np.all(sent[700:] == 0)                       # the third lean: none for the rest of the run
     assert len(step.controller.told) == np.count_nonzero(sent)   # the estimator told of every volt added
+
+    # by default the PRBS begins after 5 s of balancing, and the leans of the balancer's start do not count
+    step = ControlStep(hw, Law(), StepConfig(0.01, 30, None, math.radians(45),
+                                             excitation=Excitation("balance_prbs", 0.3, 0.05, 30, seed=2)),
+                       on_event=lambda e: None)
+    sent = []
+    for k in range(1200):
+        hw.phi = math.radians(5.0) if k in {50, 150, 250, 350} else 0.0
+        sent.append(step.tick(k, k * 0.01, lambda: 0.0).excitation)
+    sent = np.array(sent)
+    assert np.all(sent[:500] == 0) and np.all(np.abs(sent[500:]) == 0.3)
+
+
+class BrickCycle:
+    """The emulated brick's balancing cycle without the wall clock, as a loop's hardware: the gyro read at a
+    tick, the tacho one tick later, the motors set from the third tick on (one telegram per tick), the host's
+    estimate; each write runs the robot on to the next sample."""
+
+    def __init__(self, truth: RobotProfile, scale: float, seed: int) -> None:
+        from sim.nxt_host import NxtHostEstimator
+        self.robot = NxtRobot(truth.params(), gyro=truth.gyro(), battery_mv=truth.values["battery_mv"], seed=seed)
+        self.robot.reset(math.radians(0.6), 0.0)
+        rest = []
+        for _ in range(100):
+            rest.append(self.robot.gyro_counts())
+            self.robot.step()
+        self.robot.release()
+        self.host = NxtHostEstimator(scale, 1.0)
+        self.host.calibrate(rest)
+        self.host.phi = math.radians(0.6)
+        self.k, self.last_volts, self.last = 0, 0.0, None
+
+    def read(self):
+        from service.hardware import Measurement
+        raw = self.robot.gyro_counts()
+        self.robot.step()
+        tacho = math.floor(self.robot.motor_angle_deg(1))
+        battery = self.robot.battery_level_mv()
+        phi, rate, theta, theta_dot = self.host.update(self.k * 0.01, raw, tacho)
+        self.last = {"k": self.k, "gyro_raw": raw, "gyro_offset": self.host.offset, "tacho_deg": tacho,
+                     "battery_mv": battery, "read_to_write": 0.0021}
+        return Measurement(phi, rate, theta, theta_dot, gyro_raw=raw, tacho_deg=tacho, battery_mv=battery)
+
+    def write(self, u, volts=False):
+        vmax = max_motor_voltage(self.last["battery_mv"])
+        power = power_for_volts(u, vmax)
+        self.last_volts = volts_for_power(power, vmax)
+        for port in (1, 2):
+            self.robot.schedule_duty(port, power, self.robot.t + 2 * self.robot.tick)   # lands at the third tick
+        for _ in range(9):
+            self.robot.step()
+        self.k += 1
+
+
+def balancing_recording(truth: RobotProfile, design_on: RobotProfile, seconds: float, seed: int = 3) -> Recording:
+    """A balancing experiment on ``truth`` as the service's loop (its ControlStep: the pauses, the estimator
+    told of the PRBS) makes one on the emulated brick, without the wall clock: the default balancer designed
+    on ``design_on``."""
+    from service.loop.control_step import ControlStep, StepConfig
+    from sim.balance_law import BalanceLaw
+    from sim.control_law import LoopContext
+    from sim.params import linear_model_from_params
+
+    p = design_on.params()
+    law = BalanceLaw.default(LoopContext(linear_model_from_params(p), p, "nxt", "volts", False))
+    brick = BrickCycle(truth, design_on.values["gyro_scale"], seed)
+    exc = Excitation("balance_prbs", 0.3, 0.05, seconds, seed=seed)
+    step = ControlStep(brick, law, StepConfig(0.01, seconds, None, math.radians(45), excitation=exc),
+                       on_event=lambda e: None)
+    states = []
+    for k in range(int(seconds / 0.01)):
+        tick = step.tick(k, k * 0.01, lambda: 0.0)
+        states.append({**brick.last, "volts": brick.last_volts, "excitation": tick.excitation})
+        assert abs(brick.robot.x[0]) < math.radians(30), "the synthetic experiment fell"
+    return Recording.from_states(states, 0.01, "balance_prbs")
+
+
+def test_a_balancing_run_gives_the_gear_play_the_replay_predicts_it_with():
+    truth = rehearsal_robot(5)                       # a 2.1 deg play
+    known = {k: truth.values[k] for k in ("M", "L", "Jphi", "R", "Kt", "Kb", "fm", "coulomb", "static",
+                                          "gyro_scale")}
+    # the fit starts from the balancer's search, which settled up to 29 % off on the rehearsal robots
+    start = RobotProfile().with_values({**known, "gap_deg": 1.35 * truth.values["gap_deg"]},
+                                       Provenance("user", "the rest of the robot known"))
+    fit = fit_gear_play(balancing_recording(truth, start, 60.0), start)      # (the experiment's 60 s)
+    gap, lo, hi = fit.parameters["gap_deg"]
+    assert gap == pytest.approx(truth.values["gap_deg"], rel=0.1) and lo <= gap <= hi
+    loss = fit.fixed["loss_per_sample"]
+    assert loss["held_out"] < 0.8 * loss["start_held_out"]             # it predicts the held-out stretch better
+    assert fit.applied_to(start).source("gap_deg").source == "identified"

@@ -120,7 +120,9 @@ class ServiceCore:
             return out
 
     def fit_robot(self, run_ids: list[str]) -> dict[str, Any]:
-        """Fit the profile to recorded experiments (kept under an id; the profile changes when applied)."""
+        """Fit the profile to recorded experiments (kept under an id; the profile changes when applied).  Not
+        during a run: a balancing fit takes both cores for seconds, the loop's (and the emulated brick's)."""
+        self.runs.check_idle("a fit")
         return self.identification.fit(run_ids, self.robot.profile)
 
     def apply_fit(self, fit_id: str, redesign: bool = False) -> dict[str, Any]:

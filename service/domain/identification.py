@@ -1,8 +1,10 @@
 """Fits of the robot profile to recorded experiments, kept until applied (sim/identify.py does the numbers).
 
-A fit reads the runs' state records, fits what each experiment shows and keeps the result under an id; the
-profile changes only when a fit is applied (ServiceCore.apply_fit: journaled, undone with the profile's
-undo).  From a balancing run it takes the gear play the balancing controller's own search settled on.
+A fit reads the runs' state records and loop timing, fits what each experiment shows and keeps the result
+under an id; the profile changes only when a fit is applied (ServiceCore.apply_fit: journaled, undone with
+the profile's undo).  The motor tests go first (their motor constants and friction are what a balancing
+run's replay uses); a balancing run gives the gear play: from where the balancing controller's own search
+settled, the value whose replay predicts the run best (sim/identify.py ``fit_gear_play``).
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import threading
 from typing import Any
 
 from sim.errors import ParameterError
-from sim.identify import FitResult, Recording, fit_motor_test
+from sim.identify import FitResult, Recording, fit_gear_play, fit_motor_test
 from sim.profile import RobotProfile
 
 from ..errors import Conflict, NotFound
@@ -33,6 +35,7 @@ class Identification:
         if not run_ids:
             raise ParameterError("runs", "give at least one recorded experiment (POST /api/robot/experiments)")
         results = []
+        experiments = []
         for run_id in run_ids:
             info = self.store.info(run_id)                     # NotFound for a run that does not exist
             if info.status != "ended":
@@ -41,14 +44,21 @@ class Identification:
             if excitation is None:
                 raise ParameterError("runs", f"run {run_id} is not an identification experiment (it has no "
                                              f"excitation): record one with POST /api/robot/experiments")
+            experiments.append((excitation.kind != "motor_test", run_id, info, excitation))
+        for _balancing, run_id, info, excitation in sorted(experiments, key=lambda e: e[0]):   # motor tests first
             states = self.store.topic_export(run_id, "/pendulum/state")
+            timing = self.store.topic_export(run_id, "/pendulum/timing")      # when each read really began
             try:
-                rec = Recording.from_states(states, info.sample_time or 0.01, excitation.kind, run_id)
+                rec = Recording.from_states(states, info.sample_time or 0.01, excitation.kind, run_id, timing)
                 if excitation.kind == "motor_test":
                     results.append(fit_motor_test(rec, profile))
                     profile = results[-1].applied_to(profile)      # the next fit starts from this one's result
-                else:        # the play the balancer found: it needs the run, not how much the PRBS got in
-                    results.append(_found_by_the_balancer(run_id, info.summary or {}, profile, rec))
+                else:        # the play: from where the balancer's own search settled, the best replay's
+                    searched = _found_by_the_balancer(run_id, info.summary or {}, profile)
+                    result = fit_gear_play(rec, searched.applied_to(profile))
+                    result.fixed["balancer_search_gap_deg"] = searched.parameters["gap_deg"][0]
+                    results.append(result)
+                    profile = result.applied_to(profile)
             except ParameterError as exc:
                 raise ParameterError("runs", f"run {run_id}: {exc.message}") from None
         with self.lock:
@@ -66,14 +76,13 @@ class Identification:
             return self.fits[fit_id]
 
 
-def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile, rec: Recording) -> FitResult:
+def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile) -> FitResult:
     found = (summary.get("controller_found") or {}).get("gearbox")
     if not found:
         raise ParameterError("runs", f"run {run_id}: the balancing controller reported no gearbox search (an "
                                      f"ideal-gearbox design?): nothing to take from it")
     gap = float(found["gap_deg"])
-    return FitResult("balance_prbs", run_id, {"gap_deg": (gap, max(gap - GAP_SEARCH_STEP, 0.0), gap + GAP_SEARCH_STEP)},
+    interval = (max(gap - GAP_SEARCH_STEP, 0.0), gap + GAP_SEARCH_STEP)
+    return FitResult("balancer_search", run_id, {"gap_deg": (gap, *interval)},
                      {"gap_deg": float(profile.values["gap_deg"])}, {}, {}, 0.0, 0,
-                     fixed={"source": "the balancing controller's search for the play during the run",
-                            "excited_fraction": float((rec.excitation != 0).mean()),
-                            "excitation_rms_v": float((rec.excitation ** 2).mean() ** 0.5)})
+                     fixed={"source": "the balancing controller's search for the play during the run"})
