@@ -7,8 +7,8 @@ Two experiments (issue 19), each a run recorded with its excitation in every sta
   gain, back-EMF, Coulomb friction from the steady speeds and the time constants), then a PRBS that
   reverses the motors again and again (each reversal crosses the gear play: the backlash).
 - ``balance_prbs``: the live balancer keeps the robot up and a small PRBS of ``amplitude`` volts is added
-  to its command, from ``settle`` s on: the body's response carries its mass, centre-of-mass height and
-  inertia.  The first seconds are the balancer's own (the release and its search for the gear play lean the
+  to its command, from ``settle`` s on (what it can and cannot give: docs/identification.md).  The first
+  seconds are the balancer's own (the release and its search for the gear play lean the
   robot past the loop's 3 deg pause three times within 4 s on every one of four robots drawn 25 % off Table 1,
   which used up the pauses an experiment is allowed before its PRBS had begun).
 
@@ -44,11 +44,13 @@ class Excitation:
     bit_time: float = 0.05          # s a PRBS value is held
     duration: float = 40.0          # s of the experiment
     seed: int = 1
-    settle: float | None = None     # s before the excitation starts (default: BALANCE_SETTLE balancing, 0 lying)
+    settle: float | None = None     # s before the excitation starts (default: BALANCE_SETTLE balancing, at most
+    #                                 half the experiment; 0 lying)
 
     def __post_init__(self) -> None:
         if self.settle is None:
-            object.__setattr__(self, "settle", 0.0 if self.kind == "motor_test" else BALANCE_SETTLE)
+            default = 0.0 if self.kind == "motor_test" else min(BALANCE_SETTLE, self.duration / 2)
+            object.__setattr__(self, "settle", default)
         if self.kind not in KINDS:
             raise ParameterError("experiment", f"must be one of {', '.join(KINDS)}; got {self.kind!r}")
         limit = MAX_MOTOR_AMPLITUDE if self.kind == "motor_test" else MAX_BALANCE_AMPLITUDE

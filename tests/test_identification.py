@@ -37,6 +37,7 @@ def test_an_excitation_is_the_same_signal_for_the_same_seed_and_stays_within_its
     assert np.array_equal(at_once, e.signal(5.0 + mid_bits))    # the same PRBS, from its start
     with pytest.raises(ParameterError, match="settle"):
         Excitation("balance_prbs", 0.3, 0.05, 30, settle=30.0)
+    assert Excitation("balance_prbs", duration=6.0).start == 3.0      # a short experiment settles half of it
     m = Excitation("motor_test", 6.0, 0.15, 40).signal(t)
     assert np.abs(m).max() == pytest.approx(6.0) and (m > 0).any() and (m < 0).any()
 
