@@ -447,9 +447,16 @@ def test_a_balancing_run_gives_the_gear_play_the_replay_predicts_it_with():
     # the fit starts from the balancer's search, which settled up to 29 % off on the rehearsal robots
     start = RobotProfile().with_values({**known, "gap_deg": 1.35 * truth.values["gap_deg"]},
                                        Provenance("user", "the rest of the robot known"))
-    fit = fit_gear_play(balancing_recording(truth, start, 60.0), start)      # (the experiment's 60 s)
+    recording = balancing_recording(truth, start, 60.0)                    # (the experiment's 60 s)
+    fit = fit_gear_play(recording, start)
     gap, lo, hi = fit.parameters["gap_deg"]
-    assert gap == pytest.approx(truth.values["gap_deg"], rel=0.1) and lo <= gap <= hi
+    assert gap == pytest.approx(truth.values["gap_deg"], rel=0.1) and lo <= truth.values["gap_deg"] <= hi
     loss = fit.fixed["loss_per_sample"]
     assert loss["held_out"] < 0.8 * loss["start_held_out"]             # it predicts the held-out stretch better
     assert fit.applied_to(start).source("gap_deg").source == "identified"
+    # from a start so far off that the best lies at the edge of the range searched: not pinned, the start kept
+    far = start.with_values({"gap_deg": 2.5 * truth.values["gap_deg"]}, Provenance("user"))
+    edge = fit_gear_play(recording, far)
+    assert edge.parameters["gap_deg"][0] == far.values["gap_deg"] and "edge" in edge.fixed["not_pinned"]
+    assert edge.as_dict()["parameters"]["gap_deg"]["interval"] is None
+    assert "not pinned" in edge.applied_to(far).source("gap_deg").note

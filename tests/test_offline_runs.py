@@ -198,3 +198,15 @@ def test_offset_estimate_is_in_the_state_records(client):
     wait_ended(client.get, run["id"])
     states = messages(client.get(f"/api/runs/{run['id']}/mcap").content)["/pendulum/state"]
     assert all(abs(s["gyro_offset"] - 600) < 3 for s in states) and all("gyro_raw" in s for s in states)
+
+
+def test_the_run_list_is_newest_first_by_start_time_even_within_one_second(tmp_path):
+    from service.records import RunInfo
+    from service.runs import RunStore
+    store = RunStore(tmp_path)
+    # two runs in one second: the later one's random id suffix sorts first half the time
+    store.put(RunInfo(id="20261215-175252-ffffff", status="ended", started_at=1_797_357_172.1))
+    store.put(RunInfo(id="20261215-175252-000000", status="ended", started_at=1_797_357_172.7))
+    store.put(RunInfo(id="20261215-175253-aaaaaa", status="unreadable"))          # no start time: its id's second
+    assert [r.id for r in store.listing()] == ["20261215-175253-aaaaaa", "20261215-175252-000000",
+                                               "20261215-175252-ffffff"]

@@ -58,6 +58,13 @@ def info_from_metadata(run_id: str, meta: dict[str, dict[str, str]]) -> RunInfo:
     return RunInfo.model_validate(known)
 
 
+def _start_time(info: RunInfo) -> tuple[float, str]:
+    """When a run started (unix s; an unreadable file's from its id, to the second), then its id."""
+    if info.started_at is not None:
+        return (info.started_at, info.id)
+    return (datetime.strptime(info.id[:15], "%Y%m%d-%H%M%S").replace(tzinfo=UTC).timestamp(), info.id)
+
+
 class RunStore:
     def __init__(self, runs_dir: Path) -> None:
         self.dir = Path(runs_dir)
@@ -123,12 +130,13 @@ class RunStore:
         return self.get(run_id)
 
     def listing(self) -> list[RunInfo]:
-        """Every run, newest first."""
+        """Every run, newest first: by when it started (ids only tell the second; within one, a random suffix
+        put a replay behind the run it replays half the time)."""
         known = {r.id: r for r in self.all()}
         active = self.active_info()
         if active is not None:
             known[active.id] = active
-        return sorted(known.values(), key=lambda r: r.id, reverse=True)
+        return sorted(known.values(), key=_start_time, reverse=True)
 
     def finished_path(self, run_id: str) -> Path:
         """The file of a finished run: Conflict while it is still recording or when it is damaged,
