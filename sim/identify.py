@@ -156,8 +156,7 @@ def _intervals(result: Any, names: list[str], scale: np.ndarray) -> dict[str, tu
     (1 + rho) / (1 - rho), rho the residuals' lag-1 autocorrelation (an AR(1) effective sample size)."""
     J = result.jac
     dof = max(1, J.shape[0] - J.shape[1])
-    r = result.fun
-    rho = float(np.clip(np.corrcoef(r[1:], r[:-1])[0, 1], 0.0, 0.99)) if r.size > 2 and np.std(r) > 0 else 0.0
+    rho = _lag1(result.fun)
     s2 = 2 * result.cost / dof * (1 + rho) / (1 - rho)
     try:
         cov = np.linalg.pinv(J.T @ J) * s2
@@ -169,6 +168,12 @@ def _intervals(result: Any, names: list[str], scale: np.ndarray) -> dict[str, tu
         half = 1.96 * math.sqrt(max(cov[i, i], 0.0)) * scale[i]
         out[name] = (v, v - half, v + half)
     return out
+
+
+def _lag1(r: np.ndarray) -> float:
+    """Residuals' lag-1 autocorrelation, in [0, 0.99] (0 for too few or constant ones): an AR(1) view of how
+    far from independent they are."""
+    return float(np.clip(np.corrcoef(r[1:], r[:-1])[0, 1], 0.0, 0.99)) if r.size > 2 and np.std(r) > 0 else 0.0
 
 
 def _nrmse(residual: np.ndarray, signal: np.ndarray) -> float:
@@ -334,10 +339,13 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
                                                    schedule[0], schedule[1], voc, TICK, gyro, tacho, gains, scale)
         return out
 
-    def cost(gap: float, window: slice = slice(burn, fit_n)) -> float:
-        e = innovations(gap)[:, window]
-        r = np.concatenate([e[..., 0].ravel() / GYRO_SIGMA, e[..., 1].ravel() / TACHO_SIGMA])
+    def loss_of(e: np.ndarray, window: slice) -> float:
+        """The predictors' mean Cauchy loss over ``window`` of their innovations ``e``."""
+        r = np.concatenate([e[:, window, 0].ravel() / GYRO_SIGMA, e[:, window, 1].ravel() / TACHO_SIGMA])
         return float(np.sum(CAUCHY ** 2 * np.log1p((r / CAUCHY) ** 2)) / gains.shape[0])
+
+    def cost(gap: float) -> float:
+        return loss_of(innovations(gap), slice(burn, fit_n))
 
     def at_phase(phase: float) -> float:
         nonlocal schedule
@@ -355,10 +363,14 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
     best = float(coarse[at])
     fine = best * GAP_REFINE
     values = np.array([cost(g) for g in fine])
-    gap = float(fine[int(np.argmin(values))])
-    lo, hi = _interval(np.log(fine), values, cost(gap) / (fit_n - burn) / 2, _lag1(innovations(gap)[0, burn:fit_n]))
+    best_at = int(np.argmin(values))
+    gap = float(fine[best_at])
+    at_gap, at_start = innovations(gap), innovations(start)       # each replayed once for all that follows
+    r = at_gap[0, burn:fit_n]
+    lo, hi = _interval(np.log(fine), values, values[best_at] / (fit_n - burn) / 2,
+                       _lag1(np.concatenate([r[:, 0] / GYRO_SIGMA, r[:, 1] / TACHO_SIGMA])))
     gap_interval = (gap * math.exp(lo), gap * math.exp(hi))
-    e_fit, e_start = innovations(gap)[0], innovations(start)[0]
+    e_fit, e_start = at_gap[0], at_start[0]
     signals = {"gyro_rate": gyro, "tacho": tacho}
     windows = {"fit": slice(burn, fit_n), "held_out": slice(fit_n, n)}
 
@@ -366,17 +378,17 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
         w = windows[where]
         return {name: _nrmse(e[w, i], signals[name][w]) for i, name in enumerate(signals)}
 
-    def loss(g: float, where: str) -> float:
+    def loss(e: np.ndarray, where: str) -> float:
         w = windows[where]
-        return cost(g, w) / (w.stop - w.start) / 2
+        return loss_of(e, w) / (w.stop - w.start) / 2
     return FitResult("balance_prbs", rec.run_id, {"gap_deg": (gap, *gap_interval)}, {"gap_deg": start},
                      nrmse(e_fit, "fit"), nrmse(e_fit, "held_out"), time.perf_counter() - started, evaluations[0],
                      residuals={"gyro_rate": [float(v) for v in e_fit[:, 0]], "tacho": [float(v) for v in e_fit[:, 1]]},
                      fixed={"gyro_scale": scale, "Kb": base.Kb, "Kt": base.Kt, "M": base.M, "L": base.L,
                             "tick_phase_ms": phase * 1e3, "prediction": "one sample ahead",
-                            "loss_per_sample": {"fit": loss(gap, "fit"), "held_out": loss(gap, "held_out"),
-                                                "start_fit": loss(start, "fit"),
-                                                "start_held_out": loss(start, "held_out")},
+                            "loss_per_sample": {"fit": loss(at_gap, "fit"), "held_out": loss(at_gap, "held_out"),
+                                                "start_fit": loss(at_start, "fit"),
+                                                "start_held_out": loss(at_start, "held_out")},
                             "start_nrmse": nrmse(e_start, "fit"), "start_held_out_nrmse": nrmse(e_start, "held_out")})
 
 
@@ -386,12 +398,6 @@ def _not_pinned(rec: Recording, start: float, edge: float, seconds: float, evalu
                      fixed={"not_pinned": f"the replay's best play ({edge:.2f} deg) lay at the edge of the range "
                                           f"searched ({GAP_FACTORS[0]:.1f}-{GAP_FACTORS[-1]:.1f} x {start:.2f} deg); "
                                           f"the start kept"})
-
-
-def _lag1(e: np.ndarray) -> float:
-    """The lag-1 autocorrelation of the normalized innovations, in [0, 0.99]."""
-    r = np.concatenate([e[:, 0] / GYRO_SIGMA, e[:, 1] / TACHO_SIGMA])
-    return float(np.clip(np.corrcoef(r[1:], r[:-1])[0, 1], 0.0, 0.99))
 
 
 def _interval(steps: np.ndarray, values: np.ndarray, per_sample: float, rho: float) -> tuple[float, float]:

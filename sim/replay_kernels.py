@@ -26,6 +26,19 @@ IntVector = Vector      # (int64 arrays: numba takes them as they come)
 
 
 @compiled
+def _run_to(c: Vector, x: Vector, until: int, ticks: int, duty: float, pending: float, pending_at: int,
+            voc_mv: float, tick: float) -> tuple[int, float, int]:
+    """Tick the state on to tick ``until``, the pending duty taking over from its tick on: (ticks, duty,
+    pending_at), -1 once the pending duty has landed."""
+    while ticks < until:
+        if pending_at >= 0 and ticks >= pending_at:
+            duty, pending_at = pending, -1
+        robot_tick(c, x, duty, voc_mv, tick)
+        ticks += 1
+    return ticks, duty, pending_at
+
+
+@compiled
 def lying_motor_angles(c: Vector, power: Vector, gyro_tick: IntVector, write_tick: IntVector, voc_mv: float,
                        tick: float) -> Vector:
     """The wheels-free motor test replayed: one wheel turned by its motor alone (sim/drivetrain.py
@@ -39,11 +52,8 @@ def lying_motor_angles(c: Vector, power: Vector, gyro_tick: IntVector, write_tic
     pending, pending_at = 0.0, -1
     ticks = gyro_tick[0]
     for k in range(n):
-        while ticks < gyro_tick[k] + TACHO_TICK:
-            if pending_at >= 0 and ticks >= pending_at:
-                duty, pending_at = pending, -1
-            robot_tick(c, x, duty, voc_mv, tick)
-            ticks += 1
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k] + TACHO_TICK, ticks, duty, pending, pending_at, voc_mv,
+                                          tick)
         out[k] = math.degrees(x[PSI_M])
         pending, pending_at = power[k] / 100.0, write_tick[k]
     return out
@@ -68,17 +78,10 @@ def balance_innovations(c: Vector, power: Vector, gyro_tick: IntVector, write_ti
     pending, pending_at = 0.0, -1
     ticks = gyro_tick[0]
     for k in range(n):
-        while ticks < gyro_tick[k]:
-            if pending_at >= 0 and ticks >= pending_at:
-                duty, pending_at = pending, -1
-            robot_tick(c, x, duty, voc_mv, tick)
-            ticks += 1
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k], ticks, duty, pending, pending_at, voc_mv, tick)
         e_g = gyro[k] - (gyro_scale * math.degrees(x[PHI_DOT]) + bias)
-        while ticks < gyro_tick[k] + TACHO_TICK:
-            if pending_at >= 0 and ticks >= pending_at:
-                duty, pending_at = pending, -1
-            robot_tick(c, x, duty, voc_mv, tick)
-            ticks += 1
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k] + TACHO_TICK, ticks, duty, pending, pending_at, voc_mv,
+                                          tick)
         e_t = tacho[k] - (math.degrees(x[PSI_M]) - 0.5)      # the brick floors the count: 0.5 deg low on average
         out[k, 0], out[k, 1] = e_g, e_t
         d_phi = gain[0, 0] * e_g + gain[0, 1] * e_t

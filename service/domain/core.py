@@ -297,4 +297,3 @@ class ServiceCore:
 
 
 __all__ = ["JournalEntry", "ServiceCore"]
-

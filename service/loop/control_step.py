@@ -127,21 +127,14 @@ class ControlStep:
             self._switch(self._switch_to, reading)
             self._switch_to = None
         exc = self.config.excitation
-        e = exc.value(t) if exc is not None else None
-        if exc is not None and e is not None and exc.open_loop:     # the motor test: the excitation is the command
-            u = e
+        e: float | None = None
+        if exc is not None and exc.open_loop:            # the motor test: the excitation is the command
+            u = e = exc.value(t)
             self.hw.write(u, volts=True)
         else:
             u = self.controller.step(reading)            # law
-            begun = exc is not None and t >= exc.start            # (no pause counts while it has not begun)
-            if e is not None and begun and (abs(reading.phi) > EXCITATION_PAUSE or self.controller.saturated):
-                if t - self._excitation_paused_at >= EXCITATION_HOLD_OFF:
-                    self._excitation_pauses += 1          # a new pause (not the same lean, sample after sample)
-                self._excitation_paused_at = t
-            if self._excitation_pauses >= EXCITATION_MAX_PAUSES:
-                e = 0.0 if e is not None else None
-            if e is not None and t - self._excitation_paused_at < EXCITATION_HOLD_OFF:
-                e = 0.0
+            if exc is not None:
+                e = self._added_excitation(exc, t, reading.phi)
             if e:                                        # (a balancing law's output is volts: checked at the start)
                 u += e
                 excited = getattr(self.controller, "excited", None)
@@ -149,6 +142,18 @@ class ControlStep:
                     excited(e)
             self.hw.write(u, volts=self.law.outputs_volts)   # write
         return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts, e)
+
+    def _added_excitation(self, exc: Excitation, t: float, phi: float) -> float:
+        """The volts a balancing experiment adds at t: its signal, or 0 while the robot leans past
+        EXCITATION_PAUSE or the output saturates, for EXCITATION_HOLD_OFF s after, and for good after
+        EXCITATION_MAX_PAUSES such pauses (none counts before the excitation has begun)."""
+        if t >= exc.start and (abs(phi) > EXCITATION_PAUSE or self.controller.saturated):
+            if t - self._excitation_paused_at >= EXCITATION_HOLD_OFF:
+                self._excitation_pauses += 1             # a new pause (not the same lean, sample after sample)
+            self._excitation_paused_at = t
+        if self._excitation_pauses >= EXCITATION_MAX_PAUSES or t - self._excitation_paused_at < EXCITATION_HOLD_OFF:
+            return 0.0
+        return exc.value(t)
 
     def after(self, tick: Tick) -> LoopEnd | None:
         """End conditions, judged on what the controller saw."""
