@@ -161,6 +161,37 @@ def test_sigkill_of_the_loop_process_leaves_the_motors_off_and_the_service_runni
         core.shutdown()
 
 
+def test_the_loop_finishes_a_lost_services_file_once_the_service_is_gone_not_before(tmp_path):
+    """A killed service closes its pipe before the kernel has made it a zombie: the run can end while it still
+    looks alive.  The file is finished when it is seen gone, by whichever of the loop's paths comes last."""
+    import subprocess
+    import types
+
+    from mcap.writer import Writer
+
+    from service.loop.control_step import LoopEnd
+    from service.loop.worker import LoopWorker
+    path = tmp_path / "run.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        channel = w.register_channel("/t", "json", w.register_schema("t", "jsonschema", b"{}"))
+        for i in range(50):
+            w.add_message(channel, i, b'{"i": %d}' % i, i)
+        w.finish()
+    path.write_bytes(path.read_bytes()[:-64])        # cut where the dying recorder left it
+    dying = subprocess.Popen(["sleep", "0.3"])
+    worker = LoopWorker(None, None, 1.0)
+    worker.spec = types.SimpleNamespace(service_pid=dying.pid, path=str(path))
+    worker.service_lost, worker._ended = True, LoopEnd("service_lost", "the service's end of the pipe closed", 5, 0.05)
+    worker._finish_if_orphaned()
+    assert not is_complete(path)                      # still alive: not the loop's file to finish yet
+    worker._finish_if_orphaned(wait=5.0)
+    dying.wait()
+    assert is_complete(path) and "service_lost" in read_metadata(path)["crash"]["message"]
+    assert [m["i"] for _t, _ns, m in read_messages(path, ["/t"])] == list(range(50))
+
+
 def test_sigkill_of_the_service_leaves_the_motors_off_and_the_runs_file_finished(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()

@@ -33,6 +33,7 @@ from .ring import SampleRing
 from .scheduler import Scheduler, TickTiming
 
 WATCH_PERIOD = 0.02          # s between the watchdog's looks at the heartbeat
+ORPHAN_WAIT = 2.0            # s the loop waits, once the service's pipe has closed, to see the service gone
 
 
 @dataclass
@@ -63,6 +64,8 @@ class LoopWorker:
         self.scheduler: Scheduler | None = None
         self.running = False
         self.service_lost = False
+        self._ended: LoopEnd | None = None           # how the last run ended, once it has
+        self._finish_lock = threading.Lock()
 
     # -- commands (this process's main thread) -----------------------------------------------------
     def serve(self) -> None:
@@ -73,7 +76,8 @@ class LoopWorker:
                 msg = self.conn.recv()
             except (EOFError, OSError):
                 self._service_gone("the service's end of the pipe closed")
-                self._wait_for_the_run()          # its end (motors off, the file finished) before the process exits
+                self._wait_for_the_run()          # its end (motors off) before the process exits
+                self._finish_if_orphaned(ORPHAN_WAIT)      # a dying process closes its pipe before it is gone
                 return
             op, rid, args = msg
             if op == "close":
@@ -90,7 +94,7 @@ class LoopWorker:
     def cmd_prepare(self, spec: RunSpec) -> dict[str, Any]:
         """Build the hardware for the run and calibrate it (HardwareError if that fails: nothing started)."""
         self._close_hardware()
-        self.spec = spec
+        self.spec, self._ended = spec, None
         brick = None
         if spec.brick is not None:
             from ..hardware.brick_process import RemoteBrick
@@ -141,13 +145,30 @@ class LoopWorker:
     def _on_end(self, end: LoopEnd) -> None:
         """After motors off (the scheduler's finally): tell the service, close the link."""
         self.running = False
+        self._ended = end
         findings = self.step.controller.findings() if self.step is not None else {}
         priority = self.scheduler.priority if self.scheduler is not None else "normal"
         self.out.put(("ended", end, priority, findings, self.ring.written()))
         self._close_hardware()
         gc.enable()
-        if self.service_lost and self.spec is not None and not process_alive(self.spec.service_pid):
-            _finish_orphaned_file(Path(self.spec.path), end)
+        self._finish_if_orphaned()
+
+    def _finish_if_orphaned(self, wait: float = 0.0) -> None:
+        """Once the run has ended for a lost service and the service is seen gone (up to ``wait`` s), finish
+        the run's file: its recorder is gone.  Called where either can come last: the run's end, the
+        watchdog seeing the service dead, the pipe's close.  (Judged only at the run's end, a service killed
+        mid-run was often not yet gone there: its pipe closes before the kernel has made it a zombie, and the
+        file stayed unfinished until the next start-up.)"""
+        spec, end = self.spec, self._ended
+        if spec is None or end is None or not self.service_lost:
+            return
+        deadline = time.monotonic() + wait
+        while process_alive(spec.service_pid):
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(0.01)
+        with self._finish_lock:
+            _finish_orphaned_file(Path(spec.path), end)
 
     def _close_hardware(self) -> None:
         hw, self.hw = self.hw, None
@@ -177,6 +198,7 @@ class LoopWorker:
                 self._service_gone("the service died" if dead else
                                    f"the service has not answered for {self.ring.heartbeat_age():.2f} s")
                 if dead:
+                    self._finish_if_orphaned()
                     return
             else:
                 self.service_lost = False
