@@ -210,6 +210,11 @@ class Brick:
         self.last_round_trip = snapshot.round_trip_s
         return snapshot
 
+    def drive_wheels(self, right: int, left: int) -> None:
+        """Each wheel at its own power (whole percent PWM), reply-less: one telegram per wheel's port."""
+        for port, power in zip(self.wheel_ports, (right, left), strict=True):
+            self.transport.send(P.set_output_state(port, int(max(-100, min(100, power))), P.MOTORON | P.BRAKE))
+
     def drive(self, power: int) -> None:
         """Both wheels at ``power`` (whole percent PWM), reply-less: one telegram to all output ports
         with ``fast_cycle`` (the firmware applies it to A, B and C alike), else one per wheel."""

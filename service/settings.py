@@ -31,6 +31,7 @@ class Settings:
     foxglove_host: str = "127.0.0.1"                         # loopback unless asked otherwise explicitly
     foxglove_control: bool | None = None                     # None: on for sim/emulated, off for the robot
     shadow: bool = True                                      # step the design model beside each run
+    drive_deadman: float = 0.5                               # s a drive command lasts without a fresh one
     loop: str = "thread"                                     # where realtime runs loop: process | thread
     #                                                          (`serve`: process, NXT_BALANCE_LOOP)
 
@@ -54,6 +55,7 @@ class Settings:
             loop=env.get("NXT_BALANCE_LOOP", "process"),
             robot=[r.strip() for r in env.get("NXT_BALANCE_ROBOT", "").split(",") if r.strip()],
             emulated_robot=env.get("NXT_BALANCE_EMULATED_ROBOT") or None,
+            drive_deadman=float(env.get("NXT_BALANCE_DRIVE_DEADMAN", "0.5")),
         )
         for key, value in overrides.items():
             if value is not None and value != []:
@@ -66,6 +68,8 @@ class Settings:
             raise ValueError(f"plant must be one of {', '.join(PLANT_KINDS)}; got {self.plant!r}")
         if self.loop not in LOOP_PLACES:
             raise ValueError(f"loop must be one of {', '.join(LOOP_PLACES)}; got {self.loop!r}")
+        if not 0.05 <= self.drive_deadman <= 10.0:
+            raise ValueError(f"drive deadman must be within [0.05, 10] s; got {self.drive_deadman}")
         if not 0 <= self.foxglove_port <= 65535:
             raise ValueError(f"foxglove port must be within [0, 65535] (0 = off); got {self.foxglove_port}")
         if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)

@@ -15,6 +15,7 @@ from .balance import BalanceDesign, closed_loop_poles, design_lqr, design_poles,
 from .balance.gains import DEFAULT_R, DEFAULT_SAMPLE_TIME
 from .control_law import DesignSpec, LoopContext, Sensed, State
 from .controllers import BalanceController
+from .drive import DriveSetup, drive_setup
 from .errors import DesignError, ParameterError, SimError
 from .params import PhysicalParams, table1
 from .shadow import BalanceShadow
@@ -40,6 +41,10 @@ class BalanceRuntime:
 
     def set_law(self, law: BalanceLaw) -> None:
         self.balance.set_design(law.balance)
+
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
+        """Driving: the wheels' references from the next step on (sim/drive.py's Driver)."""
+        self.balance.track(theta_ref, theta_dot_ref, u_ff)
 
     def excited(self, extra: float) -> None:
         self.balance.excited(extra)
@@ -67,6 +72,7 @@ def _params(ctx: LoopContext) -> PhysicalParams:
 @dataclass(frozen=True)
 class BalanceLaw:
     balance: BalanceDesign
+    drive: DriveSetup | None = None                  # driving (sim/drive.py), from the design's robot
 
     kind: ClassVar[str] = "balance"
     estimates_robustness: ClassVar[bool] = True      # the Monte Carlo of sim/robustness.py runs it
@@ -82,7 +88,8 @@ class BalanceLaw:
     @classmethod
     def default(cls, ctx: LoopContext) -> BalanceLaw:
         """NXTway-GS's LQR weights on the plant's physics (docs/balance.md)."""
-        return cls(design_lqr(ctx.params or table1()))
+        p = ctx.params or table1()
+        return cls(design_lqr(p), drive_setup(p))
 
     @staticmethod
     def default_u_limit(ctx: LoopContext) -> float | None:
@@ -108,7 +115,8 @@ class BalanceLaw:
         else:
             d = design_lqr(params, T, delay, spec.weights or None, DEFAULT_R if spec.r is None else spec.r,
                            gearbox=spec.gearbox)
-        return {**d.as_dict(), "delay_source": "measured" if spec.delay == "measured" else "given"}, cls(d)
+        source = "measured" if spec.delay == "measured" else "given"
+        return {**d.as_dict(), "delay_source": source}, cls(d, drive_setup(params))
 
     # -- the law -----------------------------------------------------------------------------------
     @property
@@ -141,7 +149,7 @@ class BalanceLaw:
         plant = ctx.plant(self.sample_time, "nxt", "volts")
         return simulate_balance(plant, self.balance, duration, phi0=phi0, phi_dot0=phi_dot0, u_limit=u_limit,
                                 disturbance=disturbance,
-                                fall_limit=DEFAULT_FALL_LIMIT if fall_limit is None else fall_limit)
+                                fall_limit=DEFAULT_FALL_LIMIT if fall_limit is None else fall_limit, drive=self.drive)
 
     def closed_loop_poles(self, ctx: LoopContext) -> list[complex]:
         g = self.balance.gains
@@ -149,7 +157,8 @@ class BalanceLaw:
                                  ctx.measured_delay if ctx.measured_delay is not None else g.delay)
 
     def scaled(self, gain: str, factor: float, ctx: LoopContext) -> BalanceLaw:
-        return BalanceLaw(scaled(self.balance, gain, factor, ctx.params or table1()))
+        p = ctx.params or table1()
+        return BalanceLaw(scaled(self.balance, gain, factor, p), self.drive or drive_setup(p))
 
     def with_gain(self, gain: str, value: float, ctx: LoopContext) -> BalanceLaw:
         """A gain set to ``value`` by scaling the design's (the estimator stays)."""

@@ -137,6 +137,8 @@ def run_balance_batch(robot: Matrix, battery_mv: Vector, delay: Vector, offset_e
     the gear play), the host's offset tracking, trapezoid and wheel angle, the law, whole-percent PWM of the
     battery as last read landing a link delay later at the next tick, the battery read again every
     ``battery_period`` s in a telegram that follows a motor command, and the drivetrain one tick at a time.
+    The forward motion only: no yaw (sim/yaw.py), so the motors' mean strength (in the robot's constants) is
+    all it sees of two unequal motors; NxtPlant with two equal motors is the same robot to 1e-9.
 
     robot (N, 16): sim/drivetrain.py constants; battery_mv (N,): the cells' open-circuit voltage; gyro
     (N, 5): offset, counts per deg/s, sign, noise, drift (the robot's GyroConfig); seeds: each robot's noise
@@ -224,10 +226,11 @@ def _balance_run(c: Vector, voc: float, delay: float, offset_error: float, gyro:
         # update
         if gearbox:
             u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C, Z, B, L, mem, history, phi_hat,
-                                               rate, wheel_angle(tacho, phi_hat), battery, tick, land)
+                                               rate, wheel_angle(float(tacho), phi_hat), battery, tick, land,
+                                               0.0, 0.0, 0.0)
         else:
             u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate, history, phi_hat, rate,
-                                  wheel_angle(tacho, phi_hat))
+                                  wheel_angle(float(tacho), phi_hat), 0.0, 0.0, 0.0)
         # write (NxtPlant.write): whole-percent PWM, arriving a link delay later; the battery read now and then
         power = power_for_volts(u, v_max)
         volts_seen[k] = abs(power) / 100.0 * v_max

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 from .balance.gains import DEFAULT_DELAY
+from .drive import DriveSetup
 from .nxt_host import offset_tracking_alpha
 from .params import LinearReducedModel, PhysicalParams
 from .plants import NxtConfig, SimPlant, make_plant
@@ -37,6 +38,7 @@ class Sensed(Protocol):
     theta: float
     theta_dot: float
     battery_mv: float             # NXT plants: the battery's last reading, mV (nan where there is none)
+    heading: float                # rad, from the two tachos (sim/odometry.py; nan where there are none)
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,7 @@ class State:
     theta: float
     theta_dot: float
     battery_mv: float = math.nan          # (a Sensed too: a state handed to a controller has no battery reading)
+    heading: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,9 @@ class Controller(Protocol):
         """What the controller learned of the robot while running (the balancer: the gear play and friction
         its search settled on); None if it learns nothing."""
 
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
+        """Driving: the wheels' references from the next step on (only for a law whose ``drive`` is not None)."""
+
 
 class Shadow(Protocol):
     def step(self) -> tuple[float, float]:
@@ -135,6 +141,10 @@ class ControlLaw(Protocol):
 
     @property
     def sample_time(self) -> float: ...
+
+    @property
+    def drive(self) -> DriveSetup | None:
+        """What driving needs of the law's robot (sim/drive.py); None: this kind has no wheel loop to drive with."""
 
     def gains(self) -> dict[str, float]: ...
 

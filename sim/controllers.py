@@ -101,6 +101,7 @@ class BalanceController:
         self._lock = threading.Lock()
         self.output_limit = output_limit
         self.saturated = False
+        self._reference = (0.0, 0.0, 0.0)
         self.reset()
 
     @property
@@ -183,7 +184,13 @@ class BalanceController:
         self._design = design
         self.take_over(float(x[0]), float(x[1]), float(x[2]), float(x[3]), volts)
 
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
+        """Driving (sim/drive.py): the wheels' angle and rate references and the steady voltage, from the next step
+        on (zero: balance in place)."""
+        self._reference = (float(theta_ref), float(theta_dot_ref), float(u_ff))
+
     def step(self, phi: float, phi_dot: float, theta: float, battery_mv: float = math.nan) -> float:
+        theta_ref, theta_dot_ref, u_ff = self._reference
         with self._lock:
             if self._pending is not None:
                 pending, self._pending = self._pending, None
@@ -193,11 +200,12 @@ class BalanceController:
             g, Mc, Mg, land, T, base = self._gb
             C, Z, B, L, mem = self._bank
             applied, u = hybrid.quiet_balance_law(self._law[0], T, limit, g, Mc, Mg, base, C, Z, B, L, mem,
-                                                  self.history, phi, phi_dot, theta, battery_mv, TICK, land)
+                                                  self.history, phi, phi_dot, theta, battery_mv, TICK, land,
+                                                  theta_ref, theta_dot_ref, u_ff)
         else:
             K, M, Phi, g0, g1, lag, T = self._law
             applied, u = balance_law(K, M, Phi, g0, g1, lag, T, limit, self.estimate, self.history,
-                                     phi, phi_dot, theta)
+                                     phi, phi_dot, theta, theta_ref, theta_dot_ref, u_ff)
         self.saturated = applied != u
         self._last = (float(applied), battery_mv)
         return float(applied)

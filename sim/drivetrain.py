@@ -35,8 +35,8 @@ from .jit import compiled
 from .params import PhysicalParams
 
 # robot constants: nxt_constants (8) and then
-GAP, COULOMB, STATIC, ROTOR, RM, KB, R_BATTERY, I_IDLE, EVENT_TOLERANCE = 8, 9, 10, 11, 12, 13, 14, 15, 16
-N_CONSTANTS = 17
+GAP, COULOMB, STATIC, ROTOR, RM, KB, R_BATTERY, I_IDLE, EVENT_TOLERANCE, STRENGTH = 8, 9, 10, 11, 12, 13, 14, 15, 16, 17
+N_CONSTANTS = 18
 PHI, PHI_DOT, THETA, THETA_DOT, PSI_M, OMEGA_M, MODE, STUCK = 0, 1, 2, 3, 4, 5, 6, 7
 N_STATE = 8
 MAX_SEGMENTS = 64           # events one tick may hold (contacts, stops, breakaways); then it integrates on
@@ -46,23 +46,27 @@ ROOT_TOLERANCE = 1e-8       # s: how precisely the robot's events are timed (a m
 def robot_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE) -> Vector:
     """The drivetrain's constants: sim/dynamics.py's nxt constants, then gap (rad), Coulomb and static
     friction (N m per motor), rotor inertia per motor (n^2 jm), Rm, n Kb, battery resistance, brick current,
-    and how precisely (s) events are timed."""
+    how precisely (s) events are timed, and the motors' mean strength (what the forward motion sees of them:
+    a duty d drives as k d would drive a nominal motor)."""
     return np.concatenate([nxt_constants(p), np.array([
         math.radians(p.gap_deg), p.coulomb, p.static, p.n**2 * p.jm, p.Rm, p.n * p.Kb, p.battery_resistance,
-        p.idle_current, event_tolerance], dtype=np.float64)])
+        p.idle_current, event_tolerance, p.mean_motor_strength], dtype=np.float64)])
 
 
 LYING_BODY_INERTIA = 1e3   # kg m^2: a body this heavy does not turn (the robot lying on its back)
 
 
-def lying_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE) -> Vector:
+def lying_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE,
+                    strength: float | None = None) -> Vector:
     """The drivetrain of a robot lying on its back, wheels in the air (the wheels-free motor test): the same
     motor, gear play and friction, each wheel turning about its axle alone (inertia 2 Jw for the pair the
     equations hold, no translation, no floor friction), the body held still (no gravity torque, no coupling,
     an inertia no motor moves).  One state with these constants is one wheel driven by its own motor: the
-    equations' two identical motors and wheels behave exactly as one of them does."""
+    equations' two identical motors and wheels behave exactly as one of them does.  ``strength``: that wheel's
+    motor's (default the right one's, the wheel the motor test reads)."""
     c = robot_constants(p, event_tolerance)
     c[0], c[1], c[2], c[3], c[7] = 2 * p.Jw, LYING_BODY_INERTIA, 0.0, 0.0, 0.0
+    c[STRENGTH] = p.right_motor_strength if strength is None else strength
     return c
 
 
@@ -411,7 +415,8 @@ def _gap(p: Vector, x: Vector, volts: float, span: float) -> float:
 # --------------------------------------------------------------------------- one tick
 @compiled
 def battery_terminal_mv(p: Vector, voc_mv: float, duty: float, omega_m: float) -> float:
-    """The voltage at the battery's terminals, mV, with both motors at PWM ``duty`` (-1..1) turning at omega_m:
+    """The voltage at the battery's terminals, mV, with both motors at PWM ``duty`` (-1..1; as strong motors
+    see it: the commanded duty times their strength) turning at omega_m:
     V_t = V_oc - R (I_brick + 2 d I_motor), I_motor = (d V_max(V_t) - Kb w) / Rm, V_max = 1.089 V_t - 0.625
     (NXTway-GS's full-PWM voltage): linear in V_t, solved in closed form."""
     r, rm, kb = p[R_BATTERY], p[RM], p[KB]
@@ -432,6 +437,7 @@ def open_circuit_mv(p: Vector, terminal_mv: float, duty: float, omega_m: float) 
 def robot_tick(p: Vector, x: Vector, duty: float, voc_mv: float, h: float) -> tuple[float, float]:
     """One tick of ``h`` s with both motors at PWM ``duty`` (-1..1): the state x moves on in place.
     Returns (the motor voltage applied, the battery's terminal voltage, mV)."""
+    duty = duty * p[STRENGTH]              # the motors as strong as they are: a weaker one drives as a lower duty
     terminal = battery_terminal_mv(p, voc_mv, duty, x[OMEGA_M])
     volts = duty * (0.001089 * terminal - 0.625)
     left = h

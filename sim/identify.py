@@ -34,7 +34,7 @@ from scipy.optimize import least_squares
 
 from .drivetrain import lying_constants, open_circuit_mv, robot_constants
 from .errors import ParameterError
-from .nxt_io import TICK, max_motor_voltage
+from .nxt_io import TICK, max_motor_voltage, power_for_volts
 from .profile import Provenance, RobotProfile
 from .replay_kernels import lying_motor_angles
 
@@ -62,6 +62,10 @@ class Recording:
     read_to_write: np.ndarray       # s: from that to the motor command
     kind: str                       # motor_test | balance_prbs
     run_id: str = ""
+    # the command and the yaw loop's steer (V), from which each wheel's whole-percent PWM follows exactly (None:
+    # a recording without them: the mean PWM from the volts)
+    command: np.ndarray | None = None
+    steer: np.ndarray | None = None
 
     @classmethod
     def from_states(cls, states: list[dict[str, Any]], sample_time: float, kind: str, run_id: str = "",
@@ -84,14 +88,32 @@ class Recording:
             by_k = {int(r["k"]): float(r["lateness"]) for r in timing}
             late = np.array([by_k.get(int(s["k"]), 0.0) for s in states])
         k = np.array([float(s.get("k", i)) for i, s in enumerate(states)])     # (slots a missed deadline skipped)
-        return cls(sample_time, col("gyro_raw"), col("gyro_offset", math.nan), col("tacho_deg"), col("volts"),
-                   col("battery_mv"), col("excitation"), k * sample_time + late, rtw, kind, run_id)
+        # the motor test fits one wheel's motor (the right one: sim/drivetrain.py's lying_constants), the balancing
+        # experiment the forward motion (the wheels' mean)
+        tacho = "tacho_right" if kind == "motor_test" and all(s.get("tacho_right") is not None for s in states) \
+            else "tacho_deg"
+        steered = all(s.get("steer") is not None and s.get("u") is not None for s in states)
+        return cls(sample_time, col("gyro_raw"), col("gyro_offset", math.nan), col(tacho), col("volts"),
+                   col("battery_mv"), col("excitation"), k * sample_time + late, rtw, kind, run_id,
+                   col("u") if steered else None, col("steer") if steered else None)
 
-    def power(self) -> np.ndarray:
-        """The whole-percent PWM the brick applied (the volts were power/100 x V_max of the battery read)."""
+    def power(self, strengths: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+        """The PWM (whole percent of the battery-limited maximum) the replayed drivetrain sees: the motor test's
+        right wheel's, or the forward motion's, the wheels' strength-weighted mean (sim/nxt_robot.py), each
+        wheel's as service/hardware/nxt.py wrote it (the command plus or minus the steer)."""
         vmax = np.array([max_motor_voltage(b) for b in self.battery_mv])
-        power: np.ndarray = np.round(self.volts / vmax * 100.0)
-        return power
+        if self.command is None or self.steer is None:
+            power: np.ndarray = np.round(self.volts / vmax * 100.0)
+            return power
+        right = np.array([power_for_volts(u + s, v) for u, s, v in zip(self.command, self.steer, vmax, strict=True)],
+                         dtype=float)
+        if self.kind == "motor_test":
+            return right
+        left = np.array([power_for_volts(u - s, v) for u, s, v in zip(self.command, self.steer, vmax, strict=True)],
+                        dtype=float)
+        k_right, k_left = strengths
+        weighted: np.ndarray = (k_right * right + k_left * left) / (k_right + k_left)
+        return weighted
 
     def check_excited(self) -> None:
         excited = float(np.count_nonzero(self.excitation)) * self.sample_time
@@ -319,7 +341,7 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
     from .replay_kernels import balance_innovations_many
     started = time.perf_counter()
     base = profile.params()
-    power = rec.power()
+    power = rec.power((base.right_motor_strength, base.left_motor_strength))
     n = power.size
     burn = int(BURN_IN / rec.sample_time)
     fit_n = int(n * (1 - held_out))

@@ -2,7 +2,8 @@
 
 Calibration is the mean of readings at rest; the offset is then tracked by the slow low-pass of
 working balancers; phi integrates the rate (trapezoid); theta = tacho + phi (the tacho measures the
-wheel relative to the body); theta_dot differences the tacho (nan on the first sample).  The
+wheel relative to the body; with two wheels, the mean of their tachos: half degrees); theta_dot
+differences the tacho (nan on the first sample).  The
 simulated `nxt` plant (sim/plants.py) and the service's NXT plant (service/hardware/nxt.py) both
 run this class; the batch kernel calls the same compiled steps (sim/nxt_io.py) in the same order.
 """
@@ -31,7 +32,7 @@ class NxtHostEstimator:
         self.offset: float | None = None
         self.noise: float | None = None
         self.phi = 0.0
-        self._last: tuple[float, int, float] | None = None      # (time, tacho, rate) of the previous sample
+        self._last: tuple[float, float, float] | None = None      # (time, tacho, rate) of the previous sample
 
     def calibrate(self, samples: list[int]) -> tuple[float, float]:
         """Offset and noise (counts) from readings at rest."""
@@ -52,7 +53,7 @@ class NxtHostEstimator:
         self.offset = track_offset(self.offset, float(raw), self.alpha)
         return counts_to_rate(float(raw), self.offset, self.counts_per_deg_s, self.sign)
 
-    def update(self, t: float, raw: int, tacho_deg: int) -> tuple[float, float, float, float]:
+    def update(self, t: float, raw: int, tacho_deg: float) -> tuple[float, float, float, float]:
         rate = self.rate(raw)
         if self._last is None:
             dt, last_rate = 0.0, rate
@@ -63,4 +64,4 @@ class NxtHostEstimator:
         if self._last is not None and dt > 0:
             theta_dot = math.radians(tacho_deg - self._last[1]) / dt + rate
         self._last = (t, tacho_deg, rate)
-        return self.phi, rate, wheel_angle(tacho_deg, self.phi), theta_dot
+        return self.phi, rate, wheel_angle(float(tacho_deg), self.phi), theta_dot

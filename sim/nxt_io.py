@@ -154,7 +154,7 @@ def trapezoid(phi: float, rate: float, last_rate: float, dt: float) -> float:
 
 
 @compiled
-def wheel_angle(tacho_deg: int, phi: float) -> float:
+def wheel_angle(tacho_deg: float, phi: float) -> float:
     """theta from the tacho (motor shaft relative to the body) and phi: theta = tacho + phi."""
     return math.radians(tacho_deg) + phi
 

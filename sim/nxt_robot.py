@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import drivetrain
+from . import drivetrain, yaw
 from .dynamics import Vector
 from .nxt_io import TICK, drifted_offset, first_tick_at_or_after, gyro_counts, max_motor_voltage
 from .params import PhysicalParams
 
 BATTERY_DEFAULT_MV = 8000.0
-WHEEL_PORTS = (1, 2)               # B and C (nxtOSEK wiring); both wheels get their mean until yaw exists
+WHEEL_PORTS = (1, 2)               # B and C (nxtOSEK wiring): the right and the left wheel's motor
 NXTWAY_WHEELS = ((1, 1), (2, 1))   # (port, polarity) of the right and the left wheel's motor
 
 
@@ -60,6 +60,13 @@ class NxtRobot:
         self.params = params
         self.wheels = tuple((int(p), int(s)) for p, s in wheels)
         self.constants = drivetrain.robot_constants(params)
+        # the forward motion while the motors turn opposite ways: their frictions cancel in it (sim/yaw.py)
+        self._turning_constants = self.constants.copy()
+        self._turning_constants[drivetrain.COULOMB] = self._turning_constants[drivetrain.STATIC] = 0.0
+        self.yaw_constants = yaw.yaw_constants(params)
+        self.strengths = (params.right_motor_strength, params.left_motor_strength)
+        self.yaw_state = np.zeros(2)              # [psi, psi'] (rad, rad/s; > 0 turns left, seen from above)
+        self.pose = np.zeros(2)                   # x, y (m) of the axle's middle in the plane the run started in
         self.gyro = gyro or GyroConfig()
         self.battery_mv = battery_mv
         self.v_max = max_motor_voltage(battery_mv)       # at no load; the battery sags under the motors' current
@@ -79,7 +86,7 @@ class NxtRobot:
         self._offset_tick = 0
         # lying on its back, wheels free (the wheels-free motor test): one drivetrain state per wheel, or None
         self.lying: list[np.ndarray] | None = None
-        self._lying_constants: np.ndarray | None = None      # its drivetrain's constants, made when first needed
+        self._lying_constants: list[np.ndarray] | None = None   # each wheel's drivetrain, made when first needed
 
     # -- state ----------------------------------------------------------------------------------
     @property
@@ -105,6 +112,8 @@ class NxtRobot:
         """Put the robot at a lean, wheels at 0 (the gear play centred), and hold it there (its clock and sensors
         go on)."""
         self.state = drivetrain.initial_state(float(phi0), float(phi_dot0), self.constants[drivetrain.GAP])
+        self.yaw_state = np.zeros(2)
+        self.pose = np.zeros(2)
         self.held = True
         self.held_rate = 0.0
         self.held_turn = None
@@ -119,8 +128,8 @@ class NxtRobot:
     def lie_down(self) -> None:
         """The robot on its back, wheels in the air, each turned by its own motor alone (the body still)."""
         if self._lying_constants is None:
-            self._lying_constants = drivetrain.lying_constants(self.params)
-        gap = self._lying_constants[drivetrain.GAP]
+            self._lying_constants = [drivetrain.lying_constants(self.params, strength=k) for k in self.strengths]
+        gap = self._lying_constants[0][drivetrain.GAP]
         self.lying = [drivetrain.initial_state(0.0, 0.0, gap) for _ in self.wheels]
         self.held = False
 
@@ -149,8 +158,13 @@ class NxtRobot:
         self._pending.append((first_tick_at_or_after(arrives, self.tick), port, float(duty)))
 
     def duty_fraction(self) -> float:
-        """The PWM both wheels get now, -1..1 (the mean of the wheels' motors' duties, each as its cable turns it)."""
+        """The mean PWM the wheels get now, -1..1 (the wheels' motors' duties, each as its cable turns it)."""
         return sum(sign * self.duty[p] for p, sign in self.wheels) / len(self.wheels) / 100.0
+
+    def wheel_duties(self) -> tuple[float, float]:
+        """(right, left) PWM, -1..1, each as its cable turns its wheel."""
+        (pr, sr), (pl, sl) = self.wheels[0], self.wheels[-1]
+        return sr * self.duty[pr] / 100.0, sl * self.duty[pl] / 100.0
 
     def volts(self) -> float:
         """The motor voltage in the last tick (the battery as it sagged)."""
@@ -168,20 +182,41 @@ class NxtRobot:
             self.duty[port] = duty
         if self.lying is not None and self._lying_constants is not None:
             applied = []
-            for (port, sign), x in zip(self.wheels, self.lying, strict=True):
+            for (port, sign), x, c in zip(self.wheels, self.lying, self._lying_constants, strict=True):
                 duty = sign * self.duty[port] / 100.0
-                volts, self.terminal_mv = drivetrain.robot_tick(self._lying_constants, x, duty, self.battery_mv,
-                                                                self.tick)
+                volts, self.terminal_mv = drivetrain.robot_tick(c, x, duty, self.battery_mv, self.tick)
                 applied.append(volts)
             self.applied = sum(applied) / len(applied)
         elif self.held:
             self.applied, self.terminal_mv = 0.0, drivetrain.battery_terminal_mv(self.constants, self.battery_mv,
                                                                                  0.0, 0.0)
         else:
-            self.applied, self.terminal_mv = drivetrain.robot_tick(self.constants, self.state, self.duty_fraction(),
-                                                                   self.battery_mv, self.tick)
+            self._drive_tick()
         self.ticks += 1
         self.now = max(self.now, self.t)
+
+    def _drive_tick(self) -> None:
+        """On its wheels: the forward motion and pitch (sim/drivetrain.py) on the motors' strength-weighted mean
+        duty, then the yaw (sim/yaw.py) on their difference, then the pose."""
+        right, left = self.wheel_duties()
+        k_right, k_left = self.strengths
+        mean = (k_right * right + k_left * left) / (k_right + k_left)    # x the mean strength: the constants'
+        s, y = self.state, self.yaw_state
+        turning = yaw.counter_rotating(self.yaw_constants, float(y[yaw.YAW_RATE]), float(s[drivetrain.OMEGA_M]))
+        constants = self._turning_constants if turning else self.constants
+        theta0, heading0 = float(s[drivetrain.THETA]), float(y[yaw.YAW])
+        self.applied, self.terminal_mv = drivetrain.robot_tick(constants, s, mean, self.battery_mv, self.tick)
+        v_max = 0.001089 * self.terminal_mv - 0.625                    # sim/nxt_io.py's full-PWM voltage
+        yaw.yaw_tick(self.yaw_constants, y, k_right * right * v_max, k_left * left * v_max,
+                     float(s[drivetrain.OMEGA_M]), self.tick)
+        ds = self.params.R * (float(s[drivetrain.THETA]) - theta0)
+        heading = 0.5 * (heading0 + float(y[yaw.YAW]))
+        self.pose[0] += ds * math.cos(heading)
+        self.pose[1] += ds * math.sin(heading)
+
+    def true_pose(self) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad) of the robot in the plane it was put down in."""
+        return float(self.pose[0]), float(self.pose[1]), float(self.yaw_state[yaw.YAW])
 
     def advance(self, t: float) -> None:
         """Bring the robot to time ``t`` (s on its clock): every whole tick up to t."""
@@ -220,10 +255,14 @@ class NxtRobot:
                            self.ticks)
 
     def motor_angle_deg(self, port: int) -> float:
-        """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it);
-        0 on a port with no wheel's motor."""
+        """The motor side's angle relative to the body, degrees (the encoder sits there; the brick floors it):
+        the common motion's plus (right wheel) or minus (left) the yaw's share, W / 2R psi; 0 on a port with no
+        wheel's motor."""
         for i, (p, sign) in enumerate(self.wheels):
             if p == port:
-                x = self.state if self.lying is None else self.lying[i]
-                return sign * math.degrees(float(x[drivetrain.PSI_M]))
+                if self.lying is not None:
+                    return sign * math.degrees(float(self.lying[i][drivetrain.PSI_M]))
+                turn = self.yaw_constants[yaw.HALF_TRACK] * float(self.yaw_state[yaw.YAW])
+                side = 1.0 if i == 0 else -1.0
+                return sign * math.degrees(float(self.state[drivetrain.PSI_M]) + side * turn)
         return 0.0

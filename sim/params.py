@@ -50,15 +50,27 @@ class PhysicalParams:
     gap_deg: float = 4.0     # gear backlash, total, deg at the hub (hand measurements: +-2 deg)
     battery_resistance: float = 0.9   # ohm: 6 AA alkaline cells, ~0.15 ohm each fresh (Energizer's handbook)
     idle_current: float = 0.05        # A the brick itself draws (about 50 mA measured, no Bluetooth)
+    # The robot seen from above (sim/yaw.py, docs/physics.md): NXTway-GS's wheel spacing and body depth, and the
+    # two motors as they come: NXT motors of one kit differ by a few per cent in speed at the same power (the
+    # reason NXT-G's "move" block synchronises them); here the left one is 4 % weaker, so a straight drive needs
+    # the yaw loop.  A strength scales the motor's voltage: its stall torque and its no-load speed alike.
+    W: float = 0.14                   # wheel spacing, centre to centre, m
+    D: float = 0.04                   # body depth (front to back), m: yaw inertia M (W^2 + D^2) / 12
+    right_motor_strength: float = 1.0
+    left_motor_strength: float = 0.96
 
     def __post_init__(self) -> None:
-        for name in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n"):
+        for name in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n", "W", "D", "right_motor_strength",
+                     "left_motor_strength"):
             _check_positive(name, getattr(self, name))
         for name in ("fm", "fw", "coulomb", "static", "gap_deg", "battery_resistance", "idle_current"):
             _check_nonnegative(name, getattr(self, name))
         if self.static < self.coulomb:
             raise ParameterError("static", f"must be at least the Coulomb friction ({self.coulomb} N m): a gearbox "
                                            f"holds at least as much as it drags; got {self.static}")
+        for name in ("right_motor_strength", "left_motor_strength"):
+            if not 0.5 <= getattr(self, name) <= 1.5:
+                raise ParameterError(name, f"must be within [0.5, 1.5] (1: a nominal motor); got {getattr(self, name)}")
         if self.gap_deg > 30:
             raise ParameterError("gap_deg", f"must be within [0, 30] deg; got {self.gap_deg}")
         for name in ("L_override", "Jphi_override", "Jw_override"):
@@ -97,6 +109,16 @@ class PhysicalParams:
         """M L R: the coupling coefficient of eqs. (13)-(14)."""
         return self.M * self.L * self.R
 
+    @property
+    def mean_motor_strength(self) -> float:
+        """What the forward motion sees of the two motors' strengths (their mean)."""
+        return 0.5 * (self.right_motor_strength + self.left_motor_strength)
+
+    @property
+    def Jyaw(self) -> float:
+        """Body yaw inertia about the vertical through the axle's middle, kg m^2 (NXTway-GS: M (W^2 + D^2) / 12)."""
+        return self.M * (self.W**2 + self.D**2) / 12
+
     def derived(self) -> dict[str, float]:
         """Every derived quantity, by name, for reports and the API."""
         return {
@@ -115,12 +137,14 @@ class PhysicalParams:
         """Every parameter and derived quantity, by name (a run's file metadata)."""
         return {k: getattr(self, k) for k in ("g", "m", "R", "M", "H", "jm", "Rm", "Kb", "Kt", "n", "fm", "fw",
                                               "coulomb", "static", "gap_deg", "battery_resistance",
-                                              "idle_current")} | self.derived()
+                                              "idle_current", "W", "D", "right_motor_strength",
+                                              "left_motor_strength")} | self.derived()
 
     def ideal_gearbox(self) -> PhysicalParams:
-        """This robot with the gearbox the design model assumes: no play, no dry friction, no battery sag, and
-        NXTway-GS's viscous friction (the model every figure before the truer physics was measured on)."""
-        return replace(self, coulomb=0.0, static=0.0, gap_deg=0.0, battery_resistance=0.0, fm=0.0022)
+        """This robot with the gearbox the design model assumes: no play, no dry friction, no battery sag, two equal
+        motors and NXTway-GS's viscous friction (the model every figure before the truer physics was measured on)."""
+        return replace(self, coulomb=0.0, static=0.0, gap_deg=0.0, battery_resistance=0.0, fm=0.0022,
+                       right_motor_strength=1.0, left_motor_strength=1.0)
 
     def with_changes(self, **changes: float) -> PhysicalParams:
         """A copy with some parameters changed; ``L`` and ``Jphi`` may be given directly."""
@@ -165,7 +189,8 @@ def table1() -> PhysicalParams:
 
 
 ROBOT_FIELDS = ("g", "m", "R", "M", "H", "jm", "L", "Jphi", "Jw", "Rm", "Kb", "Kt", "n", "fm", "fw", "coulomb",
-                "static", "gap_deg", "battery_resistance", "idle_current")
+                "static", "gap_deg", "battery_resistance", "idle_current", "W", "D", "right_motor_strength",
+                "left_motor_strength")
 
 
 def robot_params(changes: dict[str, float], field_prefix: str = "robot") -> PhysicalParams:

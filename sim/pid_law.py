@@ -58,6 +58,9 @@ class PidController:
     def findings(self) -> dict[str, Any] | None:
         return None
 
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
+        raise SimError("drive", "the paper's PID balances on phi alone: it has no wheel loop to drive with")
+
 
 @dataclass(frozen=True)
 class PidLaw:
@@ -119,6 +122,11 @@ class PidLaw:
 
     def check_plant(self, ctx: LoopContext) -> None:
         """The PID runs on every plant (on NXT plants its v goes through the motor model)."""
+
+    @property
+    def drive(self) -> None:
+        """The paper's PID holds phi only: nothing to drive with."""
+        return None
 
     def controller(self, u_limit: float | None, phi0: float = 0.0) -> PidController:
         return PidController(self, u_limit)

@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import dynamics
-from .drivetrain import PSI_M
 from .dynamics import Vector
 from .errors import ParameterError
 from .nxt_host import NxtHostEstimator
-from .nxt_io import battery_reading_mv, max_motor_voltage, power_for_volts, tacho_count, volts_for_power
+from .nxt_io import battery_reading_mv, max_motor_voltage, power_for_volts, volts_for_power
 from .nxt_robot import BATTERY_DEFAULT_MV, WHEEL_PORTS, GyroConfig, NxtRobot
+from .odometry import Odometry
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
 
 FIDELITIES = ("reduced", "full", "nxt")
@@ -49,8 +49,12 @@ class Reading:
     theta: float
     theta_dot: float
     gyro_raw: int | None = None
-    tacho_deg: int | None = None
+    tacho_deg: float | None = None     # the wheels' motors' mean tacho, deg (what theta is made of)
     battery_mv: float = math.nan       # NXT plants: the battery's last reading (its terminal voltage), mV
+    tachos: tuple[int, int] | None = None   # (right, left) whole degrees, each as its wheel rolls forward
+    heading: float = math.nan          # rad, from the tachos (sim/odometry.py)
+    x: float = math.nan                # m, the odometry's position
+    y: float = math.nan
 
 
 class SimPlant:
@@ -163,6 +167,8 @@ class NxtPlant(SimPlant):
         self._read_battery()
         g = self.config.gyro
         self.host = NxtHostEstimator(g.counts_per_deg_s, g.sign, self.config.gyro_drift_alpha)
+        self.odometry = Odometry(self.params.R, self.params.W)
+        self.steer_volts = 0.0
         self.last_volts = 0.0
         self.power = 0
         self._last_reading: Reading | None = None
@@ -216,9 +222,10 @@ class NxtPlant(SimPlant):
         power = power_for_volts(volts, self.v_max)
         return power, volts_for_power(power, self.v_max)
 
-    def write(self, command: float, in_volts: bool = False) -> None:
+    def write(self, command: float, in_volts: bool = False, steer: float = 0.0) -> None:
         """The command as the plant's input mode reads it, or as volts when ``in_volts`` (the
-        balancing controller's output, whatever the mode)."""
+        balancing controller's output, whatever the mode); ``steer`` V added to the right wheel's motor and
+        taken from the left's (the yaw loop's, sim/drive.py)."""
         self.command = float(command)
         if in_volts or self.input_mode == "volts":
             volts = command
@@ -228,8 +235,14 @@ class NxtPlant(SimPlant):
             volts = dynamics.nxt_volts_for_wheel_acceleration(self.constants, r.phi, r.phi_dot, theta_dot, command)
         self.power, self.last_volts = self.quantize(volts)
         arrives = self.robot.t + self.config.link_delay
-        for port in WHEEL_PORTS:
-            self.robot.schedule_duty(port, self.power, arrives)
+        if steer == 0.0:
+            powers = (self.power, self.power)
+        else:
+            powers = (self.quantize(volts + steer)[0], self.quantize(volts - steer)[0])
+            self.last_volts = 0.5 * (self.quantize(volts + steer)[1] + self.quantize(volts - steer)[1])
+        self.steer_volts = float(steer)
+        for port, power in zip(WHEEL_PORTS, powers, strict=True):
+            self.robot.schedule_duty(port, power, arrives)
         if self._battery_at is None and \
                 (self.robot.ticks - self._battery_tick) * self.inner_step >= self.config.battery_period - 1e-9:
             self._battery_at = arrives
@@ -242,9 +255,13 @@ class NxtPlant(SimPlant):
 
     def read(self) -> Reading:
         raw = self.robot.gyro_counts()
-        tacho = tacho_count(float(self.robot.state[PSI_M]))          # the encoder counts the motor side
+        # the encoders count the motor sides (their common motion and the yaw's share), in whole degrees
+        right, left = (int(math.floor(self.robot.motor_angle_deg(port))) for port in WHEEL_PORTS)
+        tacho = right if right == left else 0.5 * (right + left)
         phi_hat, rate, theta_hat, theta_dot = self.host.update(self.t, raw, tacho)
-        self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho, self.battery_mv)
+        x, y, heading = self.odometry.update(right, left, phi_hat)
+        self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho, self.battery_mv, (right, left),
+                                     heading, x, y)
         return self._last_reading
 
     def push(self, phi_dot_change: float) -> None:

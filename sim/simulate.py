@@ -16,12 +16,15 @@ from .balance import BalanceDesign
 from .batch_kernel import closed_loop_rhs, run_continuous
 from .controllers import BalanceController, DiscretePID
 from .discretize import check_sample_time
+from .drive import DriveLimits, Driver, DriveSetup
 from .dynamics import FULL_U, FULL_V, REDUCED, full_constants, reduced_constants
 from .errors import ParameterError
 from .gains import ContinuousGains, DiscreteGains
 from .metrics import response_metrics
+from .nxt_io import max_motor_voltage
+from .nxt_robot import BATTERY_DEFAULT_MV
 from .params import LinearReducedModel, PhysicalParams
-from .plants import Reading, SimPlant
+from .plants import NxtPlant, Reading, SimPlant
 
 DEFAULT_FALL_LIMIT = math.radians(45.0)   # rad: past this the NXT body is on the floor
 MAX_DURATION = 600.0
@@ -99,21 +102,30 @@ def simulate_sampled(plant: SimPlant, gains: DiscreteGains, sample_time: float, 
 
 def simulate_balance(plant: SimPlant, design: BalanceDesign, duration: float, *, phi0: float = 0.01,
                      phi_dot0: float = 0.0, u_limit: float | None = None, disturbance: Disturbance | None = None,
-                     fall_limit: float = DEFAULT_FALL_LIMIT) -> Trajectory:
+                     fall_limit: float = DEFAULT_FALL_LIMIT, drive: DriveSetup | None = None) -> Trajectory:
     """The balancing controller (sim/balance.py) on a plant at the design's sample time; its output is
-    volts, so the plant must take volts (the `nxt` fidelity with input_mode volts)."""
+    volts, so the plant must take volts (the `nxt` fidelity with input_mode volts).  With ``drive`` the yaw
+    loop holds the heading as a run's does (sim/drive.py; no drive command: the references stay at zero)."""
     if getattr(plant, "input_mode", None) != "volts":
         raise ParameterError("input_mode", "the balancing controller outputs volts: use the nxt plant with "
                                            "input_mode volts")
     controller = BalanceController(design, check_limit(u_limit))
     controller.reset(phi0)
-    return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta, r.battery_mv),
-                         design.gains.sample_time,
-                         duration, phi0, phi_dot0, disturbance, fall_limit)
+    T = design.gains.sample_time
+    steer = None
+    if drive is not None:
+        driver = Driver(drive, DriveLimits(), T)
+
+        def steer(r: Reading, u: float) -> float:
+            battery = r.battery_mv if math.isfinite(r.battery_mv) else BATTERY_DEFAULT_MV
+            return driver.steer(r.heading, u, max_motor_voltage(battery))
+    return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta, r.battery_mv), T,
+                         duration, phi0, phi_dot0, disturbance, fall_limit, steer)
 
 
 def _sampled_loop(plant: SimPlant, law: Callable[[Reading], float], sample_time: float, duration: float,
-                  phi0: float, phi_dot0: float, disturbance: Disturbance | None, fall_limit: float) -> Trajectory:
+                  phi0: float, phi_dot0: float, disturbance: Disturbance | None, fall_limit: float,
+                  steer: Callable[[Reading, float], float] | None = None) -> Trajectory:
     T = check_sample_time(sample_time)
     duration = check_duration(duration)
     check_initial_angle(phi0)
@@ -135,7 +147,10 @@ def _sampled_loop(plant: SimPlant, law: Callable[[Reading], float], sample_time:
             pushed = True
         reading = plant.read()
         u = law(reading)
-        plant.write(u)
+        if steer is not None and isinstance(plant, NxtPlant):
+            plant.write(u, steer=steer(reading, u))
+        else:
+            plant.write(u)
         s_t[k], s_u[k], s_phi[k] = k * T, u, reading.phi
         for _ in range(sub):
             plant.advance(plant.inner_step)

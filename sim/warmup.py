@@ -43,7 +43,7 @@ def warm_up() -> None:
     # the balancing law on arrays of its shapes (a design would import python-control: 0.6 s, paid by the
     # first balancing design instead)
     balance_law(np.zeros(6), np.zeros((4, 3)), np.eye(4), np.zeros(4), np.zeros(4), 1, 0.01, 0.0, np.zeros(5),
-                np.zeros(1), 0.0, 0.0, 0.0)
+                np.zeros(1), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # ... and its gearbox part (sim/balance/hybrid.py), on a robot with play
     C, Z, B, L, mem = hybrid_bank()
     base = drivetrain.robot_constants(p)
@@ -56,6 +56,6 @@ def warm_up() -> None:
     for battery in (float("nan"), 8000.0):
         for _ in range(3):
             hybrid.quiet_balance_law(K, 0.01, 0.0, g, np.zeros((5, 3)), np.zeros((5, 2)), base, C, Z, B, L, mem,
-                                     history, 0.001, 0.0, 0.0, battery, 1e-3, 3)
+                                     history, 0.001, 0.0, 0.0, battery, 1e-3, 3, 0.0, 0.0, 0.0)
     hybrid.take_over_law(C, Z, B, L, mem, base, g, history, K, 0.0, 0.0, 0.0, 0.0, 0.1, 8.0)
     hybrid.place_hypotheses(C, base, mem, 1.5)

@@ -150,11 +150,12 @@ def test_a_mismatched_delay_is_seen_by_the_stability_check():
 def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy, robot):
     """One copy of the physics and of the NXT chain: kernel and NxtPlant + BalanceController agree to 1e-9,
     with the gyro's noise and drift on too (the same counter-based draws, sim/nxt_io.py); on the truer
-    robot the balancer's gearbox part runs in both."""
+    robot the balancer's gearbox part runs in both.  The kernel has no yaw (it steps the forward motion alone),
+    so the robot here has two equal motors: with the default 4 % weaker one the plant's yaw loop steers it."""
     from sim import drivetrain, robustness
     from sim.batch_kernel import STAT_MAX_PHI, STAT_MAX_THETA
     from sim.nxt_robot import GyroConfig
-    p = P.ideal_gearbox() if robot == "ideal gearbox" else P
+    p = P.ideal_gearbox() if robot == "ideal gearbox" else P.with_changes(left_motor_strength=1.0)
     d = design_lqr(p)
     assert (d.gearbox is None) == (robot == "ideal gearbox")
     gyro = GyroConfig() if noisy else GyroConfig(noise_counts=0, drift_counts_per_sqrt_s=0)

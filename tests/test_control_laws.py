@@ -113,6 +113,7 @@ class HoldLaw:
     estimates_robustness: ClassVar[bool] = False
     gain_names: ClassVar[tuple[str, ...]] = ("kp_hold", "kd_hold")
     shadow_model: ClassVar[str] = "none"
+    drive: ClassVar[None] = None             # no wheel loop: it cannot be driven
 
     @staticmethod
     def is_default_on(ctx: LoopContext) -> bool:

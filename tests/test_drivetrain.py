@@ -13,7 +13,9 @@ from sim.params import table1
 
 from .reference_models import battery_volts, drivetrain_rhs, nxt_rhs
 
-P = table1()
+# two equal motors: the references here are about the play, friction and sag (a motor's strength is a duty
+# scale: test_a_weaker_motor_drives_as_a_lower_duty)
+P = table1().with_changes(left_motor_strength=1.0)
 VOC = 8000.0
 TICKS = 250
 
@@ -160,3 +162,17 @@ def test_the_battery_sags_with_the_load_as_the_iteration_says(duty, omega):
         assert terminal < idle_only - 50
     elif duty == 0:
         assert terminal == pytest.approx(idle_only)
+
+
+def test_a_weaker_motor_drives_as_a_lower_duty():
+    """A strength k (the motors' mean, in the constants) is the duty k d for nominal motors, bit for bit: the
+    volts, the battery's sag and every event of the play and friction."""
+    weak = table1().with_changes(right_motor_strength=0.9, left_motor_strength=0.96)
+    c_weak, c_nominal = dt.robot_constants(weak), dt.robot_constants(P)
+    assert c_weak[dt.STRENGTH] == pytest.approx(0.93) and c_nominal[dt.STRENGTH] == 1.0
+    a, b = dt.initial_state(0.01, 0.0, c_weak[dt.GAP]), dt.initial_state(0.01, 0.0, c_nominal[dt.GAP])
+    for duty in duties(300):
+        lower = duty * c_weak[dt.STRENGTH]
+        assert dt.robot_tick(c_weak, a, duty, VOC, 1e-3) == dt.robot_tick(c_nominal, b, lower, VOC, 1e-3)
+        assert np.array_equal(a, b)
+    assert dt.robot_constants(weak.ideal_gearbox())[dt.STRENGTH] == 1.0    # the design model's: equal motors

@@ -331,7 +331,7 @@ def test_the_balancing_excitation_pauses_on_a_lean_and_stops_after_three_pauses(
         def read(self):
             return Measurement(self.phi, 0.0, 0.0, 0.0)
 
-        def write(self, u, volts=False):
+        def write(self, u, volts=False, steer=0.0):
             self.last_volts = u
 
     class Controller:
@@ -345,7 +345,7 @@ def test_the_balancing_excitation_pauses_on_a_lean_and_stops_after_three_pauses(
             self.told.append(e)
 
     class Law:
-        kind, outputs_volts = "test", True
+        kind, outputs_volts, drive = "test", True, None
 
         def controller(self, u_limit, phi0):
             return Controller()
@@ -393,24 +393,29 @@ class BrickCycle:
         self.host = NxtHostEstimator(scale, 1.0)
         self.host.calibrate(rest)
         self.host.phi = math.radians(0.6)
+        from sim.odometry import Odometry
+        self.odometry = Odometry(truth.params().R, truth.params().W)
         self.k, self.last_volts, self.last = 0, 0.0, None
 
     def read(self):
         from service.hardware import Measurement
         raw = self.robot.gyro_counts()
         self.robot.step()
-        tacho = math.floor(self.robot.motor_angle_deg(1))
+        right, left = math.floor(self.robot.motor_angle_deg(1)), math.floor(self.robot.motor_angle_deg(2))
+        tacho = right if right == left else 0.5 * (right + left)
         battery = self.robot.battery_level_mv()
         phi, rate, theta, theta_dot = self.host.update(self.k * 0.01, raw, tacho)
+        heading = self.odometry.update(right, left, phi)[2]
         self.last = {"k": self.k, "gyro_raw": raw, "gyro_offset": self.host.offset, "tacho_deg": tacho,
-                     "battery_mv": battery, "read_to_write": 0.0021}
-        return Measurement(phi, rate, theta, theta_dot, gyro_raw=raw, tacho_deg=tacho, battery_mv=battery)
+                     "tacho_right": right, "battery_mv": battery, "read_to_write": 0.0021}
+        return Measurement(phi, rate, theta, theta_dot, gyro_raw=raw, tacho_deg=tacho, battery_mv=battery,
+                           tachos=(right, left), heading=heading)
 
-    def write(self, u, volts=False):
+    def write(self, u, volts=False, steer=0.0):
         vmax = max_motor_voltage(self.last["battery_mv"])
-        power = power_for_volts(u, vmax)
-        self.last_volts = volts_for_power(power, vmax)
-        for port in (1, 2):
+        powers = power_for_volts(u + steer, vmax), power_for_volts(u - steer, vmax)
+        self.last_volts = 0.5 * sum(volts_for_power(p, vmax) for p in powers)
+        for port, power in zip((1, 2), powers, strict=True):
             self.robot.schedule_duty(port, power, self.robot.t + 2 * self.robot.tick)   # lands at the third tick
         for _ in range(9):
             self.robot.step()
@@ -435,7 +440,8 @@ def balancing_recording(truth: RobotProfile, design_on: RobotProfile, seconds: f
     states = []
     for k in range(int(seconds / 0.01)):
         tick = step.tick(k, k * 0.01, lambda: 0.0)
-        states.append({**brick.last, "volts": brick.last_volts, "excitation": tick.excitation})
+        states.append({**brick.last, "volts": brick.last_volts, "excitation": tick.excitation, "u": tick.u,
+                       "steer": tick.steer})
         assert abs(brick.robot.x[0]) < math.radians(30), "the synthetic experiment fell"
     return Recording.from_states(states, 0.01, "balance_prbs")
 

@@ -72,9 +72,10 @@ def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
         plant.write(u, in_volts=True)
         clock.t = start + k * T
         raw = _reply(brick, P.get_input_values(3)).raw
-        tacho = _reply(brick, P.get_output_state(P.PORT_B)).rotation_count
-        assert (raw, tacho, battery) == (sim_reading.gyro_raw, sim_reading.tacho_deg, sim_reading.battery_mv), k
-        phi, rate, theta, _ = host.update(k * T, raw, tacho)
+        right = _reply(brick, P.get_output_state(P.PORT_B)).rotation_count
+        left = _reply(brick, P.get_output_state(P.PORT_C)).rotation_count
+        assert (raw, (right, left), battery) == (sim_reading.gyro_raw, sim_reading.tachos, sim_reading.battery_mv), k
+        phi, rate, theta, _ = host.update(k * T, raw, right if right == left else 0.5 * (right + left))
         assert emulated.step(phi, rate, theta, battery) == u
         due = (robot.ticks - battery_tick) * nxt_io.TICK >= 1.0 - 1e-9
         clock.t = start + k * T + delay                        # the motor telegram arrives a link delay later
@@ -88,6 +89,7 @@ def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
     clock.t = start + 300 * T
     robot.advance(clock.t)
     assert readings == 2 and np.array_equal(robot.state, plant.robot.state) and abs(plant.x[0]) < math.radians(2)
+    assert np.array_equal(robot.yaw_state, plant.robot.yaw_state) and robot.yaw_state[1] != 0.0   # the weak motor
 
 
 def test_the_noise_is_a_pure_function_of_seed_stream_and_index():

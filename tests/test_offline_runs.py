@@ -88,9 +88,9 @@ class CountingHardware(SimulatedHardware):
         self.reads += 1
         return super().read()
 
-    def write(self, u, volts=False):
+    def write(self, u, volts=False, steer=0.0):
         self.writes += 1
-        super().write(u, volts)
+        super().write(u, volts, steer)
 
     def motors_off(self):
         self.motors_off_calls += 1

@@ -169,7 +169,11 @@ def test_the_emulated_brick_is_wired_as_the_rehearsal_says():
     robot.advance(0.10)
     assert robot.duty_fraction() == 0.5
     assert robot.motor_angle_deg(1) == 0.0                                    # nothing on B
-    assert robot.motor_angle_deg(0) == -robot.motor_angle_deg(2) != 0.0      # C counts the other way round
+    # C counts the other way round; the two wheels differ by the yaw's share (the first 50 ms turned the robot
+    # in place: A forward, C backward)
+    right, left = robot.motor_angle_deg(0), -robot.motor_angle_deg(2)
+    assert right - left == pytest.approx(2 * math.degrees(robot.yaw_constants[2] * robot.yaw_state[0]))
+    assert robot.yaw_state[0] > 0.1 and right + left > 0.0          # turned left, then rolled forward
 
 
 def test_a_run_on_a_robot_that_failed_its_bring_up_is_refused_with_the_reason(tmp_path):

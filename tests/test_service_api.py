@@ -111,7 +111,7 @@ class HeldRobot:
         from service.hardware import Measurement
         return Measurement(self.phi, 0.0, 0.0, 0.0)
 
-    def write(self, u, volts=False):
+    def write(self, u, volts=False, steer=0.0):
         self.written.append(u)
 
     def motors_off(self):

@@ -119,7 +119,8 @@ def test_nxt_plant_sensors_are_quantized():
     assert plant.power == round(100 * 4.0 / plant.v_max)
     assert plant.applied_volts == 0.0        # link delay: not yet at the motor
     plant.advance(0.01)
-    assert plant.applied_volts == pytest.approx(plant.power / 100 * 8.087)   # V_max of the cells' 8000 mV
+    # V_max of the cells' 8000 mV, at the motors' mean strength (the left one 4 % weaker)
+    assert plant.applied_volts == pytest.approx(plant.power / 100 * 8.087 * 0.98)
 
 
 def test_the_battery_sags_under_the_motors_and_the_host_reads_it_during_the_run():

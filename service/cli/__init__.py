@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "
                             "corrupt_next_replies=1, wrong_status_next=32, drop_reply_every=50 (repeatable; also "
                             "PUT /api/plant/faults)")
+    serve.add_argument("--drive-deadman", type=float, default=None, metavar="S",
+                       help="s a drive command stays in force without a fresh one (default 0.5; longer than the "
+                            "Foxglove Teleop panel's publish period when it drives; also PUT /api/drive/settings)")
     serve.set_defaults(func=cmd_serve)
 
     fl = sub.add_parser("foxglove-layout", help="print (or --out write) the Foxglove layout for live and recorded runs")

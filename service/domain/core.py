@@ -16,6 +16,7 @@ from dataclasses import replace
 from typing import Any
 
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
+from sim.drive import DriveLimits
 from sim.excitation import Excitation
 from sim.params import table1
 from sim.profile import Provenance, RobotProfile
@@ -31,6 +32,7 @@ from ..settings import Settings
 from ..telemetry import TelemetryHub
 from . import commissioning, replay
 from .compute_pool import ComputePool
+from .driving import Driving
 from .identification import Identification
 from .modeling import Modeling, PreviewSpec, model_info
 from .plant import PlantOwner
@@ -62,6 +64,7 @@ class ServiceCore:
         self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
         self.store.rebuild_index()
         self.identification = Identification(self.store)
+        self.driving = Driving(self.runs, lambda: self.tuner.law, DriveLimits(deadman=settings.drive_deadman))
 
     def context(self) -> LoopContext:
         """The loop a law would run in now: the plant's model and the delay measured on it."""
@@ -281,6 +284,10 @@ class ServiceCore:
 
     def disturb(self, phi_dot_change: float) -> dict[str, Any]:
         return self.runs.push(self.plant.hardware, phi_dot_change)
+
+    def drive(self, speed: object, turn: object, source: str = "rest") -> dict[str, Any]:
+        """No core lock: commands come tens a second and must never wait for a bring-up (domain/driving.py)."""
+        return self.driving.command(speed, turn, source)
 
     # -- status and shutdown ------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:

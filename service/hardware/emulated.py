@@ -80,8 +80,9 @@ class LocalBrick:
             self.robot.release()
 
     def true_state(self) -> list[float]:
+        """[phi, phi_dot, theta, theta_dot, x, y, yaw]: the body and wheels, then the pose in the plane."""
         with self.device.lock:
-            return [float(v) for v in self.robot.x]
+            return [float(v) for v in self.robot.x] + list(self.robot.true_pose())
 
     def push(self, phi_dot_change: float) -> None:
         with self.device.lock:

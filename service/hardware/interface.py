@@ -26,12 +26,17 @@ class Measurement:
     phi_dot: float
     theta: float
     theta_dot: float
-    true_state: list[float] | None = None     # simulated plants only: [phi, phi_dot, theta, theta_dot]
+    true_state: list[float] | None = None     # simulated plants only: [phi, phi_dot, theta, theta_dot] (the
+                                              # emulated brick adds its true pose: x, y, yaw)
     gyro_raw: int | None = None
-    tacho_deg: int | None = None
+    tacho_deg: float | None = None            # the wheels' mean tacho, deg (halves where they differ)
     round_trip: float | None = None           # s for the sensor telegrams, NXT plants
     gyro_offset: float | None = None          # counts: the tracked gyro offset, NXT plants
     battery_mv: float = math.nan              # NXT plants: the battery's last reading, mV
+    tachos: tuple[int, int] | None = None     # NXT plants: (right, left) whole degrees, each as its wheel rolls
+    heading: float = math.nan                 # rad from the tachos (sim/odometry.py), > 0 turned left
+    x: float = math.nan                       # m: the tachos' odometry in the plane the run started in
+    y: float = math.nan
 
 
 class Hardware(Protocol):
@@ -46,8 +51,9 @@ class Hardware(Protocol):
 
     def read(self) -> Measurement: ...
 
-    def write(self, u: float, volts: bool = False) -> None:
-        """u as the plant's input mode reads it (v or volts), or as motor volts when ``volts``."""
+    def write(self, u: float, volts: bool = False, steer: float = 0.0) -> None:
+        """u as the plant's input mode reads it (v or volts), or as motor volts when ``volts``; ``steer`` V more
+        on the right wheel's motor and less on the left's (the yaw loop's; 0 where it has no effect)."""
 
     @property
     def last_volts(self) -> float | None:

@@ -1,9 +1,9 @@
 """An NXT brick through nxt_link: phi integrated from the gyro, theta from the tachos.
 
 Each sample is the brick's control cycle split at the controller: ``read`` is
-``Brick.read_sensors`` (gyro and a tacho), ``write`` is ``Brick.drive`` (one
-telegram to all output ports), the same calls ``Brick.control_cycle`` makes and
-benchmarks/bench_link.py times.  The host's estimate is sim/nxt_host.py's, the one
+``Brick.read_sensors`` (the gyro and both wheels' tachos), ``write`` is
+``Brick.drive_wheels`` (one telegram per wheel: the yaw loop drives them apart),
+five telegrams that benchmarks/bench_link.py times.  The host's estimate is sim/nxt_host.py's, the one
 the simulated `nxt` plant runs.  With the default pyusb backend it talks to a real
 NXT; service/hardware/emulated.py gives it an emulated brick.
 """
@@ -23,6 +23,7 @@ from nxt_link.transport import UsbTransport
 from sim.models import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
 from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
+from sim.odometry import Odometry
 from sim.params import table1
 
 from .config import PlantConfig
@@ -41,11 +42,13 @@ class NxtHardware:
         self.kind = config.kind
         self.sample_time = sample_time
         w = config.wiring            # where the profile says the gyro and the wheels' motors are
+        # both wheels read and driven each sample (the yaw loop needs both): five telegrams, not three
         self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))), gyro_port=w.gyro_port,
-                           wheel_ports=(w.right_motor, w.left_motor))
-        self.tacho_sign = w.right_sign
+                           wheel_ports=(w.right_motor, w.left_motor), fast_cycle=False)
+        self.tacho_signs = (w.right_sign, w.left_sign)
         self.params = config.params() or table1()        # the model of the robot (v -> volts on a v-mode plant)
         self.host = self._estimator()
+        self.odometry = Odometry(self.params.R, self.params.W)
         self._state = np.zeros(4)
         self.calibration: dict[str, Any] = {}
         self._link_failed = False
@@ -96,6 +99,7 @@ class NxtHardware:
         # balancers (NXTway-GS: a = 0.999 per 4 ms, a 4 s time constant), from the calibrated value on
         self.host = self._estimator(offset_tracking_alpha(self.sample_time))
         self.host.start(cal.offset, cal.noise, phi0)         # the person holding the robot knows its angle
+        self.odometry = Odometry(self.params.R, self.params.W)
         self.calibration = {"gyro_offset": cal.offset, "gyro_noise": cal.noise, "samples": cal.samples,
                             "battery_mv": self.brick.battery_mv}
         self._release()
@@ -110,22 +114,28 @@ class NxtHardware:
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
-        tacho = self.tacho_sign * sensors.tacho
+        right = self.tacho_signs[0] * sensors.tacho_right
+        left = self.tacho_signs[1] * (sensors.tacho_left if sensors.tacho_left is not None else sensors.tacho_right)
+        tacho = right if right == left else 0.5 * (right + left)
         phi, rate, theta, theta_dot = self.host.update(time.perf_counter(), sensors.gyro_raw, tacho)
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
+        x, y, heading = self.odometry.update(right, left, phi)
         return Measurement(phi, rate, theta, theta_dot, self._true_state(), sensors.gyro_raw, tacho,
-                           round_trip=sensors.round_trip_s, gyro_offset=self.host.offset, battery_mv=self.battery_mv)
+                           round_trip=sensors.round_trip_s, gyro_offset=self.host.offset, battery_mv=self.battery_mv,
+                           tachos=(right, left), heading=heading, x=x, y=y)
 
-    def write(self, u: float, volts: bool = False) -> None:
+    def write(self, u: float, volts: bool = False, steer: float = 0.0) -> None:
         v = u if volts or self.config.mode == "volts" else voltage_for_wheel_acceleration(self._state, u, self.params)
-        power = power_for_volts(v, max_motor_voltage(self.battery_mv))
+        v_max = max_motor_voltage(self.battery_mv)
+        right, left = power_for_volts(v + steer, v_max), power_for_volts(v - steer, v_max)
         try:
             with self.lock:
                 if self._halted:
                     return
-                self._last_volts = volts_for_power(power, max_motor_voltage(self.battery_mv))
-                self.brick.drive(power)
+                self._last_volts = 0.5 * (volts_for_power(right, v_max) + volts_for_power(left, v_max))
+                # each wheel's motor as its cable turns it (power > 0 rolls it forward)
+                self.brick.drive_wheels(self.tacho_signs[0] * right, self.tacho_signs[1] * left)
                 # the battery sags with the load and runs down: read it again now and then, after the motor
                 # telegram so that the read-to-write latency does not grow; the next conversion uses it
                 now = time.perf_counter()

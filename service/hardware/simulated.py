@@ -51,18 +51,21 @@ class SimulatedHardware:
             self._started = True
             r = self.plant.read()
             offset = self.plant.host.offset if isinstance(self.plant, NxtPlant) else None
+            true = [float(v) for v in self.plant.x]
+            if isinstance(self.plant, NxtPlant):
+                true += list(self.plant.robot.true_pose())
             return Measurement(r.phi, r.phi_dot, r.theta, 0.0 if math.isnan(r.theta_dot) else r.theta_dot,
-                               [float(v) for v in self.plant.x], r.gyro_raw, r.tacho_deg, gyro_offset=offset,
-                               battery_mv=r.battery_mv)
+                               true, r.gyro_raw, r.tacho_deg, gyro_offset=offset,
+                               battery_mv=r.battery_mv, tachos=r.tachos, heading=r.heading, x=r.x, y=r.y)
 
-    def write(self, u: float, volts: bool = False) -> None:
+    def write(self, u: float, volts: bool = False, steer: float = 0.0) -> None:
         with self.lock:
             if self._halted:
                 return
-            if volts:
-                if not isinstance(self.plant, NxtPlant):
-                    raise HardwareError("not_supported", "volts need a plant with motors (fidelity nxt)")
-                self.plant.write(u, in_volts=True)
+            if isinstance(self.plant, NxtPlant):       # only the `nxt` fidelity has two motors to steer with
+                self.plant.write(u, in_volts=volts, steer=steer)
+            elif volts:
+                raise HardwareError("not_supported", "volts need a plant with motors (fidelity nxt)")
             else:
                 self.plant.write(u)
 

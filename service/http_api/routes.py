@@ -22,6 +22,8 @@ from ..requests.schemas import (
     BringUpRequest,
     DesignRequest,
     DisturbRequest,
+    DriveRequest,
+    DriveSettingsRequest,
     ExperimentRequest,
     FitRequest,
     GainsRequest,
@@ -151,6 +153,22 @@ def get_model(c: ServiceCore = Depends(core)) -> dict[str, Any]:
 @router.post("/plant/disturb", summary="A push: the body rate jumps (simulated plants)")
 def disturb(body: DisturbRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return c.disturb(body.phi_dot_change)
+
+
+@router.put("/drive", summary="Drive while balancing: forward speed (m/s) and turn rate (rad/s, > 0 left); in force "
+                           "for the dead-man time (GET /api/drive), then the references return to zero")
+def drive(body: DriveRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.drive(body.speed, body.turn, body.source)
+
+
+@router.get("/drive", summary="Whether the live controller can drive, the limits, the dead-man time, the last command")
+def drive_status(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.driving.status()
+
+
+@router.put("/drive/settings", summary="Set the dead-man time (s) for the run in progress and the next ones")
+def drive_settings(body: DriveSettingsRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.driving.set_deadman(body.deadman)
 
 
 # -------------------------------------------------------------------------- design and controller

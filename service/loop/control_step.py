@@ -12,11 +12,14 @@ import collections
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from sim.control_law import ControlLaw, Controller
+from sim.drive import DriveLimits, Driver
 from sim.excitation import Excitation
+from sim.nxt_io import max_motor_voltage
+from sim.nxt_robot import BATTERY_DEFAULT_MV
 
 from ..hardware import Hardware, Measurement
 
@@ -42,6 +45,8 @@ class StepConfig:
     excitation: Excitation | None = None     # an identification experiment's, in volts (sim/excitation.py)
     pushes: tuple[tuple[int, float], ...] = ()                   # a replay's: (sample, rad/s), given before its read
     law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()   # a replay's: (sample, law, event)
+    drive_limits: DriveLimits = field(default_factory=DriveLimits)        # sim/drive.py: limits, dead-man
+    drives: tuple[tuple[int, float, float], ...] = ()                      # a replay's: (sample, speed, turn)
 
     @property
     def lying(self) -> bool:
@@ -59,6 +64,20 @@ class LoopEnd:
 
 
 @dataclass
+class DriveSample:
+    """Driving at one sample: the command in force (zero once the dead-man time has passed) and the references
+    the controller tracked (sim/drive.py)."""
+
+    command_speed: float          # m/s, as last commanded
+    command_turn: float           # rad/s
+    fresh: bool                   # the command is younger than the dead-man time
+    speed: float                  # m/s: the speed reference (rate-limited, low-passed)
+    turn: float                   # rad/s: the turn-rate reference
+    theta: float                  # rad: the wheels' angle reference
+    heading: float                # rad: the heading reference
+
+
+@dataclass
 class Tick:
     """What one tick saw and did."""
 
@@ -70,6 +89,8 @@ class Tick:
     compute: float                  # s from the start of read to the end of write
     volts: float | None = None      # the motor voltage commanded (NXT plants)
     excitation: float | None = None  # V an identification experiment added to (or made of) the command
+    steer: float = 0.0              # V the yaw loop added to the right motor and took from the left
+    drive: DriveSample | None = None  # laws that drive: the command and the references tracked
 
 
 class ControlStep:
@@ -91,6 +112,10 @@ class ControlStep:
         self._excitation_paused_at = -math.inf
         self._excitation_pauses = 0
         self._pushes = dict(config.pushes)
+        self._drives = {k: (speed, turn) for k, speed, turn in config.drives}
+        self.driver = self._new_driver(law)
+        self._drive_request: tuple[float, float] | None = None
+        self._limits_request: DriveLimits | None = None
         for k, law, event in config.law_changes:          # a replay's, queued for the sample they came at
             self._scheduled.setdefault(k, []).append((law, event))
 
@@ -103,6 +128,24 @@ class ControlStep:
 
     def stop(self, reason: str, message: str) -> None:
         self._stop = (reason, message)
+
+    def drive(self, speed: float, turn: float) -> bool:
+        """A drive command (checked by the caller), stamped with the next sample's time; False if the law in
+        force has no wheel loop to drive with."""
+        with self._lock:
+            self._drive_request = (float(speed), float(turn))
+        return self.driver is not None
+
+    def set_drive_limits(self, limits: DriveLimits) -> None:
+        with self._lock:
+            self._limits_request = limits
+
+    def _new_driver(self, law: ControlLaw, theta0: float = 0.0, heading0: float = 0.0) -> Driver | None:
+        setup = law.drive
+        if setup is None or self.config.lying:
+            return None
+        heading0 = heading0 if math.isfinite(heading0) else 0.0
+        return Driver(setup, self.config.drive_limits, self.config.sample_time, theta0, heading0)
 
     # -- the tick -------------------------------------------------------------------
     def before(self, k: int, t: float) -> LoopEnd | None:
@@ -132,6 +175,7 @@ class ControlStep:
             u = e = exc.value(t)
             self.hw.write(u, volts=True)
         else:
+            drive = self._drive_references(k, t)
             u = self.controller.step(reading)            # law
             if exc is not None:
                 e = self._added_excitation(exc, t, reading.phi)
@@ -140,8 +184,33 @@ class ControlStep:
                 excited = getattr(self.controller, "excited", None)
                 if excited is not None:                  # the law's estimator predicts with what was sent
                     excited(e)
-            self.hw.write(u, volts=self.law.outputs_volts)   # write
+            steer = 0.0
+            if self.driver is not None:                  # the yaw loop, within what the battery leaves
+                battery = reading.battery_mv if math.isfinite(reading.battery_mv) else BATTERY_DEFAULT_MV
+                steer = self.driver.steer(reading.heading, u, max_motor_voltage(battery))
+            self.hw.write(u, volts=self.law.outputs_volts, steer=steer)   # write
+            return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts, e,
+                        steer, drive)
         return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts, e)
+
+    def _drive_references(self, k: int, t: float) -> DriveSample | None:
+        """The driver's references for this sample, handed to the law (a command or new limits taken first)."""
+        with self._lock:
+            request, self._drive_request = self._drive_request, None
+            limits, self._limits_request = self._limits_request, None
+        if k in self._drives:
+            request = self._drives[k]
+        d = self.driver
+        if d is None:
+            return None
+        if limits is not None:
+            d.reference.set_limits(limits)
+        if request is not None:
+            d.command(*request, at=t)
+        refs = d.step_refs(t)
+        self.controller.track(*d.wheel_reference())
+        speed, turn = d.reference.command
+        return DriveSample(speed, turn, d.reference.fresh(t), refs.speed, refs.turn, refs.theta, refs.heading)
 
     def _added_excitation(self, exc: Excitation, t: float, phi: float) -> float:
         """The volts a balancing experiment adds at t: its signal, or 0 while the robot leans past
@@ -177,6 +246,8 @@ class ControlStep:
             if law.kind == self.law.kind:
                 self.controller.set_law(law)
                 self.law = law
+                if self.driver is not None and law.drive is not None:
+                    self.driver.set_setup(law.drive)     # the references go on
             else:
                 self._switch_to = law
             self.on_event({**event, "k": k, "t": t})
@@ -193,6 +264,7 @@ class ControlStep:
                 else self.hw.wheel_acceleration(volts, _measurement(self.controller.estimate(m)))
             controller.take_over(m, u)
         self.controller, self.law = controller, law
+        self.driver = self._new_driver(law, m.theta, m.heading)     # from where the robot is: no lurch back
 
 
 def _measurement(state: Any) -> Measurement:

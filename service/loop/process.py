@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from sim.control_law import ControlLaw
+from sim.drive import DriveLimits
 
 from ..hardware import HardwareError
 from .control_step import LoopEnd, Tick
@@ -199,6 +200,15 @@ class ProcessRun:
     def push(self, phi_dot_change: float) -> int:
         k: int = self.loop.call("push", phi_dot_change, timeout=2.0)
         return k
+
+    def drive(self, speed: float, turn: float) -> bool:
+        """Sent without waiting (a stick sends tens a second; the loop takes the newest at its next sample);
+        True while the law in force drives (as the service last heard)."""
+        self.loop.send("drive", speed, turn)
+        return True
+
+    def set_drive_limits(self, limits: DriveLimits) -> None:
+        self.loop.send("drive_limits", limits)
 
     def findings(self) -> dict[str, Any] | None:
         return self._findings

@@ -16,12 +16,15 @@ from multiprocessing import shared_memory
 import numpy as np
 
 from ..hardware import Measurement
-from .control_step import Tick
+from .control_step import DriveSample, Tick
 from .scheduler import TickTiming
 
 FIELDS = ("k", "t", "phi", "phi_dot", "theta", "theta_dot", "true_phi", "true_phi_dot", "true_theta",
           "true_theta_dot", "gyro_raw", "tacho_deg", "round_trip", "gyro_offset", "battery_mv", "u", "saturated",
-          "compute", "volts", "excitation", "lateness", "period", "missed", "written_at")
+          "compute", "volts", "excitation", "lateness", "period", "missed", "written_at", "tacho_right", "tacho_left",
+          "heading", "x", "y", "true_x", "true_y", "true_yaw", "steer", "cmd_speed", "cmd_turn", "cmd_fresh",
+          "ref_speed", "ref_turn", "ref_theta", "ref_heading")
+DRIVE_FIELDS = ("cmd_speed", "cmd_turn", "cmd_fresh", "ref_speed", "ref_turn", "ref_theta", "ref_heading")
 F = {name: i for i, name in enumerate(FIELDS)}
 SLOTS = 1 << 16                 # 131 s at T0 = 2 ms: how far the service may fall behind before losing samples
 HEADER = 4                      # [written, heartbeat (monotonic s), -, -]
@@ -81,11 +84,18 @@ class SampleRing:
         seq = int(self.count[0])
         row = self.slots[seq % SLOTS]
         m = tick.measurement
-        true = m.true_state or (None, None, None, None)
+        given: list[float | None] = list(m.true_state or [])
+        true = given + [None] * (7 - len(given))
+        tachos = m.tachos or (None, None)
+        d = tick.drive
+        drive = (math.nan,) * len(DRIVE_FIELDS) if d is None else (
+            d.command_speed, d.command_turn, float(d.fresh), d.speed, d.turn, d.theta, d.heading)
         row[:] = (tick.k, tick.t, m.phi, m.phi_dot, m.theta, m.theta_dot, _nan(true[0]), _nan(true[1]),
                   _nan(true[2]), _nan(true[3]), _nan(m.gyro_raw), _nan(m.tacho_deg), _nan(m.round_trip),
                   _nan(m.gyro_offset), m.battery_mv, tick.u, float(tick.saturated), tick.compute, _nan(tick.volts),
-                  _nan(tick.excitation), timing.lateness, timing.period, timing.missed, time.monotonic())
+                  _nan(tick.excitation), timing.lateness, timing.period, timing.missed, time.monotonic(),
+                  _nan(tachos[0]), _nan(tachos[1]), m.heading, m.x, m.y, _nan(true[4]), _nan(true[5]),
+                  _nan(true[6]), tick.steer) + drive
         self.count[0] = seq + 1
 
     # -- the service's side --------------------------------------------------------------------------
@@ -119,12 +129,20 @@ class SampleRing:
 def decode(r: np.ndarray) -> Slot:
     true = None if math.isnan(r[F["true_phi"]]) else [float(r[F[f]]) for f in
                                                         ("true_phi", "true_phi_dot", "true_theta", "true_theta_dot")]
+    if true is not None and not math.isnan(r[F["true_x"]]):
+        true += [float(r[F[f]]) for f in ("true_x", "true_y", "true_yaw")]
     gyro_raw, tacho = _opt(r[F["gyro_raw"]]), _opt(r[F["tacho_deg"]])
+    right, left = _opt(r[F["tacho_right"]]), _opt(r[F["tacho_left"]])
     m = Measurement(float(r[F["phi"]]), float(r[F["phi_dot"]]), float(r[F["theta"]]), float(r[F["theta_dot"]]),
                     true_state=true, gyro_raw=None if gyro_raw is None else int(gyro_raw),
-                    tacho_deg=None if tacho is None else int(tacho), round_trip=_opt(r[F["round_trip"]]),
-                    gyro_offset=_opt(r[F["gyro_offset"]]), battery_mv=float(r[F["battery_mv"]]))
+                    tacho_deg=tacho, round_trip=_opt(r[F["round_trip"]]),
+                    gyro_offset=_opt(r[F["gyro_offset"]]), battery_mv=float(r[F["battery_mv"]]),
+                    tachos=None if right is None or left is None else (int(right), int(left)),
+                    heading=float(r[F["heading"]]), x=float(r[F["x"]]), y=float(r[F["y"]]))
+    drive = None if math.isnan(r[F["cmd_speed"]]) else DriveSample(
+        float(r[F["cmd_speed"]]), float(r[F["cmd_turn"]]), bool(r[F["cmd_fresh"]]), float(r[F["ref_speed"]]),
+        float(r[F["ref_turn"]]), float(r[F["ref_theta"]]), float(r[F["ref_heading"]]))
     tick = Tick(int(r[F["k"]]), float(r[F["t"]]), m, float(r[F["u"]]), bool(r[F["saturated"]]),
-                float(r[F["compute"]]), _opt(r[F["volts"]]), _opt(r[F["excitation"]]))
+                float(r[F["compute"]]), _opt(r[F["volts"]]), _opt(r[F["excitation"]]), float(r[F["steer"]]), drive)
     return Slot(tick, TickTiming(float(r[F["lateness"]]), float(r[F["period"]]), int(r[F["missed"]])),
                 float(r[F["written_at"]]))

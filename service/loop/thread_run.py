@@ -6,6 +6,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sim.control_law import ControlLaw
+from sim.drive import DriveLimits
 
 from ..hardware import Hardware
 from .clock import Clock
@@ -36,6 +37,12 @@ class ThreadRun:
 
     def motors_off(self) -> None:
         self.hw.motors_off()
+
+    def drive(self, speed: float, turn: float) -> bool:
+        return self.step.drive(speed, turn)
+
+    def set_drive_limits(self, limits: DriveLimits) -> None:
+        self.step.set_drive_limits(limits)
 
     def push(self, phi_dot_change: float) -> int:
         self.hw.disturb(phi_dot_change)

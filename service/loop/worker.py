@@ -17,11 +17,12 @@ import queue
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sim.control_law import ControlLaw
+from sim.drive import DriveLimits
 from sim.excitation import Excitation
 
 from ..hardware import Hardware, HardwareError, PlantConfig, make_hardware
@@ -52,6 +53,7 @@ class RunSpec:
     path: str                                # the run's MCAP file (finished here only if the service died)
     service_pid: int
     excitation: Excitation | None = None     # an identification experiment's (sim/excitation.py)
+    drive_limits: DriveLimits = field(default_factory=DriveLimits)   # sim/drive.py: limits and the dead-man
 
 
 class LoopWorker:
@@ -101,7 +103,7 @@ class LoopWorker:
             brick = RemoteBrick(*spec.brick)
         self.hw = make_hardware(spec.plant, spec.sample_time, brick=brick)   # faults: the service sets them
         config = StepConfig(spec.sample_time, spec.duration, spec.u_limit, spec.fall_limit,
-                            excitation=spec.excitation)
+                            excitation=spec.excitation, drive_limits=spec.drive_limits)
         calibration = self.hw.start(spec.phi0, spec.phi_dot0, config.lying) or {}
         self.step = ControlStep(self.hw, spec.law, config,
                                 on_event=lambda e: self.out.put(("event", e)), phi0=spec.phi0)
@@ -124,6 +126,13 @@ class LoopWorker:
     def cmd_law(self, law: ControlLaw, event: dict[str, Any]) -> None:
         if self.step is not None:
             self.step.request_law(law, event)
+
+    def cmd_drive(self, speed: float, turn: float) -> bool:
+        return self.step.drive(speed, turn) if self.step is not None and self.running else False
+
+    def cmd_drive_limits(self, limits: DriveLimits) -> None:
+        if self.step is not None:
+            self.step.set_drive_limits(limits)
 
     def cmd_motors_off(self) -> None:
         if self.hw is not None:

@@ -38,7 +38,22 @@ class StateRecord(Record):
     u: float = Field(description="controller output (v in rad/s^2, or volts)")
     saturated: bool = Field(description="the output limit clipped u")
     gyro_raw: int | None = Field(None, description="HiTechnic gyro counts (NXT plants)")
-    tacho_deg: int | None = Field(None, description="mean wheel tacho, whole degrees (NXT plants)")
+    tacho_deg: float | None = Field(None, description="the wheels' mean tacho, deg (NXT plants; whole or half "
+                                                      "degrees: the mean of two whole-degree counts)")
+    tacho_right: int | None = Field(None, description="right wheel's tacho, whole degrees as it rolls forward (NXT)")
+    tacho_left: int | None = Field(None, description="left wheel's tacho, whole degrees as it rolls forward (NXT)")
+    heading: float | None = Field(None, description="rad from the two tachos, R/W (right - left) (> 0 turned left)")
+    x: float | None = Field(None, description="m: the tachos' odometry, along the heading the run started with")
+    y: float | None = Field(None, description="m: the tachos' odometry, to the left of it")
+    steer: float | None = Field(None, description="V the yaw loop added to the right motor and took from the left")
+    drive_speed: float | None = Field(None, description="driving: the commanded forward speed, m/s")
+    drive_turn: float | None = Field(None, description="driving: the commanded turn rate, rad/s (> 0 left)")
+    drive_fresh: bool | None = Field(None, description="driving: the command is younger than the dead-man time "
+                                                       "(false: the references are returning to zero)")
+    ref_speed: float | None = Field(None, description="driving: the speed reference the balancer tracked, m/s")
+    ref_turn: float | None = Field(None, description="driving: the turn-rate reference, rad/s")
+    ref_theta: float | None = Field(None, description="driving: the wheels' angle reference, rad")
+    ref_heading: float | None = Field(None, description="driving: the heading reference, rad")
     gyro_offset: float | None = Field(None, description="gyro offset as tracked by the slow low-pass, counts "
                                                         "(NXT plants)")
     read_to_write: float | None = Field(None, description="s from the first sensor telegram to the motor "
@@ -53,6 +68,9 @@ class StateRecord(Record):
     true_phi_dot: float | None = None
     true_theta: float | None = None
     true_theta_dot: float | None = None
+    true_x: float | None = Field(None, description="emulated and nxt-fidelity robots: the true position, m")
+    true_y: float | None = None
+    true_yaw: float | None = Field(None, description="the true heading, rad")
 
 
 class TimingRecord(Record):

@@ -65,12 +65,16 @@ def _stamp(ns: int) -> dict:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def transforms(ns: int, phi: float, theta: float, R: float) -> dict:
-    """/tf for one state: the axle rolls R theta along x, the body pitches phi about y."""
+def transforms(ns: int, phi: float, theta: float, R: float,
+               pose: tuple[float, float, float] | None = None) -> dict:
+    """/tf for one state: the axle at the robot's pose in the plane (x, y, yaw about z; without one it rolls
+    R theta along x), the body pitches phi about the axle's y."""
     half = phi / 2
+    x, y, yaw = pose if pose is not None else (R * theta, 0.0, 0.0)
     return {"transforms": [
         {"timestamp": _stamp(ns), "parent_frame_id": "world", "child_frame_id": "axle",
-         "translation": {"x": R * theta, "y": 0.0, "z": R}, "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+         "translation": {"x": x, "y": y, "z": R},
+         "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}},
         {"timestamp": _stamp(ns), "parent_frame_id": "axle", "child_frame_id": "body",
          "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
          "rotation": {"x": 0.0, "y": math.sin(half), "z": 0.0, "w": math.cos(half)}}]}

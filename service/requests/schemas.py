@@ -149,6 +149,18 @@ class DisturbRequest(Strict):
 
 
 
+class DriveRequest(Strict):
+    """A drive command: checked against the limits by service/domain/driving.py (the message names the limit)."""
+
+    speed: float = Field(0.0, description="forward speed, m/s (> 0 forward; limit: GET /api/drive)")
+    turn: float = Field(0.0, description="turn rate, rad/s (> 0 turns left, seen from above)")
+    source: str = Field("rest", description="who drives: rest | dashboard | gamepad | foxglove")
+
+
+class DriveSettingsRequest(Strict):
+    deadman: float = Field(..., description="s a command stays in force without a fresh one (0.05-10)")
+
+
 class SimulateRequest(Strict):
     q0: float | None = None
     q1: float | None = None

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sim.control_law import ControlLaw, LoopContext
+from sim.drive import DriveLimits
 
 from ..errors import Conflict, StorageFailure, Unprocessable
 from ..hardware import Hardware, HardwareError, PlantConfig
@@ -34,6 +35,7 @@ class RunManager:
         self.sink_factories: list[SinkFactory] = []  # front ends beyond REST (Foxglove live) take records too
         self.on_finished: Callable[[RunSession], None] | None = None
         self.lock = threading.RLock()
+        self.drive_limits = DriveLimits()          # sim/drive.py: each new run's (service/domain/driving.py sets it)
         store.active_info = self.info
 
     # -- checks (before anything changes) -----------------------------------------------------------
@@ -75,6 +77,7 @@ class RunManager:
                                  on_gains_applied=on_law_applied, more_sinks=self._more_sinks, shadow=self.shadow,
                                  loop_place=self.loop_place() if request.realtime else None)
             session.law_changes = law_changes
+            session.drive_limits = self.drive_limits
             estops = self.estops
             try:
                 session.start(metadata, geometry, cancelled=lambda: self.estops != estops)

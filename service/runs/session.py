@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from sim.control_law import ControlLaw, LoopContext
+from sim.drive import DriveLimits
 
 from ..hardware import Hardware, HardwareError, PlantConfig
 from ..loop import Clock, LoopEnd, SimulatedClock, StepConfig, Tick, TickTiming, WallClock
@@ -39,6 +40,20 @@ from .recorder import McapRecorder, RecordingError
 from .shadow import ShadowRunner
 from .store import END_RECORD, START_RECORD, info_metadata
 from .summary import summarize
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _pose(state: StateRecord) -> tuple[float, float, float] | None:
+    """Where the 3D view puts the robot: its true pose where the plant knows it, else the tachos' odometry."""
+    if state.true_x is not None and state.true_y is not None and state.true_yaw is not None:
+        return state.true_x, state.true_y, state.true_yaw
+    if state.x is not None and state.y is not None and state.heading is not None:
+        return state.x, state.y, state.heading
+    return None
+
 
 MAX_SAMPLES_KEPT = 2_000_000       # for the summary; about 64 MB at the most
 SCENE_REPEAT_S = 1.0               # /scene again every second: a viewer that joins mid-run sees the robot
@@ -109,6 +124,8 @@ class RunSession:
         self.loop_place = loop_place if request.realtime else None    # offline runs: in this process
         self.law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()    # a replay's, at their samples
         self.runner: ThreadRun | ProcessRun | None = None
+        self.drive_limits = DriveLimits()
+        self.drives: tuple[tuple[int, float, float], ...] = ()     # a replay's drive commands, at their samples
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
@@ -120,13 +137,14 @@ class RunSession:
         place = self.loop_place
         if place is not None:
             spec = RunSpec(self.plant, c.sample_time, c.law, c.u_limit, r.duration, r.fall_limit, r.phi0, r.phi_dot0,
-                           place.brick, str(self.path), os.getpid(), r.excitation)
+                           place.brick, str(self.path), os.getpid(), r.excitation, self.drive_limits)
             self.runner = ProcessRun(place.process, spec, on_sample=self._on_tick, on_event=self.publish_event,
                                      on_end=self._finish, on_crash=place.motors_off_through_link)
         else:
             self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit,
                                                                excitation=r.excitation, pushes=r.pushes,
-                                                               law_changes=self.law_changes),
+                                                               law_changes=self.law_changes,
+                                                               drive_limits=self.drive_limits, drives=self.drives),
                                     clock, r.phi0, r.phi_dot0, on_sample=self._on_tick, on_event=self.publish_event,
                                     on_end=self._finish)
         self.calibration = self.runner.prepare()
@@ -172,6 +190,17 @@ class RunSession:
             raise HardwareError("not_running", "a push needs an active run")
         return self.runner.push(phi_dot_change)
 
+    def drive(self, speed: float, turn: float) -> None:
+        """A drive command (checked by service/domain/driving.py) to the loop: taken at its next sample."""
+        if self.runner is None:
+            raise HardwareError("not_running", "a drive command needs an active run")
+        self.runner.drive(speed, turn)
+
+    def set_drive_limits(self, limits: DriveLimits) -> None:
+        self.drive_limits = limits
+        if self.runner is not None:
+            self.runner.set_drive_limits(limits)
+
     def wait(self, timeout: float) -> bool:
         return self.finished.wait(timeout)
 
@@ -206,15 +235,25 @@ class RunSession:
 
     # -- loop thread: hand off only ---------------------------------------------------------------
     def _state(self, tick: Tick) -> StateRecord:
-        m, true = tick.measurement, tick.measurement.true_state
+        m, true, d = tick.measurement, tick.measurement.true_state, tick.drive
+        pose = true[4:7] if true and len(true) >= 7 else None
         return StateRecord(k=tick.k, t=round(tick.t, 6), phi=m.phi, phi_dot=m.phi_dot, theta=m.theta,
                            theta_dot=m.theta_dot, u=tick.u, saturated=tick.saturated, gyro_raw=m.gyro_raw,
                            tacho_deg=m.tacho_deg, gyro_offset=m.gyro_offset,
                            read_to_write=tick.compute if m.round_trip is not None else None, volts=tick.volts,
                            excitation=tick.excitation,
                            battery_mv=m.battery_mv if math.isfinite(m.battery_mv) else None,
+                           tacho_right=m.tachos[0] if m.tachos else None, tacho_left=m.tachos[1] if m.tachos else None,
+                           heading=_finite(m.heading), x=_finite(m.x), y=_finite(m.y),
+                           steer=tick.steer if m.tachos else None,
+                           drive_speed=d.command_speed if d else None, drive_turn=d.command_turn if d else None,
+                           drive_fresh=d.fresh if d else None, ref_speed=d.speed if d else None,
+                           ref_turn=d.turn if d else None, ref_theta=d.theta if d else None,
+                           ref_heading=d.heading if d else None,
                            true_phi=true[0] if true else None, true_phi_dot=true[1] if true else None,
-                           true_theta=true[2] if true else None, true_theta_dot=true[3] if true else None)
+                           true_theta=true[2] if true else None, true_theta_dot=true[3] if true else None,
+                           true_x=pose[0] if pose else None, true_y=pose[1] if pose else None,
+                           true_yaw=pose[2] if pose else None)
 
     def _on_tick(self, tick: Tick, timing: TickTiming) -> None:
         state = self._state(tick)
@@ -226,7 +265,7 @@ class RunSession:
         self._emit("/pendulum/timing", state.t, to_json(TimingRecord(
             k=tick.k, t=state.t, lateness=timing.lateness, period=timing.period, compute=tick.compute,
             missed=timing.missed, round_trip=tick.measurement.round_trip)))
-        self._visualize(state.t, phi, theta)
+        self._visualize(state.t, phi, theta, _pose(state))
         if self.shadow is not None:
             m = tick.measurement
             self.shadow.tick(tick.k, state.t, (m.phi, m.phi_dot, m.theta, m.theta_dot))
@@ -248,7 +287,7 @@ class RunSession:
         if self.shadow is not None and self.shadow.last is not None:
             self._gap_max = max(self._gap_max, self.shadow.last.gap_rms)
 
-    def _visualize(self, t: float, phi: float, theta: float) -> None:
+    def _visualize(self, t: float, phi: float, theta: float, pose: tuple[float, float, float] | None) -> None:
         """Foxglove's 3D view: /tf at most VIZ_RATE a second, /scene at the start and every second."""
         if self.geometry is None or (self._last_tf_t is not None and t - self._last_tf_t < 1.0 / visual.VIZ_RATE):
             return
@@ -258,7 +297,7 @@ class RunSession:
             self._last_scene_t = t
             self._emit("/scene", t, json.dumps(visual.scene(ns, R, L)))
         self._last_tf_t = t
-        self._emit("/tf", t, json.dumps(visual.transforms(ns, phi, theta, R)))
+        self._emit("/tf", t, json.dumps(visual.transforms(ns, phi, theta, R, pose)))
 
     def publish_event(self, event: dict[str, Any]) -> None:
         """An event of this run to the clients and the sinks (any thread; hands off only)."""

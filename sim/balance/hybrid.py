@@ -24,6 +24,7 @@ from ..drivetrain import (
     PHI_DOT,
     PSI_M,
     STATIC,
+    STRENGTH,
     STUCK,
     THETA,
     THETA_DOT,
@@ -174,11 +175,13 @@ def correct(c: Vector, z: Vector, b: float, Mc: Matrix, Mg: Matrix, phi: float, 
 
 @compiled
 def compensated_volts(c: Vector, z: Vector, u: float, flank: float, T: float, catch_up: float,
-                      switch: float) -> tuple[float, float]:
+                      switch: float, cruise: float = 0.0) -> tuple[float, float]:
     """The voltage that delivers the linear law's u through the gearbox, from the state ``z`` predicted for when
     it lands: (volts, the flank that must carry the torque).  The flank changes only for a torque worth
     crossing the play for (more than ``switch`` V of the motor's); a smaller one is carried where the gears are,
-    or, in the gap, the motor side just follows the wheel."""
+    or, in the gap, the motor side just follows the wheel.  In the gap the voltage stays within ``catch_up`` V
+    of ``cruise``, the steady voltage of the speed the robot is driven at (0 balancing in place): a crossing
+    spends at most that much beyond what keeping up with the wheels takes."""
     alpha, beta, half = c[5], c[6], 0.5 * c[GAP]
     rho_dot = z[THETA_DOT] - z[PHI_DOT]
     torque = alpha * u - beta * rho_dot          # what the linear model's motor would pass to the wheel
@@ -193,7 +196,7 @@ def compensated_volts(c: Vector, z: Vector, u: float, flank: float, T: float, ca
     else:
         w = rho_dot + (flank * half - delta) / T # reach that flank within a sample
     v = (beta * w + c[COULOMB] * _sign(w)) / alpha
-    return min(max(v, -catch_up), catch_up), flank
+    return min(max(v, cruise - catch_up), cruise + catch_up), flank
 
 
 @compiled
@@ -237,15 +240,17 @@ def _search_step(C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, base: 
 def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
                       C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, history: Vector, phi: float,
                       phi_dot: float, theta: float, battery_mv: float, tick: float,
-                      land: int) -> tuple[float, float]:
+                      land: int, theta_ref: float = 0.0, theta_dot_ref: float = 0.0,
+                      u_ff: float = 0.0) -> tuple[float, float]:
     """One sample: predict every hypothesis with the duties that were on the motors (the last one landed
     ``land`` ticks into the period), correct it, weigh it, move the search; the linear law on the best
-    estimate; the voltage through the gearbox.  Returns (applied, unlimited) volts."""
+    estimate (driving: on its deviation from the wheels' reference, as sim/laws.py's balance_law); the voltage
+    through the gearbox.  Returns (applied, unlimited) volts."""
     n = int(mem[M_ACTIVE])                               # hypotheses running now (1 once settled)
     sub = max(1, int(round(T / tick)))
     if math.isfinite(battery_mv) and battery_mv != mem[M_BATTERY]:    # a new reading: the cells' emf
         w0 = int(mem[M_WINNER])
-        mem[M_VOC] = open_circuit_mv(C[w0], battery_mv, mem[M_DUTIES], Z[w0, OMEGA_M])
+        mem[M_VOC] = open_circuit_mv(C[w0], battery_mv, mem[M_DUTIES] * C[w0, STRENGTH], Z[w0, OMEGA_M])
         mem[M_BATTERY] = battery_mv
     v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else mem[M_VOC])
     voc = mem[M_VOC]
@@ -267,16 +272,18 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         winner = 0
     mem[M_WINNER] = winner
     z = Z[winner]
-    s = K[0] * z[PHI] + K[1] * z[PHI_DOT] + K[2] * z[THETA] + K[3] * z[THETA_DOT] + K[4] * mem[M_XI]
+    s = (K[0] * z[PHI] + K[1] * z[PHI_DOT] + K[2] * (z[THETA] - theta_ref) + K[3] * (z[THETA_DOT] - theta_dot_ref)
+         + K[4] * mem[M_XI])
     for j in range(K.shape[0] - 5):
-        s += K[5 + j] * history[j]
-    u = -s
-    mem[M_XI] += T * z[THETA]
+        s += K[5 + j] * (history[j] - u_ff)
+    u = u_ff - s
+    mem[M_XI] += T * (z[THETA] - theta_ref)
     ahead = Z[C.shape[0]]
     ahead[:] = z
     if land > 0:                                         # to when this sample's command lands
         _advance_on_duties(C[winner], ahead, mem, voc, tick, sub, land, sub, land)
-    volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH])
+    volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH],
+                                            u_ff)
     applied = saturate(volts, limit)
     for j in range(DUTY_DEPTH - 1, 0, -1):
         mem[M_DUTIES + j] = mem[M_DUTIES + j - 1]
