@@ -2,8 +2,10 @@
 control cycle through codec + pyusb + emulated brick, against a baseline in
 the same run (the emulator's handle() alone, no pyusb).  Target: <= 150 us per
 control cycle.  The cycle timed is the service's own path: the NXT plant's
-read() (Brick.read_sensors) and write() (Brick.drive), as the loop calls them,
-and Brick.control_cycle, which makes the same two calls.
+read() (Brick.read_sensors: the gyro and both tachos) and write()
+(Brick.drive_wheels: one telegram per wheel), as the loop calls them, beside
+Brick.control_cycle's three-telegram fast cycle (one tacho, one telegram to all
+ports), which cannot steer.
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_link
 """
@@ -52,6 +54,10 @@ def main() -> None:
     paced_five.open()
     paced_five_cycle, _ = per_call(lambda: paced_five.control_cycle(lambda _sensors: 10), n=200)
     paced_five.close()
+    paced_three = Brick(UsbTransport(EmulatedUsbBackend([EmulatedBrick(config=BrickConfig(telegram_period=0.001))])))
+    paced_three.open()
+    paced_three_cycle, _ = per_call(lambda: paced_three.control_cycle(lambda _sensors: 10), n=200)
+    paced_three.close()
     plant = NxtHardware(PlantConfig(kind="emulated"), 0.01, EmulatedUsbBackend([EmulatedBrick()]))
     plant.start(0.0, 0.0)
     service_cycle, service_min = per_call(lambda: plant.write(plant.read().phi), n=2000)
@@ -69,10 +75,13 @@ def main() -> None:
           f"(min {cycle_min * 1e6:.1f}); target <= 150 us -> {'OK' if cycle <= 150e-6 else 'over'}")
     print(f"the five-telegram cycle (3 reads + 2 writes):         {five_cycle * 1e6:7.1f} us; "
           f"{five_cycle / cycle:.2f} x")
-    print(f"service NXT plant read() + write():   {service_cycle * 1e6:7.1f} us (min {service_min * 1e6:.1f}); "
-          f"{service_cycle / cycle:.2f} x control_cycle (the estimator and the motor model on top)")
-    print(f"same plant with the firmware's 1 telegram/ms pacing: {paced_cycle * 1e3:.2f} ms "
-          f"(what `--plant emulated` runs); the five-telegram cycle paced: {paced_five_cycle * 1e3:.2f} ms")
+    print(f"service NXT plant read() + write() (five telegrams: both tachos, each wheel's motor): "
+          f"{service_cycle * 1e6:7.1f} us (min {service_min * 1e6:.1f}); {service_cycle / five_cycle:.2f} x the "
+          f"five-telegram cycle (the estimator, odometry and the motor model on top)")
+    print(f"with the firmware's 1 telegram/ms pacing (what `--plant emulated` runs): the service's plant "
+          f"{paced_cycle * 1e3:.2f} ms, the five-telegram cycle {paced_five_cycle * 1e3:.2f} ms, the three-telegram "
+          f"cycle (one tacho, one motor telegram to all ports: no steering) {paced_three_cycle * 1e3:.2f} ms; "
+          f"driving costs {(paced_five_cycle - paced_three_cycle) * 1e3:.2f} ms of the brick's time a sample")
 
 
 if __name__ == "__main__":

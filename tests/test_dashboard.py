@@ -504,3 +504,87 @@ def test_a_fit_from_the_robot_card_shows_its_values_and_residuals_and_applies(br
         pg.close()
     finally:
         s.stop()
+
+
+@pytest.mark.realtime            # the emulated robot balancing in wall-clock time while the keys drive it
+def test_arrow_keys_drive_the_emulated_robot_and_letting_go_stops_it(browser, tmp_path):
+    from tests.helpers import finished_run, mcap_topic
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated")
+    try:
+        pg = browser.new_page(viewport={"width": 1280, "height": 900})
+        errors = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        run = httpx.post(s.url + "/api/runs", json={"duration": 20}).json()
+        pg.wait_for_function("document.getElementById('drive-limits').textContent.includes('m/s')", timeout=10000)
+        pg.wait_for_function("Number(document.getElementById('sample-count').textContent) > 100", timeout=10000)
+        pg.keyboard.down("ArrowUp")
+        pg.wait_for_timeout(3000)
+        assert float(pg.get_attribute("#drive-card", "data-speed")) == pytest.approx(0.3)
+        pg.keyboard.up("ArrowUp")
+        pg.wait_for_function("document.getElementById('drive-card').dataset.speed === '0'", timeout=2000)
+        pg.keyboard.down("KeyA")                                   # WASD too: a turn to the left
+        pg.wait_for_timeout(1500)
+        pg.keyboard.up("KeyA")
+        pg.wait_for_timeout(2500)
+        x = float(pg.get_attribute("#mimic-top", "data-x"))
+        assert x > 0.4 and int(pg.get_attribute("#mimic-top", "data-points")) > 50      # the path from above
+        OUTPUT.mkdir(exist_ok=True)
+        pg.locator("#mimic-card").screenshot(path=str(OUTPUT / "dashboard-drive-path.png"))
+        last = httpx.get(s.url + "/api/drive").json()["last_command"]
+        assert (last["speed"], last["turn"], last["source"]) == (0.0, 0.0, "dashboard")      # let go: a stop
+        httpx.post(s.url + f"/api/runs/{run['id']}/stop")
+        info, data = finished_run(s.url, run["id"])
+        pg.close()
+    finally:
+        s.stop()
+    assert errors == [] and info["end_reason"] == "stopped"
+    states = mcap_topic(data, "/pendulum/state")
+    assert max(st["ref_speed"] for st in states) == pytest.approx(0.3, rel=0.01)
+    assert max(st["ref_turn"] for st in states) > 1.5                     # A held 1.5 s: up to 2 rad/s
+    released = [st for st in states if st["drive_fresh"] and st["drive_speed"] == 0 and st["drive_turn"] == 0]
+    assert released, "letting go sent a stop"
+    end = states[-1]
+    assert abs(end["ref_speed"]) < 0.01 and end["heading"] > 1.0 and end["x"] > 0.4
+    assert max(abs(st["true_phi"]) for st in states) < 0.14            # 8 deg
+
+
+@pytest.mark.realtime            # a wall-clock run on the simulated NXT physics while the pad and a gamepad drive it
+def test_the_on_screen_pad_and_a_gamepad_drive_too(browser, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs)
+    try:
+        httpx.put(s.url + "/api/plant", json={"kind": "sim", "fidelity": "nxt"}).raise_for_status()
+        pg = browser.new_page(viewport={"width": 1280, "height": 900})
+        # a gamepad as the browser's Gamepad API shows one: the left stick pushed fully forward when asked
+        pg.add_init_script("window.__stick = [0, 0]; navigator.getGamepads = () => [{ axes: window.__stick, "
+                           "buttons: [], connected: true, id: 'test pad', mapping: 'standard' }];")
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        run = httpx.post(s.url + "/api/runs", json={"duration": 15}).json()
+        pg.wait_for_function("document.getElementById('drive-limits').textContent.includes('m/s')", timeout=10000)
+        pg.locator("#drive-pad").scroll_into_view_if_needed()
+        box = pg.locator("#drive-pad").bounding_box()
+        cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        pg.mouse.move(cx, cy)
+        pg.mouse.down()
+        pg.mouse.move(cx + box["width"] / 4, cy - box["height"] / 4)     # half forward, half to the right
+        pg.wait_for_timeout(800)
+        speed, turn = (float(pg.get_attribute("#drive-card", a)) for a in ("data-speed", "data-turn"))
+        assert speed == pytest.approx(0.15, rel=0.05) and turn == pytest.approx(-1.0, rel=0.05)
+        pg.mouse.up()
+        pg.wait_for_function("document.getElementById('drive-card').dataset.speed === '0'", timeout=2000)
+        pg.evaluate("window.__stick = [0, -1]")
+        pg.wait_for_timeout(800)
+        assert float(pg.get_attribute("#drive-card", "data-speed")) == pytest.approx(0.3)
+        assert httpx.get(s.url + "/api/drive").json()["last_command"]["source"] == "gamepad"
+        pg.evaluate("window.__stick = [0.05, 0.08]")                       # back within the dead zone: let go
+        pg.wait_for_function("document.getElementById('drive-card').dataset.speed === '0'", timeout=2000)
+        httpx.post(s.url + f"/api/runs/{run['id']}/stop")
+        pg.close()
+    finally:
+        s.stop()

@@ -20,7 +20,14 @@ def test_the_shipped_layout_is_the_generated_one():
 def test_the_layout_shows_plots_the_robot_parameters_and_events_on_channels_that_exist():
     content = json.loads(SHIPPED.read_text())["content"]
     panels = list(_panels(content))
-    assert sorted(p["panelType"] for p in panels) == ["Log", "Parameters", "Plot", "Plot", "Plot", "ThreeDee"]
+    assert sorted(p["panelType"] for p in panels) == ["Log", "Parameters", "Plot", "Plot", "Plot", "Teleop",
+                                                      "ThreeDee"]
+    teleop = next(p for p in panels if p["panelType"] == "Teleop")["config"]
+    # a Twist the live server drives with (service/foxglove_server/teleop.py), within the limits and the dead-man
+    from sim.drive import DriveLimits
+    limits = DriveLimits()
+    assert teleop["publishRate"] > 1 / limits.deadman and teleop["upButton"]["value"] <= limits.max_speed
+    assert abs(teleop["leftButton"]["value"]) <= limits.max_turn
     topics = channel_schemas()
     for plot in (p for p in panels if p["panelType"] == "Plot"):
         for series in plot["config"]["paths"]:

@@ -6,6 +6,7 @@ foxglove-sdk's.  Real processes and wall-clock runs: these are `slow` tests.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 from pathlib import Path
@@ -170,3 +171,41 @@ def test_foxglove_s_own_client_library_subscribes_and_receives_every_sample(live
     assert out["protocol"] == "foxglove.sdk.v1" and out["errors"] == []
     assert out["channel"] == {"topic": "/pendulum/state", "encoding": "json", "schemaName": "pendulum.State"}
     assert out["ks"] == list(range(info["samples"]))     # every sample, in order
+
+
+@pytest.mark.realtime          # the emulated robot balancing in wall-clock time while it is driven
+def test_foxglove_teleop_drives_the_robot_and_a_lost_client_lets_its_command_lapse(tmp_path):
+    """@foxglove/ws-protocol advertising a geometry_msgs/Twist channel and publishing on it at 10 Hz, as Foxglove's
+    Teleop panel does; then the client disconnects without a word: the command lapses by the dead-man rule."""
+    from tests.helpers import finished_run, mcap_topic
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    port = free_port()
+    server = Server(runs, plant="emulated", foxglove_port=port)
+    try:
+        run_id = httpx.post(server.url + "/api/runs", json={"duration": 12}).json()["id"]
+        time.sleep(2.0)
+        script = Path(__file__).resolve().parent / "js" / "foxglove_teleop.mjs"
+        done = subprocess.run(["node", str(script), f"ws://127.0.0.1:{port}", "0.15", "0.5", "3", "10"],
+                              capture_output=True, text=True, timeout=30)
+        out = json.loads(done.stdout)
+        assert "clientPublish" in out["capabilities"] and out["sent"] >= 25 and out["errors"] == []
+        assert out["statuses"] == []                                      # nothing refused
+        drive = httpx.get(server.url + "/api/drive").json()
+        assert drive["last_command"]["source"] == "foxglove" and drive["last_command"]["speed"] == 0.15
+        assert httpx.get(server.url + "/api/status").json()["foxglove"]["teleop"]["received"] >= 25
+        time.sleep(3.0)
+        httpx.post(server.url + f"/api/runs/{run_id}/stop")
+        info, data = finished_run(server.url, run_id)
+    finally:
+        server.stop()
+    assert info["end_reason"] == "stopped"
+    states = mcap_topic(data, "/pendulum/state")
+    fresh = [s for s in states if s["drive_fresh"]]
+    assert fresh and max(s["ref_speed"] for s in states) == pytest.approx(0.15, rel=0.02)
+    lapse = next(s for s in states if s["t"] > fresh[-1]["t"])           # the first sample after the last fresh one
+    assert 0.5 < lapse["drive_age"] <= 0.5 + 0.011                       # the dead-man time after the last message
+    later = [s for s in states if s["t"] >= lapse["t"] + 2.5]
+    assert later and abs(later[0]["ref_speed"]) < 0.01 and abs(later[0]["ref_turn"]) < 0.01
+    assert states[-1]["x"] > 0.15 and states[-1]["heading"] > 0.5          # it drove and turned left
+    assert max(abs(s["true_phi"]) for s in states) < math.radians(8)

@@ -1,4 +1,4 @@
-"""What another controller would have done on a recorded run: the same start, pushes and gain changes,
+"""What another controller would have done on a recorded run: the same start, pushes, drive commands and gain changes,
 re-simulated on the live profile's model (the `nxt` physics for NXT runs), recorded as a run of its own.
 
 The recorded controller is rebuilt from its gains on the law of that kind the service has (its design's
@@ -50,6 +50,21 @@ def recorded_pushes(store: RunStore, run_id: str) -> tuple[tuple[int, float], ..
                  if e.get("type") == "push" and e.get("phi_dot_change") is not None)
 
 
+def recorded_drives(store: RunStore, run_id: str) -> tuple[tuple[int, float, float], ...]:
+    """The drive commands in force, as a timeline: (sample, speed, turn) from that sample on (a lapsed command:
+    zero), from the state records (each carries the command and whether it was fresh)."""
+    out: list[tuple[int, float, float]] = []
+    last = (0.0, 0.0)
+    for s in store.topic_export(run_id, "/pendulum/state"):
+        if s.get("drive_fresh") is None:
+            continue
+        command = (float(s["drive_speed"]), float(s["drive_turn"])) if s["drive_fresh"] else (0.0, 0.0)
+        if command != last:
+            out.append((int(s["k"]), *command))
+            last = command
+    return tuple(out)
+
+
 def law_changes(info: RunInfo, law: ControlLaw, ctx: LoopContext) -> tuple[list[tuple[int, ControlLaw, dict[str, Any]]],
                                                                            list[dict[str, Any]]]:
     """The recorded gain changes as relative changes of ``law`` (same kind), and those skipped."""
@@ -72,7 +87,8 @@ def law_changes(info: RunInfo, law: ControlLaw, ctx: LoopContext) -> tuple[list[
     return out, skipped
 
 
-def replay_request(info: RunInfo, pushes: tuple[tuple[int, float], ...]) -> RunRequest:
+def replay_request(info: RunInfo, pushes: tuple[tuple[int, float], ...],
+                   drives: tuple[tuple[int, float, float], ...] = ()) -> RunRequest:
     r = info.request
     if r is None or info.sample_time is None:
         raise Unprocessable("run_id", "the run's file has no request to replay (recorded by an older version?)")
@@ -80,7 +96,7 @@ def replay_request(info: RunInfo, pushes: tuple[tuple[int, float], ...]) -> RunR
         raise Conflict(f"run {info.id} has not ended: replay it once it has")
     duration = info.duration if info.duration else r.duration
     return RunRequest(phi0=r.phi0, phi_dot0=r.phi_dot0, duration=duration, fall_limit=r.fall_limit, realtime=False,
-                      replay_of=info.id, pushes=pushes)
+                      replay_of=info.id, pushes=pushes, drives=drives)
 
 
 @dataclass
@@ -100,7 +116,8 @@ def plan(info: RunInfo, store: RunStore, live: PlantConfig, measured_delay: floa
     """Everything a replay run needs: its request (start, pushes), plant, controller and scheduled changes; the
     recorded controller itself when neither a design nor an adjust is given."""
     pushes = recorded_pushes(store, info.id) if info.status == "ended" else ()
-    request = replay_request(info, pushes)
+    drives = recorded_drives(store, info.id) if info.status == "ended" else ()
+    request = replay_request(info, pushes, drives)
     plant = replay_plant(info, live)
     ctx = plant.loop_context(measured_delay)
     gains = info.gains or {}

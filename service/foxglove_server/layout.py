@@ -2,7 +2,8 @@
 layout classes (foxglove.layouts) so that it is checked against their schema, not hand-written JSON.
 
 Left: phi, u and theta over time, phi and u beside the shadow model's (the design model in closed loop);
-right: the robot in 3D (/scene, /tf), the Parameters panel (the live gains), the events (/log).
+right: the robot in 3D (/scene, /tf), the Parameters panel (the live gains), a Teleop panel (drive it: a
+geometry_msgs/Twist on /cmd_vel), the events (/log).
 Works live (ws://127.0.0.1:8765) and on a downloaded MCAP file: the channels are the same.
 """
 from __future__ import annotations
@@ -39,6 +40,14 @@ def layout() -> fl.Layout:
         fl.SplitItem(proportion=2, content=fl.ThreeDeePanel(title="robot (/scene, /tf)", config=fl.ThreeDeeConfig(
             follow_tf="axle"))),
         fl.SplitItem(content=fl.ParametersPanel(title="live controller (set gains here)")),
+        # drives the robot through the live server's client publish (service/foxglove_server/teleop.py): 10 Hz
+        # against the 0.5 s dead-man time, 0.2 m/s and 1 rad/s, a stop sent on release
+        fl.SplitItem(content=fl.TeleopPanel(title="drive (Twist on /cmd_vel)", config=fl.TeleopConfig(
+            topic="/cmd_vel", publish_rate=10.0, auto_send_stop_on_release=True,
+            up_button=fl.TeleopButton(field="linear-x", value=0.2),
+            down_button=fl.TeleopButton(field="linear-x", value=-0.2),
+            left_button=fl.TeleopButton(field="angular-z", value=1.0),
+            right_button=fl.TeleopButton(field="angular-z", value=-1.0)))),
         fl.SplitItem(content=fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render="/log"))),
     ])
     return fl.Layout(content=fl.SplitContainer(direction="row", items=[

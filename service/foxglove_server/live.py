@@ -10,9 +10,11 @@ Foxglove WebSocket server, from Foxglove's own SDK (foxglove-sdk; its server run
   set changes nothing, is answered with the unchanged values and reported as an error status.
 - Services (JSON in and out, the REST bodies): start_run, stop, emergency_stop, adjust, design
   (``"apply": true`` to make it live), through service/commands.py as the routes do.
+- Client publish: a client (Foxglove's Teleop panel) that advertises a JSON ``geometry_msgs/Twist`` channel
+  drives the robot with it (teleop.py): linear.x m/s, angular.z rad/s, the dead-man rule as for REST.
 
 The server has no authentication: it listens on loopback unless the user names another host.
-``control`` decides whether it may change anything (parameters, start, adjust, design); stop and
+``control`` decides whether it may change anything (parameters, start, adjust, design, drive); stop and
 emergency_stop are always offered.  By default control is on for simulated and emulated plants
 and off for the real robot (``--foxglove-control`` turns it on): a web page the user visits can
 open a WebSocket to localhost, and this server cannot check its Origin.
@@ -28,7 +30,7 @@ from typing import Any
 
 import foxglove
 from foxglove import Channel, Context, MessageSchema, Parameter, ParameterType, Schema, Service, ServiceSchema
-from foxglove.websocket import Capability, Client, ServerListener, ServiceRequest, StatusLevel
+from foxglove.websocket import Capability, Client, ClientChannel, ServerListener, ServiceRequest, StatusLevel
 from pydantic import BaseModel, ValidationError
 
 from sim.errors import SimError
@@ -40,6 +42,7 @@ from ..requests import commands
 from ..requests.schemas import AdjustRequest, DesignRequest, RunStartRequest
 from ..runs import RecordSink
 from ..settings import Settings
+from .teleop import Teleop
 
 log = logging.getLogger("nxt_balance.foxglove")
 
@@ -80,6 +83,15 @@ class _Listener(ServerListener):
                           request_id: str | None = None) -> list[Parameter]:
         return self.live.set_parameters(parameters)
 
+    def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
+        self.live.teleop.advertise(client, channel)
+
+    def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
+        self.live.teleop.unadvertise(client, client_channel_id)
+
+    def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
+        self.live.teleop.message(client, client_channel_id, data)
+
 
 class FoxgloveLive:
     def __init__(self, core: ServiceCore, host: str, port: int, control: bool | None = None) -> None:
@@ -95,13 +107,15 @@ class FoxgloveLive:
         self._changed = threading.Event()
         self._stopping = threading.Event()
         self._publisher: threading.Thread | None = None
+        self.teleop = Teleop(core, lambda: self.control, self._publish_status)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> int:
         """Start the server; returns the port it listens on (OSError-like RuntimeError if taken)."""
         self.server = foxglove.start_server(
             name="nxt-balance", host=self.host, port=self.requested_port, context=self.context,
-            capabilities=[Capability.Parameters, Capability.Services], supported_encodings=[ENCODING],
+            capabilities=[Capability.Parameters, Capability.Services, Capability.ClientPublish],
+            supported_encodings=[ENCODING],
             server_listener=_Listener(self), services=self._services())
         self.core.runs.sink_factories.append(self.sinks_for_run)
         self.core.tuner.listeners.append(self._changed.set)
@@ -131,9 +145,13 @@ class FoxgloveLive:
     def sinks_for_run(self, t0_ns: int) -> list[RecordSink]:
         return [LiveSink(self.channels, t0_ns)]
 
+    def _publish_status(self, message: str, level: StatusLevel, status_id: str) -> None:
+        if self.server is not None:
+            self.server.publish_status(message, level, id=status_id)
+
     def info(self) -> dict[str, Any]:
         return {"port": self.port, "host": self.host, "control": self.control,
-                "url": f"ws://{self.host}:{self.port}" if self.port else None}
+                "url": f"ws://{self.host}:{self.port}" if self.port else None, "teleop": self.teleop.info()}
 
     @property
     def control(self) -> bool:

@@ -46,7 +46,7 @@ class StepConfig:
     pushes: tuple[tuple[int, float], ...] = ()                   # a replay's: (sample, rad/s), given before its read
     law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()   # a replay's: (sample, law, event)
     drive_limits: DriveLimits = field(default_factory=DriveLimits)        # sim/drive.py: limits, dead-man
-    drives: tuple[tuple[int, float, float], ...] = ()                      # a replay's: (sample, speed, turn)
+    drives: tuple[tuple[int, float, float], ...] = ()    # a replay's: (sample, speed, turn) in force from then on
 
     @property
     def lying(self) -> bool:
@@ -71,6 +71,7 @@ class DriveSample:
     command_speed: float          # m/s, as last commanded
     command_turn: float           # rad/s
     fresh: bool                   # the command is younger than the dead-man time
+    age: float                    # s since the command in force arrived (inf: none yet this run)
     speed: float                  # m/s: the speed reference (rate-limited, low-passed)
     turn: float                   # rad/s: the turn-rate reference
     theta: float                  # rad: the wheels' angle reference
@@ -113,6 +114,7 @@ class ControlStep:
         self._excitation_pauses = 0
         self._pushes = dict(config.pushes)
         self._drives = {k: (speed, turn) for k, speed, turn in config.drives}
+        self._replayed: tuple[float, float] | None = None       # a replay's command in force (sent every sample)
         self.driver = self._new_driver(law)
         self._drive_request: tuple[float, float] | None = None
         self._limits_request: DriveLimits | None = None
@@ -199,7 +201,9 @@ class ControlStep:
             request, self._drive_request = self._drive_request, None
             limits, self._limits_request = self._limits_request, None
         if k in self._drives:
-            request = self._drives[k]
+            self._replayed = self._drives[k]
+        if self._replayed is not None:
+            request = self._replayed
         d = self.driver
         if d is None:
             return None
@@ -210,7 +214,8 @@ class ControlStep:
         refs = d.step_refs(t)
         self.controller.track(*d.wheel_reference())
         speed, turn = d.reference.command
-        return DriveSample(speed, turn, d.reference.fresh(t), refs.speed, refs.turn, refs.theta, refs.heading)
+        return DriveSample(speed, turn, d.reference.fresh(t), t - d.reference.command_at, refs.speed, refs.turn,
+                           refs.theta, refs.heading)
 
     def _added_excitation(self, exc: Excitation, t: float, phi: float) -> float:
         """The volts a balancing experiment adds at t: its signal, or 0 while the robot leans past

@@ -23,8 +23,8 @@ FIELDS = ("k", "t", "phi", "phi_dot", "theta", "theta_dot", "true_phi", "true_ph
           "true_theta_dot", "gyro_raw", "tacho_deg", "round_trip", "gyro_offset", "battery_mv", "u", "saturated",
           "compute", "volts", "excitation", "lateness", "period", "missed", "written_at", "tacho_right", "tacho_left",
           "heading", "x", "y", "true_x", "true_y", "true_yaw", "steer", "cmd_speed", "cmd_turn", "cmd_fresh",
-          "ref_speed", "ref_turn", "ref_theta", "ref_heading")
-DRIVE_FIELDS = ("cmd_speed", "cmd_turn", "cmd_fresh", "ref_speed", "ref_turn", "ref_theta", "ref_heading")
+          "cmd_age", "ref_speed", "ref_turn", "ref_theta", "ref_heading")
+DRIVE_FIELDS = ("cmd_speed", "cmd_turn", "cmd_fresh", "cmd_age", "ref_speed", "ref_turn", "ref_theta", "ref_heading")
 F = {name: i for i, name in enumerate(FIELDS)}
 SLOTS = 1 << 16                 # 131 s at T0 = 2 ms: how far the service may fall behind before losing samples
 HEADER = 4                      # [written, heartbeat (monotonic s), -, -]
@@ -89,7 +89,7 @@ class SampleRing:
         tachos = m.tachos or (None, None)
         d = tick.drive
         drive = (math.nan,) * len(DRIVE_FIELDS) if d is None else (
-            d.command_speed, d.command_turn, float(d.fresh), d.speed, d.turn, d.theta, d.heading)
+            d.command_speed, d.command_turn, float(d.fresh), d.age, d.speed, d.turn, d.theta, d.heading)
         row[:] = (tick.k, tick.t, m.phi, m.phi_dot, m.theta, m.theta_dot, _nan(true[0]), _nan(true[1]),
                   _nan(true[2]), _nan(true[3]), _nan(m.gyro_raw), _nan(m.tacho_deg), _nan(m.round_trip),
                   _nan(m.gyro_offset), m.battery_mv, tick.u, float(tick.saturated), tick.compute, _nan(tick.volts),
@@ -140,7 +140,8 @@ def decode(r: np.ndarray) -> Slot:
                     tachos=None if right is None or left is None else (int(right), int(left)),
                     heading=float(r[F["heading"]]), x=float(r[F["x"]]), y=float(r[F["y"]]))
     drive = None if math.isnan(r[F["cmd_speed"]]) else DriveSample(
-        float(r[F["cmd_speed"]]), float(r[F["cmd_turn"]]), bool(r[F["cmd_fresh"]]), float(r[F["ref_speed"]]),
+        float(r[F["cmd_speed"]]), float(r[F["cmd_turn"]]), bool(r[F["cmd_fresh"]]), float(r[F["cmd_age"]]),
+        float(r[F["ref_speed"]]),
         float(r[F["ref_turn"]]), float(r[F["ref_theta"]]), float(r[F["ref_heading"]]))
     tick = Tick(int(r[F["k"]]), float(r[F["t"]]), m, float(r[F["u"]]), bool(r[F["saturated"]]),
                 float(r[F["compute"]]), _opt(r[F["volts"]]), _opt(r[F["excitation"]]), float(r[F["steer"]]), drive)

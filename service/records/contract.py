@@ -50,6 +50,8 @@ class StateRecord(Record):
     drive_turn: float | None = Field(None, description="driving: the commanded turn rate, rad/s (> 0 left)")
     drive_fresh: bool | None = Field(None, description="driving: the command is younger than the dead-man time "
                                                        "(false: the references are returning to zero)")
+    drive_age: float | None = Field(None, description="driving: s since the command in force arrived (null: none "
+                                                      "yet this run)")
     ref_speed: float | None = Field(None, description="driving: the speed reference the balancer tracked, m/s")
     ref_turn: float | None = Field(None, description="driving: the turn-rate reference, rad/s")
     ref_theta: float | None = Field(None, description="driving: the wheels' angle reference, rad")
@@ -136,6 +138,8 @@ class RunRequest(BaseModel):
     excitation: Excitation | None = Field(None, description="an identification experiment (sim/excitation.py)")
     replay_of: str | None = Field(None, description="a replay: the recorded run it re-simulates")
     pushes: tuple[tuple[int, float], ...] = Field((), description="a replay: (sample, rad/s) pushes to give")
+    drives: tuple[tuple[int, float, float], ...] = Field((), description="a replay: (sample, m/s, rad/s) drive "
+                                                         "commands in force from that sample on")
 
 
 class RunInfo(BaseModel):

@@ -125,7 +125,6 @@ class RunSession:
         self.law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()    # a replay's, at their samples
         self.runner: ThreadRun | ProcessRun | None = None
         self.drive_limits = DriveLimits()
-        self.drives: tuple[tuple[int, float, float], ...] = ()     # a replay's drive commands, at their samples
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self, extra_metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
@@ -144,7 +143,7 @@ class RunSession:
             self.runner = ThreadRun(self.hw, c.law, StepConfig(c.sample_time, r.duration, c.u_limit, r.fall_limit,
                                                                excitation=r.excitation, pushes=r.pushes,
                                                                law_changes=self.law_changes,
-                                                               drive_limits=self.drive_limits, drives=self.drives),
+                                                               drive_limits=self.drive_limits, drives=r.drives),
                                     clock, r.phi0, r.phi_dot0, on_sample=self._on_tick, on_event=self.publish_event,
                                     on_end=self._finish)
         self.calibration = self.runner.prepare()
@@ -247,7 +246,8 @@ class RunSession:
                            heading=_finite(m.heading), x=_finite(m.x), y=_finite(m.y),
                            steer=tick.steer if m.tachos else None,
                            drive_speed=d.command_speed if d else None, drive_turn=d.command_turn if d else None,
-                           drive_fresh=d.fresh if d else None, ref_speed=d.speed if d else None,
+                           drive_fresh=d.fresh if d else None, drive_age=_finite(d.age) if d else None,
+                           ref_speed=d.speed if d else None,
                            ref_turn=d.turn if d else None, ref_theta=d.theta if d else None,
                            ref_heading=d.heading if d else None,
                            true_phi=true[0] if true else None, true_phi_dot=true[1] if true else None,

@@ -1,5 +1,5 @@
 // The live charts (uPlot), the designer's and the runs' charts, and the live samples they draw.
-import { drawMimic, mimic } from "./mimic.js";
+import { addPose, clearPath, drawMimic, mimic } from "./mimic.js";
 import { state } from "./state.js";
 import { $, DEG, WINDOW_S, fmt, last } from "./util.js";
 
@@ -130,6 +130,7 @@ export function pushSamples(samples) {
   }
   const last = samples[samples.length - 1];
   mimic.phi = last.phi; mimic.theta = last.theta;
+  for (const s of samples) addPose(s.x, s.y, s.heading);
   live.dirty = true;
 }
 
@@ -143,6 +144,7 @@ export function pushShadow(records) {
 export function clearLive() {
   for (const k of LIVE_KEYS) live[k] = [];
   live.shadow = new Map(); live.count = 0; live.gap = null; live.lastT = null; live.dirty = true;
+  clearPath();
 }
 
 

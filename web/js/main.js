@@ -5,6 +5,7 @@ import { CHARTS_AVAILABLE, initCharts, pushSamples, pushShadow, redraw } from ".
 import { changePlant, emergencyStopped, onEvent, refreshStatus, render, showStatus, startRun,
   stopRun } from "./controls.js";
 import { adjust, applyDesign, loadLiveDesign, preview, refreshController, showSwitch } from "./designer.js";
+import { refreshDrive, wireDrive } from "./drive.js";
 import { drawMimic } from "./mimic.js";
 import { applyFit, bringUp, fitRobot, refreshRobot, saveRobot, startExperiment, undoRobot } from "./robot.js";
 import { refreshRuns } from "./runs.js";
@@ -19,6 +20,7 @@ function refreshAll() {
   refreshRuns().catch(() => {});
   loadLiveDesign().catch(() => {});
   refreshRobot().catch(() => {});
+  refreshDrive().catch(() => {});
 }
 
 function wire() {
@@ -45,6 +47,7 @@ function wire() {
   $("fit-apply").onclick = () => applyFit().then(refreshController).catch(() => {});
   $("token-form").onsubmit = submitToken;
   whenTokenChanges(() => { reconnect(); refreshAll(); });
+  wireDrive();
 }
 
 let connectedOnce = false;
@@ -59,8 +62,8 @@ connect({
     if (msg.shadow && msg.shadow.length) pushShadow(msg.shadow);
   },
   status: (msg) => showStatus(msg.status),
-  event: (msg) => onEvent(msg.event),
-  controller: () => refreshController().catch(() => {}),
+  event: (msg) => { onEvent(msg.event); if (msg.event.type === "run_started") refreshDrive().catch(() => {}); },
+  controller: () => { refreshController().catch(() => {}); refreshDrive().catch(() => {}); },
   // after a reconnect the page may have missed events (a run that started or ended): load it all again
   open: () => { render(); if (connectedOnce) refreshAll(); connectedOnce = true; },
   close: () => render(),
