@@ -71,7 +71,8 @@ def step(url: str) -> dict:
 def judge(info: dict, data: bytes, _seconds: float, heading_end: float | None) -> dict:
     states = mcap_topic(data, "/pendulum/state")
     first = next(s["t"] for s in states if s.get("drive_fresh"))
-    lean = max(abs(s["true_phi"]) for s in states if s["t"] >= first)
+    worst = max((s for s in states if s["t"] >= first), key=lambda s: abs(s["true_phi"]))
+    lean = abs(worst["true_phi"])
     last = states[-1]
     # the commanded path as the loop received it (the references integrated: what the commands asked for)
     x_ref = y_ref = 0.0
@@ -79,16 +80,23 @@ def judge(info: dict, data: bytes, _seconds: float, heading_end: float | None) -
         if a.get("ref_speed") is not None:
             x_ref += a["ref_speed"] * (b["t"] - a["t"]) * math.cos(a["ref_heading"])
             y_ref += a["ref_speed"] * (b["t"] - a["t"]) * math.sin(a["ref_heading"])
-    out = {"id": info["id"], "end": info["end_reason"], "max_lean_deg": math.degrees(lean),
+    timing = mcap_topic(data, "/pendulum/timing")
+    near = [r["lateness"] for r in timing if abs(r["t"] - worst["t"]) <= 0.5]
+    out = {"id": info["id"], "late_ms_near_worst": 1e3 * max(near, default=0.0),
+           "missed": timing[-1]["missed"] if timing else 0, "end": info["end_reason"],
+           "max_lean_deg": math.degrees(lean),
            "odometry": (last["x"], last["y"], math.degrees(last["heading"])),
            "truth": (last["true_x"], last["true_y"], math.degrees(last["true_yaw"])),
            "max_speed_ref": max(abs(s["ref_speed"]) for s in states),
-           "reference": (x_ref, y_ref, math.degrees(last["ref_heading"]))}
+           "reference": (x_ref, y_ref, math.degrees(last["ref_heading"])),
+           "worst_at": (worst["t"], worst["ref_speed"], worst["ref_turn"])}
     if heading_end is not None:
         out["position_error_m"] = math.hypot(last["x"], last["y"])
         out["heading_error_deg"] = math.degrees(last["heading"] - heading_end)
         out["truth_position_error_m"] = math.hypot(last["true_x"], last["true_y"])
         out["truth_heading_error_deg"] = math.degrees(last["true_yaw"] - heading_end)
+        out["tracking_error_m"] = math.hypot(last["x"] - x_ref, last["y"] - y_ref)
+        out["tracking_heading_deg"] = math.degrees(last["heading"] - last["ref_heading"])
     return out
 
 
@@ -111,13 +119,18 @@ def main() -> None:
                   f"{100 * r['position_error_m']:.1f} cm, {r['heading_error_deg']:+.1f} deg off the commanded end; "
                   f"truth {100 * r['truth_position_error_m']:.1f} cm, {r['truth_heading_error_deg']:+.1f} deg; "
                   f"the references' end x {r['reference'][0]:+.3f} y {r['reference'][1]:+.3f} heading "
-                  f"{r['reference'][2]:.1f} deg; max true |phi| "
-                  f"{r['max_lean_deg']:.2f} deg")
+                  f"{r['reference'][2]:.1f} deg (the odometry {100 * r['tracking_error_m']:.1f} cm, "
+                  f"{r['tracking_heading_deg']:+.1f} deg from it); max true |phi| {r['max_lean_deg']:.2f} deg at "
+                  f"{r['worst_at'][0]:.1f} s (references {r['worst_at'][1]:.2f} m/s, {r['worst_at'][2]:.2f} rad/s; "
+                  f"the loop up to {r['late_ms_near_worst']:.1f} ms late within 0.5 s of it; {r['missed']} deadlines "
+                  f"missed in the run)")
         fell = sum(r["end"] == "fell" for r in results)
         print(f"== {len(results)} squares: {fell} fell; position error median "
               f"{100 * np.median([r['position_error_m'] for r in results]):.1f} cm, worst "
               f"{100 * max(r['position_error_m'] for r in results):.1f} cm; heading error worst "
-              f"{max(abs(r['heading_error_deg']) for r in results):.1f} deg; max lean worst "
+              f"{max(abs(r['heading_error_deg']) for r in results):.1f} deg; from the references' path (the commands "
+              f"as the loop received them): worst {100 * max(r['tracking_error_m'] for r in results):.1f} cm, "
+              f"{max(abs(r['tracking_heading_deg']) for r in results):.1f} deg; max lean worst "
               f"{max(r['max_lean_deg'] for r in results):.2f} deg")
         if a.step:
             s = step(server.url)

@@ -149,7 +149,8 @@ class YawGains:
 def yaw_gains(p: PhysicalParams, bandwidth: float = 8.0, integral_time: float = 0.5) -> YawGains:
     """PI on the heading at ``bandwidth`` rad/s: the yaw is a first-order lag of ~10 ms (sim/yaw.py: J / damping)
     after a gain g = 2 k alpha / damping (rad/s per volt of the half difference), so kp = bandwidth / g puts the
-    crossing there; with the link's delay and the sample (~25 ms) the phase margin is ~65 deg at 8 rad/s."""
+    crossing there; with the link's delay and the sample (~25 ms: 11 deg at 8 rad/s), the yaw's own lag (5 deg)
+    and the integral's (14 deg) the phase margin is about 60 deg."""
     c = yaw_constants(p)
     alpha, _beta = motor_constants(p)
     gain = 2 * c[HALF_TRACK] * alpha / c[DAMPING]

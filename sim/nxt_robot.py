@@ -9,7 +9,9 @@ with the same seed and the same commands at the same ticks they give the same co
 
 The brick's firmware samples its inputs and encoders and applies a new duty once per 1 ms tick
 (reference, sections 5-6): the state is integrated tick by tick (sim/drivetrain.py: today's model with
-gear backlash, dry friction and battery sag), a duty set between ticks takes effect at the next one,
+gear backlash, dry friction and battery sag, for the wheels' common motion; sim/yaw.py: the turn the two
+motors' difference makes, each wheel's motor at its own port's duty), a duty set between ticks takes effect
+at the next one,
 and a reading returns the last tick's sample.  The tacho counts the motor side of the gear play.
 While ``held`` (a person holds the robot still: calibration, between runs) the body does not move
 and the gyro sees no rate, but its noise and drift go on.

@@ -238,8 +238,8 @@ class NxtPlant(SimPlant):
         if steer == 0.0:
             powers = (self.power, self.power)
         else:
-            powers = (self.quantize(volts + steer)[0], self.quantize(volts - steer)[0])
-            self.last_volts = 0.5 * (self.quantize(volts + steer)[1] + self.quantize(volts - steer)[1])
+            (right, v_right), (left, v_left) = self.quantize(volts + steer), self.quantize(volts - steer)
+            powers, self.last_volts = (right, left), 0.5 * (v_right + v_left)
         self.steer_volts = float(steer)
         for port, power in zip(WHEEL_PORTS, powers, strict=True):
             self.robot.schedule_duty(port, power, arrives)

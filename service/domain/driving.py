@@ -23,6 +23,7 @@ from sim.drive import DriveLimits, check_command
 from sim.errors import ParameterError
 
 from ..errors import Conflict
+from ..hardware import HardwareError
 from ..runs import RunManager
 
 SOURCES = ("rest", "dashboard", "gamepad", "foxglove")
@@ -54,7 +55,10 @@ class Driving:
             raise Conflict(f"the live controller (kind {law.kind}) has no wheel loop to drive with: the paper's "
                            "PID holds the body angle only; design the balancing controller (kind balance) on an "
                            "NXT plant to drive")
-        run.drive(v, w)
+        try:
+            run.drive(v, w)
+        except HardwareError as exc:                 # the run is between its start and its loop, or ending
+            raise Conflict(f"the run cannot take a drive command now: {exc}") from exc
         with self._lock:
             self.commands += 1
             self.last = {"speed": v, "turn": w, "source": source, "run": run.id, "at": time.time()}

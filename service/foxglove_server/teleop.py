@@ -67,6 +67,9 @@ class Teleop:
             self.refused += 1
             self._status(f"drive refused: {exc.field}: {exc.message}" if isinstance(exc, SimError) else
                          f"drive refused: {exc}")
+        except Exception:  # noqa: BLE001 - the SDK's thread must not die of it; the dead-man stops the robot
+            self.refused += 1
+            log.exception("a drive message failed")
 
     def info(self) -> dict[str, Any]:
         with self._lock:
