@@ -28,12 +28,15 @@ TURN_RATE = 1.0                    # rad/s
 RESEND = 0.1                       # s between the stick's commands
 
 
+STICK = httpx.Client(timeout=5.0)   # one kept-alive connection, as a page's fetches have: less latency, less jitter
+
+
 def hold(url: str, speed: float, turn: float, seconds: float) -> None:
     """Send the command every RESEND s for ``seconds``, the next command due when they are over: a command is
     in force from its arrival to the next one's, so the last resend must not push the next one later."""
     end = time.monotonic() + seconds
     while True:
-        r = httpx.put(url + "/api/drive", json={"speed": speed, "turn": turn})
+        r = STICK.put(url + "/api/drive", json={"speed": speed, "turn": turn})
         r.raise_for_status()
         left = end - time.monotonic()
         if left <= RESEND:

@@ -52,6 +52,11 @@ HYPOTHESES = 5
 OFFSET_GAP = np.array([0.0, -1.0, 1.0, 0.0, 0.0])
 OFFSET_COULOMB = np.array([0.0, 0.0, 0.0, -1.0, 1.0])
 ONE_DEGREE = math.pi / 180.0
+# V: while driving, a braking torque crosses the play to the back flank only when worth this much more than
+# the switch: fourteen 30 s drives at 0.2 m/s on the simulated Table 1 robot (4.5 ms link) leaned up to 5.9
+# deg without it (two over 5), up to 4.6 with 0.15 V at the same p95 (0.9 deg), up to 4.2 with 0.3 V at a
+# higher p95 (1.1 deg); standing still (no drive) nothing changes
+CRUISE_HYSTERESIS = 0.15
 
 
 @compiled
@@ -181,17 +186,21 @@ def compensated_volts(c: Vector, z: Vector, u: float, flank: float, T: float, ca
     crossing the play for (more than ``switch`` V of the motor's); a smaller one is carried where the gears are,
     or, in the gap, the motor side just follows the wheel.  In the gap the voltage stays within ``catch_up`` V
     of ``cruise``, the steady voltage of the speed the robot is driven at (0 balancing in place): a crossing
-    spends at most that much beyond what keeping up with the wheels takes."""
+    spends at most that much beyond what keeping up with the wheels takes, and a torque against the drive is
+    worth a crossing only beyond ``switch`` + CRUISE_HYSTERESIS V (the play's hunting grew with speed)."""
     alpha, beta, half = c[5], c[6], 0.5 * c[GAP]
     rho_dot = z[THETA_DOT] - z[PHI_DOT]
     torque = alpha * u - beta * rho_dot          # what the linear model's motor would pass to the wheel
-    if abs(torque) > alpha * switch:
+    threshold = alpha * switch
+    if torque * cruise < 0.0:                    # driving: braking torques cross the play only when worth more
+        threshold += alpha * CRUISE_HYSTERESIS
+    if abs(torque) > threshold:
         flank = _sign(torque)
     if z[MODE] == flank or half <= 0.0:          # on that flank: cancel the Coulomb friction
         w = z[OMEGA_M] if z[OMEGA_M] != 0.0 else flank
         return u + c[COULOMB] * _sign(w) / alpha, flank
     delta = z[PSI_M] - (z[THETA] - z[PHI])
-    if abs(torque) <= alpha * switch:            # not worth crossing for: the motor side follows the wheel
+    if abs(torque) <= threshold:                 # not worth crossing for: the motor side follows the wheel
         w = rho_dot
     else:
         w = rho_dot + (flank * half - delta) / T # reach that flank within a sample
