@@ -140,7 +140,11 @@ def test_sigkill_of_the_loop_process_leaves_the_motors_off_and_the_service_runni
         run = core.start_run(RunRequest(phi0=math.radians(0.6)))
         time.sleep(1.0)
         brick = _brick(core.status()["loop"])
-        before = brick.motor_duties()
+        # the duties over 50 ms: a balancing robot's command rounds to 0 % now and then (seen once, both wheels)
+        before: list[float] = []
+        for _ in range(10):
+            before += brick.motor_duties()
+            time.sleep(0.005)
         pid = core.status()["loop"]["pid"]
         os.kill(pid, signal.SIGKILL)
         killed = time.monotonic()

@@ -216,13 +216,15 @@ class FillingDisk(io.FileIO):
 
     room = 1 << 30
     full_after = 1e9
+    full_at = math.inf              # monotonic time from which it is full (a test sets it once samples flow)
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.opened = time.monotonic()
 
     def write(self, data):
-        if self.tell() + len(data) > self.room or time.monotonic() - self.opened > self.full_after:
+        now = time.monotonic()
+        if self.tell() + len(data) > self.room or now - self.opened > self.full_after or now > self.full_at:
             raise OSError(errno.ENOSPC, "No space left on device")
         return super().write(data)
 
@@ -304,8 +306,12 @@ def test_a_run_whose_disk_stayed_full_downloads_as_a_readable_file(client, monke
         return _opener(FullDisk)(path, mode) if "w" in mode else builtins.open(path, mode, *a, **k)
     monkeypatch.setattr(recorder, "open", _opener(FillingDisk), raising=False)
     monkeypatch.setattr(mcap_files, "open", disk_full_for_writing, raising=False)
-    monkeypatch.setattr(FillingDisk, "full_after", 1.0)
     run_id = client.post("/api/runs", json={"duration": 2.0}).json()["id"]
+    # full 0.6 s after the first samples (the recorder flushes every 0.5 s): timed from the open of the file, a
+    # start slowed by a loaded machine filled it before any sample was written (seen once under -n 2)
+    while (client.get("/api/status").json().get("last_sample") or {}).get("k", -1) < 10:
+        time.sleep(0.01)
+    monkeypatch.setattr(FillingDisk, "full_at", time.monotonic() + 0.6)
     info = wait_ended(client.get, run_id)
     assert info["recording"] == "failed" and "could not repair" in info["recording_error"]
     path = client.app.state.core.store.path(run_id)
@@ -316,7 +322,7 @@ def test_a_run_whose_disk_stayed_full_downloads_as_a_readable_file(client, monke
         reader = make_reader(io.BytesIO(r.content))
         states = [m for _s, c, m in reader.iter_messages() if c.topic == "/pendulum/state"]
         ks = [json.loads(m.data)["k"] for m in states]
-        assert ks and ks == list(range(len(ks))) and len(ks) < 100   # the first second's, of 200 samples
+        assert ks and ks == list(range(len(ks))) and len(ks) < 200   # cut mid-run: some of the 200 samples
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         assert "recording stopped mid-run" in meta["recording_cut"]["message"]
         assert meta["summary"]["recording"] == "failed"
