@@ -101,8 +101,8 @@ function padRelease() {
 
 export function wireDrive() {
   document.addEventListener("keydown", (ev) => {
-    if (!(ev.code in KEYS) || typing(ev)) return;
-    ev.preventDefault();                                     // (arrow keys would scroll the page)
+    if (!(ev.code in KEYS) || typing(ev) || !state.run || !drive.available) return;
+    ev.preventDefault();                                     // driving: the arrow keys do not scroll the page
     drive.held.add(ev.code);
   });
   document.addEventListener("keyup", (ev) => { drive.held.delete(ev.code); });
