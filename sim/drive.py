@@ -90,12 +90,10 @@ class DriveReference:
         self.command_at = -math.inf       # loop time of the last command
         self.refs = DriveRefs()
         self._limited = [0.0, 0.0]        # the rate-limited speed and turn, before the low-pass
-        self.commanded = False            # a command was ever given this run
 
     def set_command(self, speed: float, turn: float, at: float) -> None:
         self.command = (float(speed), float(turn))
         self.command_at = float(at)
-        self.commanded = True
 
     def set_limits(self, limits: DriveLimits) -> None:
         self.limits = limits
@@ -124,9 +122,6 @@ class DriveReference:
         heading = r.heading + 0.5 * T * (r.turn + turn)
         self.refs = DriveRefs(speed, turn, theta, heading)
         return self.refs
-
-    def moving(self) -> bool:
-        return self.refs.speed != 0.0 or self.refs.turn != 0.0 or any(self._limited)
 
 
 def steady_volts(p: PhysicalParams, theta_dot: float) -> float:

@@ -541,7 +541,10 @@ def test_arrow_keys_drive_the_emulated_robot_and_letting_go_stops_it(browser, tm
         pg.close()
     finally:
         s.stop()
-    assert errors == [] and info["end_reason"] == "stopped"
+    if info["end_reason"] != "stopped":                  # the run's file kept for a look (a fall seen once)
+        OUTPUT.mkdir(exist_ok=True)
+        (OUTPUT / "dashboard-drive-ended-early.mcap").write_bytes(data)
+    assert errors == [] and info["end_reason"] == "stopped", info["end_message"]
     states = mcap_topic(data, "/pendulum/state")
     assert max(st["ref_speed"] for st in states) == pytest.approx(0.3, rel=0.01)
     assert max(st["ref_turn"] for st in states) > 1.5                     # A held 1.5 s: up to 2 rad/s
