@@ -153,6 +153,11 @@ def trapezoid(phi: float, rate: float, last_rate: float, dt: float) -> float:
     return phi + 0.5 * (rate + last_rate) * dt
 
 
+def mean_tacho(right: int, left: int) -> float:
+    """The wheels' mean tacho, deg, as theta is made of (whole degrees while they agree, else halves)."""
+    return right if right == left else 0.5 * (right + left)
+
+
 @compiled
 def wheel_angle(tacho_deg: float, phi: float) -> float:
     """theta from the tacho (motor shaft relative to the body) and phi: theta = tacho + phi."""

@@ -208,7 +208,7 @@ class NxtRobot:
         constants = self._turning_constants if turning else self.constants
         theta0, heading0 = float(s[drivetrain.THETA]), float(y[yaw.YAW])
         self.applied, self.terminal_mv = drivetrain.robot_tick(constants, s, mean, self.battery_mv, self.tick)
-        v_max = 0.001089 * self.terminal_mv - 0.625                    # sim/nxt_io.py's full-PWM voltage
+        v_max = max_motor_voltage(self.terminal_mv)
         yaw.yaw_tick(self.yaw_constants, y, k_right * right * v_max, k_left * left * v_max,
                      float(s[drivetrain.OMEGA_M]), self.tick)
         ds = self.params.R * (float(s[drivetrain.THETA]) - theta0)

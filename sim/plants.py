@@ -30,7 +30,7 @@ from . import dynamics
 from .dynamics import Vector
 from .errors import ParameterError
 from .nxt_host import NxtHostEstimator
-from .nxt_io import battery_reading_mv, max_motor_voltage, power_for_volts, volts_for_power
+from .nxt_io import battery_reading_mv, max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
 from .nxt_robot import BATTERY_DEFAULT_MV, WHEEL_PORTS, GyroConfig, NxtRobot
 from .odometry import Odometry
 from .params import LinearReducedModel, PhysicalParams, linear_model_from_params
@@ -257,7 +257,7 @@ class NxtPlant(SimPlant):
         raw = self.robot.gyro_counts()
         # the encoders count the motor sides (their common motion and the yaw's share), in whole degrees
         right, left = (int(math.floor(self.robot.motor_angle_deg(port))) for port in WHEEL_PORTS)
-        tacho = right if right == left else 0.5 * (right + left)
+        tacho = mean_tacho(right, left)
         phi_hat, rate, theta_hat, theta_dot = self.host.update(self.t, raw, tacho)
         x, y, heading = self.odometry.update(right, left, phi_hat)
         self._last_reading = Reading(phi_hat, rate, theta_hat, theta_dot, raw, tacho, self.battery_mv, (right, left),

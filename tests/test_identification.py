@@ -14,7 +14,7 @@ from sim.drivetrain import lying_constants, open_circuit_mv, robot_constants
 from sim.errors import ParameterError
 from sim.excitation import Excitation
 from sim.identify import Recording, fit_gear_play, fit_motor_test
-from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
+from sim.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
 from sim.nxt_robot import NxtRobot
 from sim.params import table1
 from sim.profile import Provenance, RobotProfile, rehearsal_robot
@@ -402,7 +402,7 @@ class BrickCycle:
         raw = self.robot.gyro_counts()
         self.robot.step()
         right, left = math.floor(self.robot.motor_angle_deg(1)), math.floor(self.robot.motor_angle_deg(2))
-        tacho = right if right == left else 0.5 * (right + left)
+        tacho = mean_tacho(right, left)
         battery = self.robot.battery_level_mv()
         phi, rate, theta, theta_dot = self.host.update(self.k * 0.01, raw, tacho)
         heading = self.odometry.update(right, left, phi)[2]

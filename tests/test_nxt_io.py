@@ -75,7 +75,7 @@ def test_the_simulated_plant_and_the_emulated_brick_are_the_same_robot():
         right = _reply(brick, P.get_output_state(P.PORT_B)).rotation_count
         left = _reply(brick, P.get_output_state(P.PORT_C)).rotation_count
         assert (raw, (right, left), battery) == (sim_reading.gyro_raw, sim_reading.tachos, sim_reading.battery_mv), k
-        phi, rate, theta, _ = host.update(k * T, raw, right if right == left else 0.5 * (right + left))
+        phi, rate, theta, _ = host.update(k * T, raw, nxt_io.mean_tacho(right, left))
         assert emulated.step(phi, rate, theta, battery) == u
         due = (robot.ticks - battery_tick) * nxt_io.TICK >= 1.0 - 1e-9
         clock.t = start + k * T + delay                        # the motor telegram arrives a link delay later

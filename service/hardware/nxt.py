@@ -22,7 +22,7 @@ from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport
 from sim.models import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
-from sim.nxt_io import max_motor_voltage, power_for_volts, volts_for_power
+from sim.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
 from sim.odometry import Odometry
 from sim.params import table1
 
@@ -116,7 +116,7 @@ class NxtHardware:
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
         right = self.tacho_signs[0] * sensors.tacho_right
         left = self.tacho_signs[1] * (sensors.tacho_left if sensors.tacho_left is not None else sensors.tacho_right)
-        tacho = right if right == left else 0.5 * (right + left)
+        tacho = mean_tacho(right, left)
         phi, rate, theta, theta_dot = self.host.update(time.perf_counter(), sensors.gyro_raw, tacho)
         theta_dot = 0.0 if math.isnan(theta_dot) else theta_dot
         self._state = np.array([phi, rate, theta, theta_dot])
