@@ -2,11 +2,12 @@
 
 1,000 Monte Carlo runs x 30 s of the default balancing design on the `nxt` physics (T0 = 10 ms, the
 drivetrain at 1 ms ticks) over the extended spread (gear play 0-4 deg, Coulomb 0-0.02 N m, static 1-2 x,
-plus battery, mass, delay and sensor spreads) through the compiled kernel, against baselines measured in
-the same run: the step-by-step NxtPlant + BalanceController (sim/simulate.py, simulate_balance) for a
-few runs, and the kernel with the linear law alone (the balancer without its gearbox part, whose cost
-is the robot's physics only).  Target (issue 17): >= 95 % stay up, p95 |phi| <= 1 deg, 1,000 x 30 s in
-<= 3 s on this 2-core machine.
+plus battery, mass, delay and sensor spreads) through the lane kernel (sim/balance_lanes.py), against
+baselines measured in the same run: the scalar kernel it replaced (sim/batch_kernel.py run_balance_batch)
+on the same robots (the results must be identical), the step-by-step NxtPlant + BalanceController
+(sim/simulate.py, simulate_balance) for a few runs, and the kernels with the linear law alone (the balancer
+without its gearbox part, whose cost is the robot's physics only).  Targets: issue 17 >= 95 % stay up,
+p95 |phi| <= 1 deg; issue 21 1,000 x 30 s in <= 0.5 s.
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_robustness
 """
@@ -16,8 +17,11 @@ import math
 import statistics
 import time
 
+import numpy as np
+
 from sim import robustness
 from sim.balance import design_lqr
+from sim.batch_kernel import run_balance_batch
 from sim.nxt_host import offset_tracking_alpha
 from sim.params import table1
 from sim.plants import NxtConfig, make_plant
@@ -45,6 +49,24 @@ def show(name: str, seconds: float, r: robustness.Robustness) -> None:
               f"p95; Coulomb {f['coulomb_error_median'] * 1e3:.1f} mN m median, {f['coulomb_error_p95'] * 1e3:.1f} p95")
 
 
+def kernels_side_by_side(name: str, design) -> float:
+    """The lane and the scalar kernel on the same 1,000 robots: seconds each, and whether they agree."""
+    conditions = robustness.draw(1000, robustness.Spread(), design, np.random.default_rng(0))
+    t0 = time.perf_counter()
+    scalar = robustness.run(design, conditions, 30.0, kernel=run_balance_batch)
+    scalar_s = time.perf_counter() - t0
+    lanes_s = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        lanes = robustness.run(design, conditions, 30.0)
+        lanes_s.append(time.perf_counter() - t0)
+    same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(lanes, scalar, strict=True))
+    best = statistics.median(lanes_s)
+    print(f"{name}: lane kernel {best:.2f} s (median of 3), scalar kernel {scalar_s:.2f} s on the same robots: "
+          f"{scalar_s / best:.2f} x; results {'identical' if same else 'DIFFER'}")
+    return best
+
+
 def main() -> None:
     p = table1()
     design, linear = design_lqr(p), design_lqr(p, gearbox=False)
@@ -68,8 +90,10 @@ def main() -> None:
     show("default balancer (gearbox part), kernel", quiet_s, quiet)
     show("linear law alone (the physics' own cost), kernel", linear_s, lin)
     print(f"default balancer: {per_run * 1000 / quiet_s:.0f} x the step-by-step baseline, {quiet_s / linear_s:.1f} x "
-          f"the linear law's kernel; target <= 3 s -> {'met' if quiet_s <= 3 else 'NOT met'}; compile/cache load "
-          f"{compile_s:.2f} s")
+          f"the linear law's kernel; compile/cache load {compile_s:.2f} s")
+    lanes_s = kernels_side_by_side("default balancer", design)
+    kernels_side_by_side("linear law alone", linear)
+    print(f"issue 21 target 1,000 x 30 s <= 0.5 s -> {'met' if lanes_s <= 0.5 else 'NOT met'} ({lanes_s:.2f} s)")
 
 
 if __name__ == "__main__":

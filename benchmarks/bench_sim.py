@@ -5,7 +5,9 @@
    python-control's input_output_response on the same closed loop, final
    states compared, speed ratio printed (target: ours >= 20x faster).
 2. 10,000 closed-loop runs (discrete PID, full model, 5 s, T0 = 0.1 s, 1 ms
-   inner step) through the batch kernel (target: <= 3 s).
+   inner step): the lane kernel (sim/batch_lanes.py, what simulate_batch runs)
+   against the scalar kernel it replaced (sim/batch_kernel.py run_batch) on the
+   same inputs, in the same run (issue 21's target: <= 0.4 s).
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_sim
 """
@@ -18,9 +20,11 @@ import control
 import numpy as np
 
 from sim.batch import simulate_batch
+from sim.batch_kernel import run_batch
 from sim.design import PoleSpec, design_continuous, design_discrete
+from sim.dynamics import FULL_V, REDUCED, full_constants
 from sim.params import model_preset, table1
-from sim.simulate import continuous_closed_loop, simulate_continuous
+from sim.simulate import DEFAULT_FALL_LIMIT, continuous_closed_loop, simulate_continuous
 
 
 def timed(fn, repeat):
@@ -71,11 +75,20 @@ def bench_batch() -> None:
     for fidelity, kw in (("full", {"params": p}), ("reduced", {"model": m})):
         res, med, mn = timed(lambda f=fidelity, kw=kw: simulate_batch(f, gains, phi0=phi0, phi_dot0=phi_dot0,
                                                                       duration=5.0, sample_time=0.1,
-                                                                      inner_step=1e-3, **kw), 3)
+                                                                      inner_step=1e-3, **kw), 5)
+        kind, plant = (FULL_V, np.tile(full_constants(p), (10_000, 1))) if fidelity == "full" else \
+            (REDUCED, np.tile([m.a21, m.b2, 0.0, 0.0], (10_000, 1)))
+        args = (kind, plant, np.tile([gains.q0, gains.q1, gains.q2, gains.gamma], (10_000, 1)),
+                np.column_stack([phi0, phi_dot0]), 0.1, 100, -1.0, DEFAULT_FALL_LIMIT, 50)
+        ref, ref_med, ref_min = timed(lambda a=args: run_batch(*a), 3)
+        err = float(np.max(np.abs(ref[0] - res.final_state)))
         steps = 10_000 * 5000
         print(f"== 10,000 runs x 5 s, T0 = 0.1 s, 1 ms inner step, {fidelity} model, no output limit")
-        print(f"batch kernel: median {med:6.2f} s  min {mn:6.2f} s  (target <= 3 s); "
+        print(f"lane kernel (simulate_batch): median {med:6.3f} s  min {mn:6.3f} s  "
               f"{steps / med / 1e6:6.1f} M RK4 steps/s; {int(res.fell.sum())} of 10,000 fell")
+        print(f"scalar kernel (run_batch):    median {ref_med:6.3f} s  min {ref_min:6.3f} s")
+        print(f"lanes vs scalar: {ref_med / med:4.1f} x; max |final state difference| {err:.1e}; "
+              f"target <= 0.4 s -> {'met' if med <= 0.4 else 'NOT met'}")
     print(f"(one-off JIT compile/cache load: {compile_s:.2f} s)")
 
 

@@ -3,7 +3,9 @@
 Each run has its own plant numbers (a21, b2 for ``reduced``; the mass-matrix
 terms for ``full``), discrete gains and initial state.  The discrete law (68)
 runs every T0, the command is held, and the plant is integrated by RK4 at a
-fixed inner step.  Used for regions of attraction and R/L sweeps.
+fixed inner step.  Used for regions of attraction and R/L sweeps.  The runs go
+through the lane kernel (sim/batch_lanes.py), which tests hold to the scalar
+reference kernel (sim/batch_kernel.py ``run_batch``) to 1e-9.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .batch_kernel import run_batch
+from .batch_lanes import run_batch_lanes
 from .discretize import check_sample_time
 from .dynamics import FULL_V, REDUCED
 from .errors import ParameterError
@@ -95,7 +97,7 @@ def simulate_batch(fidelity: str, gains: DiscreteGains | dict[str, ArrayLike], *
         raise ParameterError("u_limit", f"must be a positive number or omitted; got {u_limit!r}")
     samples = int(round(duration / T))
     sub = max(1, int(round(T / inner_step)))
-    final, fell_at, peak = run_batch(
+    final, fell_at, peak = run_batch_lanes(
         kind, plant, np.column_stack([G["q0"], G["q1"], G["q2"], G["gamma"]]),
         np.column_stack([X0["phi0"], X0["phi_dot0"]]), T, sub,
         -1.0 if u_limit is None else float(u_limit), float(fall_limit), samples)

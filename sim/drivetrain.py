@@ -33,6 +33,7 @@ import numpy as np
 from .dynamics import NXT, Vector, nxt_accelerations, nxt_constants, rk4
 from .jit import compiled
 from .params import PhysicalParams
+from .vector_math import cos, sin
 
 # robot constants: nxt_constants (8) and then
 GAP, COULOMB, STATIC, ROTOR, RM, KB, R_BATTERY, I_IDLE, EVENT_TOLERANCE, STRENGTH = 8, 9, 10, 11, 12, 13, 14, 15, 16, 17
@@ -85,7 +86,7 @@ def free_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float) 
     """(phi_ddot, theta_ddot) of body and wheels with no torque through the gears (in the gap): the mass
     matrix without the rotors, the wheel-floor friction only."""
     a, b, c, mgl, fw = p[0], p[1], p[2], p[3], p[7]
-    s, co = math.sin(phi), math.cos(phi)
+    s, co = sin(phi), cos(phi)
     m11, m12, m22 = a, c * co, b
     r1 = -2 * fw * theta_dot + c * phi_dot * phi_dot * s
     r2 = mgl * s
@@ -112,7 +113,7 @@ def stuck_motion(p: Vector, phi: float, phi_dot: float, volts: float) -> tuple[f
     """The drivetrain locked to the body by static friction: (the common angular acceleration, the friction
     torque per motor that keeps it locked).  The robot is one rigid body then; the motor's torque is internal."""
     a, b, c, mgl, alpha, fw = p[0], p[1], p[2], p[3], p[5], p[7]
-    s, co = math.sin(phi), math.cos(phi)
+    s, co = sin(phi), cos(phi)
     r1 = 2 * alpha * volts - 2 * fw * phi_dot + c * phi_dot * phi_dot * s
     r2 = -2 * alpha * volts + mgl * s
     acc = (r1 + r2) / (a + b + 2 * c * co)
@@ -187,7 +188,7 @@ STOP, PULL, SLIP, MEET = 0, 1, 2, 3
 def _impact(p: Vector, x: Vector, flank: float) -> None:
     """The motor side meets a flank: one plastic impact, the generalized momentum (the rotors') conserved."""
     a, b, c, jm2 = p[0], p[1], p[2], p[4]
-    co = math.cos(x[PHI])
+    co = cos(x[PHI])
     p_theta = a * x[THETA_DOT] + c * co * x[PHI_DOT] + jm2 * x[OMEGA_M]
     p_phi = c * co * x[THETA_DOT] + b * x[PHI_DOT] - jm2 * x[OMEGA_M]
     m11, m12, m22 = a + jm2, c * co - jm2, b + jm2

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from .jit import compiled
 from .params import LinearReducedModel, PhysicalParams
+from .vector_math import cos, sin
 
 REDUCED, FULL_V, FULL_U, NXT = 0, 1, 2, 3
 
@@ -78,13 +79,13 @@ def _full(p: Vector, s: float, co: float, phi_dot: float, u: float) -> tuple[flo
 @compiled
 def decoupling_force(p: Vector, phi: float, phi_dot: float, v: float) -> float:
     """Eq. (24): the force u on the wheel coordinate that makes theta_ddot equal v (p = full constants)."""
-    return _decoupling(p, math.sin(phi), math.cos(phi), phi_dot, v)
+    return _decoupling(p, sin(phi), cos(phi), phi_dot, v)
 
 
 @compiled
 def full_accelerations(p: Vector, phi: float, phi_dot: float, u: float) -> tuple[float, float]:
     """Eq. (17): (phi_ddot, theta_ddot) of the full model for the generalized force u, N m."""
-    return _full(p, math.sin(phi), math.cos(phi), phi_dot, u)
+    return _full(p, sin(phi), cos(phi), phi_dot, u)
 
 
 @compiled
@@ -97,7 +98,7 @@ def nxt_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float, v
       F_phi = -2 alpha V + 2 beta th_d - 2 beta phi_d
     """
     a, b, c, mgl, jm2, alpha, beta, fw = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
-    s, co = math.sin(phi), math.cos(phi)
+    s, co = sin(phi), cos(phi)
     m11, m12, m22 = a + jm2, c * co - jm2, b + jm2
     f_th = 2 * alpha * volts - 2 * (beta + fw) * theta_dot + 2 * beta * phi_dot
     f_phi = -2 * alpha * volts + 2 * beta * theta_dot - 2 * beta * phi_dot
@@ -120,10 +121,10 @@ def accelerations(kind: int, p: Vector, phi: float, phi_dot: float, theta_dot: f
                   command: float) -> tuple[float, float]:
     """(phi_ddot, theta_ddot) of plant ``kind`` (REDUCED, FULL_V, FULL_U, NXT) for its command."""
     if kind == REDUCED:
-        return p[0] * math.sin(phi) + p[1] * math.cos(phi) * command, command
+        return p[0] * sin(phi) + p[1] * cos(phi) * command, command
     if kind == NXT:
         return nxt_accelerations(p, phi, phi_dot, theta_dot, command)
-    s, co = math.sin(phi), math.cos(phi)
+    s, co = sin(phi), cos(phi)
     if kind == FULL_U:
         return _full(p, s, co, phi_dot, command)
     phi_ddot, _ = _full(p, s, co, phi_dot, _decoupling(p, s, co, phi_dot, command))

@@ -5,12 +5,14 @@ and L +-15 %, gear play 0-4 deg, gearbox Coulomb friction 0-0.02 N m and static 
 link delay 0-2x the design's, a gyro calibrated up to +-1 count off, gyro noise 0.25-0.75 counts and a
 random-walk drift, a start within +-1 deg; PWM and tacho are quantized as always.  The design (its gains,
 estimator and gearbox part) is the nominal one: the runs ask how the loop copes with the robot it was not
-designed for.  The runs go through the compiled kernel ``run_balance_batch`` (sim/batch_kernel.py), which a
-test checks against the step-by-step NxtPlant + BalanceController to 1e-9, noise on.
+designed for.  The runs go through the lane kernel ``run_balance_lanes`` (sim/balance_lanes.py: blocks of robots
+on the vector units), which tests hold to the scalar kernel ``run_balance_batch`` (sim/batch_kernel.py) bit for
+bit, and that one to the step-by-step NxtPlant + BalanceController to 1e-9, noise on.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from . import drivetrain
 from .balance import BalanceDesign
+from .balance_lanes import run_balance_lanes
 from .batch_kernel import (
     STAT_COULOMB,
     STAT_GAP,
@@ -25,7 +28,6 @@ from .batch_kernel import (
     STAT_MAX_THETA,
     STAT_P95_PHI,
     STAT_P99_VOLTS,
-    run_balance_batch,
 )
 from .errors import ParameterError
 from .nxt_host import offset_tracking_alpha
@@ -106,8 +108,10 @@ def gyro_matrix(runs: int, gyro: GyroConfig, noise: np.ndarray | None = None,
 
 def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: float,
         fall_limit: float = DEFAULT_FALL_LIMIT, settle_after: float = 2.0,
-        drift_alpha: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel on given conditions: (fell_at, stats (runs, batch_kernel.N_STATS), final state)."""
+        drift_alpha: float | None = None, kernel: Callable[..., Any] = run_balance_lanes,
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel on given conditions: (fell_at, stats (runs, batch_kernel.N_STATS), final state).  ``kernel``:
+    the lane kernel, or sim/batch_kernel.py's scalar ``run_balance_batch`` (the reference; same arguments)."""
     g, est = design.gains, design.estimator
     m = est.model
     if np.max(conditions["delay"]) > 5 * g.sample_time:
@@ -121,24 +125,89 @@ def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: floa
         params, Mc, Mg, base = (gb.parameters(), np.ascontiguousarray(gb.contact_gain),
                                 np.ascontiguousarray(gb.gap_gain), np.ascontiguousarray(gb.constants))
     config = NxtConfig()
-    return run_balance_batch(
+    out: tuple[np.ndarray, np.ndarray, np.ndarray] = kernel(
         c["robot"], c["battery_mv"], c["delay"], c["offset_error"], c["gyro"], c["phi0"], c["seeds"],
         g.law_vector(), np.ascontiguousarray(m.Phi), m.Gamma0[:, 0].copy(), m.Gamma1[:, 0].copy(),
         np.ascontiguousarray(est.M), m.lag, g.sample_time, TICK,
         int(round(check_duration(duration) / g.sample_time)), config.calibration_samples, alpha,
         config.battery_period, fall_limit, settle_after, gb is not None, params, Mc, Mg, base,
         first_tick_at_or_after(g.delay, TICK))
+    return out
+
+
+CHUNK = 250          # robots per chunk: the unit a worker runs; its draws come from its own seed
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One chunk of an estimate: robots ``first`` .. ``first + runs - 1``, drawn from the estimate's seed and the
+    chunk's index alone (numpy's SeedSequence spawn key), so that a result is the same bit for bit however many
+    workers ran which chunks."""
+    index: int
+    first: int
+    runs: int
+    seed: int
+
+    def rng(self) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.index,)))
+
+
+def chunks(runs: int, seed: int, size: int = CHUNK) -> list[Chunk]:
+    """The chunks of an estimate of ``runs`` robots (the last one may be smaller)."""
+    return [Chunk(i, first, min(size, runs - first), seed) for i, first in enumerate(range(0, runs, size))]
+
+
+def draw_chunk(chunk: Chunk, spread: Spread, design: BalanceDesign, p: PhysicalParams | None = None,
+               ) -> dict[str, np.ndarray]:
+    return draw(chunk.runs, spread, design, chunk.rng(), p)
+
+
+def run_chunk(design: BalanceDesign, chunk: Chunk, duration: float, spread: Spread,
+              p: PhysicalParams | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One chunk drawn and run: (fell_at, stats, the robots' drivetrain constants).  What a worker runs."""
+    conditions = draw_chunk(chunk, spread, design, p)
+    fell, stats, _final = run(design, conditions, duration)
+    return fell, stats, conditions["robot"]
+
+
+def check_runs(runs: object) -> int:
+    if isinstance(runs, bool) or not (isinstance(runs, int) and 1 <= runs <= 100_000):
+        raise ParameterError("runs", f"must be an integer within [1, 100000]; got {runs!r}")
+    return runs
+
+
+ChunkRunner = Callable[[list[Chunk]], list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
 
 
 def estimate(design: BalanceDesign, runs: int = 1000, duration: float = 30.0, spread: Spread | None = None,
-             seed: int = 0, p: PhysicalParams | None = None) -> Robustness:
+             seed: int = 0, p: PhysicalParams | None = None, runner: ChunkRunner | None = None) -> Robustness:
     """The fraction of runs that stay up for ``duration`` s, and how the ones that did fare (the 95th
-    percentile over them of each run's p95 |phi|, max |phi|, travel and p99 |volts|)."""
-    if not (isinstance(runs, int) and 1 <= runs <= 100_000):
-        raise ParameterError("runs", f"must be an integer within [1, 100000]; got {runs!r}")
+    percentile over them of each run's p95 |phi|, max |phi|, travel and p99 |volts|).
+
+    The robots come in chunks of CHUNK with their own seeds (``chunks``).  ``runner`` runs a list of chunks
+    (``run_chunk`` on each, anywhere: service/cluster.py sends them to Dask workers); without one, every chunk's
+    robots are drawn here and go through the lane kernel in one call, on every core.  The same seed gives the
+    same result either way, bit for bit."""
+    check_runs(runs)
+    duration = check_duration(duration)
     spread = spread or Spread()
-    conditions = draw(runs, spread, design, np.random.default_rng(seed), p)
-    fell, stats, _ = run(design, conditions, duration)
+    parts = chunks(runs, seed)
+    if runner is None:
+        drawn = [draw_chunk(c, spread, design, p) for c in parts]
+        conditions = {k: np.concatenate([d[k] for d in drawn]) for k in drawn[0]}
+        fell, stats, _ = run(design, conditions, duration)
+        robot = conditions["robot"]
+    else:
+        results = runner(parts)
+        fell = np.concatenate([r[0] for r in results])
+        stats = np.concatenate([r[1] for r in results])
+        robot = np.concatenate([r[2] for r in results])
+    return summarize(design, fell, stats, robot, runs, duration, spread, seed, p)
+
+
+def summarize(design: BalanceDesign, fell: np.ndarray, stats: np.ndarray, robot: np.ndarray, runs: int,
+              duration: float, spread: Spread, seed: int, p: PhysicalParams | None = None) -> Robustness:
+    """The figures of an estimate from its runs' results."""
     up = ~np.isfinite(fell)
     R = (p or table1()).R
 
@@ -148,9 +217,9 @@ def estimate(design: BalanceDesign, runs: int = 1000, duration: float = 30.0, sp
     s = stats[up]
     found = None
     if design.gearbox is not None:
-        robot = conditions["robot"][up]
-        gap_err = np.degrees(np.abs(s[:, STAT_GAP] - robot[:, drivetrain.GAP]))
-        c_err = np.abs(s[:, STAT_COULOMB] - robot[:, drivetrain.COULOMB])
+        kept = robot[up]
+        gap_err = np.degrees(np.abs(s[:, STAT_GAP] - kept[:, drivetrain.GAP]))
+        c_err = np.abs(s[:, STAT_COULOMB] - kept[:, drivetrain.COULOMB])
         found = {"gap_error_deg_median": pct(gap_err, 50), "gap_error_deg_p95": pct(gap_err, 95),
                  "coulomb_error_median": pct(c_err, 50), "coulomb_error_p95": pct(c_err, 95)}
     return Robustness(runs, duration, float(up.mean()), pct(np.degrees(s[:, STAT_P95_PHI]), 95),
