@@ -33,6 +33,7 @@ class Settings:
     shadow: bool = True                                      # step the design model beside each run
     drive_deadman: float = 0.5                               # s a drive command lasts without a fresh one
     loop: str = "thread"                                     # where realtime runs loop: process | thread
+    dask: str | None = None                                  # auto-tune's Dask scheduler (None: a LocalCluster)
     #                                                          (`serve`: process, NXT_BALANCE_LOOP)
 
     @classmethod
@@ -56,6 +57,7 @@ class Settings:
             robot=[r.strip() for r in env.get("NXT_BALANCE_ROBOT", "").split(",") if r.strip()],
             emulated_robot=env.get("NXT_BALANCE_EMULATED_ROBOT") or None,
             drive_deadman=float(env.get("NXT_BALANCE_DRIVE_DEADMAN", "0.5")),
+            dask=env.get("NXT_BALANCE_DASK") or None,
         )
         for key, value in overrides.items():
             if value is not None and value != []:
@@ -70,6 +72,8 @@ class Settings:
             raise ValueError(f"loop must be one of {', '.join(LOOP_PLACES)}; got {self.loop!r}")
         if not 0.05 <= self.drive_deadman <= 10.0:
             raise ValueError(f"drive deadman must be within [0.05, 10] s; got {self.drive_deadman}")
+        if self.dask is not None and not self.dask.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+            raise ValueError(f"dask must be a scheduler address such as tcp://host:8786; got {self.dask!r}")
         if not 0 <= self.foxglove_port <= 65535:
             raise ValueError(f"foxglove port must be within [0, 65535] (0 = off); got {self.foxglove_port}")
         if self.faults and self.plant != "emulated":        # (their syntax: service/hardware/faults.py)

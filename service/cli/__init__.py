@@ -9,7 +9,7 @@ from sim.errors import SimError
 
 from ..errors import Conflict, Unprocessable
 from . import nxt, robot
-from .modeling import add_design_args, cmd_design, cmd_robustness, cmd_simulate
+from .modeling import add_design_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
 
 
 def cmd_reproduce(args) -> int:
@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "from the API: a truth to rehearse bring-up and identification on); random:SEED "
                             "draws one within +-25%% of Table 1 with a 2-4 deg gap; ,gyro=S2 ,gyro_sign=-1 "
                             ",left_sign=-1 ,right_motor=A wire it wrongly on purpose")
+    serve.add_argument("--dask", default=None, metavar="tcp://HOST:8786",
+                       help="run auto-tune jobs on this Dask scheduler (README 'Tuning at scale'); default: a local "
+                            "cluster of one worker process per core, started at the first job")
     serve.add_argument("--loop", choices=("process", "thread"), default=None,
                        help="where the control loop runs: its own process (default; nothing the service does "
                             "can move a deadline, and either side dying leaves the motors off) or a thread of the "
@@ -120,7 +123,33 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--duration", type=float, default=30.0, help="s per run")
     robust.add_argument("--seed", type=int, default=0)
     robust.add_argument("--json", action="store_true")
+    robust.add_argument("--dask", default=None, metavar="tcp://HOST:8786|local",
+                        help="run the chunks on Dask: a scheduler's workers, or local worker processes (default: "
+                             "here, on every core)")
+    robust.add_argument("--workers", type=int, default=None, help="--dask local: worker processes (one per core)")
     robust.set_defaults(func=cmd_robustness, kind="balance")
+
+    tuner = sub.add_parser("tune", help="auto-tune the balancer: LQR weights and T0 for the lowest robust cost")
+    tuner.add_argument("--robot", action="append", default=[], metavar="FILE|NAME=VALUE",
+                       help="the robot profile (TOML; its identified intervals widen the spread) and/or parameters")
+    tuner.add_argument("--candidates", type=int, default=60)
+    tuner.add_argument("--runs", type=int, default=200, help="Monte Carlo robots per candidate")
+    tuner.add_argument("--duration", type=float, default=10.0, help="s per robot (> 2)")
+    tuner.add_argument("--seed", type=int, default=0)
+    tuner.add_argument("--batch", type=int, default=8, help="candidates evaluated at once")
+    tuner.add_argument("--delay", type=float, default=0.003, help="s of link delay to design for")
+    tuner.add_argument("--sample-times", default=None, help="T0 choices, s, comma-separated (default "
+                                                            "0.008,0.01,0.012,0.015)")
+    tuner.add_argument("--cost", action="append", default=[], metavar="NAME=WEIGHT",
+                       help="a weight of the cost: fell (100), p95_phi_deg (1), p99_volts (0.25), travel_m (5)")
+    tuner.add_argument("--dask", default="local", metavar="tcp://HOST:8786|local|none",
+                       help="where the chunks run: a Dask scheduler, local worker processes (default), or none "
+                            "(here, numba's threads)")
+    tuner.add_argument("--workers", type=int, default=None, help="--dask local: worker processes (one per core)")
+    tuner.add_argument("--best", type=int, default=5, help="candidates to list")
+    tuner.add_argument("--out", help="write the whole result (every candidate) to this JSON file")
+    tuner.add_argument("--json", action="store_true")
+    tuner.set_defaults(func=cmd_tune)
 
     brick = sub.add_parser("nxt", help="talk to an NXT brick over USB")
     nxt_sub = brick.add_subparsers(dest="nxt_command", required=True)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -169,12 +171,28 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     ctx = context_of(args, "nxt")
     _out, law = design_law(spec_of(args), ctx)
     assert law is not None
-    result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed)
+    cluster = _cluster(args)
+    t0 = time.perf_counter()
+    if cluster is None:
+        result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed)
+        where = "here (numba's threads, every core)"
+    else:
+        from sim import robustness as mc
+        with cluster:
+            cluster.warm()
+            t0 = time.perf_counter()
+            design = law.balance                          # type: ignore[attr-defined]
+            estimated = mc.estimate(design, args.runs, args.duration, None, args.seed, ctx.params,
+                                    runner=cluster.runner(design, args.duration, mc.Spread(), ctx.params))
+            where = f"on {cluster.workers()} Dask worker(s) of {cluster.address}"
+        result = {"design": law.describe(), "robustness": estimated.as_dict()}
+    seconds = time.perf_counter() - t0
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps({**result, "seconds": seconds}))
         return 0
     _print_law(result["design"])
     _print_robustness(result["robustness"])
+    print(f"  computed in {seconds:.2f} s {where}")
     return 0
 
 
@@ -195,3 +213,107 @@ def _print_robustness(r: dict[str, Any]) -> None:
         print(f"  the balancer's search for the play and friction: off by {found['gap_error_deg_median']:.2f} deg "
               f"(median; p95 {found['gap_error_deg_p95']:.2f}) and {found['coulomb_error_median'] * 1e3:.1f} mN m "
               f"(p95 {found['coulomb_error_p95'] * 1e3:.1f})")
+
+
+def _cluster(args: argparse.Namespace) -> Any:
+    """--dask ADDRESS: that scheduler's workers; --dask local (the default for tune): a LocalCluster here."""
+    from ..cluster import Cluster
+    if args.dask in (None, "none"):
+        return None
+    if args.dask == "local":
+        return Cluster.local(args.workers)
+    return Cluster.connect(args.dask)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Search the balancer's LQR weights and T0 for the lowest robust cost on the robot profile's spread."""
+    from tqdm import tqdm
+
+    from sim.autotune import CostWeights, SearchSpace, TuneSettings, spread_for, tune
+    from sim.errors import ParameterError
+    from sim.robustness import chunks
+
+    from ..settings import Settings
+    profile = Settings(robot=args.robot).robot_profile()
+    p = profile.params()
+    cost: dict[str, float] = {}
+    for item in args.cost:
+        name, _, value = item.partition("=")
+        if name not in CostWeights.__dataclass_fields__:
+            raise ParameterError("cost", f"the cost's weights are {', '.join(CostWeights.__dataclass_fields__)}; "
+                                         f"got {name!r}")
+        try:
+            cost[name] = float(value)
+        except ValueError:
+            raise ParameterError(f"cost.{name}", f"must be a number; got {value!r}") from None
+    space = SearchSpace() if not args.sample_times else SearchSpace(
+        sample_times=tuple(float(t) for t in args.sample_times.split(",")))
+    settings = TuneSettings(args.candidates, args.runs, args.duration, args.seed, args.batch, args.delay,
+                            CostWeights(**cost), space).checked()
+    settings = TuneSettings(**{**settings.__dict__, "spread": spread_for(profile, settings.spread)})
+    n_chunks = len(chunks(settings.runs, settings.seed))
+    bar = tqdm(total=settings.candidates * n_chunks, unit="chunk", desc="tune", disable=args.json or None,
+               dynamic_ncols=True)
+    base = [0]
+
+    def chunk_done(done: int, _total: int) -> None:
+        bar.n = base[0] + done
+        bar.refresh()
+
+    def evaluated(pr: Any) -> None:
+        base[0] = pr.done * n_chunks
+        bar.n = base[0]
+        if pr.best is not None:
+            bar.set_postfix_str(f"best cost {pr.best.cost:.3f} (candidate {pr.best.number})")
+        bar.refresh()
+
+    cluster = _cluster(args)
+    try:
+        if cluster is not None:
+            cluster.warm()
+            evaluate = cluster.estimator(settings.runs, settings.duration, settings.spread, settings.seed, p,
+                                         chunk_done)
+        else:
+            from sim.robustness import estimate
+
+            def evaluate(designs: list[Any]) -> list[Any]:
+                out = []
+                for d in designs:
+                    out.append(estimate(d, settings.runs, settings.duration, settings.spread, settings.seed, p))
+                    chunk_done(len(out) * n_chunks, 0)
+                return out
+        result = tune(p, settings, evaluate, evaluated)
+    finally:
+        bar.close()
+        if cluster is not None:
+            cluster.close()
+    out = result.as_dict(best=args.best)
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=1))
+    if args.json:
+        print(json.dumps({k: v for k, v in out.items() if k != "candidates"}))
+        return 0
+    _print_tune(out, args.best)
+    return 0
+
+
+def _print_tune(out: dict[str, Any], best: int) -> None:
+    s = out["settings"]
+    w = s["cost"]
+    print(f"{out['evaluated']} candidates x {s['runs']} robots x {s['duration']:g} s; cost = {w['fell']:g} x fell + "
+          f"{w['p95_phi_deg']:g} x p95|phi| (deg) + {w['p99_volts']:g} x p99|V| (V) + {w['travel_m']:g} x travel (m)")
+
+    def line(c: dict[str, Any]) -> str:
+        f = c["figures"] or {}
+        weights = ", ".join(f"{k} {v:.3g}" for k, v in c["weights"].items())
+        return (f"  #{c['number']:<4d} cost {c['cost']:.3f}: fell {f.get('fell', 0):.1%}, p95|phi| "
+                f"{f.get('p95_abs_phi_deg', 0):.3f} deg, p99|V| {f.get('p99_abs_volts', 0):.2f} V, travel "
+                f"{f.get('p95_travel_m', 0) * 100:.1f} cm | T0 {c['sample_time'] * 1e3:g} ms, r {c['r']:.3g}, {weights}"
+                + (" [Pareto]" if c["pareto"] else ""))
+    if out["baseline"] is not None:
+        print("the design in use (candidate 0):")
+        print(line(out["baseline"]))
+    print(f"the best {min(best, len(out['best']))}:")
+    for c in out["best"]:
+        print(line(c))
+    print(f"Pareto front: {len(out['pareto'])} candidates (fell, p95|phi|, p99|V|, travel)")

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+from sim.autotune import TuneSettings
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
 from sim.drive import DriveLimits
 from sim.excitation import Excitation
@@ -31,6 +32,7 @@ from ..runs import RunManager, RunStore
 from ..settings import Settings
 from ..telemetry import TelemetryHub
 from . import commissioning, replay
+from .autotune import TuneJobs
 from .compute_pool import ComputePool
 from .driving import Driving
 from .identification import Identification
@@ -64,6 +66,9 @@ class ServiceCore:
         self.extras: dict[str, Callable[[], Any]] = {}         # more status: name -> what to show
         self.store.rebuild_index()
         self.identification = Identification(self.store)
+        self._cluster: Any = None
+        self._cluster_lock = threading.Lock()
+        self.autotune = TuneJobs(self.hub, self.cluster, self._why_no_tune)
         self.driving = Driving(self.runs, lambda: self.tuner.law, DriveLimits(deadman=settings.drive_deadman))
 
     def context(self) -> LoopContext:
@@ -209,6 +214,38 @@ class ServiceCore:
         law = self.modeling.candidate(candidate, ctx) if candidate is not None else self.tuner.law
         return self.modeling.robustness(law, ctx, runs, duration, seed, running=self.runs.active is not None)
 
+    # -- auto-tune ------------------------------------------------------------------------------
+    def cluster(self) -> Any:
+        """The Dask cluster the tuner's chunks run on (service/cluster.py): ``--dask ADDRESS``'s scheduler, or a
+        LocalCluster of one worker process per core, started at the first job (seconds) and kept."""
+        from ..cluster import Cluster
+        with self._cluster_lock:
+            if self._cluster is None:
+                address = self.settings.dask
+                self._cluster = Cluster.connect(address) if address else Cluster.local()
+                self._cluster.warm()
+            return self._cluster
+
+    def _why_no_tune(self) -> str | None:
+        run = self.runs.active
+        if run is not None:
+            return (f"auto-tune takes every core, and run {run.id} needs one to keep its deadlines: stop the run "
+                    f"first")
+        return None
+
+    def start_tune(self, settings: TuneSettings) -> dict[str, Any]:
+        with self.lock:
+            return self.autotune.start(settings, self.robot.profile, self.context()).as_dict(full=False)
+
+    def apply_tune(self, job_id: str, number: int, force: bool) -> dict[str, Any]:
+        """A candidate of a job made the live controller: designed again on the live profile, checked and
+        journaled (source "tune"; undo: POST /api/controller/undo)."""
+        job, c = self.autotune.candidate(job_id, number)
+        _out, law = self.modeling.design(self.autotune.spec_of(job, c), self.context())
+        assert law is not None
+        entry = self.tuner.change(law, "tune", force)
+        return {**self.tuner.as_dict(), "applied": entry.as_dict(), "candidate": c.as_dict()}
+
     # -- runs -----------------------------------------------------------------------------------
     def start_run(self, request: RunRequest, plant: PlantConfig | None = None,
                   law: tuple[ControlLaw, bool] | None = None) -> RunInfo:
@@ -216,6 +253,7 @@ class ServiceCore:
         PUT /api/controller would), all checked before anything changes."""
         with self.lock:
             self.runs.check_startable()
+            self.autotune.check_no_job("a run")
             target = plant or self.plant.config
             if plant is not None:
                 plant.validate()
@@ -261,6 +299,7 @@ class ServiceCore:
                            self.tuner.last_of_kind, self.modeling.candidate, design, adjust)
         with self.lock:
             self.runs.check_startable()
+            self.autotune.check_no_job("a replay")
             self.runs.check_request(plan.request, plan.plant, plan.law.sample_time)
             geometry = plan.plant.params() or table1()
             metadata = {**self._run_metadata(), **plan.metadata}
@@ -301,6 +340,11 @@ class ServiceCore:
         self.runs.shutdown(self.plant.hardware, timeout)
         self.plant.close()
         self.modeling.close()
+        self.autotune.close()
+        with self._cluster_lock:
+            cluster, self._cluster = self._cluster, None
+        if cluster is not None:
+            cluster.close()
 
 
 __all__ = ["JournalEntry", "ServiceCore"]

@@ -158,7 +158,8 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
                                      shadow=getattr(args, "shadow", None), robot=getattr(args, "robot", []),
                                      emulated_robot=getattr(args, "emulated_robot", None),
                                      loop=getattr(args, "loop", None),
-                                     drive_deadman=getattr(args, "drive_deadman", None))
+                                     drive_deadman=getattr(args, "drive_deadman", None),
+                                     dask=getattr(args, "dask", None))
         FaultSpec.parse(settings.faults)
         cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))
     except ValueError as exc:

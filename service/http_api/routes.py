@@ -34,6 +34,8 @@ from ..requests.schemas import (
     RobustnessRequest,
     RunStartRequest,
     SimulateRequest,
+    TuneApplyRequest,
+    TuneRequest,
     UndoRequest,
 )
 from .security import bearer, openapi_responses, token_matches
@@ -212,6 +214,36 @@ def undo(body: UndoRequest | None = None, c: ServiceCore = Depends(core)) -> dic
              summary="Monte Carlo robustness of the live balancing design (fraction up, p95 |phi|, p95 travel)")
 async def robustness(body: RobustnessRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
     return await asyncio.to_thread(commands.robustness, c, body or RobustnessRequest())
+
+
+TuneId = PathParam(..., pattern=r"^tune-[0-9]{1,9}$", description="an auto-tune job's id (tune-N)")
+
+
+@router.post("/tune", status_code=202, summary="Start an auto-tune job: the balancer's weights and T0 searched for the "
+                                               "lowest robust cost (progress: \"tune\" messages on the WebSocket)")
+def start_tune(body: TuneRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.start_tune(commands.tune_settings(body or TuneRequest()))
+
+
+@router.get("/tune", summary="Every auto-tune job of this service, newest first (without their candidates)")
+def list_tunes(c: ServiceCore = Depends(core)) -> list[dict[str, Any]]:
+    return [j.as_dict(full=False) for j in reversed(list(c.autotune.jobs.values()))]
+
+
+@router.get("/tune/{job_id}", summary="One auto-tune job: progress, the best candidates, the Pareto front")
+def get_tune(job_id: str = TuneId, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.autotune.get(job_id).as_dict()
+
+
+@router.delete("/tune/{job_id}", summary="Cancel an auto-tune job (it stops within a chunk; what it evaluated stays)")
+def cancel_tune(job_id: str = TuneId, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.autotune.cancel(job_id).as_dict(full=False)
+
+
+@router.post("/tune/{job_id}/apply", summary="Make a candidate the live controller (journaled; undo: POST "
+                                            "/api/controller/undo)")
+def apply_tune(body: TuneApplyRequest, job_id: str = TuneId, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.apply_tune(job_id, body.candidate, body.force)
 
 
 @router.post("/simulate", summary="Offline prediction of a candidate design on the current plant's model")

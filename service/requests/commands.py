@@ -9,6 +9,7 @@ import math
 from dataclasses import replace
 from typing import Any
 
+from sim.autotune import CostWeights, SearchSpace, TuneSettings
 from sim.control_law import ControlLaw, DesignSpec
 from sim.gains import DiscreteGains
 from sim.pid_law import PidLaw
@@ -28,6 +29,7 @@ from .schemas import (
     RobustnessRequest,
     RunStartRequest,
     SimulateRequest,
+    TuneRequest,
 )
 
 PID_GAINS = ("q0", "q1", "q2", "gamma")       # the fields of a PID given by its gains (PUT /api/controller)
@@ -137,6 +139,12 @@ def simulate(c: ServiceCore, body: SimulateRequest) -> dict[str, Any]:
     elif body.sample_time is not None and body.sample_time != c.tuner.law.sample_time:
         law = c.tuner.law.with_sample_time(body.sample_time, c.context())
     return c.preview(law, spec)
+
+
+def tune_settings(body: TuneRequest) -> TuneSettings:
+    space = SearchSpace() if body.sample_times is None else SearchSpace(sample_times=tuple(body.sample_times))
+    return TuneSettings(body.candidates, body.runs, body.duration, body.seed, body.batch, body.delay,
+                        CostWeights(**body.cost.model_dump()), space)
 
 
 def robustness(c: ServiceCore, body: RobustnessRequest) -> dict[str, Any]:

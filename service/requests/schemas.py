@@ -144,6 +144,33 @@ class RobustnessRequest(Strict):
                                          "estimate before applying it; omitted = the live design")
 
 
+class TuneCostRequest(Strict):
+    """The robust cost's weights (sim/autotune.py CostWeights)."""
+    fell: float = Field(100.0, ge=0, le=1e6, description="per unit fraction of robots that fall")
+    p95_phi_deg: float = Field(1.0, ge=0, le=1e6, description="per degree of p95 |phi|")
+    p99_volts: float = Field(0.25, ge=0, le=1e6, description="per volt of p99 |V|")
+    travel_m: float = Field(5.0, ge=0, le=1e6, description="per metre of p95 wheel travel")
+
+
+class TuneRequest(Strict):
+    """An auto-tune job: candidates x (runs robots x duration s) on the live robot profile's spread."""
+    candidates: int = Field(60, ge=1, le=2000, description="designs to evaluate (the first: the default one)")
+    runs: int = Field(200, ge=1, le=100_000, description="Monte Carlo robots per candidate (the same for all)")
+    duration: float = Field(10.0, gt=2, le=60, description="s per robot (the figures count from 2 s on)")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    batch: int = Field(8, ge=1, le=64, description="candidates asked of the optimizer at once (run in parallel)")
+    delay: float = Field(0.003, ge=0, le=0.02, description="s of link delay every candidate is designed for")
+    sample_times: list[float] | None = Field(None, min_length=1, max_length=16,
+                                             description="T0 choices, s, each within [0.006, 0.03] (the link's "
+                                                         "budget); default 0.008, 0.01, 0.012, 0.015")
+    cost: TuneCostRequest = Field(default_factory=TuneCostRequest)
+
+
+class TuneApplyRequest(Strict):
+    candidate: int = Field(..., ge=0, le=2000, description="the candidate's number in the job")
+    force: bool = False
+
+
 class DisturbRequest(Strict):
     phi_dot_change: float = Field(..., ge=-5, le=5, description="body-rate jump, rad/s")
 
