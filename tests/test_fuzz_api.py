@@ -18,9 +18,10 @@ RUNS = Path(tempfile.mkdtemp(prefix="nxt-balance-fuzz-"))
 app = create_app(Settings(runs_dir=RUNS, allowed_hosts=["testserver", "localhost"]))
 # the robustness estimate takes both cores for seconds per call: its validation is tested in test_balance;
 # the bring-up check drives the (emulated, once the fuzzer switched the plant) motors and reads the gyro for up
-# to 20 s per call, past the client's 10 s: its validation is tested in test_identification
+# to 20 s per call, past the client's 10 s: its validation is tested in test_identification; an auto-tune job
+# starts a Dask cluster and takes every core for as long as it asks (up to hours): tested in test_tune_api
 schema = schemathesis.openapi.from_asgi("/openapi.json", app).exclude(path="/api/robustness").exclude(
-    path="/api/robot/bring-up")
+    path="/api/robot/bring-up").exclude(path="/api/tune", method="POST")
 # valid requests and invalid ones (wrong types, values out of their limits, missing fields)
 schema.config.generation.update(modes=list(schemathesis.GenerationMode))
 

@@ -12,6 +12,7 @@ import { refreshRuns } from "./runs.js";
 import { state } from "./state.js";
 import { connect, reconnect } from "./telemetry.js";
 import { submitToken, whenTokenChanges } from "./token.js";
+import { cancelTune, onTune, refreshTune, startTune } from "./tune.js";
 import { $ } from "./util.js";
 
 function refreshAll() {
@@ -21,6 +22,7 @@ function refreshAll() {
   loadLiveDesign().catch(() => {});
   refreshRobot().catch(() => {});
   refreshDrive().catch(() => {});
+  refreshTune().catch(() => {});
 }
 
 function wire() {
@@ -47,6 +49,8 @@ function wire() {
   $("fit-apply").onclick = () => applyFit().then(refreshController).catch(() => {});
   $("token-form").onsubmit = submitToken;
   whenTokenChanges(() => { reconnect(); refreshAll(); });
+  $("tune-start").onclick = () => startTune().catch(() => {});
+  $("tune-cancel").onclick = () => cancelTune().catch(() => {});
   wireDrive();
 }
 
@@ -63,6 +67,7 @@ connect({
   },
   status: (msg) => showStatus(msg.status),
   event: (msg) => { onEvent(msg.event); if (msg.event.type === "run_started") refreshDrive().catch(() => {}); },
+  tune: (msg) => onTune(msg.tune),
   controller: () => { refreshController().catch(() => {}); refreshDrive().catch(() => {}); },
   // after a reconnect the page may have missed events (a run that started or ended): load it all again
   open: () => { render(); if (connectedOnce) refreshAll(); connectedOnce = true; },
