@@ -60,6 +60,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench_loop
 	$(BIN)/python -m benchmarks.bench_offline
 	$(BIN)/python -m benchmarks.bench_robustness
+	$(BIN)/python -m benchmarks.bench_tune
 	$(BIN)/python -m benchmarks.bench_balance_emulated
 	$(BIN)/python -m benchmarks.bench_truer_robot
 	$(BIN)/python -m benchmarks.bench_loop_isolation
