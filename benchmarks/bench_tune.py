@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from service.cluster import Cluster
+from service.domain.cluster import Cluster
 from sim import autotune, robustness
 from sim.balance import design_lqr
 from sim.params import table1
@@ -76,10 +76,8 @@ def tuner(candidates: int, runs: int, duration: float) -> None:
     full = 200 * 1000 * 30.0
     base_c, best = result.baseline, result.best(1)[0]
     print(f"== tune: {candidates} candidates x {runs} robots x {duration:g} s on 2 Dask workers")
-    print(f"{total:.1f} s ({total / candidates:.2f} s a candidate; one estimate of the default design alone (its chunks "
-          f"on the same workers) "
-          f"{one:.2f} s: the search's own overhead {total / candidates / one:.2f} x); {rate:,.0f} robot-seconds "
-          f"per second")
+    print(f"{total:.1f} s ({total / candidates:.2f} s a candidate; one estimate of the default design alone, its "
+          f"chunks on the same workers: {one:.2f} s); {rate:,.0f} robot-seconds per second")
     print(f"default cost {base_c.cost:.3f} -> best {best.cost:.3f} (#{best.number}: p95 |phi| "
           f"{best.figures['p95_abs_phi_deg']:.3f} vs {base_c.figures['p95_abs_phi_deg']:.3f} deg, p99 |V| "
           f"{best.figures['p99_abs_volts']:.2f} vs {base_c.figures['p99_abs_volts']:.2f}); "

@@ -107,18 +107,8 @@ class Settings:
 
     def robot_profile(self):  # -> sim.profile.RobotProfile (imported late: settings load before sim)
         """The profile the service starts with: the file's (or the defaults), then the NAME=VALUE changes."""
-        from sim.errors import ParameterError
-        from sim.params import parse_robot
-        from sim.profile import Provenance, RobotProfile
-        path = self.robot_file
-        profile = RobotProfile()
-        if path is not None:
-            try:
-                profile = RobotProfile.from_toml(path.read_text())
-            except OSError as exc:
-                raise ParameterError("robot", f"cannot read the profile {str(path)!r}: {exc.strerror}") from None
-        changes = parse_robot([item for item in self.robot if "=" in item])
-        return profile.with_values(changes, Provenance("user", "--robot")) if changes else profile
+        from sim.profile import profile_from_arguments
+        return profile_from_arguments(self.robot)
 
     def rehearsal_robot(self):  # -> sim.profile.RobotProfile | None
         from sim.profile import parse_rehearsal

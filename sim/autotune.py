@@ -14,7 +14,7 @@ is the design in use (the default weights), so the best is never worse than it o
 front is over (fraction fallen, p95 |phi|, p99 |V|, travel) among the candidates evaluated.
 
 Pure computation: where the estimates run (here, on every core; or chunk by chunk on Dask workers,
-service/cluster.py) is the ``evaluate`` callable's business.
+service/domain/cluster.py) is the ``evaluate`` callable's business.
 """
 from __future__ import annotations
 

@@ -185,7 +185,7 @@ def estimate(design: BalanceDesign, runs: int = 1000, duration: float = 30.0, sp
     percentile over them of each run's p95 |phi|, max |phi|, travel and p99 |volts|).
 
     The robots come in chunks of CHUNK with their own seeds (``chunks``).  ``runner`` runs a list of chunks
-    (``run_chunk`` on each, anywhere: service/cluster.py sends them to Dask workers); without one, every chunk's
+    (``run_chunk`` on each, anywhere: service/domain/cluster.py sends them to Dask workers); without one, every chunk's
     robots are drawn here and go through the lane kernel in one call, on every core.  The same seed gives the
     same result either way, bit for bit."""
     check_runs(runs)

@@ -1,4 +1,4 @@
-"""Auto-tune (sim/autotune.py) and the Monte Carlo on Dask (service/cluster.py, a real LocalCluster)."""
+"""Auto-tune (sim/autotune.py) and the Monte Carlo on Dask (service/domain/cluster.py, a real LocalCluster)."""
 from __future__ import annotations
 
 import math
@@ -91,7 +91,7 @@ def test_estimates_chunked_by_seed_are_the_same_however_the_chunks_are_run():
 
 @pytest.mark.slow
 def test_a_local_dask_cluster_gives_the_same_estimate_and_tune_and_survives_a_lost_worker():
-    from service.cluster import Cluster
+    from service.domain.cluster import Cluster
     d = design_lqr(P)
     spread = robustness.Spread()
     here = robustness.estimate(d, 2000, 3.0, spread, 5, P)

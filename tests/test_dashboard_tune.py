@@ -19,7 +19,7 @@ def test_a_tune_from_the_dashboard_shows_progress_and_the_front_and_applies_a_ca
         pg.goto(server.url + "/")
         pg.wait_for_selector("#conn.on", timeout=10000)
         for field, value in (("#tune-candidates", "6"), ("#tune-runs", "40"), ("#tune-duration", "3"),
-                             ("#tune-batch", "3")):
+                             ("#tune-batch", "3"), ("#tune-w-travel", "8")):
             pg.fill(field, value)
         pg.click("#tune-start")
         # the first message: running, the cancel button offered
@@ -37,6 +37,7 @@ def test_a_tune_from_the_dashboard_shows_progress_and_the_front_and_applies_a_ca
         rows = pg.query_selector_all("#tune-best tbody tr")
         assert len(rows) >= 2 and rows[0].get_attribute("data-candidate") == "0"      # the design in use first
         job = httpx.get(server.url + "/api/tune").json()[0]
+        assert job["settings"]["cost"]["travel_m"] == 8 and job["settings"]["runs"] == 40     # what the form said
         best = httpx.get(server.url + f"/api/tune/{job['id']}").json()["best"]
         pg.click(f"#tune-best tr[data-candidate='{best['number']}'] button")
         pg.wait_for_function(f"document.getElementById('tune-card').dataset.applied === '{best['number']}'",

@@ -219,3 +219,15 @@ def test_sigkill_of_the_service_leaves_the_motors_off_and_the_runs_file_finished
         _wait(lambda: not process_alive(loop["pid"]), 5, "the loop's process did not exit")
     finally:
         server.stop()
+
+
+def test_a_helper_whose_parent_died_while_it_started_still_ends():
+    """exit_when_orphaned with the parent's pid as the parent told it: a process already left to init when its
+    watch starts (its parent killed during its start-up) ends at once instead of waiting for good."""
+    import subprocess
+    import sys
+    code = ("import time; from service.hardware.lifetime import exit_when_orphaned; "
+            f"exit_when_orphaned(poll=0.05, parent={os.getpid() + 10_000_000}); time.sleep(30)")
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=20)
+    assert time.monotonic() - t0 < 10

@@ -217,7 +217,7 @@ def _print_robustness(r: dict[str, Any]) -> None:
 
 def _cluster(args: argparse.Namespace) -> Any:
     """--dask ADDRESS: that scheduler's workers; --dask local (the default for tune): a LocalCluster here."""
-    from ..cluster import Cluster
+    from ..domain.cluster import Cluster
     if args.dask in (None, "none"):
         return None
     if args.dask == "local":
@@ -231,10 +231,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     from sim.autotune import CostWeights, SearchSpace, TuneSettings, spread_for, tune
     from sim.errors import ParameterError
+    from sim.profile import profile_from_arguments
     from sim.robustness import chunks
-
-    from ..settings import Settings
-    profile = Settings(robot=args.robot).robot_profile()
+    profile = profile_from_arguments(args.robot)
     p = profile.params()
     cost: dict[str, float] = {}
     for item in args.cost:

@@ -61,7 +61,7 @@ class TuneJob:
 
 class TuneJobs:
     def __init__(self, hub: TelemetryHub, cluster: Callable[[], Any], busy: Callable[[], str | None]) -> None:
-        """``cluster``: the Dask cluster (service/cluster.py), started on first use; ``busy``: why no job may
+        """``cluster``: the Dask cluster (service/domain/cluster.py), started on first use; ``busy``: why no job may
         start now (a run is active), or None."""
         self.hub, self._cluster, self._busy = hub, cluster, busy
         self.jobs: dict[str, TuneJob] = {}
@@ -125,7 +125,7 @@ class TuneJobs:
             job.result = tune(p, s, estimator, evaluated, job.cancel.is_set)
             job.state = "cancelled" if job.result.cancelled else "done"
         except Exception as exc:  # noqa: BLE001 - a job's failure is its own, told to its clients
-            from ..cluster import Cancelled
+            from .cluster import Cancelled
             if isinstance(exc, Cancelled) or job.cancel.is_set():
                 job.state = "cancelled"
             else:

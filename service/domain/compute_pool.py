@@ -10,6 +10,7 @@ more is answered 429, so a client hammering the route cannot queue unbounded wor
 from __future__ import annotations
 
 import multiprocessing
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -24,10 +25,10 @@ MAX_IN_FLIGHT = 2
 TIMEOUT = 60.0         # s: no preview takes that long (30 s of simulated time is ~1 s)
 
 
-def _warm_worker() -> None:
+def _warm_worker(service_pid: int) -> None:
     # the worker ends when the service is gone: a SIGKILLed service's pool worker otherwise waited on its
     # queue for good (24 of them, 5.4 GB, after a few suite runs that kill servers)
-    exit_when_orphaned(poll=0.5)
+    exit_when_orphaned(poll=0.5, parent=service_pid)
     from sim.warmup import warm_up
     warm_up()
 
@@ -48,7 +49,7 @@ class ComputePool:
             if self._executor is None:
                 # spawn: the service has threads (loop, writer, event loop); a fork would copy their locks
                 self._executor = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                     initializer=_warm_worker)
+                                                     initializer=_warm_worker, initargs=(os.getpid(),))
             return self._executor
 
     def run(self, isolate: bool, fn: Callable[..., T], *args: Any) -> T:

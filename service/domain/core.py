@@ -216,9 +216,9 @@ class ServiceCore:
 
     # -- auto-tune ------------------------------------------------------------------------------
     def cluster(self) -> Any:
-        """The Dask cluster the tuner's chunks run on (service/cluster.py): ``--dask ADDRESS``'s scheduler, or a
+        """The Dask cluster the tuner's chunks run on (service/domain/cluster.py): ``--dask ADDRESS``'s scheduler, or a
         LocalCluster of one worker process per core, started at the first job (seconds) and kept."""
-        from ..cluster import Cluster
+        from .cluster import Cluster
         with self._cluster_lock:
             if self._cluster is None:
                 address = self.settings.dask

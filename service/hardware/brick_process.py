@@ -13,6 +13,7 @@ the rehearsal's extras (hold, let go, push, true state, faults).
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import secrets
 import tempfile
 import threading
@@ -112,7 +113,7 @@ class RemoteBrick:
 ORPHAN_LINGER = 5.0        # s the brick runs on after the service died (a test can still ask it), then exits
 
 
-def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any) -> None:
+def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, service_pid: int) -> None:
     """The brick's process: one thread per connection, every call under the brick's own lock."""
     import signal
 
@@ -130,7 +131,7 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any) -> Non
     warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
     brick = LocalBrick(robot)
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
-    exit_when_orphaned(linger=ORPHAN_LINGER)
+    exit_when_orphaned(linger=ORPHAN_LINGER, parent=service_pid)
     # no collector pauses in a device: everything alive now (numpy, numba, the robot) frozen out of the cyclic
     # collector's reach, which is then off (a telegram's garbage is acyclic; reference counting frees it).
     # Without this a full collection over the imported modules stalled a reply for ~100 ms: a run on the
@@ -187,7 +188,7 @@ class BrickHost:
         key.write_text(self.authkey.hex())
         ctx = mp.get_context("spawn")
         ready = ctx.Event()
-        self.process = ctx.Process(target=_serve, args=(self.address, self.authkey, robot, ready),
+        self.process = ctx.Process(target=_serve, args=(self.address, self.authkey, robot, ready, os.getpid()),
                                    name="nxt-balance-brick", daemon=True)
         self.process.start()
         if not ready.wait(60):

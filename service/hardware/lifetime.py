@@ -16,9 +16,13 @@ def process_alive(pid: int) -> bool:
         return False
 
 
-def exit_when_orphaned(poll: float = 0.2, linger: float = 0.0) -> None:
-    """A daemon thread that ends this process ``linger`` s after its parent is gone."""
-    parent = os.getppid()
+def exit_when_orphaned(poll: float = 0.2, linger: float = 0.0, parent: int | None = None) -> None:
+    """A daemon thread that ends this process ``linger`` s after its parent is gone.  ``parent``: the pid of the
+    process that started this one, as it told it; give it, because a parent killed while this process was still
+    starting up (spawn's imports, a warm-up: seconds) has already left it to init, and ``os.getppid()`` then
+    names init as the parent for good (seen: compute-pool workers of SIGKILLed test servers, 200 MB each,
+    waiting on their queues after the suite had ended)."""
+    parent = os.getppid() if parent is None else parent
 
     def watch() -> None:
         while os.getppid() == parent:

@@ -11,7 +11,8 @@ let candidates = [];         // every candidate evaluated so far, as the message
 function settings() {
   const num = (id) => Number($(id).value);
   return { candidates: num("tune-candidates"), runs: num("tune-runs"), duration: num("tune-duration"),
-    batch: num("tune-batch") };
+    batch: num("tune-batch"), cost: { fell: num("tune-w-fell"), p95_phi_deg: num("tune-w-phi"),
+      p99_volts: num("tune-w-volts"), travel_m: num("tune-w-travel") } };
 }
 
 export async function startTune() {

@@ -23,6 +23,7 @@ from sim.params import PhysicalParams
 from sim.robustness import Chunk, Robustness, Spread, chunks, run_chunk, summarize
 
 RETRIES = 3
+DEATH_TIMEOUT = 5.0         # s
 ChunkResult = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
@@ -52,8 +53,10 @@ class Cluster:
         """A LocalCluster of ``workers`` (default: one per core) single-threaded worker processes."""
         from distributed import Client, LocalCluster
         n = workers or os.cpu_count() or 1
+        # death_timeout: a worker whose scheduler is gone (the service SIGKILLed) ends within seconds instead of
+        # waiting for it for good
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
+                               silence_logs=40, death_timeout=DEATH_TIMEOUT)
         return cls(Client(cluster), cluster)
 
     @classmethod
