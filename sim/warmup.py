@@ -40,8 +40,8 @@ def warm_up() -> None:
     host.start(600.0, 0.5, 0.0)
     host.update(0.0, 600, tacho_count(0.0))
     volts_for_power(power_for_volts(1.0, max_motor_voltage(8000.0)), 8.0)
-    # the balancing law on arrays of its shapes (a design would import python-control: 0.6 s, paid by the
-    # first balancing design instead)
+    # the balancing law on arrays of its shapes (a design would import python-control, 2.4 s: the service
+    # imports it itself, the loop and brick processes need no design)
     balance_law(np.zeros(6), np.zeros((4, 3)), np.eye(4), np.zeros(4), np.zeros(4), 1, 0.01, 0.0, np.zeros(5),
                 np.zeros(1), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # ... and its gearbox part (sim/balance/hybrid.py), on a robot with play

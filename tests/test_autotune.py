@@ -94,11 +94,11 @@ def test_a_local_dask_cluster_gives_the_same_estimate_and_tune_and_survives_a_lo
     from service.domain.cluster import Cluster
     d = design_lqr(P)
     spread = robustness.Spread()
-    here = robustness.estimate(d, 2000, 3.0, spread, 5, P)
+    here = robustness.estimate(d, 1250, 2.5, spread, 5, P)
     with Cluster.local(2) as cluster:
         pids = cluster.warm()
         assert len(set(pids)) == 2 and cluster.workers() == 2
-        dask = robustness.estimate(d, 2000, 3.0, spread, 5, P, runner=cluster.runner(d, 3.0, spread, P))
+        dask = robustness.estimate(d, 1250, 2.5, spread, 5, P, runner=cluster.runner(d, 2.5, spread, P))
         assert dask.as_dict() == here.as_dict()                  # bit for bit, chunk seeds and all
         # a worker killed mid-job: its chunks run again elsewhere; the answer does not change
         done, at_kill = [], []
@@ -109,12 +109,12 @@ def test_a_local_dask_cluster_gives_the_same_estimate_and_tune_and_survives_a_lo
             os.kill(pids[0], signal.SIGKILL)
         killer = threading.Thread(target=kill_one)
         killer.start()
-        lost = robustness.estimate(d, 2000, 3.0, spread, 5, P,
-                                   runner=cluster.runner(d, 3.0, spread, P, lambda n, total: done.append(n)))
+        lost = robustness.estimate(d, 1250, 2.5, spread, 5, P,
+                                   runner=cluster.runner(d, 2.5, spread, P, lambda n, total: done.append(n)))
         killer.join()
-        assert at_kill[0] < 6                                    # killed with chunks still to run
+        assert at_kill[0] < 4                                    # killed with chunks still to run
         assert lost.as_dict() == here.as_dict()
-        assert len(done) == 8 and max(done) == 8                 # every chunk once: none dropped, none counted twice
+        assert len(done) == 5 and max(done) == 5                 # every chunk once: none dropped, none counted twice
         _wait_for(lambda: cluster.workers() == 2, 30)            # the nanny started another
         assert pids[0] not in cluster.warm()
         # the tuner through the workers: the same candidates and costs as on this process

@@ -47,6 +47,10 @@ class ServiceCore:
         self.settings = settings
         cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))   # the loop reads it at each run: wrong -> no start
         warm_up()                        # compiled plant and law code loaded (0.3 s) before any run's first tick
+        # python-control (every design's LQR and pole placement) imported now, not inside the first request that
+        # designs: its import takes 2.4 s here (scipy.signal, matplotlib), and a PUT /api/plant to an NXT plant
+        # under the suite's load passed a client's 5 s timeout while it imported
+        import control  # noqa: F401
         self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change
         self.store, self.hub = RunStore(settings.runs_dir), TelemetryHub()
         self.hub.status_provider = self.status
