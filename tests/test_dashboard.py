@@ -325,8 +325,11 @@ def test_start_during_a_run_is_disabled_and_a_refused_start_clears_nothing(page)
     _start(page, 10, "4")
     assert page.is_disabled("#start") and page.is_enabled("#stop") and page.is_disabled("#plant")
     before = int(page.text_content("#sample-count"))
-    page.evaluate("document.getElementById('start').disabled = false")
-    page.click("#start")                                           # the server refuses (409): nothing clears
+    # enabled and clicked in one step: between two steps the page's next status render (every second during a
+    # run) disabled it again, and Playwright's click then waited for it until the run had ended, so the start it
+    # finally sent was accepted (seen in make test, 1 in 3 runs alone)
+    page.evaluate("(() => { const b = document.getElementById('start'); b.disabled = false; b.click(); })()")
+    # the server refuses (409): nothing clears
     page.wait_for_selector("#error:not([hidden])")
     assert "active" in page.text_content("#error")
     page.wait_for_timeout(300)
