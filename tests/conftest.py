@@ -2,10 +2,16 @@
 import warnings
 
 import pytest
+from hypothesis import settings
 
 from tests.helpers import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, MachineStalls, Server
 
 warnings.filterwarnings("ignore", message=".*httpx2.*")
+
+# no deadline on hypothesis' examples: a deadline is a timed assertion, and on this shared 2-core machine an
+# example of scipy's zoh (3.6 ms alone) took 250 ms once under the suite's load, failing the 200 ms default
+settings.register_profile("suite", deadline=None)
+settings.load_profile("suite")
 
 
 @pytest.fixture
