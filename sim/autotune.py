@@ -171,14 +171,11 @@ def candidate_design(p: PhysicalParams, weights: dict[str, float], r: float, sam
 
 
 def figures_of(r: Robustness) -> dict[str, float]:
-    fell = 1.0 - r.stayed_up
-    out = {"fell": fell, "p95_abs_phi_deg": r.p95_abs_phi_deg, "median_abs_phi_deg": r.median_abs_phi_deg,
-           "p99_abs_volts": r.p99_abs_volts, "p95_travel_m": r.p95_travel_m, "p95_max_abs_phi_deg":
-           r.p95_max_abs_phi_deg}
-    for k, v in ALL_FELL.items():
-        if not math.isfinite(out[k]):
-            out[k] = v
-    return {k: (v if math.isfinite(v) else ALL_FELL.get(k, 0.0)) for k, v in out.items()}
+    """A candidate's figures from its estimate; where no robot stayed up to give one, ALL_FELL's."""
+    out = {"fell": 1.0 - r.stayed_up, "p95_abs_phi_deg": r.p95_abs_phi_deg, "median_abs_phi_deg":
+           r.median_abs_phi_deg, "p99_abs_volts": r.p99_abs_volts, "p95_travel_m": r.p95_travel_m,
+           "p95_max_abs_phi_deg": r.p95_max_abs_phi_deg}
+    return {k: v if math.isfinite(v) else ALL_FELL.get(k, ALL_FELL["p95_abs_phi_deg"]) for k, v in out.items()}
 
 
 def cost_of(figures: dict[str, float], w: CostWeights) -> float:
@@ -229,7 +226,12 @@ class TuneResult:
 
 
 Evaluate = Callable[[list[BalanceDesign]], list[Robustness]]
-"""Robustness estimates of a batch of designs, each on the settings' robots (runs, duration, spread, seed)."""
+"""Robustness estimates of a batch of designs, each on the settings' robots (runs, duration, spread, seed); it
+may raise Cancelled part way through a batch (the batch is then dropped, the ones before it kept)."""
+
+
+class Cancelled(Exception):
+    """Raised by an ``evaluate`` that was cancelled while it ran."""
 
 
 @dataclass
@@ -281,7 +283,11 @@ def tune(p: PhysicalParams, settings: TuneSettings, evaluate: Evaluate,
             except SimError as exc:
                 c.error = str(exc)
             batch.append(c)
-        estimates = iter(evaluate(designs)) if designs else iter(())
+        try:
+            estimates = iter(evaluate(designs)) if designs else iter(())
+        except Cancelled:
+            result.cancelled = True
+            break
         for trial, c in zip(trials, batch, strict=True):
             if c.error is None:
                 c.figures = figures_of(next(estimates))

@@ -52,6 +52,16 @@ def test_a_cancelled_tune_keeps_what_it_evaluated():
     batches = []
     result = autotune.tune(P, SMALL, local(SMALL), batches.append, cancelled=lambda: len(batches) >= 1)
     assert result.cancelled and len(result.candidates) == 3 and result.as_dict()["evaluated"] == 3
+    # cancelled part way through a batch (a Dask job's chunks): that batch is dropped, the one before it kept
+    calls = []
+
+    def evaluate(designs):
+        calls.append(len(designs))
+        if len(calls) == 2:
+            raise autotune.Cancelled()
+        return local(SMALL)(designs)
+    partial = autotune.tune(P, SMALL, evaluate)
+    assert partial.cancelled and [c.number for c in partial.candidates] == [0, 1, 2]
 
 
 @pytest.mark.parametrize("change, field, words", [

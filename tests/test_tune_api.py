@@ -49,6 +49,8 @@ def test_tune_jobs_refuse_bad_input_exclude_runs_cancel_and_apply_a_journaled_ca
         assert c.request("DELETE", f"/api/tune/{job}", json={}).status_code == 200
         cancelled = _wait_state(c, job, ("cancelled",), 60)
         assert cancelled["candidates_done"] < 400
+        kept = cancelled["result"]
+        assert kept["cancelled"] and kept["evaluated"] == len(kept["candidates"]) == cancelled["candidates_done"]
         # a small one to the end, over the WebSocket's messages
         small = c.post("/api/tune", json={"candidates": 4, "runs": 30, "duration": 3, "batch": 2}).json()["id"]
         events = []

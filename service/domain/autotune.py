@@ -21,6 +21,7 @@ from sim.autotune import Candidate, Progress, TuneResult, TuneSettings, spread_f
 from sim.control_law import DesignSpec, LoopContext
 from sim.errors import SimError
 from sim.profile import RobotProfile
+from sim.robustness import chunks
 
 from ..errors import Conflict, NotFound, Unprocessable
 from ..telemetry import TelemetryHub
@@ -97,7 +98,7 @@ class TuneJobs:
             if any(j.state == "running" for j in self.jobs.values()):
                 raise Conflict("an auto-tune job is already running (one at a time)")
             job = TuneJob(f"tune-{next(self._ids)}", settings, time.time())
-            job.chunks_total = settings.candidates * math.ceil(settings.runs / 250)
+            job.chunks_total = settings.candidates * len(chunks(settings.runs, settings.seed))
             self.jobs[job.id] = job
         threading.Thread(target=self._run, args=(job, p), name=f"tune {job.id}", daemon=True).start()
         self._publish(job, "started")
@@ -125,12 +126,8 @@ class TuneJobs:
             job.result = tune(p, s, estimator, evaluated, job.cancel.is_set)
             job.state = "cancelled" if job.result.cancelled else "done"
         except Exception as exc:  # noqa: BLE001 - a job's failure is its own, told to its clients
-            from .cluster import Cancelled
-            if isinstance(exc, Cancelled) or job.cancel.is_set():
-                job.state = "cancelled"
-            else:
-                job.state, job.error = "failed", f"{type(exc).__name__}: {exc}"
-                traceback.print_exc()
+            job.state, job.error = "failed", f"{type(exc).__name__}: {exc}"
+            traceback.print_exc()
         job.finished = time.time()
         self._publish(job, "finished")
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.autotune import Cancelled
 from sim.balance import BalanceDesign
 from sim.params import PhysicalParams
 from sim.robustness import Chunk, Robustness, Spread, chunks, run_chunk, summarize
@@ -25,10 +26,6 @@ from sim.robustness import Chunk, Robustness, Spread, chunks, run_chunk, summari
 RETRIES = 3
 DEATH_TIMEOUT = 5.0         # s
 ChunkResult = tuple[np.ndarray, np.ndarray, np.ndarray]
-
-
-class Cancelled(Exception):
-    """The job was cancelled while its chunks ran."""
 
 
 def _run_chunk_on_one_thread(design: BalanceDesign, chunk: Chunk, duration: float, spread: Spread,
