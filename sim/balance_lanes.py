@@ -455,7 +455,7 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
 @compiled
 def lane_width(n: int) -> int:
     """Robots per block for n robots: BLOCK, or all n rounded up to whole vector registers when fewer."""
-    return min(BLOCK, ((n + LANES - 1) // LANES) * LANES)
+    return min(BLOCK, max(1, (n + LANES - 1) // LANES) * LANES)
 
 
 @compiled_parallel

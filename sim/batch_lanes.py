@@ -132,7 +132,7 @@ def _block(kind: int, plant: Matrix, gains: Matrix, x0: Matrix, first: int, W: i
 @compiled
 def lane_width(n: int) -> int:
     """Lanes per block for n runs: BLOCK, or all n rounded up to whole vector registers when fewer."""
-    return min(BLOCK, ((n + LANES - 1) // LANES) * LANES)
+    return min(BLOCK, max(1, (n + LANES - 1) // LANES) * LANES)
 
 
 @compiled_parallel

@@ -71,3 +71,9 @@ def test_the_balancing_lanes_match_the_scalar_kernel_on_the_truer_robot(gearbox)
     np.testing.assert_allclose(lanes[1], scalar[1], rtol=1e-9, atol=1e-12, equal_nan=True)
     np.testing.assert_allclose(lanes[2], scalar[2], rtol=1e-9, atol=1e-9)
     assert math.isfinite(float(np.nanmax(lanes[1])))
+
+
+def test_no_runs_is_an_empty_answer_not_a_crash():
+    final, fell_at, peak = run_batch_lanes(FULL_V, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros((0, 2)), 0.1, 10,
+                                           -1.0, 0.6, 5)
+    assert final.shape == (0, 4) and fell_at.shape == (0,) and peak.shape == (0,)
