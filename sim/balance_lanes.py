@@ -5,12 +5,12 @@ of ``BLOCK`` robots advances in lockstep (their ticks are the same: every robot 
 number of ticks, then moves ``sub`` ticks a sample).  Per sample each lane's host (the gyro, the estimate,
 the law, the PWM and its link queue) runs as in ``_balance_run``, lane by lane: it branches on everything
 and is a tenth of the ticks.  The drivetrain tick, 1 ms of physics, is where the time goes: there
-``tick_lanes`` moves every lane that stays in contact and slides for the whole tick (the common case: one
-RK4 step of sim/dynamics.py's NXT model, friction as a torque, no event) together, over the block's arrays
-with libmvec's sin and cos (sim/vector_math.py), and hands every other lane (in the gap, held by static
-friction, or meeting an event within the tick) to sim/drivetrain.py's ``robot_tick``, which steps it
-exactly as the scalar kernel does, from the same state.  The two kernels agree to the few ulp of libmvec's
-sin and cos (tests/test_batch_lanes.py holds them to 1e-9 on the same inputs).
+``tick_lanes`` classifies each lane as sim/drivetrain.py's ``robot_tick`` would start it (sliding in contact,
+in the gap, held by static friction), moves them all one RK4 step of the whole tick together over the block's
+arrays with libmvec's sin and cos (sim/vector_math.py), checks whether an event fell inside the tick, and hands
+those lanes (about 5 % of lane-ticks on the robustness robots) to ``robot_tick`` itself, from their unchanged
+state.  The arithmetic is the scalar kernel's term for term and the sines are the same functions, so the two
+kernels agree bit for bit (tests/test_batch_lanes.py; benchmarks/bench_robustness.py on 1,000 x 30 s).
 """
 from __future__ import annotations
 

@@ -1,12 +1,12 @@
 """The PID batch kernel on the vector units: runs stepped in blocks of lanes (struct of arrays).
 
-sim/batch_kernel.py's ``run_batch`` steps one run at a time: each RK4 stage is a sin, a cos (~8 ns each in
-libm) and twenty-odd flops, one lane of the CPU's vector unit.  Here a block of ``BLOCK`` runs advances
+sim/batch_kernel.py's ``run_batch`` steps one run at a time: each RK4 stage is a sin, a cos and twenty-odd
+flops on one lane of the CPU's vector unit.  Here a block of ``BLOCK`` runs advances
 together: every stage is one loop over the block's arrays, which LLVM turns into 4-wide AVX2 arithmetic, and
 its sin and cos go four lanes at a time through libmvec (sim/vector_math.py); the blocks are spread over the
-cores.  The arithmetic is ``run_batch``'s, operation for operation (sim/dynamics.py's ``rk4`` for the REDUCED
-and FULL_V kinds, sim/laws.py's law (68)), so the two agree to a few ulp of libmvec's sin and cos against
-libm's; tests/test_batch_lanes.py holds them to 1e-9.
+cores.  The arithmetic is ``run_batch``'s (sim/dynamics.py's ``rk4`` for the REDUCED and FULL_V kinds,
+sim/laws.py's law (68)) with the same sines, except that 1/b is taken once per run: the two agree to ~1e-11
+(tests/test_batch_lanes.py holds them to 1e-9).
 
 A run that falls is frozen at the sample it fell (its final state, fall time and peak as ``run_batch``
 gives them); its lane computes on, unread, until its whole block has fallen or the samples are done.
