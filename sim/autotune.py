@@ -10,7 +10,7 @@ drawn around the robot's profile with its uncertainty:
 one's p95 |phi|, p99 |volts| and travel).  Every candidate meets the same robots (the same seed): common random
 numbers, so two candidates differ by their designs, not by their draws.  The search is optuna's TPE sampler
 (seeded, multivariate), asked for a batch of candidates at a time so that a batch runs in parallel; candidate 0
-is the design in use (the default weights), so the best is never worse than it on these robots.  The Pareto
+is the default design (NXTway-GS's weights at 10 ms), so the best is never worse than it on these robots.  The Pareto
 front is over (fraction fallen, p95 |phi|, p99 |V|, travel) among the candidates evaluated.
 
 Pure computation: where the estimates run (here, on every core; or chunk by chunk on Dask workers,

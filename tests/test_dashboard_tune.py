@@ -35,7 +35,7 @@ def test_a_tune_from_the_dashboard_shows_progress_and_the_front_and_applies_a_ca
         assert 1 <= front <= 6
         assert "6 / 6 candidates" in pg.text_content("#tune-status")
         rows = pg.query_selector_all("#tune-best tbody tr")
-        assert len(rows) >= 2 and rows[0].get_attribute("data-candidate") == "0"      # the design in use first
+        assert len(rows) >= 2 and rows[0].get_attribute("data-candidate") == "0"      # the default design first
         job = httpx.get(server.url + "/api/tune").json()[0]
         assert job["settings"]["cost"]["travel_m"] == 8 and job["settings"]["runs"] == 40     # what the form said
         best = httpx.get(server.url + f"/api/tune/{job['id']}").json()["best"]

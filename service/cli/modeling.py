@@ -310,7 +310,7 @@ def _print_tune(out: dict[str, Any], best: int) -> None:
                 f"{f.get('p95_travel_m', 0) * 100:.1f} cm | T0 {c['sample_time'] * 1e3:g} ms, r {c['r']:.3g}, {weights}"
                 + (" [Pareto]" if c["pareto"] else ""))
     if out["baseline"] is not None:
-        print("the design in use (candidate 0):")
+        print("the default design (candidate 0):")
         print(line(out["baseline"]))
     print(f"the best {min(best, len(out['best']))}:")
     for c in out["best"]:

@@ -88,7 +88,7 @@ function showResult(r) {
     }
     const td = document.createElement("td");
     const b = document.createElement("button");
-    b.textContent = c.number === 0 ? "Apply (in use)" : "Apply";
+    b.textContent = c.number === 0 ? "Apply (default)" : "Apply";
     b.className = "tune-apply";
     b.onclick = () => applyCandidate(c.number).catch(() => {});
     td.append(b);
@@ -112,7 +112,7 @@ async function applyCandidate(number) {
   }
 }
 
-// the front: x p99 |V|, y p95 |phi|; every candidate a grey dot, the front's red, candidate 0 (in use) a blue ring
+// the front: x p99 |V|, y p95 |phi|; every candidate a grey dot, the front's red, candidate 0 (the default design) a blue ring
 function drawFront(list) {
   const canvas = $("tune-front");
   const ctx = canvas.getContext("2d");
