@@ -81,6 +81,7 @@ class Settings:
                              f"the plant is {self.plant}")
         from sim.errors import SimError
         if self.robot:
+            _ = self.robot_file                               # one file at most: refused with its own message
             try:
                 self.robot_profile()
             except SimError as exc:
@@ -100,10 +101,13 @@ class Settings:
     @property
     def robot_file(self) -> Path | None:
         """The profile file given with --robot (the one item that is not NAME=VALUE), where changes are saved."""
-        files = [item for item in self.robot if "=" not in item]
-        if len(files) > 1:
-            raise ValueError(f"--robot: one profile file at most; got {', '.join(files)}")
-        return Path(files[0]) if files else None
+        from sim.errors import SimError
+        from sim.profile import profile_file
+        try:
+            path = profile_file(self.robot)
+        except SimError as exc:
+            raise ValueError(f"--robot: {exc.message}") from None
+        return Path(path) if path is not None else None
 
     def robot_profile(self):  # -> sim.profile.RobotProfile (imported late: settings load before sim)
         """The profile the service starts with: the file's (or the defaults), then the NAME=VALUE changes."""

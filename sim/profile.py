@@ -427,21 +427,27 @@ def parse_rehearsal(spec: str, read_text: Any = None) -> RobotProfile:
     return profile
 
 
+def profile_file(items: list[str]) -> str | None:
+    """The profile file among ``--robot FILE|NAME=VALUE ...`` items (the one that is not NAME=VALUE), if any."""
+    files = [item for item in items if "=" not in item]
+    if len(files) > 1:
+        raise ParameterError("robot", f"one profile file at most; got {', '.join(files)}")
+    return files[0] if files else None
+
+
 def profile_from_arguments(items: list[str], read_text: Any = None) -> RobotProfile:
     """``--robot FILE|NAME=VALUE ...``: the profile file's (at most one; else the defaults), then the NAME=VALUE
     changes (sim/params.py ``parse_robot``), as the user's."""
     from pathlib import Path
 
     from .params import parse_robot
-    files = [item for item in items if "=" not in item]
-    if len(files) > 1:
-        raise ParameterError("robot", f"one profile file at most; got {', '.join(files)}")
+    path = profile_file(items)
     profile = RobotProfile()
-    if files:
+    if path is not None:
         try:
-            text = (read_text or (lambda f: Path(f).read_text()))(files[0])
+            text = (read_text or (lambda f: Path(f).read_text()))(path)
         except OSError as exc:
-            raise ParameterError("robot", f"cannot read the profile {files[0]!r}: {exc.strerror}") from None
+            raise ParameterError("robot", f"cannot read the profile {path!r}: {exc.strerror}") from None
         profile = RobotProfile.from_toml(text)
     changes = parse_robot([item for item in items if "=" in item])
     return profile.with_values(changes, Provenance("user", "--robot")) if changes else profile
