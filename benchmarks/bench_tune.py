@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from service.cli.tune_progress import TuneProgressBar
 from service.domain.cluster import Cluster
 from sim import autotune, robustness
 from sim.balance import design_lqr
@@ -46,7 +47,6 @@ def scaling(runs: int = 20_000, duration: float = 3.0) -> None:
 
 
 def tuner(candidates: int, runs: int, duration: float) -> None:
-    from tqdm import tqdm
     p = table1()
     s = autotune.TuneSettings(candidates=candidates, runs=runs, duration=duration, batch=8)
     n_chunks = len(robustness.chunks(runs, s.seed))
@@ -56,19 +56,9 @@ def tuner(candidates: int, runs: int, duration: float) -> None:
         t0 = time.perf_counter()
         robustness.estimate(d, runs, duration, s.spread, s.seed, p, runner=cluster.runner(d, duration, s.spread, p))
         one = time.perf_counter() - t0
-        bar = tqdm(total=candidates * n_chunks, unit="chunk", desc="tune")
-        base = [0]
-
-        def chunk(done: int, _total: int) -> None:
-            bar.n = base[0] + done
-            bar.refresh()
-
-        def batch(pr: autotune.Progress) -> None:
-            base[0] = pr.done * n_chunks
-            if pr.best is not None:
-                bar.set_postfix_str(f"best {pr.best.cost:.3f}")
+        bar = TuneProgressBar(candidates, n_chunks)
         t0 = time.perf_counter()
-        result = autotune.tune(p, s, cluster.estimator(runs, duration, s.spread, s.seed, p, chunk), batch)
+        result = autotune.tune(p, s, cluster.estimator(runs, duration, s.spread, s.seed, p, bar.chunk), bar.batch)
         total = time.perf_counter() - t0
         bar.close()
     robot_seconds = candidates * runs * duration

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from .balance import BalanceDesign, design_lqr
@@ -28,7 +28,7 @@ from .balance.gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_R, DEFAULT_SAMPLE_T
 from .errors import ParameterError, SimError
 from .params import PhysicalParams
 from .profile import RobotProfile
-from .robustness import Robustness, Spread, check_runs
+from .robustness import SETTLE_AFTER, Robustness, Spread, check_runs
 from .simulate import check_duration
 
 # s: the shortest period the link keeps: a sample's five telegrams at the firmware's one per ms, and 1 ms to
@@ -36,7 +36,6 @@ from .simulate import check_duration
 MIN_SAMPLE_TIME = 0.006
 MAX_SAMPLE_TIME = 0.03
 MAX_CANDIDATES = 2000
-SETTLE_AFTER = 2.0            # s: sim/robustness.py run's default: the figures count from then on
 
 
 @dataclass(frozen=True)
@@ -123,6 +122,10 @@ class TuneSettings:
         d = asdict(self)
         d["space"]["sample_times"] = list(self.space.sample_times)
         return d
+
+    def for_profile(self, profile: RobotProfile) -> TuneSettings:
+        """These settings with the spread widened to the profile's identified intervals (``spread_for``)."""
+        return replace(self, spread=spread_for(profile, self.spread))
 
 
 @dataclass

@@ -37,6 +37,8 @@ from .params import PhysicalParams, table1
 from .plants import NxtConfig
 from .simulate import DEFAULT_FALL_LIMIT, check_duration
 
+SETTLE_AFTER = 2.0          # s: a robot's figures count from then on (the start's transient left out)
+
 
 @dataclass(frozen=True)
 class Spread:
@@ -107,7 +109,7 @@ def gyro_matrix(runs: int, gyro: GyroConfig, noise: np.ndarray | None = None,
 
 
 def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: float,
-        fall_limit: float = DEFAULT_FALL_LIMIT, settle_after: float = 2.0,
+        fall_limit: float = DEFAULT_FALL_LIMIT, settle_after: float = SETTLE_AFTER,
         drift_alpha: float | None = None, kernel: Callable[..., Any] = run_balance_lanes,
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The kernel on given conditions: (fell_at, stats (runs, batch_kernel.N_STATS), final state).  ``kernel``:

@@ -227,12 +227,12 @@ def _cluster(args: argparse.Namespace) -> Any:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Search the balancer's LQR weights and T0 for the lowest robust cost on the robot profile's spread."""
-    from tqdm import tqdm
-
-    from sim.autotune import CostWeights, SearchSpace, TuneSettings, spread_for, tune
+    from sim.autotune import CostWeights, SearchSpace, TuneSettings, tune
     from sim.errors import ParameterError
     from sim.profile import profile_from_arguments
     from sim.robustness import chunks
+
+    from .tune_progress import TuneProgressBar
     profile = profile_from_arguments(args.robot)
     p = profile.params()
     cost: dict[str, float] = {}
@@ -249,29 +249,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
         sample_times=tuple(float(t) for t in args.sample_times.split(",")))
     settings = TuneSettings(args.candidates, args.runs, args.duration, args.seed, args.batch, args.delay,
                             CostWeights(**cost), space).checked()
-    settings = TuneSettings(**{**settings.__dict__, "spread": spread_for(profile, settings.spread)})
+    settings = settings.for_profile(profile)
     n_chunks = len(chunks(settings.runs, settings.seed))
-    bar = tqdm(total=settings.candidates * n_chunks, unit="chunk", desc="tune", disable=args.json or None,
-               dynamic_ncols=True)
-    base = [0]
-
-    def chunk_done(done: int, _total: int) -> None:
-        bar.n = base[0] + done
-        bar.refresh()
-
-    def evaluated(pr: Any) -> None:
-        base[0] = pr.done * n_chunks
-        bar.n = base[0]
-        if pr.best is not None:
-            bar.set_postfix_str(f"best cost {pr.best.cost:.3f} (candidate {pr.best.number})")
-        bar.refresh()
-
+    bar = TuneProgressBar(settings.candidates, n_chunks, disable=args.json)
     cluster = _cluster(args)
     try:
         if cluster is not None:
             cluster.warm()
             evaluate = cluster.estimator(settings.runs, settings.duration, settings.spread, settings.seed, p,
-                                         chunk_done)
+                                         bar.chunk)
         else:
             from sim.robustness import estimate
 
@@ -279,9 +265,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 out = []
                 for d in designs:
                     out.append(estimate(d, settings.runs, settings.duration, settings.spread, settings.seed, p))
-                    chunk_done(len(out) * n_chunks, 0)
+                    bar.chunk(len(out) * n_chunks, 0)
                 return out
-        result = tune(p, settings, evaluate, evaluated)
+        result = tune(p, settings, evaluate, bar.batch)
     finally:
         bar.close()
         if cluster is not None:

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.autotune import Candidate, Progress, TuneResult, TuneSettings, spread_for, tune
+from sim.autotune import Candidate, Progress, TuneResult, TuneSettings, tune
 from sim.control_law import DesignSpec, LoopContext
 from sim.errors import SimError
 from sim.profile import RobotProfile
@@ -52,9 +52,8 @@ class TuneJob:
                                "candidates_total": self.settings.candidates, "chunks_done": self.chunks_done,
                                "chunks_total": self.chunks_total}
         if self.result is not None:
-            r = self.result.as_dict() if full else {}
             if full:
-                out["result"] = r
+                out["result"] = self.result.as_dict()
             best = self.result.best(1)
             out["best"] = best[0].as_dict() if best else None
         return out
@@ -92,8 +91,7 @@ class TuneJobs:
         if why:
             raise Conflict(why)
         p = ctx.params
-        spread = spread_for(profile, settings.spread)
-        settings = TuneSettings(**{**settings.__dict__, "spread": spread})
+        settings = settings.for_profile(profile)
         with self._lock:
             if any(j.state == "running" for j in self.jobs.values()):
                 raise Conflict("an auto-tune job is already running (one at a time)")
