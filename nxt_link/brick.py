@@ -15,8 +15,9 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from . import protocol as P
-from .errors import NxtError, ProtocolError
+from .errors import LinkTimeout, NxtError, ProtocolError
 from .transport import Transport
+from .usb_host import no_lego_firmware, unsupported_protocol
 
 RIGHT_WHEEL, LEFT_WHEEL = P.PORT_B, P.PORT_C      # nxtOSEK wiring
 GYRO_PORT = 3                                     # S4
@@ -88,12 +89,17 @@ class Brick:
         self.wheel_ports = wheel_ports
         self.fast_cycle = fast_cycle
         self.battery_mv: int | None = None
+        self.sleep_limit_ms: int | None = None     # the brick's sleep timer, as its last KEEPALIVE said (0: never)
         self.last_round_trip: float | None = None
 
     # -- lifecycle ------------------------------------------------------------
-    def open(self) -> HandshakeInfo:
+    def connect(self) -> None:
+        """The transport connected, and this brick among those whose motors go off at interpreter exit."""
         self.transport.connect()
         _open_bricks.add(self)
+
+    def open(self) -> HandshakeInfo:
+        self.connect()
         try:
             info = self.handshake()
             self.setup_gyro()
@@ -133,9 +139,14 @@ class Brick:
             raise
 
     def handshake(self) -> HandshakeInfo:
-        fw = self._call(P.get_firmware_version())
+        """GETFIRMWAREVERSION first: a brick that answers it nothing LEGO's protocol knows runs other firmware
+        (``UsbProblem`` with the way to put LEGO's back)."""
+        try:
+            fw = self._call(P.get_firmware_version())
+        except (LinkTimeout, ProtocolError) as exc:
+            raise no_lego_firmware(str(exc)) from exc
         if fw.protocol[0] != 1:
-            raise NxtError(f"unsupported NXT protocol {fw.protocol}")
+            raise unsupported_protocol(fw.protocol)
         dev = self._call(P.get_device_info())
         self.battery_mv = self.battery()
         return HandshakeInfo(fw, dev, self.battery_mv, self.keep_alive())
@@ -144,9 +155,10 @@ class Brick:
         """HiTechnic gyro: LIGHT_INACTIVE keeps pin 1 unpowered; RAW mode."""
         self._call(P.set_input_mode(self.gyro_port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
 
-    def setup_raw_input(self, port: int) -> None:
-        """Any sensor port as the gyro's is set (unpowered, RAW): what the bring-up check reads each port with."""
-        self._call(P.set_input_mode(port, P.SENSOR_LIGHT_INACTIVE, P.MODE_RAW))
+    def setup_raw_input(self, port: int, sensor_type: int = P.SENSOR_LIGHT_INACTIVE) -> None:
+        """Any sensor port as the gyro's is set (unpowered, RAW): what the bring-up check reads each port with;
+        ``sensor_type`` LIGHT_ACTIVE lights a light sensor's LED (how a light sensor is told from a gyro)."""
+        self._call(P.set_input_mode(port, sensor_type, P.MODE_RAW))
 
     def raw_input(self, port: int) -> int:
         return self._typed_call(P.get_input_values(port), P.InputValues).raw
@@ -172,7 +184,19 @@ class Brick:
         return self.battery_mv
 
     def keep_alive(self) -> int:
-        return self._typed_call(P.keep_alive(), int)
+        """Resets the brick's sleep timer (nothing else does but its buttons); its sleep limit, ms (0: never)."""
+        self.sleep_limit_ms = self._typed_call(P.keep_alive(), int)
+        return self.sleep_limit_ms
+
+    def keep_alive_every(self, longest: float = 30.0) -> float:
+        """s between KEEPALIVEs that keep this brick awake: a third of its sleep limit, at most ``longest``."""
+        limit = self.sleep_limit_ms
+        return longest if not limit else min(longest, limit / 3000.0)
+
+    def keep_awake(self) -> None:
+        """KEEPALIVE without a reply: the sleep timer reset at the cost of one telegram, nothing to wait for
+        (what the control loop sends now and then during a run)."""
+        self.transport.send(P.keep_alive(reply=False))
 
     def tacho(self, port: int) -> int:
         """RotationCount, whole degrees of the motor shaft relative to the body."""

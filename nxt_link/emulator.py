@@ -30,7 +30,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 from . import protocol as P
@@ -127,16 +127,26 @@ class _Input:
     scaled_offset: int = 0
 
 
+SENSOR_KINDS = ("gyro", "none", "touch", "touch_pressed", "light")
+EMPTY_PORT_RAW = 1023          # an input with nothing plugged in: pin 1's pull-up reads the ADC's top
+TOUCH_PRESSED_RAW = 183        # the touch sensor's switch pulls pin 1 down (released it reads as an empty port)
+LIGHT_AMBIENT_RAW = 620        # a light sensor, LED off, in a lit room: close to a gyro's rest (~600)
+LIGHT_LED_RAW = 480            # the same with its LED on (type LIGHT_ACTIVE): the floor reflects it
+
+
 @dataclass
 class BrickConfig:
     name: str = "NXT"
     address: bytes = bytes([0x00, 0x16, 0x53, 0x0A, 0x0B, 0x0C])
     firmware: tuple[int, int] = (1, 31)
     protocol: tuple[int, int] = (1, 124)
-    sleep_limit_ms: int = 600_000
+    sleep_limit_ms: int = 600_000  # the brick's sleep timer (its menu: 2, 5, 10, 30, 60 min or never = 0)
     gyro_port: int = 3
     strict_length: bool = True
     telegram_period: float = 0.0   # s; 0.001 = the firmware's one telegram per 1 ms tick
+    other_firmware: str | None = None      # "nxtOSEK", "leJOS NXJ": not LEGO's; it answers no LEGO telegram
+    sensors: dict[int, str] = field(default_factory=dict)   # input port -> what is plugged in (SENSOR_KINDS);
+    #                                                         unlisted ports: the gyro on gyro_port, else none
 
 
 REQUEST_LENGTH = {P.PLAYTONE: 6, P.SETOUTPUTSTATE: 12, P.SETINPUTMODE: 5, P.GETOUTPUTSTATE: 3,
@@ -148,7 +158,7 @@ LOG_KEPT = 100_000      # telegrams; a list would grow by 300 a second for as lo
 
 
 class Unplugged(Exception):
-    """Raised by the emulator once it has been unplugged."""
+    """Raised by the emulator while it is off the bus: its cable out, or the brick asleep (its sleep timer)."""
 
 
 class EmulatedBrick:
@@ -165,7 +175,10 @@ class EmulatedBrick:
         self.inputs = [_Input() for _ in range(4)]
         self.handled = 0
         self._last_handled = -1.0
-        self.unplugged = False
+        self.unplugged = False          # the USB cable is out (the brick runs on, its motors as they were)
+        self.asleep = False             # the sleep timer turned the brick off: off the bus, motors off
+        self._awake_from = 0.0          # brick seconds: the sleep timer's last reset (start, KEEPALIVE, button)
+        self.claimed_by: object | None = None     # who holds its USB interface (one program at a time)
         self.lock = threading.Lock()
         self.log: collections.deque[bytes] = collections.deque(maxlen=LOG_KEPT)   # newest telegrams
 
@@ -196,10 +209,67 @@ class EmulatedBrick:
     def motors_off(self) -> bool:
         return all(self.motor_duty(p) == 0.0 for p in range(3))
 
-    # -- the telegram interface ----------------------------------------------
+    # -- on the bus or not ----------------------------------------------------
     def unplug(self) -> None:
+        """The cable out: off the bus (every handle to it dead, its claim gone); the motors run on as they were."""
         self.unplugged = True
+        self.claimed_by = None
 
+    def plug_in(self) -> None:
+        """The cable back in: the brick (which ran on) is on the bus again, as it was."""
+        with self.lock:
+            self.unplugged = False
+            self.claimed_by = None
+            self.faults.unplug_at = self.faults.unplug_after_commands = None
+
+    def wake(self) -> None:
+        """The orange button: an asleep (or running) brick starts afresh, its motors off and counters at 0."""
+        with self.lock:
+            t = self._sync()
+            self.asleep = False
+            self._awake_from = t
+            self.outputs = [_Output(base_tacho=a, base_block=a, base_rotation=a)
+                            for a in (self.physics.motor_angle_deg(p) for p in range(3))]
+            self.inputs = [_Input() for _ in range(4)]
+            self.claimed_by = None
+            self._apply_outputs()
+
+    def present(self) -> bool:
+        """On the bus: plugged in and awake (the sleep timer checked now)."""
+        with self.lock:
+            self._check_sleep(self._sync())
+            return not (self.unplugged or self.asleep)
+
+    def _check_sleep(self, t: float) -> None:
+        """The firmware's sleep timer: no KEEPALIVE (nor button) for the sleep limit and the brick turns itself
+        off (reference section 6: only those reset it, not other commands)."""
+        limit = self.config.sleep_limit_ms
+        if limit > 0 and not self.asleep and t - self._awake_from >= limit / 1000.0:
+            self.asleep = True
+            for o in self.outputs:          # powered off: nothing drives the motors any more
+                o.mode, o.run_state = 0, P.RUN_IDLE
+            self.claimed_by = None
+            self._apply_outputs()
+
+    def claim_usb(self, owner: object) -> bool:
+        """One program at a time holds the brick's interface (the host's kernel enforces it); False when another
+        does."""
+        with self.lock:
+            if self.claimed_by is not None and self.claimed_by is not owner:
+                return False
+            self.claimed_by = owner
+            return True
+
+    def release_usb(self, owner: object) -> None:
+        with self.lock:
+            if self.claimed_by is owner:
+                self.claimed_by = None
+
+    def usb_held_by_another(self, owner: object) -> bool:
+        with self.lock:
+            return self.claimed_by is not None and self.claimed_by is not owner
+
+    # -- the telegram interface ----------------------------------------------
     def handle(self, telegram: bytes) -> bytes | None:
         with self.lock:
             f = self.faults
@@ -209,12 +279,19 @@ class EmulatedBrick:
                     time.sleep(wait)
             t = self._sync()
             self._last_handled = t
-            if self.unplugged or (f.unplug_at is not None and t >= f.unplug_at) or (
+            self._check_sleep(t)
+            if self.unplugged or self.asleep or (f.unplug_at is not None and t >= f.unplug_at) or (
                     f.unplug_after_commands is not None and self.handled >= f.unplug_after_commands):
-                self.unplugged = True
+                if not self.asleep:
+                    self.unplug()
                 raise Unplugged()
             self.handled += 1
             self.log.append(bytes(telegram))
+            if self.config.other_firmware is not None:
+                return None            # another firmware reads USB its own way: no LEGO reply ever comes
+            if len(telegram) >= 2 and telegram[0] in (P.DIRECT_REPLY, P.DIRECT_NO_REPLY) and \
+                    telegram[1] == P.KEEPALIVE:
+                self._awake_from = t
             reply = self._dispatch(bytes(telegram), t)
             self._apply_outputs()
             if reply is None:
@@ -332,11 +409,26 @@ class EmulatedBrick:
         return self._ok(op)                 # PLAYTONE, STOPSOUNDPLAYBACK
 
     # -- sensors ----------------------------------------------------------------
+    def sensor_on(self, port: int) -> str:
+        """What is plugged into input ``port`` (SENSOR_KINDS)."""
+        return self.config.sensors.get(port, "gyro" if port == self.config.gyro_port else "none")
+
+    def _raw(self, port: int) -> int:
+        i, kind = self.inputs[port], self.sensor_on(port)
+        if kind == "gyro":      # the HiTechnic gyro's analog pin: read as a light sensor (its LED pin lit or not:
+            #                     the gyro has no LED) or as ANGLE (nxt-python's choice)
+            return self.physics.gyro_counts() if i.sensor_type in (
+                P.SENSOR_LIGHT_INACTIVE, P.SENSOR_LIGHT_ACTIVE, P.SENSOR_ANGLE) else EMPTY_PORT_RAW
+        if kind == "touch_pressed":
+            return TOUCH_PRESSED_RAW
+        if kind == "light":     # the LED on pin 5 lights with type LIGHT_ACTIVE only
+            return LIGHT_LED_RAW if i.sensor_type == P.SENSOR_LIGHT_ACTIVE else LIGHT_AMBIENT_RAW
+        return EMPTY_PORT_RAW   # nothing, or a touch sensor not pressed
+
     def _values(self, port: int, t: float) -> tuple[int, int]:
         i = self.inputs[port]
-        raw = self.physics.gyro_counts() if port == self.config.gyro_port and i.sensor_type in (
-            P.SENSOR_LIGHT_INACTIVE, P.SENSOR_ANGLE) else 1023
-        if i.sensor_type in (P.SENSOR_LIGHT_INACTIVE, 0x05):
+        raw = self._raw(port)
+        if i.sensor_type in (P.SENSOR_LIGHT_INACTIVE, P.SENSOR_LIGHT_ACTIVE):
             normalized = int(min(1023, max(0, 1023 - (raw - 200) * 100 / 68)))
         else:
             normalized = raw

@@ -1,18 +1,21 @@
 """The ``Transport`` interface, and the USB transport on pyusb: one telegram per bulk transfer,
-lock-step replies.  (The Bluetooth transport is in bluetooth.py.)"""
+lock-step replies.  (The Bluetooth transport is in bluetooth.py; what real hosts do wrong, usb_host.py.)"""
 from __future__ import annotations
 
 import errno
+import os
 import threading
+import time
 from typing import Any, Protocol
 
 import usb.core
 import usb.util
 
-from .errors import LinkLost, LinkTimeout, NotFound, ProtocolError
+from .errors import LinkLost, LinkTimeout, ProtocolError
+from .usb_host import find_bootloaders, find_nxts, gone, nothing_on_the_bus, serial_of, usb_problem
 
-VENDOR_LEGO, PRODUCT_NXT = 0x0694, 0x0002
 MAX_TELEGRAM = 64
+REFIND_WAIT = 3.0         # s a brick that re-enumerated after a reset has to come back on the bus
 
 
 class Transport(Protocol):
@@ -31,22 +34,35 @@ class Transport(Protocol):
 
 
 def find_bricks(backend: Any = None) -> list[Any]:
-    """Every NXT on the bus (vendor 0x0694, product 0x0002)."""
-    try:
-        return list(usb.core.find(find_all=True, idVendor=VENDOR_LEGO, idProduct=PRODUCT_NXT, backend=backend) or [])
-    except usb.core.NoBackendError as exc:
-        raise NotFound("no USB backend: install libusb-1.0 to reach a real NXT") from exc
+    """Every NXT on the bus (vendor 0x0694, product 0x0002); ``UsbProblem`` when there is no libusb."""
+    return find_nxts(backend)
+
+
+def normal_serial(serial: str) -> str:
+    """A brick's serial as its USB descriptor gives it: its Bluetooth address in upper-case hex, no colons."""
+    return serial.upper().replace(":", "").replace("-", "")
+
+
+def looks_like_serial(text: str) -> bool:
+    """A brick's serial (12 hex digits, colons or not), not its name."""
+    digits = normal_serial(text)
+    return len(digits) == 12 and all(ch in "0123456789ABCDEF" for ch in digits)
 
 
 class UsbTransport:
-    """Send and receive telegrams; ``serial`` picks a brick among several (its BT address)."""
+    """Send and receive telegrams; ``serial`` picks a brick among several (its BT address).
+
+    ``reset``: reset the device before claiming it, as nxt-python does, to clear a half-done transfer a
+    crashed program left; None (the default) resets everywhere but on Windows, where a reset re-enumerates the
+    device and kills the handle (libusb-win32, WinUSB).  Where a reset did re-enumerate it anyway, the brick is
+    found again on the bus and opened without one."""
 
     def __init__(self, backend: Any = None, serial: str | None = None, timeout_ms: int = 200,
-                 reset: bool = True) -> None:
+                 reset: bool | None = None) -> None:
         self.backend = backend
         self.serial = serial
         self.timeout_ms = timeout_ms
-        self.reset = reset
+        self.reset = (os.name != "nt") if reset is None else reset
         self.dev: Any = None
         self.ep_out: Any = None
         self.ep_in: Any = None
@@ -57,22 +73,59 @@ class UsbTransport:
         return self.dev is not None
 
     def connect(self) -> None:
-        bricks = find_bricks(self.backend)
-        if self.serial is not None:
-            bricks = [d for d in bricks if _serial(d) == self.serial.upper().replace(":", "")]
-        if not bricks:
-            raise NotFound("no NXT brick found on USB" + (f" with serial {self.serial}" if self.serial else ""))
-        dev = bricks[0]
+        """Find the brick, open, configure and claim it; ``UsbProblem`` saying why not and what to do.
+
+        The configuration is set before the reset: it fails BUSY while another program holds the brick, and
+        then nothing resets a device another program is using."""
+        dev = self._find()
+        serial = serial_of(dev)
         try:
-            if self.reset:
-                dev.reset()
             dev.set_configuration()
+            if self.reset:
+                dev = self._reset(dev, serial)
+                dev.set_configuration()
             intf = dev.get_active_configuration()[(0, 0)]
             usb.util.claim_interface(dev, intf)
             self.ep_out, self.ep_in = intf.endpoints()[0], intf.endpoints()[1]
         except usb.core.USBError as exc:
-            raise LinkLost(f"could not configure the brick: {exc}") from exc
+            usb.util.dispose_resources(dev)
+            raise usb_problem(exc, dev) from exc
         self.dev = dev
+
+    def _find(self) -> Any:
+        bricks = find_bricks(self.backend)
+        if self.serial is not None:
+            bricks = [d for d in bricks if serial_of(d) == normal_serial(self.serial)]
+        if not bricks:
+            raise nothing_on_the_bus(len(find_bootloaders(self.backend)), self.serial)
+        return bricks[0]
+
+    def _reset(self, dev: Any, serial: str) -> Any:
+        """Reset the device: the same device if its handle still answers after, else the brick as it came back
+        on the bus (a reset that re-enumerated it: the old device object is dead)."""
+        try:
+            dev.reset()
+            dev.get_active_configuration()
+            return dev
+        except usb.core.USBError as exc:
+            if gone(exc):
+                return self._find_again(serial)
+            if exc.errno is None and exc.backend_error_code is None:     # pyusb's "Configuration not set"
+                return dev
+            raise
+
+    def _find_again(self, serial: str) -> Any:
+        """The brick re-enumerated: wait for it on the bus (by its serial, else the only NXT there)."""
+        deadline = time.monotonic() + REFIND_WAIT
+        while True:
+            bricks = find_bricks(self.backend)
+            if serial:
+                bricks = [d for d in bricks if serial_of(d) == serial]
+            if len(bricks) == 1 or (serial and bricks):
+                return bricks[0]
+            if time.monotonic() >= deadline:
+                raise nothing_on_the_bus(len(find_bootloaders(self.backend)), serial or self.serial)
+            time.sleep(0.05)
 
     def close(self) -> None:
         if self.dev is not None:
@@ -123,11 +176,3 @@ def check_outgoing(telegram: bytes, connection: object) -> None:
         raise ProtocolError(f"telegram is {len(telegram)} bytes; the limit is {MAX_TELEGRAM}")
     if connection is None:
         raise LinkLost("not connected")
-
-
-def _serial(dev: Any) -> str:
-    try:
-        return str(dev.serial_number or "").upper()
-    except (usb.core.USBError, ValueError):
-        return ""
-

@@ -44,8 +44,8 @@ def apply(spec: FaultSpec, brick: EmulatedBrick) -> None:
         f.wrong_status_next = spec.wrong_status_next
         f.unplug_after_commands = None if spec.unplug_after is None else brick.handled + spec.unplug_after
         f.unplug_at = None if spec.unplug_at is None else brick.now() + spec.unplug_at
-        if not spec.active():
-            brick.unplugged = False
+        if not spec.active() and brick.unplugged:
+            brick.unplugged, brick.claimed_by = False, None
 
 
 def parse_cli(items: list[str]) -> FaultSpec:
