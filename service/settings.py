@@ -34,6 +34,7 @@ class Settings:
     drive_deadman: float = 0.5                               # s a drive command lasts without a fresh one
     loop: str = "thread"                                     # where realtime runs loop: process | thread
     dask: str | None = None                                  # auto-tune's Dask scheduler (None: a LocalCluster)
+    brick: str | None = None                                 # NXT plants: the brick's name or serial (several)
     #                                                          (`serve`: process, NXT_BALANCE_LOOP)
 
     @classmethod
@@ -58,6 +59,7 @@ class Settings:
             emulated_robot=env.get("NXT_BALANCE_EMULATED_ROBOT") or None,
             drive_deadman=float(env.get("NXT_BALANCE_DRIVE_DEADMAN", "0.5")),
             dask=env.get("NXT_BALANCE_DASK") or None,
+            brick=env.get("NXT_BALANCE_BRICK") or None,
         )
         for key, value in overrides.items():
             if value is not None and value != []:

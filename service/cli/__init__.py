@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "the run starts), unplug_after=2000 (telegrams), drop_next_replies=3, "
                             "corrupt_next_replies=1, wrong_status_next=32, drop_reply_every=50 (repeatable; also "
                             "PUT /api/plant/faults)")
+    serve.add_argument("--brick", default=None, metavar="NAME|SERIAL",
+                       help="--plant nxt with several bricks plugged in: the one to drive, by its name or serial (its "
+                            "Bluetooth address; `nxt-balance doctor` lists them); NXT_BALANCE_BRICK")
     serve.add_argument("--drive-deadman", type=float, default=None, metavar="S",
                        help="s a drive command stays in force without a fresh one (default 0.5; longer than the "
                             "Foxglove Teleop panel's publish period when it drives; also PUT /api/drive/settings)")
@@ -151,8 +154,27 @@ def build_parser() -> argparse.ArgumentParser:
     tuner.add_argument("--json", action="store_true")
     tuner.set_defaults(func=cmd_tune)
 
+    doctor = sub.add_parser("doctor", help="check the chain from this computer to the NXT, link by link: each ok, or "
+                                           "its cause and fix (exit 0 only when a run could start)")
+    doctor.add_argument("--brick", default=None, metavar="NAME|SERIAL",
+                        help="the brick to check when several are plugged in (its name, or serial: its Bluetooth "
+                             "address)")
+    doctor.add_argument("--motors", action="store_true",
+                        help="also turn each motor for a moment (the robot on its back, wheels free)")
+    doctor.add_argument("--robot", action="append", default=[], metavar="FILE|NAME=VALUE",
+                        help="the robot profile whose wiring is checked (default NXTway-GS's: gyro S4, wheels B, C)")
+    doctor.add_argument("--emulated", action="store_true", help="the emulated brick behind the emulated pyusb backend")
+    doctor.add_argument("--rehearse", default=None, choices=sorted(nxt.REHEARSALS), metavar="FAILURE",
+                        help="with --emulated, play a failure a real host gives: "
+                             + "; ".join(f"{k} ({v})" for k, v in nxt.REHEARSALS.items()))
+    doctor.add_argument("--json", action="store_true", help="print the diagnosis as one JSON object")
+    doctor.set_defaults(func=nxt.cmd_doctor)
+
     brick = sub.add_parser("nxt", help="talk to an NXT brick over USB")
     nxt_sub = brick.add_subparsers(dest="nxt_command", required=True)
+    rule = nxt_sub.add_parser("udev-rule", help="print the udev rule that lets you open the NXT on Linux (install: "
+                                                "nxt-balance nxt udev-rule | sudo tee " + nxt.UDEV_RULE_FILE + ")")
+    rule.set_defaults(func=nxt.cmd_udev_rule)
     for name, func, text in (("info", nxt.cmd_info, "bricks found, firmware, battery"),
                              ("gyro", nxt.cmd_gyro, "calibrate, then stream gyro readings")):
         sp = nxt_sub.add_parser(name, help=text)

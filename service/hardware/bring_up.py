@@ -29,12 +29,8 @@ from dataclasses import dataclass, field
 
 from nxt_link.brick import Brick
 
-BATTERY_LOW_MV = 6500          # below this the motors lose a fifth of their voltage: change the batteries
-GYRO_REST_RANGE = (300, 900)   # raw counts a HiTechnic gyro reads at rest (its offset; the reference: ~600)
-GYRO_READINGS = 20
-SPIN_POWER = 40                # % PWM of a motor's spin (wheels free)
-SPIN_TIME = 0.4                # s
-MOTOR_MOVED_DEG = 20           # a tacho that turned less did not have its motor driven
+from .brick_checks import BATTERY_FIX, MOTOR_NAMES, battery_verdict, identify_inputs, spin_motors
+
 TILT_SEEN_DEG = 5.0            # a forward tilt integrated to less than this was not a tilt
 
 
@@ -51,39 +47,22 @@ def check_motors(brick: Brick, sleep: Callable[[float], None] = time.sleep) -> M
     """The battery, the gyro's port and each motor's port and polarity (the robot lying, wheels free)."""
     battery = brick.battery()
     reasons = []
-    if battery < BATTERY_LOW_MV:
-        reasons.append(f"the battery reads {battery} mV, below {BATTERY_LOW_MV} mV: change or charge it")
-    gyro_port, gyro_rest = None, None
-    for port in range(4):
-        brick.setup_raw_input(port)
-    sleep(0.03)                                        # an input port is valid ~20 ms after SETINPUTMODE
-    for port in range(4):
-        raw = [brick.raw_input(port) for _ in range(GYRO_READINGS)]
-        mean = sum(raw) / len(raw)
-        if GYRO_REST_RANGE[0] <= mean <= GYRO_REST_RANGE[1] and gyro_port is None:
-            gyro_port, gyro_rest = port, mean
-    if gyro_port is None:
-        reasons.append("no gyro found on S1-S4 (each read 1023 or a value no HiTechnic gyro gives at rest)")
-    motors: dict[int, int] = {}
-    for port in range(3):
-        before = [brick.tacho(p) for p in range(3)]
-        brick.set_power(SPIN_POWER, (port,))
-        sleep(SPIN_TIME)
-        brick.coast_port(port)
-        sleep(0.3)
-        moved = [brick.tacho(p) - before[p] for p in range(3)]
-        if abs(moved[port]) >= MOTOR_MOVED_DEG:
-            motors[port] = 1 if moved[port] > 0 else -1
-    brick.coast()
-    names = "ABC"
+    verdict, words = battery_verdict(battery)
+    if verdict == "problem":
+        reasons.append(f"the battery reads {words}: {BATTERY_FIX}")
+    inputs = identify_inputs(brick, sleep=sleep)
+    gyro = next((f for f in inputs.values() if f.kind == "gyro"), None)
+    if gyro is None:
+        reasons.append("no gyro found on S1-S4: " + "; ".join(f.describe() for f in inputs.values()))
+    motors = spin_motors(brick, sleep)
     if len(motors) < 2:
-        reasons.append(f"{len(motors)} motor(s) turned ({', '.join(names[p] for p in motors) or 'none'}): the "
+        reasons.append(f"{len(motors)} motor(s) turned ({', '.join(MOTOR_NAMES[p] for p in motors) or 'none'}): the "
                        f"balancer needs both wheels' motors (on B and C), and the robot on its back, wheels free")
     for port, sign in motors.items():
         if sign < 0:
-            reasons.append(f"motor {names[port]}'s tacho counts backwards on positive power: its encoder is wired "
-                           f"the other way round (the balancer reads it as the wheel's)")
-    return MotorFindings(battery, gyro_port, gyro_rest, motors, reasons)
+            reasons.append(f"motor {MOTOR_NAMES[port]}'s tacho counts backwards on positive power: its encoder is "
+                           f"wired the other way round (the balancer reads it as the wheel's)")
+    return MotorFindings(battery, gyro.port if gyro else None, gyro.mean if gyro else None, motors, reasons)
 
 
 def _rest_offset(brick: Brick, gyro_port: int, readings: int) -> float:

@@ -34,6 +34,7 @@ class PlantConfig:
     profile: RobotProfile = field(default_factory=RobotProfile)
     # emulated only: the robot inside the brick when it is not the profile (a rehearsal; never shown)
     rehearsal: RobotProfile | None = None
+    brick: str | None = None          # NXT plants: which brick, by name or serial, when several are plugged in
 
     @property
     def mode(self) -> str:

@@ -36,18 +36,22 @@ class BrickEndpoint(Protocol):
     def push(self, phi_dot_change: float) -> None: ...
     def apply_faults(self, spec: faults.FaultSpec) -> None: ...
     def park(self) -> None: ...
+    def unplug(self) -> None: ...
+    def plug_in(self) -> None: ...
+    def wake(self) -> None: ...
 
 
 class LocalBrick:
     """The brick and its robot in this process."""
 
-    def __init__(self, profile: RobotProfile) -> None:
-        """The robot ``profile`` describes, wired as its wiring says (a rehearsal may wire it wrongly)."""
+    def __init__(self, profile: RobotProfile, **brick: Any) -> None:
+        """The robot ``profile`` describes, wired as its wiring says (a rehearsal may wire it wrongly); ``brick``:
+        BrickConfig's fields that differ (its name, address, firmware, sensors, sleep timer)."""
         w = profile.wiring
         self.robot = NxtRobot(profile.params(), gyro=profile.gyro(), battery_mv=profile.values["battery_mv"],
                               wheels=((w.right_motor, w.right_sign), (w.left_motor, w.left_sign)))
-        self.device = EmulatedBrick(self.robot, BrickConfig(telegram_period=FIRMWARE_TELEGRAM_PERIOD,
-                                                            gyro_port=w.gyro_port))
+        self.device = EmulatedBrick(self.robot, BrickConfig(**{"telegram_period": FIRMWARE_TELEGRAM_PERIOD,
+                                                               "gyro_port": w.gyro_port, **brick}))
 
     def hold(self, phi0: float, phi_dot0: float) -> None:
         with self.device.lock:
@@ -107,6 +111,17 @@ class LocalBrick:
         with self.device.lock:
             handled, log = self.device.handled, list(self.device.log)
         return handled, log[max(0, len(log) - (handled - since)):]
+
+    # -- a person with the brick: the cable out and in, the orange button ---------------------------------
+    def unplug(self) -> None:
+        with self.device.lock:
+            self.device.unplug()
+
+    def plug_in(self) -> None:
+        self.device.plug_in()
+
+    def wake(self) -> None:
+        self.device.wake()
 
 
 

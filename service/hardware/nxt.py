@@ -19,7 +19,8 @@ import numpy as np
 from nxt_link.brick import Brick
 from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
-from nxt_link.transport import UsbTransport
+from nxt_link.transport import UsbTransport, looks_like_serial
+from nxt_link.usb_host import UsbProblem
 from sim.models import nxt_dynamics, voltage_for_wheel_acceleration
 from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
 from sim.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
@@ -34,6 +35,8 @@ CALIBRATION_SAMPLES = 30
 CALIBRATION_INTERVAL = 0.002      # s between the calibration readings
 BATTERY_UNKNOWN_MV = 8000.0
 BATTERY_PERIOD = 1.0              # s between battery readings during a run (one telegram, after a write)
+KEEPALIVE_PERIOD = 30.0           # s between KEEPALIVEs during a run at most (reply-less, after a write): the brick's
+#                                   sleep timer counts down whatever else it is told, and turns it off mid-run
 
 
 class NxtHardware:
@@ -43,8 +46,9 @@ class NxtHardware:
         self.sample_time = sample_time
         w = config.wiring            # where the profile says the gyro and the wheels' motors are
         # both wheels read and driven each sample (the yaw loop needs both): five telegrams, not three
-        self.brick = Brick(UsbTransport(backend, timeout_ms=max(20, int(sample_time * 1000))), gyro_port=w.gyro_port,
-                           wheel_ports=(w.right_motor, w.left_motor), fast_cycle=False)
+        serial = config.brick if config.brick is not None and looks_like_serial(config.brick) else None
+        self.brick = Brick(UsbTransport(backend, serial=serial, timeout_ms=max(20, int(sample_time * 1000))),
+                           gyro_port=w.gyro_port, wheel_ports=(w.right_motor, w.left_motor), fast_cycle=False)
         self.tacho_signs = (w.right_sign, w.left_sign)
         self.params = config.params() or table1()        # the model of the robot (v -> volts on a v-mode plant)
         self.host = self._estimator()
@@ -54,6 +58,7 @@ class NxtHardware:
         self._link_failed = False
         self._last_volts = 0.0
         self._battery_read_at = -math.inf
+        self._keepalive_at = -math.inf
         # the loop reads and writes from its thread, an emergency stop turns the motors off from another:
         # one lock orders them on the link, and ``_halted`` (set by motors_off, cleared by start) makes
         # the stop final: a write the loop computed before the stop never reaches the brick after it
@@ -86,12 +91,18 @@ class NxtHardware:
                 self.brick.close()
                 self._link_failed = False
             if not self.brick.transport.connected:
+                self._choose_by_name()
                 self.brick.open()
+            else:                          # (the service's watch had it: its ports as the gyro's again)
+                self.brick.setup_gyro()
             self._hold(phi0, phi_dot0, lying)
             time.sleep(0.03)              # the gyro port is valid ~20 ms after SETINPUTMODE
             cal = calibrate(self.brick.gyro_raw, samples=CALIBRATION_SAMPLES, interval=CALIBRATION_INTERVAL)
             self.brick.battery()                # the run's first volts -> PWM uses the battery as it is now
             self._battery_read_at = time.perf_counter()
+        except UsbProblem as problem:
+            self.motors_off()
+            raise HardwareError("nxt_not_ready", f"the NXT is not ready: {problem}") from problem
         except NxtError as exc:
             self.motors_off()
             raise HardwareError("calibration_failed", f"gyro calibration failed: {exc}") from exc
@@ -142,9 +153,20 @@ class NxtHardware:
                 if now - self._battery_read_at >= BATTERY_PERIOD:
                     self.brick.battery()
                     self._battery_read_at = now
+                if now - self._keepalive_at >= self.brick.keep_alive_every(KEEPALIVE_PERIOD):
+                    self.brick.keep_awake()
+                    self._keepalive_at = now
         except NxtError as exc:
             self._link_failed = True
             raise HardwareError("link_lost", f"NXT link failed: {exc}") from exc
+
+    def _choose_by_name(self) -> None:
+        """A brick asked for by name (``--brick``): its serial, from the bricks on the bus."""
+        name, transport = self.config.brick, self.brick.transport
+        if name is None or looks_like_serial(name) or not isinstance(transport, UsbTransport):
+            return
+        from .doctor import choose_by_name
+        transport.serial = choose_by_name(transport.backend, name) or name      # (none: the bus problem says so)
 
     @property
     def last_volts(self) -> float | None:
