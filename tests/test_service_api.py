@@ -391,8 +391,12 @@ def test_real_nxt_plant_without_a_brick_is_refused_clearly(client):
     assert client.put("/api/plant", json={"kind": "nxt"}).status_code == 200
     r = client.post("/api/runs", json={})
     assert r.status_code == 409
-    assert r.json()["detail"] == "gyro calibration failed: no NXT brick found on USB"
+    detail = r.json()["detail"]            # what is wrong, why and what to do (no NXT on this host's bus)
+    assert detail.startswith("the NXT is not ready: no NXT on USB: no device with LEGO's NXT ids (0694:0002)")
+    assert "Fix: plug the brick in with its USB cable" in detail
     assert client.get("/api/status").json()["run"] is None
+    link = client.get("/api/plant").json()["link"]
+    assert link["ready"] is False and link["problem"]["name"] == "bus"
 
 
 def test_run_start_can_choose_plant_and_gains(client):

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+from nxt_link import usb_host
 from sim.autotune import TuneSettings
 from sim.control_law import ControlLaw, DesignSpec, LoopContext
 from sim.drive import DriveLimits
@@ -26,6 +27,7 @@ from sim.warmup import warm_up
 from .. import __version__
 from ..errors import Conflict, Unprocessable
 from ..hardware import FaultSpec, NxtHardware, PlantConfig, make_hardware
+from ..hardware.doctor import bus_only, diagnose
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
@@ -36,6 +38,7 @@ from .autotune import TuneJobs
 from .compute_pool import ComputePool
 from .driving import Driving
 from .identification import Identification
+from .link_watch import LinkWatch
 from .modeling import Modeling, PreviewSpec, model_info
 from .plant import PlantOwner
 from .robot import RobotOwner
@@ -62,7 +65,7 @@ class ServiceCore:
         self.robot = RobotOwner(profile, settings.robot_file)
         self.rehearsal = settings.rehearsal_robot()          # the emulated brick's hidden robot, if any
         self.plant = PlantOwner(PlantConfig(kind=settings.plant, fidelity=fidelity, robot=profile.physics_changes(),
-                                            profile=profile, rehearsal=self.rehearsal),
+                                            profile=profile, rehearsal=self.rehearsal, brick=settings.brick),
                                 FaultSpec.parse(settings.faults), brick_process=own_process)
         self.runs.loop_place = lambda: self.plant.loop_place(self.runs.loop_process)
         self.tuner = Tuner.for_plant(self.context(), self.runs, self.hub, self.context)
@@ -74,6 +77,10 @@ class ServiceCore:
         self._cluster_lock = threading.Lock()
         self.autotune = TuneJobs(self.hub, self.cluster, self._why_no_tune)
         self.driving = Driving(self.runs, lambda: self.tuner.law, DriveLimits(deadman=settings.drive_deadman))
+        # the brick between runs: found, kept awake, its battery read, its diagnosis kept (domain/link_watch.py)
+        self.link = LinkWatch(self.plant, self.lock, lambda: self.runs.active is None and not self.runs.closing,
+                              lambda: self.tuner.law.sample_time, lambda: self.hub.publish("status", self.status()))
+        self.link.start()
 
     def context(self) -> LoopContext:
         """The loop a law would run in now: the plant's model and the delay measured on it."""
@@ -88,7 +95,8 @@ class ServiceCore:
             before = self.robot.profile
             same = config.robot == before.physics_changes() or config.model == "published"   # (no physics there)
             profile = before if same else before.with_robot_settings(config.robot)
-            config = replace(config, profile=profile, rehearsal=self.rehearsal if config.kind == "emulated" else None)
+            config = replace(config, profile=profile, rehearsal=self.rehearsal if config.kind == "emulated" else None,
+                             brick=self.settings.brick)
             self._replace_plant(config)
             if profile is not before:
                 self.robot.save(profile)
@@ -96,9 +104,34 @@ class ServiceCore:
         return self.plant.info()
 
     def _replace_plant(self, config: PlantConfig) -> None:
-        before = (self.plant.config.model, self.plant.config.robot)
+        before = (self.plant.config.model, self.plant.config.robot, self.plant.config.kind)
         if self.plant.replace(config):
-            self.tuner.plant_changed(self.context(), robot_changed=(config.model, config.robot) != before)
+            self.tuner.plant_changed(self.context(), robot_changed=(config.model, config.robot) != before[:2])
+            if config.kind != before[2]:
+                self.link.diagnosis = None           # another brick, or none: looked at anew
+
+    def plant_info(self) -> dict[str, Any]:
+        """The plant, and on an NXT plant what the link to the brick is (service/hardware/doctor.py's diagnosis)."""
+        return {**self.plant.info(), "link": self.link.state()}
+
+    def real_bus(self) -> dict[str, Any]:
+        """Whether a real NXT is on USB (nothing opened), for a plant that is not the real NXT."""
+        return bus_only(usb_host.system_backend()).as_dict()
+
+    def check_link(self, target: PlantConfig) -> None:
+        """A realtime run on an NXT plant starts only when the chain to the brick is whole: Conflict naming the
+        problem, its cause and its fix otherwise (nothing changed)."""
+        if target.kind == "sim":
+            return
+        if target.kind == self.plant.config.kind:
+            d = self.link.fresh()
+        elif target.kind == "nxt":                 # (a run asked for on another plant: its brick, looked at first)
+            d = diagnose(usb_host.system_backend(), target.wiring, target.brick)
+        else:
+            return                                 # an emulated brick is started for the run: its start tells
+        if not d.ready:
+            raise Conflict(f"the NXT is not ready: {d.words()} (GET /api/plant has the whole diagnosis; `nxt-balance "
+                           f"doctor` the same)")
 
     # -- the robot profile --------------------------------------------------------------------------
     def robot_info(self) -> dict[str, Any]:
@@ -167,6 +200,9 @@ class ServiceCore:
             kind = self.plant.config.kind
             if kind == "sim":
                 raise Unprocessable("plant", "the bring-up check needs an NXT (--plant emulated or nxt)")
+            problem = self.link.reachable_problem()
+            if problem is not None:
+                raise Conflict(f"the NXT cannot be reached: {problem.found}: {problem.cause} Fix: {problem.fix}")
             if step == "motors" and kind == "nxt" and not robot_lying:
                 raise Unprocessable("robot_lying", "lay the robot on its back, wheels free, then say so with "
                                                    "robot_lying: true (each motor turns for a moment)")
@@ -265,11 +301,15 @@ class ServiceCore:
                 self.tuner.check(law[0], target.loop_context(self.runs.measured_delay), law[1])
             self.runs.check_request(request, target, (law[0] if law else self.tuner.law).sample_time)
             self.check_bring_up(target if plant is None else replace(plant, profile=self.robot.profile))
+            if request.realtime:
+                self.check_link(target)
             if plant is not None:                      # everything checked: now change what was asked for
                 self.set_plant(plant)
             if law is not None:
                 self.tuner.change(law[0], "put", law[1])
             hw = self.plant.hardware_for(self.tuner.law.sample_time)
+            if self.runs.loop_process is not None and request.realtime:
+                self.link.hand_over()                  # the loop's process claims the brick: this one lets go
             geometry = self.plant.config.params() or table1()
             return self.runs.start(request, hw, self.plant.config, self.context(), self.tuner.law,
                                    self.tuner.u_limit, self._run_metadata(), (geometry.R, geometry.L),
@@ -336,13 +376,14 @@ class ServiceCore:
     def status(self) -> dict[str, Any]:
         runs = self.runs.status()
         runs["loop"].update(self.plant.brick_info())
-        return {"plant": self.plant.info(), **runs, "controller": self.tuner.as_dict(),
+        return {"plant": self.plant_info(), **runs, "controller": self.tuner.as_dict(),
                 "clients": len(self.hub.clients), **{name: show() for name, show in self.extras.items()}}
 
     def shutdown(self, timeout: float = 5.0) -> None:
         """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
         self.runs.shutdown(self.plant.hardware, timeout)
-        self.plant.close()
+        self.link.stop()
+        self.plant.leave()
         self.modeling.close()
         self.autotune.close()
         with self._cluster_lock:

@@ -61,15 +61,17 @@ class PlantOwner:
         self.config = config
         return True
 
-    def hardware_for(self, sample_time: float) -> Hardware:
-        """The plant's hardware at this period (rebuilt when the period or the plant changed), its faults
-        applied from this start on (times and counts start now)."""
+    def hardware_for(self, sample_time: float, start: bool = True) -> Hardware:
+        """The plant's hardware at this period (rebuilt when the period or the plant changed); for a ``start`` (a
+        run, a bring-up step), its faults applied from now on (times and counts start now).  The link's watch
+        asks with ``start`` False: a look between runs must not replay the faults (an empty set plugs the
+        emulated brick back in)."""
         hw = self.hardware
         if hw is None or hw.sample_time != sample_time or hw.config != self.config:
             self._close_hardware()
             brick = self._brick_host().connect() if self.config.kind == "emulated" and self.brick_process else None
             self.hardware = hw = make_hardware(self.config, sample_time, brick=brick)
-        if self.config.kind == "emulated":
+        if start and self.config.kind == "emulated":
             hw.apply_faults(self.faults)
         return hw
 
@@ -98,7 +100,16 @@ class PlantOwner:
             self.hardware = None
 
     def close(self) -> None:
+        """Another plant chosen: the link closed and an emulated brick put away."""
         self._close_hardware()
         if self.brick_host is not None:
             self.brick_host.close()
+            self.brick_host = None
+
+    def leave(self) -> None:
+        """The service shuts down: the link closed (motors off); an emulated brick stays on as a real one does, a
+        few seconds, so that what its motors do after can be asked."""
+        self._close_hardware()
+        if self.brick_host is not None:
+            self.brick_host.leave()
             self.brick_host = None

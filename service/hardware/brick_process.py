@@ -27,12 +27,14 @@ from sim.profile import RobotProfile
 from .faults import FaultSpec
 
 CALLS = ("hold", "lie_down", "tilt", "turn_over", "release", "true_state", "push", "apply_faults", "park",
-         "motor_duties", "telegrams")
+         "motor_duties", "telegrams", "unplug", "plug_in", "wake")
 
 
 class _Address:
-    def __init__(self, value: bytes) -> None:
-        self.value = value
+    """What the USB backend reads of a brick's configuration: its address (the serial in its descriptor)."""
+
+    def __init__(self, address: bytes) -> None:
+        self.address = address
 
 
 class RemoteBrick:
@@ -63,6 +65,26 @@ class RemoteBrick:
     def handle(self, telegram: bytes) -> bytes | None:
         reply: bytes | None = self._call("handle", bytes(telegram))
         return reply
+
+    def present(self) -> bool:
+        """On the bus (plugged in, awake): asked at each enumeration."""
+        try:
+            present = bool(self._call("present"))
+        except Unplugged:
+            return False
+        self.unplugged = not present
+        return present
+
+    def claim_usb(self, _owner: object) -> bool:
+        """This connection holds the brick's interface (the brick counts claims per connection, as the kernel
+        does per open device file: a process that dies lets go of it)."""
+        return bool(self._call("claim"))
+
+    def release_usb(self, _owner: object) -> None:
+        self._call("release_claim")
+
+    def usb_held_by_another(self, _owner: object) -> bool:
+        return bool(self._call("held_by_another"))
 
     # -- the rehearsal's extras (LocalBrick's interface) -------------------------------------------
     def hold(self, phi0: float, phi_dot0: float) -> None:
@@ -103,6 +125,16 @@ class RemoteBrick:
         result: tuple[int, list[bytes]] = self._call("telegrams", since)
         return result
 
+    # -- a person with the brick -------------------------------------------------------------------
+    def unplug(self) -> None:
+        self._call("unplug")
+
+    def plug_in(self) -> None:
+        self._call("plug_in")
+
+    def wake(self) -> None:
+        self._call("wake")
+
     def close(self) -> None:
         try:
             self.conn.close()
@@ -110,7 +142,7 @@ class RemoteBrick:
             pass
 
 
-ORPHAN_LINGER = 5.0        # s the brick runs on after the service died (a test can still ask it), then exits
+ORPHAN_LINGER = 5.0        # s the brick runs on after the service is gone (a test can still ask it), then exits
 
 
 def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, service_pid: int) -> None:
@@ -118,7 +150,11 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     import signal
 
     from sim.warmup import warm_up
-    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which ends the run in order
+    # a real brick is outside the host: no signal to the service's process group (Ctrl-C, a closed terminal's
+    # SIGHUP, a service manager's SIGTERM to the group) reaches it, so none may reach the emulated one
+    os.setsid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)      # (its terminal, which it no longer has, hung up before)
     # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
     # priority (every thread inherits it), so that a busy service cannot delay its replies (under the
     # issue-18 load, before this and the collector fix below: 17 missed deadlines in 60 s at T0 = 10 ms and
@@ -131,7 +167,7 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
     brick = LocalBrick(robot)
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
-    exit_when_orphaned(linger=ORPHAN_LINGER, parent=service_pid)
+    exit_when_orphaned(linger=ORPHAN_LINGER, parent=service_pid, at_exit=lambda: _remove_files(Path(address).parent))
     # no collector pauses in a device: everything alive now (numpy, numba, the robot) frozen out of the cyclic
     # collector's reach, which is then off (a telegram's garbage is acyclic; reference counting frees it).
     # Without this a full collection over the imported modules stalled a reply for ~100 ms: a run on the
@@ -143,6 +179,13 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     ready.set()
 
     def serve_one(conn: Connection) -> None:
+        owner = object()                   # this connection, as the holder of the brick's interface
+        try:
+            serve_calls(conn, owner)
+        finally:
+            brick.device.release_usb(owner)    # a connection gone (its process died) lets go of the brick
+
+    def serve_calls(conn: Connection, owner: object) -> None:
         while True:
             try:
                 op, args = conn.recv()
@@ -153,6 +196,15 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
                     result: Any = brick.device.handle(args[0])
                 elif op == "address":
                     result = brick.device.config.address
+                elif op == "present":
+                    result = brick.device.present()
+                elif op == "claim":
+                    result = brick.device.claim_usb(owner)
+                elif op == "release_claim":
+                    brick.device.release_usb(owner)
+                    result = None
+                elif op == "held_by_another":
+                    result = brick.device.usb_held_by_another(owner)
                 elif op == "apply_faults":
                     brick.apply_faults(FaultSpec.model_validate(args[0]))
                     result = None
@@ -200,13 +252,29 @@ class BrickHost:
         return RemoteBrick(self.address, self.authkey)
 
     def close(self) -> None:
+        """The brick put away (another plant chosen): its process ends now."""
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(5)
-        for name in ("brick.sock", "key"):
-            (Path(self.dir) / name).unlink(missing_ok=True)
-        if Path(self.dir).exists():
-            Path(self.dir).rmdir()
+        _remove_files(Path(self.dir))
+
+    def leave(self) -> None:
+        """The service leaves: the brick stays on as a real one would, ``ORPHAN_LINGER`` s (with the motors as the
+        service left them: off), then its process ends and removes its files."""
+        # multiprocessing ends a daemonic child at the parent's exit (and would wait for another): neither for a
+        # brick that outlives its host, so it is no longer one of this process's children to it
+        children = getattr(mp.process, "_children", None)
+        if isinstance(children, set):
+            children.discard(self.process)
 
     def info(self) -> dict[str, Any]:
         return {"pid": self.process.pid, "socket": self.address, "key_file": str(Path(self.dir) / "key")}
+
+
+def _remove_files(folder: Path) -> None:
+    for name in ("brick.sock", "key"):
+        (folder / name).unlink(missing_ok=True)
+    try:
+        folder.rmdir()
+    except OSError:
+        pass

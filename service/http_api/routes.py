@@ -58,16 +58,12 @@ def status(c: ServiceCore = Depends(core)) -> dict[str, Any]:
 # -------------------------------------------------------------------------- plant and model
 @router.get("/plant", summary="The plant the service owns")
 def get_plant(c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return {**c.plant.info(), "available": {"kinds": ["sim", "emulated", "nxt"],
-                                            "fidelities": ["reduced", "full", "nxt"], "nxt_found": _nxt_found()}}
-
-
-def _nxt_found() -> bool:
-    try:
-        from nxt_link.transport import find_bricks
-        return bool(find_bricks())
-    except Exception:  # noqa: BLE001 - no libusb, no permission: not found
-        return False
+    """On an NXT plant, ``link`` is the diagnosis of the chain to the brick (what is found, the problem, its cause
+    and fix); on any other, ``available.nxt`` says whether a real NXT is on USB, and if not why."""
+    info = c.plant_info()
+    bus = c.real_bus() if info["kind"] != "nxt" else info["link"]
+    return {**info, "available": {"kinds": ["sim", "emulated", "nxt"], "fidelities": ["reduced", "full", "nxt"],
+                                  "nxt_found": bool(bus and bus["bricks"]), "nxt": bus}}
 
 
 @router.put("/plant", summary="Change the plant (only while no run is active)")

@@ -3,6 +3,7 @@
 import { api, showError } from "./api.js";
 import { clearLive, live, markers } from "./charts.js";
 import { loadLiveDesign, refreshController } from "./designer.js";
+import { renderLink } from "./link.js";
 import { refreshRuns, updateLiveRunRow } from "./runs.js";
 import { state } from "./state.js";
 import { $, BAD_ENDS, fmt } from "./util.js";
@@ -38,6 +39,7 @@ export function showStatus(st) {
   state.timing = st.timing;
   if (st.controller) state.controller = st.controller;
   $("plant").value = `${st.plant.kind}:${st.plant.kind === "sim" ? st.plant.fidelity : "nxt"}`;
+  renderLink(st.plant, state.available);
   render();
   updateLiveRunRow();
   if (runsTableIsStale(st.run)) refreshRuns().catch(() => {});
@@ -68,7 +70,8 @@ export function onEvent(ev) {
 export async function refreshStatus() {
   showStatus(await api("GET", "/api/status"));
   const plant = await api("GET", "/api/plant");
-  $("nxt-found").textContent = plant.available.nxt_found ? "A real NXT is connected." : "No real NXT found on USB.";
+  state.available = plant.available;
+  renderLink(plant, plant.available);
 }
 
 // ------------------------------------------------------------------ controls
