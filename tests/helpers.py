@@ -118,7 +118,9 @@ class Server:
     """A real `nxt-balance serve` on loopback, in its own process."""
 
     def __init__(self, runs_dir: Path, plant: str = "sim", env: dict | None = None, foxglove_port: int = 0,
-                 args: list[str] | None = None) -> None:
+                 args: list[str] | None = None, new_session: bool = False) -> None:
+        """``new_session``: the service leads a process group of its own (with its loop's process), which a test
+        can signal whole, as a service manager or a closed terminal does, without signalling the test."""
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.runs_dir = runs_dir
@@ -128,7 +130,7 @@ class Server:
              "--runs-dir", str(runs_dir), "--foxglove-port", str(foxglove_port), *(args or [])], cwd=ROOT,
             stdout=self.log,
             stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})})
+            env={**os.environ, **(env or {})}, start_new_session=new_session)
         deadline = time.time() + 30
         token = (env or {}).get("NXT_BALANCE_TOKEN")
         ready = {"authorization": f"Bearer {token}"} if token else {}

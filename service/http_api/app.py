@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import logging
 import os
+import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -126,17 +128,36 @@ def _server_class():
     import uvicorn
 
     class SafeServer(uvicorn.Server):
-        """uvicorn's server, except that a signal stops the run and the motors first.
+        """uvicorn's server, except that a signal stops the run and the motors first, and SIGHUP is one of them.
 
         uvicorn's own order is: stop accepting, wait for every connection to close, then the lifespan
         shutdown; a client that never finishes a request would keep the loop driving the plant with
         REST already closed.  Here the run ends (motors off, file complete) before anything waits on
         a client, and the wait for clients is bounded (``timeout_graceful_shutdown``).
+
+        uvicorn handles SIGINT and SIGTERM; a closed terminal or a lost SSH session sends SIGHUP, whose default
+        ends the process at once, the motors as they were.  So SIGHUP shuts down as SIGTERM does (and, as
+        uvicorn does for its own, is raised again once the service is down, so the process ends by it).
         """
 
         core: ServiceCore
 
+        @contextlib.contextmanager
+        def capture_signals(self):
+            if threading.current_thread() is not threading.main_thread():
+                with super().capture_signals():
+                    yield
+                return
+            hangup = signal.signal(signal.SIGHUP, self.handle_exit)
+            with super().capture_signals():
+                try:
+                    yield
+                finally:                         # restored before uvicorn raises the captured signals again
+                    signal.signal(signal.SIGHUP, hangup)
+
         def handle_exit(self, sig, frame) -> None:
+            if sig == signal.SIGHUP:
+                _leave_dead_terminal()
             if not self.should_exit:
                 # in a thread: the signal may interrupt the main thread while it holds a lock the run needs
                 stopper = threading.Thread(target=self.core.shutdown, name="stop-on-signal", daemon=True)
@@ -145,6 +166,34 @@ def _server_class():
             super().handle_exit(sig, frame)
 
     return SafeServer
+
+
+def _leave_dead_terminal() -> None:
+    """After a hang-up the terminal is gone: its output to /dev/null, so that no log line of the shutdown fails on
+    it (a pipe or a file, a service manager's journal, is kept)."""
+    import stat
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for fd in (1, 2):
+            try:
+                st = os.fstat(fd)
+            except OSError:
+                continue
+            if stat.S_ISCHR(st.st_mode) and (st.st_rdev != os.stat(os.devnull).st_rdev):
+                os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
+
+
+def _log_to_the_console() -> None:
+    """The service's own log (the brick found, lost, what is wrong with it) beside uvicorn's, in its format."""
+    from uvicorn.logging import DefaultFormatter
+    logger = logging.getLogger("nxt_balance")
+    if not logger.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(DefaultFormatter("%(levelprefix)s %(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
 
 
 def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
@@ -159,12 +208,13 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
                                      emulated_robot=getattr(args, "emulated_robot", None),
                                      loop=getattr(args, "loop", None),
                                      drive_deadman=getattr(args, "drive_deadman", None),
-                                     dask=getattr(args, "dask", None))
+                                     dask=getattr(args, "dask", None), brick=getattr(args, "brick", None))
         FaultSpec.parse(settings.faults)
         cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))
     except ValueError as exc:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2
+    _log_to_the_console()
     app = create_app(settings, front_ends)
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info",
                             ws_per_message_deflate=False,
@@ -173,5 +223,8 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
     server.core = app.state.core
     # the process that isolates previews during runs: started now, not on the first preview mid-run
     threading.Thread(target=server.core.modeling.pool.prestart, name="compute-prestart", daemon=True).start()
-    server.run()
+    try:
+        server.run()
+    except KeyboardInterrupt:      # Ctrl-C: uvicorn shut down (motors off, the run's file finished), then raised it
+        return 130
     return 0

@@ -68,10 +68,13 @@ class LoopWorker:
         self.service_lost = False
         self._ended: LoopEnd | None = None           # how the last run ended, once it has
         self._finish_lock = threading.Lock()
+        self._leaving = False
+        self._sender: threading.Thread | None = None
 
     # -- commands (this process's main thread) -----------------------------------------------------
     def serve(self) -> None:
-        threading.Thread(target=self._send_out, name="loop-sender", daemon=True).start()
+        self._sender = threading.Thread(target=self._send_out, name="loop-sender", daemon=True)
+        self._sender.start()
         threading.Thread(target=self._watch, name="loop-watchdog", daemon=True).start()
         while True:
             try:
@@ -157,8 +160,8 @@ class LoopWorker:
         self._ended = end
         findings = self.step.controller.findings() if self.step is not None else {}
         priority = self.scheduler.priority if self.scheduler is not None else "normal"
+        self._close_hardware()          # the brick let go of before the service hears the end: it claims it next
         self.out.put(("ended", end, priority, findings, self.ring.written()))
-        self._close_hardware()
         gc.enable()
         self._finish_if_orphaned()
 
@@ -222,6 +225,32 @@ class LoopWorker:
         if self.step is not None:
             self.step.stop("service_lost", f"{why}: the loop turned the motors off and ended the run")
 
+    def on_signal(self, signum: int, _frame: Any) -> None:
+        """SIGTERM or SIGHUP to this process (a service manager's stop to the whole group, a closed terminal): the
+        motors off and the run ended ``shutdown``, as the service ends it, whichever of the two hears it first;
+        then this process ends.  On a thread: the handler interrupts the main thread wherever it is."""
+        name = signal.Signals(signum).name
+        threading.Thread(target=self._leave, args=(name,), name="loop-leave", daemon=True).start()
+
+    def _leave(self, name: str) -> None:
+        if self._leaving:
+            return
+        self._leaving = True
+        if self.hw is not None:
+            self.hw.motors_off()                 # first, whatever comes after
+        if self.step is not None and self.running:
+            self.step.stop("shutdown", f"{name} reached the loop's process: it turned the motors off and ended the "
+                                       "run")
+        self._wait_for_the_run()
+        self._close_hardware()
+        if self.spec is not None and self._ended is not None and not process_alive(self.spec.service_pid):
+            with self._finish_lock:              # the service went first: no recorder is left to finish it
+                _finish_orphaned_file(Path(self.spec.path), self._ended)
+        self.out.put(None)                       # everything queued before it (the run's end) is sent first
+        if self._sender is not None:
+            self._sender.join(2.0)
+        os._exit(0)
+
     def _wait_for_the_run(self) -> None:
         if self.scheduler is not None and self.scheduler.thread.is_alive():
             self.scheduler.thread.join(10)
@@ -256,4 +285,7 @@ def main(conn: Any, ring_name: str, heartbeat_timeout: float) -> None:
     from sim.warmup import warm_up
     warm_up()                                         # compiled code loaded before the first tick
     ring = SampleRing.attach(ring_name)
-    LoopWorker(conn, ring, heartbeat_timeout).serve()
+    worker = LoopWorker(conn, ring, heartbeat_timeout)
+    for sig in (signal.SIGTERM, signal.SIGHUP):       # their default would end it with the motors as they were
+        signal.signal(sig, worker.on_signal)
+    worker.serve()
