@@ -179,6 +179,36 @@ def test_errors_are_shown_in_plain_words(page):
     assert "zeta" in text and "greater than 0" in text
 
 
+def _link_says(page, text: str, timeout: float = 20000) -> None:
+    page.wait_for_function("(t) => (document.querySelector('#link .link-summary') || {}).textContent?.includes(t)",
+                           arg=text, timeout=timeout)
+
+
+def test_the_plant_card_says_what_the_link_to_the_nxt_is_and_why_a_start_is_refused(page):
+    """Issue 27: the same diagnosis as GET /api/plant and `doctor`, updated without a reload."""
+    from service.hardware.brick_process import RemoteBrick
+    _link_says(page, "No real NXT to drive")                     # a simulated plant: none on this machine's USB
+    assert "Fix: plug the brick in with its USB cable" in page.text_content("#link")
+    page.select_option("#plant", "emulated:nxt")
+    _link_says(page, "NXT ready: 'NXT'")
+    assert page.locator("#link li.check.ok").count() == 7 and "battery" in page.text_content("#link")
+    b = httpx.get(page.server.url + "/api/status").json()["loop"]["emulated_brick"]
+    brick = RemoteBrick(b["socket"], bytes.fromhex(Path(b["key_file"]).read_text()))
+    try:
+        brick.unplug()                                          # the person pulls the cable
+        _link_says(page, "NXT not ready: no NXT on USB", 10000)
+        assert "Fix: plug the brick in" in page.text_content("#link")
+        page.click("#start")
+        page.wait_for_selector("#error:not([hidden])")
+        assert "the NXT is not ready: no NXT on USB" in page.text_content("#error")
+        page.screenshot(path=str(OUTPUT / "dashboard-link-unplugged.png"), full_page=True)
+        brick.plug_in()
+        _link_says(page, "NXT ready", 10000)
+    finally:
+        brick.plug_in()
+        brick.close()
+
+
 def test_download_mcap_and_overlay_two_runs(page):
     url = page.server.url
     ids = []

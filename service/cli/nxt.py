@@ -67,8 +67,8 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 def format_diagnosis(d: Diagnosis, note: str | None = None) -> str:
     """The diagnosis as a person reads it in a terminal: one line a link, then the cause and the fix of each
     problem, wrapped."""
-    lines = ["nxt-balance doctor: from this computer to the robot, link by link"
-             + (f" ({note})" if note else ""), ""]
+    lines = ["nxt-balance doctor: from this computer to the robot, link by link"] + ([f"({note})"] if note else [])
+    lines.append("")
     indent = " " * 24
     wrap = textwrap.TextWrapper(WIDTH, subsequent_indent=indent, break_on_hyphens=False, break_long_words=False)
     more = textwrap.TextWrapper(WIDTH, initial_indent=indent, subsequent_indent=indent + "  ", break_on_hyphens=False,

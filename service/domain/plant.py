@@ -2,6 +2,7 @@
 faults injected into it (the emulated brick: applied at once during a run, else at the next start)."""
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 from ..errors import Conflict
@@ -21,6 +22,7 @@ class PlantOwner:
         self.hardware: Hardware | None = None
         self.brick_process = brick_process
         self.brick_host: BrickHost | None = None
+        self._host_lock = threading.Lock()    # the link's watch and a run's start may both start the brick first
 
     def loop_place(self, process: LoopProcess | None) -> LoopPlace | None:
         """Where a realtime run loops: the loop's own process (None: a thread here), told where the brick is."""
@@ -37,9 +39,10 @@ class PlantOwner:
         return host.address, host.authkey
 
     def _brick_host(self) -> BrickHost:
-        if self.brick_host is None:
-            self.brick_host = BrickHost(self.config.brick_robot())
-        return self.brick_host
+        with self._host_lock:
+            if self.brick_host is None:
+                self.brick_host = BrickHost(self.config.brick_robot())
+            return self.brick_host
 
     def motors_off_through_link(self) -> None:
         """The loop's process died with the motors as it left them: a real or emulated brick keeps driving
@@ -102,14 +105,16 @@ class PlantOwner:
     def close(self) -> None:
         """Another plant chosen: the link closed and an emulated brick put away."""
         self._close_hardware()
-        if self.brick_host is not None:
-            self.brick_host.close()
-            self.brick_host = None
+        with self._host_lock:
+            if self.brick_host is not None:
+                self.brick_host.close()
+                self.brick_host = None
 
     def leave(self) -> None:
         """The service shuts down: the link closed (motors off); an emulated brick stays on as a real one does, a
         few seconds, so that what its motors do after can be asked."""
         self._close_hardware()
-        if self.brick_host is not None:
-            self.brick_host.leave()
-            self.brick_host = None
+        with self._host_lock:
+            if self.brick_host is not None:
+                self.brick_host.leave()
+                self.brick_host = None

@@ -22,7 +22,7 @@ export function renderLink(plant, available) {
     if (available.nxt_found) line(box, "link-summary ok", "A real NXT is on USB: choose “real NXT” to drive it.");
     else {
       const p = nxt.problem;
-      line(box, "link-summary", p ? `No real NXT to drive: ${p.problem}.` : "No real NXT on USB.");
+      line(box, "link-summary", p ? `No real NXT to drive: ${p.found}.` : "No real NXT on USB.");
       if (p) line(box, "link-fix", `Fix: ${p.fix}`);
     }
     return;
@@ -36,7 +36,7 @@ export function renderLink(plant, available) {
     if (warn) line(box, "link-fix", `${warn.title}: ${warn.found}. ${warn.fix}`);
   } else {
     const p = link.problem;
-    line(box, "link-summary problem", p ? `NXT not ready: ${p.problem}` : "NXT: looking for the brick…");
+    line(box, "link-summary problem", p ? `NXT not ready: ${p.found}` : "NXT: looking for the brick…");
     if (p) {
       line(box, "link-cause", p.cause);
       line(box, "link-fix", `Fix: ${p.fix}`);
