@@ -35,6 +35,7 @@ CALIBRATION_SAMPLES = 30
 CALIBRATION_INTERVAL = 0.002      # s between the calibration readings
 BATTERY_UNKNOWN_MV = 8000.0
 BATTERY_PERIOD = 1.0              # s between battery readings during a run (one telegram, after a write)
+TAKE_OVER_WAIT = 1.0              # s the service tries to claim a brick a dead loop's process still held
 KEEPALIVE_PERIOD = 30.0           # s between KEEPALIVEs during a run at most (reply-less, after a write): the brick's
 #                                   sleep timer counts down whatever else it is told, and turns it off mid-run
 
@@ -190,13 +191,19 @@ class NxtHardware:
 
     def take_over_motors_off(self) -> None:
         """Turn the motors off over this process's own link, opening it if it is not (the loop's process,
-        which had it, died); never raises."""
+        which had it, died); never raises.  The dead process's claim on the brick goes with it, but not always
+        before this: a claim refused as busy is tried again for ``TAKE_OVER_WAIT`` s."""
         with self.lock:
-            try:
-                if not self.brick.transport.connected:
-                    self.brick.transport.connect()
-            except Exception:  # noqa: BLE001 - a link that is gone: nothing more to do from here
-                pass
+            deadline = time.monotonic() + TAKE_OVER_WAIT
+            while not self.brick.transport.connected:
+                try:
+                    self.brick.connect()
+                except UsbProblem as problem:
+                    if problem.link != "claim" or time.monotonic() >= deadline:
+                        break
+                    time.sleep(0.01)
+                except Exception:  # noqa: BLE001 - a link that is gone: nothing more to do from here
+                    break
             self.motors_off()
             self.brick.close()
 
