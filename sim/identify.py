@@ -292,9 +292,12 @@ BURN_IN = 1.0                     # s before the predictor has settled on the re
 # parameters times the gear play's impacts a little differently, and a mistimed impact is a large innovation);
 # the mean over four predictors is smoother
 PROCESS_NOISE = (5e-3, 1e-2, 2e-2, 4e-2)
-GAP_FACTORS = np.geomspace(0.6, 1.7, 13)     # x the start (the balancer's search, within -29..+24 % of the truth
-#                                              on nine rehearsal robots): the grid the play is sought on
-GAP_REFINE = np.geomspace(0.93, 1.075, 7)    # then around the best
+# deg: the grid the play is sought on, the whole plausible range whatever the start.  Above the truth the
+# replay's cost is flat and bumpy (on a record of the quiet balancer, per sample: 3.47 at 0.4 x the truth, 2.09
+# at 0.9 x, 1.30 at the truth, 2.07 at 1.5 x, 2.04 at 2.2 x, a dip at 1.8 x), so a grid about the start found a
+# false minimum: on 0.6-1.7 x the start, a start 2.5 x off settled on 1.78 x with a tight interval
+GAP_GRID = np.geomspace(0.25, 15.0, 25)
+GAP_REFINE = np.geomspace(0.9, 1.11, 9)      # then around the best (the grid's steps are 18.6 %)
 
 
 def predictor_gains(p: Any, gyro_scale: float, sample_time: float) -> np.ndarray:
@@ -326,8 +329,8 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
 
     Prediction error: the physics (the profile's body, motor and friction) driven by the recorded PWM and
     corrected after each sample by the sensors (sim/replay_kernels.py ``balance_innovations``), so the
-    unstable robot's replay stays on the record; the play is the value on a grid around the profile's (the
-    balancer's own search, 0.25 deg steps) whose replay leaves the least unpredicted one sample ahead (a
+    unstable robot's replay stays on the record; the play is the value on a grid over its plausible range
+    (0.25-15 deg, refined about the best) whose replay leaves the least unpredicted one sample ahead (a
     Cauchy loss: impacts a replay times a tick off are large and few).  A balancer crosses the play many
     times a second, so a play 20 % off predicts clearly worse (random:0: 2.4 x the cost).
 
@@ -375,7 +378,7 @@ def fit_gear_play(rec: Recording, profile: RobotProfile, held_out: float = HELD_
         return cost(start)
     phase = best_phase(at_phase)
     schedule = rec.ticks(phase)
-    coarse = start * GAP_FACTORS
+    coarse = GAP_GRID
     coarse_costs = [cost(g) for g in coarse]
     at = int(np.argmin(coarse_costs))
     if at in (0, coarse.size - 1):
@@ -418,7 +421,7 @@ def _not_pinned(rec: Recording, start: float, edge: float, seconds: float, evalu
     return FitResult("balance_prbs", rec.run_id, {"gap_deg": (start, math.nan, math.nan)}, {"gap_deg": start}, {},
                      {}, seconds, evaluations,
                      fixed={"not_pinned": f"the replay's best play ({edge:.2f} deg) lay at the edge of the range "
-                                          f"searched ({GAP_FACTORS[0]:.1f}-{GAP_FACTORS[-1]:.1f} x {start:.2f} deg); "
+                                          f"searched ({GAP_GRID[0]:.2f}-{GAP_GRID[-1]:.0f} deg); "
                                           f"the start kept"})
 
 

@@ -458,11 +458,22 @@ def test_a_balancing_run_gives_the_gear_play_the_replay_predicts_it_with():
     gap, lo, hi = fit.parameters["gap_deg"]
     assert gap == pytest.approx(truth.values["gap_deg"], rel=0.1) and lo <= truth.values["gap_deg"] <= hi
     loss = fit.fixed["loss_per_sample"]
-    assert loss["held_out"] < 0.8 * loss["start_held_out"]             # it predicts the held-out stretch better
+    assert loss["fit"] < 0.8 * loss["start_fit"]                       # it predicts the stretch fitted better
+    # ... and the held-out one about as well as the true play does: that cost is rough (a play 4 % off the
+    # truth predicts the last 12 s 1.68 per sample, the truth 1.20, 35 % more play 1.13), so within 1.5 x
+    true_play = start.with_values({"gap_deg": truth.values["gap_deg"]}, Provenance("user"))
+    at_truth = fit_gear_play(recording, true_play).fixed["loss_per_sample"]["start_held_out"]
+    assert loss["held_out"] < 1.5 * at_truth
     assert fit.applied_to(start).source("gap_deg").source == "identified"
-    # from a start so far off that the best lies at the edge of the range searched: not pinned, the start kept
-    far = start.with_values({"gap_deg": 2.5 * truth.values["gap_deg"]}, Provenance("user"))
-    edge = fit_gear_play(recording, far)
-    assert edge.parameters["gap_deg"][0] == far.values["gap_deg"] and "edge" in edge.fixed["not_pinned"]
+    # the play is sought over its whole range whatever the start: above the truth the cost is flat, and a
+    # search about a start 2.5 x off once settled on 1.8 x the truth with a tight interval
+    high = fit_gear_play(recording, start.with_values({"gap_deg": 2.5 * truth.values["gap_deg"]},
+                                                      Provenance("user")))
+    assert high.parameters["gap_deg"][0] == pytest.approx(truth.values["gap_deg"], rel=0.1)
+    # a robot without play: the best at the edge of the range searched is not pinned, the start kept
+    tight = start.with_values({"gap_deg": 0.0}, Provenance("user"))
+    edge = fit_gear_play(balancing_recording(truth.with_values({"gap_deg": 0.0}, Provenance("user")), tight, 60.0),
+                         tight)
+    assert math.isnan(edge.parameters["gap_deg"][1]) and "edge" in edge.fixed["not_pinned"]
     assert edge.as_dict()["parameters"]["gap_deg"]["interval"] is None
-    assert "not pinned" in edge.applied_to(far).source("gap_deg").note
+    assert "not pinned" in edge.applied_to(tight).source("gap_deg").note
