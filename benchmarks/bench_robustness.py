@@ -1,7 +1,7 @@
 """Robustness estimate benchmark (not part of the test suite).
 
 1,000 Monte Carlo runs x 30 s of the default balancing design on the `nxt` physics (T0 = 10 ms, the
-drivetrain at 1 ms ticks) over the extended spread (gear play 0-4 deg, Coulomb 0-0.02 N m, static 1-2 x,
+drivetrain at 1 ms ticks) over the extended spread (gear play 0-6 deg, Coulomb 0-0.025 N m, static 1-2 x,
 plus battery, mass, delay and sensor spreads) through the lane kernel (sim/balance_lanes.py), against
 baselines measured in the same run: the scalar kernel it replaced (sim/batch_kernel.py run_balance_batch)
 on the same robots (the results must be identical), the step-by-step NxtPlant + BalanceController

@@ -10,8 +10,8 @@ drawn around the robot's profile with its uncertainty:
 one's p95 |phi|, p99 |volts| and travel).  Every candidate meets the same robots (the same seed): common random
 numbers, so two candidates differ by their designs, not by their draws.  The search is optuna's TPE sampler
 (seeded, multivariate), asked for a batch of candidates at a time so that a batch runs in parallel; candidate 0
-is the default design (NXTway-GS's weights at 10 ms), so the best is never worse than it on these robots.  The Pareto
-front is over (fraction fallen, p95 |phi|, p99 |V|, travel) among the candidates evaluated.
+is the default design (its weights at 10 ms: GEARBOX_Q under a gearbox part), so the best is never worse than it
+on these robots.  The Pareto front is over (fraction fallen, p95 |phi|, p99 |V|, travel) among the candidates evaluated.
 
 Pure computation: where the estimates run (here, on every core; or chunk by chunk on Dask workers,
 service/domain/cluster.py) is the ``evaluate`` callable's business.
@@ -24,7 +24,8 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from .balance import BalanceDesign, design_lqr
-from .balance.gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_R, DEFAULT_SAMPLE_TIME
+from .balance.gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_SAMPLE_TIME, default_weights
+from .balance.gearbox import needs_gearbox
 from .errors import ParameterError, SimError
 from .params import PhysicalParams
 from .profile import RobotProfile
@@ -262,9 +263,10 @@ def tune(p: PhysicalParams, settings: TuneSettings, evaluate: Evaluate,
                                          n_startup_trials=min(16, max(s.candidates // 4, 1)))
     study = optuna.create_study(direction="minimize", sampler=sampler)
     default_t = DEFAULT_SAMPLE_TIME if DEFAULT_SAMPLE_TIME in space.sample_times else space.sample_times[0]
-    study.enqueue_trial({**{f"log_{k}": min(max(math.log10(DEFAULT_Q[k]), lo), hi)
+    q0, r0 = default_weights(needs_gearbox(p))                # candidate 0: the product's default design
+    study.enqueue_trial({**{f"log_{k}": min(max(math.log10(q0[k]), lo), hi)
                             for k, (lo, hi) in space.weights.items()},
-                         "log_r": min(max(math.log10(DEFAULT_R), space.r[0]), space.r[1]), "sample_time": default_t})
+                         "log_r": min(max(math.log10(r0), space.r[0]), space.r[1]), "sample_time": default_t})
     result = TuneResult(s, [])
     while len(result.candidates) < s.candidates:
         if cancelled():

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from . import robustness as monte_carlo
 from .balance import BalanceDesign, closed_loop_poles, design_lqr, design_poles, scaled
-from .balance.gains import DEFAULT_R, DEFAULT_SAMPLE_TIME
+from .balance.gains import DEFAULT_SAMPLE_TIME
 from .control_law import DesignSpec, LoopContext, Sensed, State
 from .controllers import BalanceController
 from .drive import DriveSetup, drive_setup
@@ -42,9 +42,10 @@ class BalanceRuntime:
     def set_law(self, law: BalanceLaw) -> None:
         self.balance.set_design(law.balance)
 
-    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
-        """Driving: the wheels' references from the next step on (sim/drive.py's Driver)."""
-        self.balance.track(theta_ref, theta_dot_ref, u_ff)
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float, phi_ref: float = 0.0,
+              phi_dot_ref: float = 0.0) -> None:
+        """Driving: the wheels' and the body's references from the next step on (sim/drive.py's Driver)."""
+        self.balance.track(theta_ref, theta_dot_ref, u_ff, phi_ref, phi_dot_ref)
 
     def excited(self, extra: float) -> None:
         self.balance.excited(extra)
@@ -113,7 +114,7 @@ class BalanceLaw:
             d = design_poles(params, list(spec.poles), T, delay, allow_unstable=spec.allow_unstable,
                              gearbox=spec.gearbox)
         else:
-            d = design_lqr(params, T, delay, spec.weights or None, DEFAULT_R if spec.r is None else spec.r,
+            d = design_lqr(params, T, delay, spec.weights or None, spec.r,
                            gearbox=spec.gearbox)
         source = "measured" if spec.delay == "measured" else "given"
         return {**d.as_dict(), "delay_source": source}, cls(d, drive_setup(params))
@@ -182,6 +183,9 @@ class BalanceLaw:
                 "describing_function": backlash_describing_function(ctx.params or table1(), self.balance,
                                                                     ctx.delay)}
 
-    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
-        """Monte Carlo runs on the nxt physics over the stated spread around the plant's robot (sim/robustness.py)."""
-        return monte_carlo.estimate(self.balance, runs=runs, duration=duration, seed=seed, p=ctx.params).as_dict()
+    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int,
+                   spread: monte_carlo.Spread | None = None) -> dict[str, Any]:
+        """Monte Carlo runs on the nxt physics over the stated spread (the default one unless given) around the
+        plant's robot (sim/robustness.py)."""
+        return monte_carlo.estimate(self.balance, runs=runs, duration=duration, spread=spread, seed=seed,
+                                    p=ctx.params).as_dict()

@@ -27,6 +27,7 @@ from .plants import NxtConfig, SimPlant, make_plant
 from .poles import PoleInput
 
 if TYPE_CHECKING:
+    from .robustness import Spread
     from .simulate import Disturbance, Trajectory
 
 
@@ -119,8 +120,10 @@ class Controller(Protocol):
         """What the controller learned of the robot while running (the balancer: the gear play and friction
         its search settled on); None if it learns nothing."""
 
-    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
-        """Driving: the wheels' references from the next step on (only for a law whose ``drive`` is not None)."""
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float, phi_ref: float = 0.0,
+              phi_dot_ref: float = 0.0) -> None:
+        """Driving: the wheels' (and the body's lean's) references from the next step on (only for a law whose
+        ``drive`` is not None)."""
 
 
 class Shadow(Protocol):
@@ -172,7 +175,8 @@ class ControlLaw(Protocol):
 
     def with_sample_time(self, sample_time: float, ctx: LoopContext) -> ControlLaw: ...
 
-    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]: ...
+    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int,
+                   spread: Spread | None = None) -> dict[str, Any]: ...
 
     def limit_cycle(self, ctx: LoopContext) -> dict[str, Any]:
         """The oscillation the law is expected to keep on the plant's gear play: {"simulated": ...,

@@ -101,7 +101,7 @@ class BalanceController:
         self._lock = threading.Lock()
         self.output_limit = output_limit
         self.saturated = False
-        self._reference = (0.0, 0.0, 0.0)
+        self._reference = (0.0, 0.0, 0.0, 0.0, 0.0)
         self.reset()
 
     @property
@@ -184,13 +184,14 @@ class BalanceController:
         self._design = design
         self.take_over(float(x[0]), float(x[1]), float(x[2]), float(x[3]), volts)
 
-    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
-        """Driving (sim/drive.py): the wheels' angle and rate references and the steady voltage, from the next step
-        on (zero: balance in place)."""
-        self._reference = (float(theta_ref), float(theta_dot_ref), float(u_ff))
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float, phi_ref: float = 0.0,
+              phi_dot_ref: float = 0.0) -> None:
+        """Driving (sim/drive.py): the wheels' angle and rate references, the voltage they take and the lean (and its
+        rate) their acceleration takes, from the next step on (zero: balance in place)."""
+        self._reference = (float(theta_ref), float(theta_dot_ref), float(u_ff), float(phi_ref), float(phi_dot_ref))
 
     def step(self, phi: float, phi_dot: float, theta: float, battery_mv: float = math.nan) -> float:
-        theta_ref, theta_dot_ref, u_ff = self._reference
+        theta_ref, theta_dot_ref, u_ff, phi_ref, phi_dot_ref = self._reference
         with self._lock:
             if self._pending is not None:
                 pending, self._pending = self._pending, None
@@ -201,11 +202,11 @@ class BalanceController:
             C, Z, B, L, mem = self._bank
             applied, u = hybrid.quiet_balance_law(self._law[0], T, limit, g, Mc, Mg, base, C, Z, B, L, mem,
                                                   self.history, phi, phi_dot, theta, battery_mv, TICK, land,
-                                                  theta_ref, theta_dot_ref, u_ff)
+                                                  theta_ref, theta_dot_ref, u_ff, phi_ref, phi_dot_ref)
         else:
             K, M, Phi, g0, g1, lag, T = self._law
             applied, u = balance_law(K, M, Phi, g0, g1, lag, T, limit, self.estimate, self.history,
-                                     phi, phi_dot, theta, theta_ref, theta_dot_ref, u_ff)
+                                     phi, phi_dot, theta, theta_ref, theta_dot_ref, u_ff, phi_ref, phi_dot_ref)
         self.saturated = applied != u
         self._last = (float(applied), battery_mv)
         return float(applied)

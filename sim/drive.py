@@ -5,15 +5,19 @@ a wheel-angle reference; the turn there is open loop.  Here, because the two mot
 left one 4 % weaker), the heading is closed-loop too:
 
 - ``DriveReference``: the commanded speed (m/s) and turn rate (rad/s), held only while fresh (the dead-man
-  rule: no new command for ``deadman`` s and the target is zero), rate-limited (``accel``, ``turn_accel``)
-  and then low-passed (``smoothing`` s), so a step on the stick reaches the balancer as a smooth ramp; it
-  integrates them into the wheels' angle reference theta_ref = int v / R and the heading reference
-  psi_ref = int turn.  A reference that returns to zero stops the robot where it is, not where it began.
+  rule: no new command for ``deadman`` s and the target is zero), reached along a jerk-limited profile (the
+  acceleration within ``accel``, its rate within ``jerk``; the same for the turn), so a step on the stick
+  reaches the balancer as a smooth ramp that ends when the target is reached (a low-pass after the rate limit,
+  as before, left a tail: the wheels still rolled at 0.044 m/s 2 s after the dead-man time); it integrates
+  them into the wheels' angle reference theta_ref = int v / R and the heading reference psi_ref = int turn.
+  A reference that returns to zero stops the robot where it is, not where it began.
 - ``YawLoop``: the motors' voltage difference (half of it added to the right, taken from the left) from the
   heading error: PI on psi_ref - psi with the steady voltage a turn rate takes fed forward
   (sim/yaw.py's equation), clipped to what the balancer's voltage leaves of the battery's.
 - ``steady_volts``: the voltage a wheel speed takes on the flat (back-EMF and friction), fed forward to the
-  balancer so the integral does not have to find it.
+  balancer so the integral does not have to find it; ``acceleration_feedforward``: the lean and the voltage a
+  steady wheel acceleration takes, so the balancer tracks a state that can be (a stop begins by leaning back)
+  instead of finding it out of its errors (the wheels overshot the stop and rolled back).
 
 Pure computation: times are the loop's (s since the run began), units SI.
 """
@@ -22,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from .dynamics import motor_constants
+from .dynamics import motor_constants, nxt_constants
 from .errors import ParameterError
 from .params import PhysicalParams
 from .yaw import DAMPING, HALF_TRACK, yaw_constants
@@ -38,12 +42,16 @@ class DriveLimits:
     max_turn: float = 2.0            # rad/s
     accel: float = 0.3               # m/s^2: the speed reference's rate limit (lean ~ a / g: ~2 deg)
     turn_accel: float = 4.0          # rad/s^2
-    smoothing: float = 0.5           # s: the low-pass after the rate limit (0.15 s: 3.9-5.8 deg on the square)
+    jerk: float = 0.75               # m/s^3: the acceleration's rate limit (0.4 s to full acceleration)
+    turn_jerk: float = 20.0          # rad/s^3
     deadman: float = DEFAULT_DEADMAN  # s without a fresh command before the target is zero
+    brake: float = 0.3               # m/s^2: the speed reference's rate limit toward a stop (lapsed or commanded)
+    brake_jerk: float = 1.5          # m/s^3: ... and its acceleration's (0.2 s to full braking: a stop is quick)
 
     def __post_init__(self) -> None:
         for name, low, high in (("max_speed", 0.0, 1.0), ("max_turn", 0.0, 10.0), ("accel", 0.01, 5.0),
-                                ("turn_accel", 0.01, 50.0), ("smoothing", 0.0, 2.0), ("deadman", 0.05, 10.0)):
+                                ("turn_accel", 0.01, 50.0), ("jerk", 0.05, 100.0), ("turn_jerk", 0.5, 1000.0),
+                                ("deadman", 0.05, 10.0), ("brake", 0.01, 5.0), ("brake_jerk", 0.05, 100.0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or not low <= value <= high:
@@ -54,7 +62,8 @@ class DriveLimits:
 
     def as_dict(self) -> dict[str, float]:
         return {"max_speed": self.max_speed, "max_turn": self.max_turn, "accel": self.accel,
-                "turn_accel": self.turn_accel, "smoothing": self.smoothing, "deadman": self.deadman}
+                "turn_accel": self.turn_accel, "jerk": self.jerk, "turn_jerk": self.turn_jerk, "deadman": self.deadman,
+                "brake": self.brake, "brake_jerk": self.brake_jerk}
 
 
 def check_command(speed: object, turn: object, limits: DriveLimits) -> tuple[float, float]:
@@ -78,6 +87,8 @@ class DriveRefs:
     turn: float = 0.0                # rad/s the heading is to turn at
     theta: float = 0.0               # rad: the wheels' angle reference (int speed / R)
     heading: float = 0.0             # rad: the heading reference (int turn)
+    accel: float = 0.0               # m/s^2: the speed's rate
+    jerk: float = 0.0                # m/s^3: the acceleration's
 
 
 class DriveReference:
@@ -89,7 +100,7 @@ class DriveReference:
         self.command = (0.0, 0.0)
         self.command_at = -math.inf       # loop time of the last command
         self.refs = DriveRefs()
-        self._limited = [0.0, 0.0]        # the rate-limited speed and turn, before the low-pass
+        self._accel = [0.0, 0.0]          # the references' own accelerations (speed, turn)
 
     def set_command(self, speed: float, turn: float, at: float) -> None:
         self.command = (float(speed), float(turn))
@@ -110,18 +121,33 @@ class DriveReference:
         """The references for the sample at ``now``, ``T`` s after the last one."""
         lim = self.limits
         target = self.target(now)
-        for i, (rate, cap) in enumerate(((lim.accel, lim.max_speed), (lim.turn_accel, lim.max_turn))):
-            wanted = min(max(target[i], -cap), cap)
-            step = rate * T
-            self._limited[i] += min(max(wanted - self._limited[i], -step), step)
-        a = 1.0 if lim.smoothing <= 0 else 1.0 - math.exp(-T / lim.smoothing)
         r = self.refs
-        speed = r.speed + a * (self._limited[0] - r.speed)
-        turn = r.turn + a * (self._limited[1] - r.turn)
+        accel, jerk = (lim.brake, lim.brake_jerk) if target[0] == 0.0 else (lim.accel, lim.jerk)
+        speed, self._accel[0] = jerk_limited(r.speed, self._accel[0], min(max(target[0], -lim.max_speed),
+                                                                         lim.max_speed), accel, jerk, T)
+        turn, self._accel[1] = jerk_limited(r.turn, self._accel[1], min(max(target[1], -lim.max_turn), lim.max_turn),
+                                            lim.turn_accel, lim.turn_jerk, T)
+        jerk = (self._accel[0] - r.accel) / T
         theta = r.theta + 0.5 * T * (r.speed + speed) / self.radius
         heading = r.heading + 0.5 * T * (r.turn + turn)
-        self.refs = DriveRefs(speed, turn, theta, heading)
+        self.refs = DriveRefs(speed, turn, theta, heading, self._accel[0], jerk)
         return self.refs
+
+
+def jerk_limited(v: float, a: float, target: float, accel: float, jerk: float, T: float) -> tuple[float, float]:
+    """One sample of a jerk-limited ramp from (v, its rate a) toward ``target``, (v, a) a sample on.  The new rate is
+    the one from which ramping it down to zero as fast as the jerk allows lands exactly on the target
+    (v + T (a + x) / 2 + x |x| / 2 jerk = target, solved for x), within ``jerk`` T of the last and within
+    +-``accel``: no overshoot and no tail; from v0 to v1 takes |v1 - v0| / accel + accel / jerk."""
+    g = target - v - 0.5 * T * a
+    x = math.copysign(jerk * (-0.5 * T + math.sqrt(0.25 * T * T + 2.0 * abs(g) / jerk)), g)
+    bound = max(accel, abs(a) - jerk * T)          # a lower limit than the rate in force: reached at the jerk
+    a_new = min(max(x, a - jerk * T, -bound), a + jerk * T, bound)
+    v_new = v + 0.5 * T * (a + a_new)
+    landed = abs(target - v_new) <= 1e-9 * max(1.0, abs(target)) or (target - v_new) * (target - v) < 0
+    if landed and abs(a_new) <= jerk * T:
+        return target, 0.0                        # landed: the last step of the ramp down
+    return v_new, a_new
 
 
 def steady_volts(p: PhysicalParams, theta_dot: float) -> float:
@@ -129,6 +155,16 @@ def steady_volts(p: PhysicalParams, theta_dot: float) -> float:
     and viscous friction (beta theta_dot = alpha V); the Coulomb friction the balancer's gearbox part cancels."""
     alpha, beta = motor_constants(p)
     return (beta + p.fw) * theta_dot / (alpha * p.mean_motor_strength)
+
+
+def acceleration_feedforward(p: PhysicalParams) -> tuple[float, float]:
+    """(lean rad, volts V) per rad/s^2 of steady wheel acceleration: docs/balance.md (B1) with the body's lean
+    steady (phi_dot = phi_ddot = 0): (a + J) theta_ddot = 2 alpha V - 2 (beta + fw) theta_dot and
+    (c - J) theta_ddot = -2 alpha V + 2 beta theta_dot + M g L phi, so V takes (a + J) / 2 alpha per rad/s^2
+    beyond the speed's steady volts, and phi = ((a + c) theta_ddot + 2 fw theta_dot) / M g L (the rotors'
+    J drops out of the lean).  The lean leads: forward acceleration needs the body forward (1.6 a / g here)."""
+    a, _b, c, mgl, jm2, alpha, _beta, _fw = (float(v) for v in nxt_constants(p))
+    return (a + c) / mgl, (a + jm2) / (2 * alpha * p.mean_motor_strength)
 
 
 @dataclass(frozen=True)
@@ -182,14 +218,18 @@ class DriveSetup:
     wheel_radius: float                # m
     volts_per_wheel_rate: float        # V per rad/s of the wheels (steady_volts)
     yaw: YawGains
+    lean_per_wheel_accel: float = 0.0  # rad per rad/s^2 of the wheels (acceleration_feedforward)
+    volts_per_wheel_accel: float = 0.0  # V per rad/s^2
 
     def as_dict(self) -> dict[str, object]:
         return {"wheel_radius": self.wheel_radius, "volts_per_wheel_rate": self.volts_per_wheel_rate,
+                "lean_per_wheel_accel": self.lean_per_wheel_accel, "volts_per_wheel_accel": self.volts_per_wheel_accel,
                 "yaw": self.yaw.as_dict()}
 
 
 def drive_setup(p: PhysicalParams) -> DriveSetup:
-    return DriveSetup(p.R, steady_volts(p, 1.0), yaw_gains(p))
+    lean, volts = acceleration_feedforward(p)
+    return DriveSetup(p.R, steady_volts(p, 1.0), yaw_gains(p), lean, volts)
 
 
 class Driver:
@@ -216,10 +256,13 @@ class Driver:
         self.refs = self.reference.step(now, self.T)
         return self.refs
 
-    def wheel_reference(self) -> tuple[float, float, float]:
-        """(theta_ref rad, theta_dot_ref rad/s, the steady voltage V) for the balancer."""
-        rate = self.refs.speed / self.setup.wheel_radius
-        return self.refs.theta, rate, self.setup.volts_per_wheel_rate * rate
+    def wheel_reference(self) -> tuple[float, float, float, float, float]:
+        """(theta_ref rad, theta_dot_ref rad/s, the voltage they take V, phi_ref rad, phi_dot_ref rad/s) for the
+        balancer: the wheels' angle and rate, and the lean and its rate their acceleration takes."""
+        s, R = self.setup, self.setup.wheel_radius
+        rate, accel, jerk = self.refs.speed / R, self.refs.accel / R, self.refs.jerk / R
+        return (self.refs.theta, rate, s.volts_per_wheel_rate * rate + s.volts_per_wheel_accel * accel,
+                s.lean_per_wheel_accel * accel, s.lean_per_wheel_accel * jerk)
 
     def steer(self, heading: float, balance_volts: float, v_max: float) -> float:
         """The half voltage difference for this sample; 0 where the tachos give no heading."""

@@ -48,22 +48,23 @@ def continuous_pid(kp: float, ki: float, kd: float, limit: float, e: float, e_do
 def balance_law(K: Vector, M: Matrix, Phi: Matrix, gamma0: Vector, gamma1: Vector, lag: int, T: float,
                 limit: float, estimate: Vector, history: Vector, phi: float, phi_dot: float,
                 theta: float, theta_ref: float = 0.0, theta_dot_ref: float = 0.0,
-                u_ff: float = 0.0) -> tuple[float, float]:
+                u_ff: float = 0.0, phi_ref: float = 0.0, phi_dot_ref: float = 0.0) -> tuple[float, float]:
     """One sample of the balancing controller (sim/balance.py, docs/balance.md (B7)-(B9)).
 
     K = [k_phi, k_phi_dot, k_theta, k_theta_dot, k_i, k_u1, k_u2, ...] (k_uj multiplies u(k-j));
     M (4 x 3) the estimator gain on y = [phi, phi_dot, theta]; Phi, gamma0, gamma1, lag the delayed
     model.  ``estimate`` = [x_pred (4), xi] and ``history`` = [u(k-1), u(k-2), ...] are updated in
-    place.  Driving (sim/drive.py): the wheels track theta_ref, theta_dot_ref (rad, rad/s) and u_ff (V) is the
-    steady voltage that speed takes; the feedback acts on the deviations from them, xi integrates the wheel
-    angle's error.  Returns (applied, unlimited) u, volts.
+    place.  Driving (sim/drive.py): the wheels track theta_ref, theta_dot_ref (rad, rad/s), the body phi_ref,
+    phi_dot_ref (the lean the acceleration takes) and u_ff (V) is the voltage they take; the feedback acts on
+    the deviations from them, xi integrates the wheel angle's error.  Returns (applied, unlimited) u, volts.
     """
     i0, i1, i2 = phi - estimate[0], phi_dot - estimate[1], theta - estimate[2]
     x0 = estimate[0] + M[0, 0] * i0 + M[0, 1] * i1 + M[0, 2] * i2
     x1 = estimate[1] + M[1, 0] * i0 + M[1, 1] * i1 + M[1, 2] * i2
     x2 = estimate[2] + M[2, 0] * i0 + M[2, 1] * i1 + M[2, 2] * i2
     x3 = estimate[3] + M[3, 0] * i0 + M[3, 1] * i1 + M[3, 2] * i2
-    s = K[0] * x0 + K[1] * x1 + K[2] * (x2 - theta_ref) + K[3] * (x3 - theta_dot_ref) + K[4] * estimate[4]
+    s = (K[0] * (x0 - phi_ref) + K[1] * (x1 - phi_dot_ref) + K[2] * (x2 - theta_ref) + K[3] * (x3 - theta_dot_ref)
+         + K[4] * estimate[4])
     for j in range(K.shape[0] - 5):
         s += K[5 + j] * (history[j] - u_ff)
     u = u_ff - s

@@ -20,7 +20,11 @@ the command to the deflection.  A larger A raises N and steadies the loop, a sma
 oscillation grows: the cycle is stable.
 
 It applies to a linear law: the balancer without its gearbox part (and the paper's PID on the nxt plant is
-not this model).  The gearbox part crosses the play itself; its limit cycle is what the simulation shows.
+not this model).  The gearbox part crosses the play itself, within a sample, with a catch-up voltage bounded
+at the static friction's plus CATCH_UP_VOLTS, and holds the flank for torques below SWITCH_VOLTS' worth: the
+play is then no dead zone in the loop, and what is left (0.37 deg at 4.7 Hz, p99 |V| 1.32 V on the default
+robot, against 1.06 deg, 3.2 V at 21 Hz predicted for its linear law alone) comes from the friction and the
+search; its prediction is the simulation.
 """
 from __future__ import annotations
 
@@ -151,8 +155,12 @@ def backlash_describing_function(p: PhysicalParams, design: BalanceDesign,
     """The describing-function estimate of the limit cycle the play keeps in the design's linear loop."""
     if design.gearbox is not None:
         alone = backlash_describing_function(p, dataclasses.replace(design, gearbox=None), delay)
-        return {"applies": False, "reason": "the design's gearbox part crosses the play itself (a nonlinear law): "
-                                            "the simulation is its prediction", "linear_law_alone": alone}
+        reason = ("the design's gearbox part crosses the play itself (a catch-up aimed at one sample, at most "
+                  f"the static friction's voltage + {design.gearbox.catch_up_volts:.2f} V): the play is no dead "
+                  f"zone in its loop; the cycle left is the friction's and the search's, and the simulation is "
+                  f"its prediction")
+        return {"applies": False, "reason": reason,
+                "linear_law_alone": alone}
     h = math.radians(p.gap_deg) / 2
     if h <= 0:
         return {"applies": False, "reason": "no gear play in the robot's parameters"}

@@ -25,6 +25,7 @@ from .shadow import PidShadow
 from .simulate import DEFAULT_FALL_LIMIT, simulate_sampled
 
 if TYPE_CHECKING:
+    from .robustness import Spread
     from .simulate import Disturbance, Trajectory
 
 PAPER_SAMPLE_TIME = 0.1        # s, the paper's T0
@@ -58,7 +59,8 @@ class PidController:
     def findings(self) -> dict[str, Any] | None:
         return None
 
-    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float) -> None:
+    def track(self, theta_ref: float, theta_dot_ref: float, u_ff: float, phi_ref: float = 0.0,
+              phi_dot_ref: float = 0.0) -> None:
         raise SimError("drive", "the paper's PID balances on phi alone: it has no wheel loop to drive with")
 
 
@@ -178,6 +180,7 @@ class PidLaw:
                 "describing_function": {"applies": False, "reason": "analysed for the balancing controller's "
                                                                     "linear loop only"}}
 
-    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
+    def robustness(self, ctx: LoopContext, runs: int, duration: float, seed: int,
+                   spread: Spread | None = None) -> dict[str, Any]:
         raise SimError("kind", "the robustness estimate runs the balancing controller on the NXT physics; "
                                "the live controller is the PID")

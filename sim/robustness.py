@@ -1,7 +1,8 @@
 """How robust a balancing design is: Monte Carlo runs of it on the `nxt` physics over a stated spread.
 
 Each run draws a robot and a day: battery 7.0-8.4 V (sagging under the load through 0.9 ohm), body mass
-and L +-15 %, gear play 0-4 deg, gearbox Coulomb friction 0-0.02 N m and static friction 1-2x that,
+and L +-15 %, gear play 0-6 deg, gearbox Coulomb friction 0-0.025 N m and static friction 1-2x that (the
+edges included: a tight new gearbox, a worn one, a stiff one), any of which ``Spread.parse`` changes,
 link delay 0-2x the design's, a gyro calibrated up to +-1 count off, gyro noise 0.25-0.75 counts and a
 random-walk drift, a start within +-1 deg; PWM and tacho are quantized as always.  The design (its gains,
 estimator and gearbox part) is the nominal one: the runs ask how the loop copes with the robot it was not
@@ -12,14 +13,14 @@ bit, and that one to the step-by-step NxtPlant + BalanceController to 1e-9, nois
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from . import drivetrain
-from .balance import BalanceDesign
+from .balance import BalanceDesign, hybrid
 from .balance_lanes import run_balance_lanes
 from .batch_kernel import (
     STAT_COULOMB,
@@ -40,18 +41,79 @@ from .simulate import DEFAULT_FALL_LIMIT, check_duration
 SETTLE_AFTER = 2.0          # s: a robot's figures count from then on (the start's transient left out)
 
 
+# what a spread may be told (``Spread.parse``): name -> (what it is, unit, lowest and highest allowed, a range?)
+SPREAD_FIELDS: dict[str, tuple[str, str, float, float, bool]] = {
+    "battery_mv": ("the battery's open-circuit voltage", "mV", 5000.0, 10000.0, True),
+    "mass_and_length": ("M and L each within (1 +- this) x nominal", "fraction", 0.0, 0.5, False),
+    "gap_deg": ("gear play, total", "deg", 0.0, 12.0, True),
+    "coulomb": ("gearbox Coulomb friction per motor", "N m", 0.0, 0.06, True),
+    "static": ("static friction as a multiple of the Coulomb friction", "x", 1.0, 4.0, True),
+    "delay_factor": ("link delay as a multiple of the design's", "x", 0.0, 5.0, True),
+    "offset_error_counts": ("gyro calibration error, +-", "counts", 0.0, 5.0, False),
+    "noise_counts": ("gyro noise", "counts", 0.0, 3.0, True),
+    "drift_counts_per_sqrt_s": ("gyro random-walk drift", "counts/sqrt(s)", 0.0, 1.0, False),
+    "phi0_deg": ("start within +- this lean", "deg", 0.0, 10.0, False),
+}
+
+
 @dataclass(frozen=True)
 class Spread:
     battery_mv: tuple[float, float] = (7000.0, 8400.0)
     mass_and_length: float = 0.15                 # M and L each within (1 +- this) x nominal
-    gap_deg: tuple[float, float] = (0.0, 4.0)     # gear play, total
-    coulomb: tuple[float, float] = (0.0, 0.02)    # N m per motor
-    static_ratio: tuple[float, float] = (1.0, 2.0)   # static / Coulomb friction
+    gap_deg: tuple[float, float] = (0.0, 6.0)     # gear play, total
+    coulomb: tuple[float, float] = (0.0, 0.025)   # N m per motor
+    static: tuple[float, float] = (1.0, 2.0)      # static / Coulomb friction
     delay_factor: tuple[float, float] = (0.0, 2.0)
     offset_error_counts: float = 1.0              # calibration error, +- counts
     noise_counts: tuple[float, float] = (0.25, 0.75)
     drift_counts_per_sqrt_s: float = 0.05
     phi0_deg: float = 1.0
+
+    @classmethod
+    def parse(cls, items: Mapping[str, Any] | Iterable[str], base: Spread | None = None) -> Spread:
+        """``base`` (the default spread) with the named entries changed: a mapping (the REST body's ``spread``:
+        {"gap_deg": [0, 6], "mass_and_length": 0.1}) or ``NAME=LO,HI`` / ``NAME=X`` strings (the CLI's
+        ``--spread``).  ParameterError naming ``spread.NAME`` and its limits for anything else."""
+        pairs: list[tuple[str, Any]] = []
+        if isinstance(items, Mapping):
+            pairs = list(items.items())
+        else:
+            for item in items:
+                name, sep, text = str(item).partition("=")
+                if not sep:
+                    raise ParameterError("spread", f"expected NAME=LO,HI or NAME=X; got {item!r}")
+                try:
+                    numbers = [float(t) for t in text.split(",")]
+                except ValueError:
+                    raise ParameterError(f"spread.{name.strip()}", f"must be numbers; got {text!r}") from None
+                pairs.append((name.strip(), numbers if len(numbers) > 1 else numbers[0]))
+        changes: dict[str, Any] = {}
+        for name, value in pairs:
+            if name not in SPREAD_FIELDS:
+                raise ParameterError(f"spread.{name}", f"is not a spread entry; they are {', '.join(SPREAD_FIELDS)}")
+            changes[name] = _spread_value(name, value)
+        return replace(base or cls(), **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+def _spread_value(name: str, value: Any) -> float | tuple[float, float]:
+    what, unit, low, high, is_range = SPREAD_FIELDS[name]
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in values):
+        raise ParameterError(f"spread.{name}", f"must be finite numbers ({unit}); got {value!r}")
+    if is_range:
+        if len(values) == 1:
+            values = values * 2                   # one value: every robot at it
+        if len(values) != 2 or values[0] > values[1]:
+            raise ParameterError(f"spread.{name}", f"must be LO,HI with LO <= HI ({what}, {unit}); got {value!r}")
+    elif len(values) != 1:
+        raise ParameterError(f"spread.{name}", f"is one number ({what}, {unit}); got {value!r}")
+    for v in values:
+        if not low <= v <= high:
+            raise ParameterError(f"spread.{name}", f"must be within [{low:g}, {high:g}] {unit} ({what}); got {v:g}")
+    return (float(values[0]), float(values[1])) if is_range else float(values[0])
 
 
 @dataclass
@@ -67,9 +129,11 @@ class Robustness:
     gearbox_found: dict[str, float] | None        # the search's error: median and p95 |found - true|
     spread: Spread
     seed: int
+    median_p99_volts: float = math.nan            # the median robot's p99 |volts|
+    regions: list[dict[str, Any]] = field(default_factory=list)   # the same figures per cell of play x friction
 
     def as_dict(self) -> dict[str, Any]:
-        return {**{k: v for k, v in asdict(self).items() if k != "spread"}, "spread": asdict(self.spread)}
+        return {**{k: v for k, v in asdict(self).items() if k != "spread"}, "spread": self.spread.as_dict()}
 
 
 def draw(runs: int, spread: Spread, design: BalanceDesign, rng: np.random.Generator,
@@ -81,7 +145,7 @@ def draw(runs: int, spread: Spread, design: BalanceDesign, rng: np.random.Genera
     L = base.L * rng.uniform(1 - s.mass_and_length, 1 + s.mass_and_length, runs)
     gap = rng.uniform(*s.gap_deg, runs)
     coulomb = rng.uniform(*s.coulomb, runs)
-    static = coulomb * rng.uniform(*s.static_ratio, runs)
+    static = coulomb * rng.uniform(*s.static, runs)
     robot = np.array([drivetrain.robot_constants(base.with_changes(M=m, L=length, Jphi=m * length**2 / 3,
                                                                   gap_deg=gd, coulomb=c, static=st))
                       for m, length, gd, c, st in zip(M, L, gap, coulomb, static, strict=True)])
@@ -122,7 +186,8 @@ def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: floa
     c = conditions
     gb = design.gearbox
     if gb is None:
-        params, Mc, Mg, base = np.zeros(13), np.zeros((5, 3)), np.zeros((5, 2)), np.zeros(drivetrain.N_CONSTANTS)
+        params, Mc, Mg = np.zeros(hybrid.N_G), np.zeros((6, 3)), np.zeros((6, 2))
+        base = np.zeros(drivetrain.N_CONSTANTS)
     else:
         params, Mc, Mg, base = (gb.parameters(), np.ascontiguousarray(gb.contact_gain),
                                 np.ascontiguousarray(gb.gap_gain), np.ascontiguousarray(gb.constants))
@@ -227,4 +292,51 @@ def summarize(design: BalanceDesign, fell: np.ndarray, stats: np.ndarray, robot:
     return Robustness(runs, duration, float(up.mean()), pct(np.degrees(s[:, STAT_P95_PHI]), 95),
                       pct(np.degrees(s[:, STAT_P95_PHI]), 50), pct(np.degrees(s[:, STAT_MAX_PHI]), 95),
                       pct(s[:, STAT_MAX_THETA] * R, 95), pct(s[:, STAT_P99_VOLTS], 95), found,
-                      spread, seed)
+                      spread, seed, pct(s[:, STAT_P99_VOLTS], 50), regions(fell, stats, robot, spread))
+
+
+REGION_GAP_DEG = 1.0           # deg: the width of a region's play
+REGION_COULOMB_BINS = 5
+
+
+def _edges(low: float, high: float, bins: int) -> np.ndarray:
+    return np.array([low, high]) if high <= low else np.linspace(low, high, bins + 1)
+
+
+def regions(fell: np.ndarray, stats: np.ndarray, robot: np.ndarray, spread: Spread) -> list[dict[str, Any]]:
+    """The estimate per cell of play x Coulomb friction (1 deg by a fifth of the friction's range): where in the
+    spread the design is weak, before it is applied.  Each cell: its robots, the fraction up, and over those up
+    the 95th percentile and the median of their p95 |phi|, and the median of their p99 |volts|."""
+    gap = np.degrees(robot[:, drivetrain.GAP])
+    coulomb = robot[:, drivetrain.COULOMB]
+    g0, g1 = spread.gap_deg
+    gaps = _edges(g0, g1, max(1, int(math.ceil((g1 - g0) / REGION_GAP_DEG - 1e-9))))
+    frictions = _edges(*spread.coulomb, REGION_COULOMB_BINS)
+    up = ~np.isfinite(fell)
+    p95 = np.degrees(stats[:, STAT_P95_PHI])
+    volts = stats[:, STAT_P99_VOLTS]
+    out = []
+    for i in range(len(gaps) - 1):
+        in_gap = (gap >= gaps[i] - 1e-9) & ((gap < gaps[i + 1]) if i < len(gaps) - 2 else (gap <= gaps[i + 1] + 1e-9))
+        for j in range(len(frictions) - 1):
+            last = j == len(frictions) - 2
+            cell = in_gap & (coulomb >= frictions[j] - 1e-12) & (
+                (coulomb <= frictions[j + 1] + 1e-12) if last else (coulomb < frictions[j + 1]))
+            n = int(cell.sum())
+            kept = cell & up
+            out.append({"gap_deg": [float(gaps[i]), float(gaps[i + 1])],            # (None: no robot there)
+                        "coulomb": [float(frictions[j]), float(frictions[j + 1])], "runs": n,
+                        "stayed_up": float(kept.sum() / n) if n else None,
+                        "p95_abs_phi_deg": float(np.percentile(p95[kept], 95)) if kept.any() else None,
+                        "median_abs_phi_deg": float(np.median(p95[kept])) if kept.any() else None,
+                        "median_p99_volts": float(np.median(volts[kept])) if kept.any() else None})
+    return out
+
+
+def corners(spread: Spread) -> dict[str, Spread]:
+    """The spread's edges, each a spread of its own (the rest as it is): no play, the most play, the most
+    friction, the lowest battery."""
+    return {f"play {spread.gap_deg[0]:g} deg": replace(spread, gap_deg=(spread.gap_deg[0],) * 2),
+            f"play {spread.gap_deg[1]:g} deg": replace(spread, gap_deg=(spread.gap_deg[1],) * 2),
+            f"Coulomb {spread.coulomb[1]:g} N m": replace(spread, coulomb=(spread.coulomb[1],) * 2),
+            f"battery {spread.battery_mv[0]:g} mV": replace(spread, battery_mv=(spread.battery_mv[0],) * 2)}

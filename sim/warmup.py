@@ -47,7 +47,7 @@ def warm_up() -> None:
     # ... and its gearbox part (sim/balance/hybrid.py), on a robot with play
     C, Z, B, L, mem = hybrid_bank()
     base = drivetrain.robot_constants(p)
-    g = np.zeros(13)
+    g = np.zeros(hybrid.N_G)
     g[hybrid.G_START_GAP], g[hybrid.G_GAP_STEP], g[hybrid.G_PERIOD] = 0.03, 0.03, 2.0
     g[hybrid.G_STATIC_RATIO], g[hybrid.G_RATE_SD], g[hybrid.G_TACHO_SD], g[hybrid.G_CATCH_UP] = 1.5, 0.02, 0.01, 1.0
     history = np.zeros(1)
@@ -55,7 +55,7 @@ def warm_up() -> None:
     hybrid.reset_law(C, Z, B, L, mem, base, g, history, 0.0)
     for battery in (float("nan"), 8000.0):
         for _ in range(3):
-            hybrid.quiet_balance_law(K, 0.01, 0.0, g, np.zeros((5, 3)), np.zeros((5, 2)), base, C, Z, B, L, mem,
-                                     history, 0.001, 0.0, 0.0, battery, 1e-3, 3, 0.0, 0.0, 0.0)
+            hybrid.quiet_balance_law(K, 0.01, 0.0, g, np.zeros((6, 3)), np.zeros((6, 2)), base, C, Z, B, L, mem,
+                                     history, 0.001, 0.0, 0.0, battery, 1e-3, 3, 0.0, 0.0, 0.0, 0.0, 0.0)
     hybrid.take_over_law(C, Z, B, L, mem, base, g, history, K, 0.0, 0.0, 0.0, 0.0, 0.1, 8.0)
     hybrid.place_hypotheses(C, base, mem, 1.5)

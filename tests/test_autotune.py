@@ -12,6 +12,8 @@ import pytest
 
 from sim import autotune, robustness
 from sim.balance import design_lqr
+from sim.balance.gains import default_weights
+from sim.balance.gearbox import needs_gearbox
 from sim.errors import SimError
 from sim.params import table1
 from sim.profile import Provenance, RobotProfile
@@ -30,7 +32,8 @@ def test_a_tune_starts_from_the_design_in_use_finds_no_worse_and_is_reproducible
     result = autotune.tune(P, SMALL, local(SMALL), seen.append)
     assert [p.done for p in seen] == [3, 6] and all(p.total == 6 for p in seen)
     base = result.baseline
-    assert base.number == 0 and base.r == pytest.approx(2e3) and base.weights["phi"] == pytest.approx(6e5)
+    weights, r = default_weights(needs_gearbox(P))             # the design in use: the gearbox balancer's weights
+    assert base.number == 0 and base.r == pytest.approx(r) and base.weights["phi"] == pytest.approx(weights["phi"])
     assert base.sample_time == 0.01
     default = robustness.estimate(design_lqr(P), SMALL.runs, SMALL.duration, SMALL.spread, SMALL.seed, P)
     assert base.figures["p95_abs_phi_deg"] == default.p95_abs_phi_deg        # the same robots, the same figures

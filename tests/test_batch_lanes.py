@@ -55,12 +55,13 @@ def test_the_pid_lanes_match_the_scalar_kernel_to_1e9_falls_included(kind, u_lim
     np.testing.assert_allclose(one[0], ref_final[:5], rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("gearbox", [True, False])
-def test_the_balancing_lanes_match_the_scalar_kernel_on_the_truer_robot(gearbox):
+# the gearbox balancer holds every robot of this spread from 14 deg: it is started further out so some fall
+@pytest.mark.parametrize("gearbox, phi0_deg", [(True, 34.0), (False, 14.0)])
+def test_the_balancing_lanes_match_the_scalar_kernel_on_the_truer_robot(gearbox, phi0_deg):
     """Play, dry friction, battery, delay and gyro spread as the robustness estimate draws them: every regime
     of the drivetrain (sliding, in the gap, held, events) and robots that fall."""
     design = design_lqr(P, gearbox=gearbox)
-    spread = robustness.Spread(gap_deg=(0.0, 6.0), coulomb=(0.0, 0.03), phi0_deg=14.0)
+    spread = robustness.Spread(gap_deg=(0.0, 6.0), coulomb=(0.0, 0.03), phi0_deg=phi0_deg)
     conditions = robustness.draw(70, spread, design, np.random.default_rng(11))
     lanes = robustness.run(design, conditions, 3.0, kernel=run_balance_lanes)
     scalar = robustness.run(design, conditions, 3.0, kernel=run_balance_batch)

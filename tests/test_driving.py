@@ -65,20 +65,52 @@ def test_static_friction_holds_a_small_turn_and_a_larger_one_breaks_it():
     assert rolling(p, 12.0, -12.0, 0.5).yaw_state[yaw.YAW] > 0.05
 
 
-def test_the_references_are_rate_limited_low_passed_and_roll_exactly_the_commanded_distance():
+def test_the_references_are_jerk_limited_end_on_time_and_roll_exactly_the_commanded_distance():
     limits = DriveLimits()
     ref = DriveReference(limits, P.R)
-    speeds = []
+    speeds, accels = [], []
     for k in range(1500):
         t = k * T
         ref.set_command(*((0.2, 0.5) if t < 5.0 else (0.0, 0.0)), t)   # a stick held 5 s, then let go
         r = ref.step(t, T)
         speeds.append(r.speed)
-    steps = np.diff(speeds)
-    assert steps.max() <= limits.accel * T + 1e-12 and steps.min() >= -limits.accel * T - 1e-12
-    assert max(speeds) == pytest.approx(0.2, abs=1e-4) and abs(speeds[-1]) < 1e-6
-    # what the command asked for: 5 s x 0.2 m/s and 5 s x 0.5 rad/s (the ramps and the low-pass move it in time)
-    assert r.theta * P.R == pytest.approx(1.0, abs=2e-3) and r.heading == pytest.approx(2.5, abs=5e-3)
+        accels.append(r.accel)
+    speeds_, accels_ = np.array(speeds), np.array(accels)
+    released = int(round(5.0 / T))                                           # the first sample of the stop
+    going, stopping = slice(0, released), slice(released - 1, None)          # toward 0.2 m/s; toward a stop
+    assert np.abs(np.diff(speeds_[going])).max() <= limits.accel * T + 1e-12   # the acceleration's limit
+    assert np.abs(np.diff(accels_[going])).max() <= limits.jerk * T + 1e-12    # and its rate's
+    assert np.abs(np.diff(speeds_[stopping])).max() <= limits.brake * T + 1e-12   # the brake's, toward zero
+    assert np.abs(np.diff(accels_[stopping])).max() <= limits.brake_jerk * T + 1e-12
+    assert np.abs(np.diff(accels_[stopping])).max() > limits.jerk * T          # (a stop is quicker than a start)
+    assert max(speeds) == pytest.approx(0.2, abs=1e-9) and speeds[-1] == 0.0
+    # no tail: 0.2 m/s to 0 takes 0.2 / brake + brake / brake_jerk, to the sample (the low-pass of before: ~2.5 s)
+    done = next(k for k in range(released, len(speeds)) if speeds[k] == 0.0)
+    assert (done - released) * T <= 0.2 / limits.brake + limits.brake / limits.brake_jerk + 2 * T
+    # what the command asked for: 5 s x 0.2 m/s and 5 s x 0.5 rad/s; a symmetric ramp moves it in time, not in
+    # length: the turn's; the speed's stop is the quicker one, so the robot stops short by half the difference
+    up = 0.2 / limits.accel + limits.accel / limits.jerk
+    down = 0.2 / limits.brake + limits.brake / limits.brake_jerk
+    assert r.theta * P.R == pytest.approx(0.2 * (5.0 - (up - down) / 2), abs=2e-3)
+    assert r.heading == pytest.approx(2.5, abs=5e-3)
+
+
+def test_a_drive_reference_carries_the_lean_its_acceleration_takes():
+    from sim.drive import Driver, drive_setup
+    setup = drive_setup(P)
+    lean, volts = setup.lean_per_wheel_accel, setup.volts_per_wheel_accel
+    # (B1) at a steady acceleration: the body leans forward ((a + c) / M g L per rad/s^2: 1.6 a / g here)
+    a_lin = 0.3
+    assert lean * a_lin / P.R == pytest.approx(a_lin / 9.81 * (P.wheel_inertia_term + P.coupling)
+                                               / (P.M * P.L * P.R), rel=1e-9)
+    assert 1.4 < lean * a_lin / P.R / (a_lin / 9.81) < 1.8 and volts > 0
+    d = Driver(setup, DriveLimits(), T)
+    d.command(0.3, 0.0, 0.0)
+    for k in range(30):
+        d.step_refs(k * T)
+    theta, rate, u_ff, phi_ref, phi_dot_ref = d.wheel_reference()
+    assert d.refs.accel > 0 and phi_ref == pytest.approx(lean * d.refs.accel / P.R) and phi_ref > 0
+    assert u_ff == pytest.approx(setup.volts_per_wheel_rate * rate + volts * d.refs.accel / P.R)
 
 
 def test_the_dead_man_rule_zeroes_the_target_after_the_stated_time_and_not_before():
@@ -163,6 +195,16 @@ def test_a_stick_step_to_full_speed_and_its_release_lean_the_robot_less_than_8_d
     assert lapsed.drive.age == pytest.approx(0.5 + T, abs=T / 2)
     assert abs(ticks[-1].drive.speed) < 1e-3
     assert abs(ticks[-1].measurement.x - ticks[-100].measurement.x) < 0.02        # still, within the play's hunting
+    # a stop is a stop: the wheels at rest within 1.5 s of the dead-man time (the wheel speed averaged over the
+    # last 0.5 s: within the play the standing robot's wheels swing at up to 0.06-0.09 m/s), leaning no more
+    # than on the way up
+    v = np.array([t.measurement.true_state[3] * P.R for t in ticks])
+    rolling = np.convolve(v, np.ones(50) / 50)[:v.size]
+    after = [t.t >= lapsed.t for t in ticks]
+    moving = [t.t for t, a, r in zip(ticks, after, rolling, strict=True) if a and abs(r) > 0.02]
+    assert not moving or moving[-1] - lapsed.t <= 1.5
+    stop = max(abs(t.measurement.true_state[0]) for t in ticks if t.t >= 7.0)
+    assert math.degrees(stop) < 8.0
 
 
 def test_the_papers_pid_has_no_driver_and_the_balancer_has_one():

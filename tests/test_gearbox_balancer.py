@@ -78,3 +78,24 @@ def test_switching_between_the_linear_and_the_gearbox_law_mid_run_is_bumpless():
         plant.advance(0.01)
         assert abs(plant.x[0]) < 0.8
     assert law.gearbox_found() is None and abs(outputs[400] - outputs[399]) < 2.0
+
+
+@pytest.mark.parametrize("spread", [
+    {"gap_deg": (0.0, 0.0), "coulomb": (0.0, 0.0)},              # the issue's case: 71.5 % once stayed up
+    {"gap_deg": (0.0, 0.0)},                                     # no play, the friction spread
+    {},                                                          # the whole extended spread
+], ids=["no play or friction", "no play", "extended"])
+def test_the_gearbox_part_never_drops_a_robot_the_linear_law_holds(spread):
+    """The same robots (the default spread with ``spread`` over it) under the default balancer and under its
+    linear law alone: every robot the linear law holds for 20 s, the balancer holds too; with no play, all."""
+    from sim import robustness
+    whole = robustness.Spread(**spread)
+    conditions = robustness.draw(250, whole, design_lqr(P), np.random.default_rng(5))
+    quiet = robustness.run(design_lqr(P), conditions, 20.0)[0]
+    linear = robustness.run(design_lqr(P, gearbox=False), conditions, 20.0)[0]
+    held_by_linear = ~np.isfinite(linear)
+    assert held_by_linear.mean() > 0.9
+    dropped = held_by_linear & np.isfinite(quiet)
+    assert not dropped.any(), f"{dropped.sum()} robots the linear law holds fell"
+    if whole.gap_deg == (0.0, 0.0):
+        assert not np.isfinite(quiet).any()

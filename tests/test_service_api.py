@@ -7,6 +7,7 @@ import pytest
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
+from sim.balance.gearbox import START_GAP
 from sim.gains import DiscreteGains
 from sim.pid_law import PidLaw
 from tests.helpers import LOOPBACK
@@ -419,4 +420,5 @@ def test_the_robots_gearbox_is_a_plant_setting(client):
     assert ideal["gearbox"] is None                       # an ideal gearbox: today's linear law
     client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt", "robot": {"gap_deg": 3}})
     design = client.get("/api/controller").json()["design"]
-    assert design["gearbox"]["search_start"]["gap_deg"] == pytest.approx(1.5)   # half the settings' play
+    # the search starts near no play (a model with less play than the robot is the stable side)
+    assert design["gearbox"]["search_start"]["gap_deg"] == pytest.approx(3 * START_GAP)

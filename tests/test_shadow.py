@@ -49,9 +49,9 @@ def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):
 @pytest.mark.realtime          # a wall-clock run
 def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_shadow(client, machine_stalls):
     assert client.put("/api/plant", json={"kind": "sim", "fidelity": "nxt"}).status_code == 200
-    run_id = client.post("/api/runs", json={"phi0_deg": 1, "duration": 4}).json()["id"]
+    run_id = client.post("/api/runs", json={"phi0_deg": 1, "duration": 5}).json()["id"]
     import time
-    time.sleep(1.0)
+    time.sleep(2.5)                      # the balancer's search climbs to the robot's play in its first ~2 s
     assert client.post("/api/plant/disturb", json={"phi_dot_change": 0.3}).status_code == 200
     time.sleep(0.5)
     assert client.post("/api/controller/adjust", json={"gain": "k_phi", "percent": 5}).status_code == 200

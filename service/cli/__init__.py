@@ -9,7 +9,7 @@ from sim.errors import SimError
 
 from ..errors import Conflict, Unprocessable
 from . import nxt, robot
-from .modeling import add_design_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
+from .modeling import add_design_args, add_spread_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
 
 
 def cmd_reproduce(args) -> int:
@@ -130,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run the chunks on Dask: a scheduler's workers, or local worker processes (default: "
                              "here, on every core)")
     robust.add_argument("--workers", type=int, default=None, help="--dask local: worker processes (one per core)")
+    add_spread_args(robust)
     robust.set_defaults(func=cmd_robustness, kind="balance")
 
     tuner = sub.add_parser("tune", help="auto-tune the balancer: LQR weights and T0 for the lowest robust cost")
@@ -152,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     tuner.add_argument("--best", type=int, default=5, help="candidates to list")
     tuner.add_argument("--out", help="write the whole result (every candidate) to this JSON file")
     tuner.add_argument("--json", action="store_true")
+    add_spread_args(tuner)
     tuner.set_defaults(func=cmd_tune)
 
     doctor = sub.add_parser("doctor", help="check the chain from this computer to the NXT, link by link: each ok, or "

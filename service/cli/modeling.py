@@ -17,6 +17,7 @@ from sim.law_registry import default_kind, kind_of
 from sim.law_registry import design as design_law
 from sim.params import parse_robot
 from sim.poles import parse_poles
+from sim.robustness import SPREAD_FIELDS, Spread
 from sim.simulate import Disturbance, simulate_continuous
 
 from ..domain.modeling import robustness as robustness_estimate
@@ -49,7 +50,9 @@ def add_design_args(p: argparse.ArgumentParser) -> None:
     b.add_argument("--delay", type=float, default=0.003, help="s from reading the sensors to the motors (0.003)")
     b.add_argument("--weight", action="append", default=[], metavar="STATE=VALUE",
                    help="LQR weight of a state: phi, phi_dot, theta, theta_dot, theta_integral (repeatable)")
-    b.add_argument("--r", type=float, default=2e3, help="LQR weight of u^2, 1/V^2 (2000)")
+    b.add_argument("--r", type=float, default=None,
+                   help="LQR weight of u^2, 1/V^2 (default: the default design's, 890 under the gearbox part, 2000 "
+                        "without it)")
     b.add_argument("--no-gearbox", dest="gearbox", action="store_false",
                    help="the linear law alone, without the part for gear play and dry friction")
 
@@ -173,8 +176,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     assert law is not None
     cluster = _cluster(args)
     t0 = time.perf_counter()
+    spread = Spread.parse(args.spread)
     if cluster is None:
-        result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed)
+        result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed, spread)
         where = "here (numba's threads, every core)"
     else:
         from sim import robustness as mc
@@ -182,8 +186,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             cluster.warm()
             t0 = time.perf_counter()
             design = law.balance                          # type: ignore[attr-defined]
-            estimated = mc.estimate(design, args.runs, args.duration, None, args.seed, ctx.params,
-                                    runner=cluster.runner(design, args.duration, mc.Spread(), ctx.params))
+            estimated = mc.estimate(design, args.runs, args.duration, spread, args.seed, ctx.params,
+                                    runner=cluster.runner(design, args.duration, spread, ctx.params))
             where = f"on {cluster.workers()} Dask worker(s) of {cluster.address}"
         result = {"design": law.describe(), "robustness": estimated.as_dict()}
     seconds = time.perf_counter() - t0
@@ -201,18 +205,53 @@ def _print_robustness(r: dict[str, Any]) -> None:
     print(f"{r['runs']} Monte Carlo runs x {r['duration']:g} s on the nxt physics (battery {s['battery_mv'][0]:g}-"
           f"{s['battery_mv'][1]:g} mV, M and L +-{s['mass_and_length']:.0%}, gear play {s['gap_deg'][0]:g}-"
           f"{s['gap_deg'][1]:g} deg, Coulomb {s['coulomb'][0]:g}-{s['coulomb'][1]:g} N m, static "
-          f"{s['static_ratio'][0]:g}-{s['static_ratio'][1]:g} x Coulomb, delay {s['delay_factor'][0]:g}-"
+          f"{s['static'][0]:g}-{s['static'][1]:g} x Coulomb, delay {s['delay_factor'][0]:g}-"
           f"{s['delay_factor'][1]:g} x, gyro offset +-{s['offset_error_counts']:g} count, noise "
           f"{s['noise_counts'][0]:g}-{s['noise_counts'][1]:g} counts, start within +-{s['phi0_deg']:g} deg):")
     print(f"  stayed up: {r['stayed_up']:.1%}")
     print(f"  of those, 95 % keep (after 2 s): p95 |phi| <= {r['p95_abs_phi_deg']:.3f} deg (median robot "
           f"{r['median_abs_phi_deg']:.3f}), max |phi| <= {r['p95_max_abs_phi_deg']:.3f} deg, wheel travel <= "
-          f"{r['p95_travel_m']:.3f} m, p99 |volts| <= {r['p99_abs_volts']:.2f} V")
+          f"{r['p95_travel_m']:.3f} m, p99 |volts| <= {r['p99_abs_volts']:.2f} V (median robot "
+          f"{r['median_p99_volts']:.2f} V)")
+    if r.get("regions"):
+        print(region_table(r["regions"]))
     found = r.get("gearbox_found")
     if found:
         print(f"  the balancer's search for the play and friction: off by {found['gap_error_deg_median']:.2f} deg "
               f"(median; p95 {found['gap_error_deg_p95']:.2f}) and {found['coulomb_error_median'] * 1e3:.1f} mN m "
               f"(p95 {found['coulomb_error_p95'] * 1e3:.1f})")
+
+
+def region_table(regions: list[dict[str, Any]]) -> str:
+    """The estimate per region of play (rows) x Coulomb friction (columns): % up, the 95th percentile robot's p95
+    |phi| (deg) and the median robot's p99 |V|, each cell over its own robots."""
+    gaps = sorted({tuple(c["gap_deg"]) for c in regions})
+    frictions = sorted({tuple(c["coulomb"]) for c in regions})
+    cells = {(tuple(c["gap_deg"]), tuple(c["coulomb"])): c for c in regions}
+    width = 22
+    lines = ["  by region: % up / p95 |phi| deg (95th percentile robot) / p99 |V| (median robot), robots",
+             "  play \\ Coulomb N m".ljust(16) + "".join(f"{lo:.4g}-{hi:.4g}".rjust(width) for lo, hi in frictions)]
+    for g in gaps:
+        row = f"  {g[0]:g}-{g[1]:g} deg".ljust(16)
+        for f in frictions:
+            c = cells.get((g, f))
+            if c is None or not c["runs"]:
+                row += "-".rjust(width)
+            else:
+                p95 = "-" if c["p95_abs_phi_deg"] is None or not math.isfinite(c["p95_abs_phi_deg"]) \
+                    else f"{c['p95_abs_phi_deg']:.2f}"
+                v = "-" if c["median_p99_volts"] is None or not math.isfinite(c["median_p99_volts"]) \
+                    else f"{c['median_p99_volts']:.2f}"
+                row += f"{100 * c['stayed_up']:.0f}% {p95} {v} ({c['runs']})".rjust(width)
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def add_spread_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--spread", action="append", default=[], metavar="NAME=LO,HI",
+                        help="a spread entry that differs from the default (repeatable): " + ", ".join(
+                            f"{name} ({unit})" for name, (_what, unit, *_rest) in SPREAD_FIELDS.items())
+                        + "; e.g. --spread gap_deg=0,6 --spread coulomb=0,0.025")
 
 
 def _cluster(args: argparse.Namespace) -> Any:
@@ -248,7 +287,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     space = SearchSpace() if not args.sample_times else SearchSpace(
         sample_times=tuple(float(t) for t in args.sample_times.split(",")))
     settings = TuneSettings(args.candidates, args.runs, args.duration, args.seed, args.batch, args.delay,
-                            CostWeights(**cost), space).checked()
+                            CostWeights(**cost), space, Spread.parse(args.spread)).checked()
     settings = settings.for_profile(profile)
     n_chunks = len(chunks(settings.runs, settings.seed))
     bar = TuneProgressBar(settings.candidates, n_chunks, disable=args.json)

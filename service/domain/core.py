@@ -22,6 +22,7 @@ from sim.drive import DriveLimits
 from sim.excitation import Excitation
 from sim.params import table1
 from sim.profile import Provenance, RobotProfile
+from sim.robustness import Spread
 from sim.warmup import warm_up
 
 from .. import __version__
@@ -249,10 +250,12 @@ class ServiceCore:
         return self.modeling.preview(law or self.tuner.law, self.context(), spec, self.tuner.u_limit,
                                      isolate=self.runs.active is not None)
 
-    def robustness(self, runs: int, duration: float, seed: int, candidate: DesignSpec | None = None) -> dict[str, Any]:
+    def robustness(self, runs: int, duration: float, seed: int, candidate: DesignSpec | None = None,
+                   spread: Spread | None = None) -> dict[str, Any]:
         ctx = self.context()
         law = self.modeling.candidate(candidate, ctx) if candidate is not None else self.tuner.law
-        return self.modeling.robustness(law, ctx, runs, duration, seed, running=self.runs.active is not None)
+        return self.modeling.robustness(law, ctx, runs, duration, seed, running=self.runs.active is not None,
+                                        spread=spread)
 
     # -- auto-tune ------------------------------------------------------------------------------
     def cluster(self) -> Any:

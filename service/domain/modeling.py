@@ -11,6 +11,7 @@ from sim.control_law import ControlLaw, DesignSpec, LoopContext
 from sim.discretize import discretize
 from sim.law_registry import design
 from sim.models import controllability_determinant, controllability_matrix, transfer_function
+from sim.robustness import Spread
 from sim.simulate import Disturbance
 
 from ..errors import Conflict, Unprocessable
@@ -63,8 +64,9 @@ def preview(law: ControlLaw, ctx: LoopContext, spec: PreviewSpec, live_u_limit: 
             "u_limit": limit, **traj.as_dict(max_points=1000), "limit_cycle": law.limit_cycle(ctx)}
 
 
-def robustness(law: ControlLaw, ctx: LoopContext, runs: int, duration: float, seed: int) -> dict[str, Any]:
-    return {"design": law.describe(), "robustness": law.robustness(ctx, runs, duration, seed)}
+def robustness(law: ControlLaw, ctx: LoopContext, runs: int, duration: float, seed: int,
+               spread: Spread | None = None) -> dict[str, Any]:
+    return {"design": law.describe(), "robustness": law.robustness(ctx, runs, duration, seed, spread)}
 
 
 class Modeling:
@@ -90,13 +92,13 @@ class Modeling:
         return self.pool.run(isolate, preview, law, ctx, spec, live_u_limit)
 
     def robustness(self, law: ControlLaw, ctx: LoopContext, runs: int, duration: float, seed: int,
-                   running: bool) -> dict[str, Any]:
+                   running: bool, spread: Spread | None = None) -> dict[str, Any]:
         if running:
             raise Conflict("the estimate takes both cores for seconds: not while a run keeps its deadlines")
         if not law.estimates_robustness:
             raise Conflict(f"the robustness estimate runs the balancing controller on the NXT physics; the live "
                            f"controller is the {law.kind}")
-        return robustness(law, ctx, runs, duration, seed)
+        return robustness(law, ctx, runs, duration, seed, spread)
 
     def close(self) -> None:
         self.pool.close()

@@ -13,6 +13,7 @@ from sim.autotune import CostWeights, SearchSpace, TuneSettings
 from sim.control_law import ControlLaw, DesignSpec
 from sim.gains import DiscreteGains
 from sim.pid_law import PidLaw
+from sim.robustness import Spread
 
 from ..domain import JournalEntry, PreviewSpec, ServiceCore
 from ..errors import Unprocessable
@@ -143,10 +144,12 @@ def simulate(c: ServiceCore, body: SimulateRequest) -> dict[str, Any]:
 
 def tune_settings(body: TuneRequest) -> TuneSettings:
     space = SearchSpace() if body.sample_times is None else SearchSpace(sample_times=tuple(body.sample_times))
+    spread = Spread.parse(body.spread) if body.spread is not None else Spread()
     return TuneSettings(body.candidates, body.runs, body.duration, body.seed, body.batch, body.delay,
-                        CostWeights(**body.cost.model_dump()), space)
+                        CostWeights(**body.cost.model_dump()), space, spread)
 
 
 def robustness(c: ServiceCore, body: RobustnessRequest) -> dict[str, Any]:
     candidate = candidate_spec(body.design) if body.design is not None else None
-    return c.robustness(body.runs, body.duration, body.seed, candidate)
+    spread = Spread.parse(body.spread) if body.spread is not None else None      # (checked: 422 naming the entry)
+    return c.robustness(body.runs, body.duration, body.seed, candidate, spread)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -42,7 +42,8 @@ class DesignRequest(Strict):
                                                "latency of the last run on an NXT plant")
     weights: dict[str, float] | None = Field(None, description="balance LQR: Q's diagonal by state name "
                                              "(phi, phi_dot, theta, theta_dot, theta_integral)")
-    r: float = Field(2e3, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2")
+    r: float | None = Field(None, gt=0, le=1e9, description="balance LQR: the weight of u^2, 1/V^2; omitted: the "
+                            "default design's (890 under the gearbox part, 2000 without it)")
     gearbox: bool = Field(True, description="balance: on a robot with gear play or dry friction, add the part "
                                             "that searches for them and crosses the play (docs/balance.md, "
                                             "section 6); false: the linear law alone")
@@ -136,12 +137,20 @@ class RunStartRequest(Strict):
 
 
 
+SpreadField = dict[str, float | list[float]] | None
+SPREAD_DESCRIPTION = ("what differs from the default spread, each entry [lo, hi] or one number: gap_deg, coulomb, "
+                      "static, battery_mv, mass_and_length, delay_factor, offset_error_counts, noise_counts, "
+                      "drift_counts_per_sqrt_s, phi0_deg")
+SPREAD_EXAMPLES: dict[str, Any] = {"examples": [{"gap_deg": [0, 6], "coulomb": [0, 0.025], "static": [1, 2]}]}
+
+
 class RobustnessRequest(Strict):
     runs: int = Field(1000, ge=1, le=5000, description="Monte Carlo runs")
     duration: float = Field(30.0, gt=0, le=60, description="s per run")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     design: DesignRequest | None = Field(None, description="a candidate balancing design (kind balance) to "
                                          "estimate before applying it; omitted = the live design")
+    spread: SpreadField = Field(None, description=SPREAD_DESCRIPTION, json_schema_extra=SPREAD_EXAMPLES)
 
 
 class TuneCostRequest(Strict):
@@ -164,6 +173,8 @@ class TuneRequest(Strict):
                                              description="T0 choices, s, each within [0.006, 0.03] (the link's "
                                                          "budget); default 0.008, 0.01, 0.012, 0.015")
     cost: TuneCostRequest = Field(default_factory=TuneCostRequest)
+    spread: SpreadField = Field(None, description=SPREAD_DESCRIPTION + " (widened where the profile has identified "
+                                                  "intervals)", json_schema_extra=SPREAD_EXAMPLES)
 
 
 class TuneApplyRequest(Strict):

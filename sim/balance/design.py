@@ -14,8 +14,8 @@ from ..nxt_linear import nxt_linear_model
 from ..params import PhysicalParams
 from ..poles import PoleInput, as_complex_list, check_conjugate_pairs
 from .estimator import Estimator, design_estimator
-from .gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_R, DEFAULT_SAMPLE_TIME, BalanceGains, Matrix
-from .gearbox import GearboxDesign, design_gearbox
+from .gains import DEFAULT_DELAY, DEFAULT_Q, DEFAULT_SAMPLE_TIME, BalanceGains, Matrix, default_weights
+from .gearbox import GearboxDesign, design_gearbox, needs_gearbox
 from .loop import closed_loop_poles
 
 
@@ -51,17 +51,21 @@ def _gains_from_vector(K: Matrix, model: DelayedModel) -> BalanceGains:
 
 
 def design_lqr(p: PhysicalParams, sample_time: float = DEFAULT_SAMPLE_TIME, delay: float = DEFAULT_DELAY,
-               weights: dict[str, float] | None = None, r: float = DEFAULT_R,
+               weights: dict[str, float] | None = None, r: float | None = None,
                noise: dict[str, float] | None = None, gearbox: bool = True) -> BalanceDesign:
     """Discrete LQR (python-control ``dlqr``) on the delayed, integral-augmented nxt model.
 
     ``weights``: Q's diagonal by state name (phi, phi_dot, theta, theta_dot, theta_integral;
-    the command-history states get 0); ``r``: the weight of u^2 (V^-2).  ``gearbox``: on a robot with
-    play or dry friction, add the hybrid observer and compensator (sim/balance/gearbox.py); False: the
-    linear law alone, as on an ideal gearbox.
+    the command-history states get 0), over the defaults; ``r``: the weight of u^2 (V^-2).  The defaults: under
+    a gearbox part, the weights searched with it (sim/balance/gains.py GEARBOX_Q), else NXTway-GS's.
+    ``gearbox``: on a robot with play or dry friction, add the hybrid observer and compensator
+    (sim/balance/gearbox.py); False: the linear law alone, as on an ideal gearbox.
     """
     import control
-    q = {**DEFAULT_Q, **(weights or {})}
+    with_gearbox = gearbox and needs_gearbox(p)
+    base_q, base_r = default_weights(with_gearbox)
+    q = {**base_q, **(weights or {})}
+    r = base_r if r is None else r
     unknown = set(q) - set(DEFAULT_Q)
     if unknown:
         raise ParameterError("weights", f"unknown state(s) {', '.join(sorted(unknown))}; "
@@ -80,7 +84,7 @@ def design_lqr(p: PhysicalParams, sample_time: float = DEFAULT_SAMPLE_TIME, dela
         raise DesignError("weights", f"the LQR problem has no stabilizing solution ({exc}); every state the "
                                      "loop must hold (theta, theta_integral) needs a weight > 0") from exc
     return finish(_gains_from_vector(K, model), design_estimator(model, noise), "lqr", None,
-                   [complex(z) for z in poles], p, {**q, "r": r}, design_gearbox(p, model) if gearbox else None)
+                   [complex(z) for z in poles], p, {**q, "r": r}, design_gearbox(p, model) if with_gearbox else None)
 
 
 def design_poles(p: PhysicalParams, poles: list[PoleInput], sample_time: float = DEFAULT_SAMPLE_TIME,

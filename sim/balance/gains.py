@@ -21,6 +21,17 @@ DEFAULT_NOISE = {"acceleration": 2.0, "phi": 0.002, "phi_dot": math.radians(0.5)
 # R = 1e3 per wheel), in this module's state order, one input driving both wheels: R = 2e3.
 DEFAULT_Q = {"phi": 6e5, "phi_dot": 1.0, "theta": 1.0, "theta_dot": 1.0, "theta_integral": 4e2}
 DEFAULT_R = 2e3
+# ... and the linear law under the gearbox part (a robot with play or dry friction: sim/balance/gearbox.py), searched
+# with it over the Monte Carlo of the spread (docs/balance.md section 6): the wheels' speed weighed 75x more (each
+# reversal of the torque is a crossing of the play; a law that lets the wheels swing less reverses less), the
+# wheel angle and its integral less, r a little lower
+GEARBOX_Q = {"phi": 4.74e5, "phi_dot": 0.263, "theta": 0.624, "theta_dot": 75.2, "theta_integral": 15.9}
+GEARBOX_R = 890.0
+
+
+def default_weights(with_gearbox: bool) -> tuple[dict[str, float], float]:
+    """(Q's diagonal by state name, r) of the default design: under a gearbox part GEARBOX_Q's, else NXTway-GS's."""
+    return (dict(GEARBOX_Q), GEARBOX_R) if with_gearbox else (dict(DEFAULT_Q), DEFAULT_R)
 
 
 @dataclass(frozen=True)

@@ -44,11 +44,14 @@ M_XI, M_FLANK, M_COUNT, M_GAP, M_COULOMB, M_GAP_STEP, M_COULOMB_STEP = 0, 1, 2, 
 M_STARTED, M_WINNER, M_VOC, M_BATTERY, M_ACTIVE, M_SETTLED = 7, 8, 9, 10, 11, 12
 M_DUTIES = 13            # the duties written, newest first: the one written last sample, the one before, ...
 DUTY_DEPTH = 7           # enough for a link delay of up to 5 sample times
-N_MEM = M_DUTIES + DUTY_DEPTH
+HYPOTHESES = 5
+M_RATE = M_DUTIES + DUTY_DEPTH     # each hypothesis' bias of the host's gyro rate, rad/s (its offset tracking's)
+N_MEM = M_RATE + HYPOTHESES
 # the design's parameters (GearboxDesign.parameters())
 G_START_GAP, G_START_COULOMB, G_GAP_STEP, G_COULOMB_STEP, G_MIN_GAP_STEP, G_MIN_COULOMB_STEP = 0, 1, 2, 3, 4, 5
 G_STATIC_RATIO, G_PERIOD, G_CATCH_UP, G_RATE_SD, G_TACHO_SD, G_RECHECK, G_SWITCH = 6, 7, 8, 9, 10, 11, 12
-HYPOTHESES = 5
+G_MAX_GAP, G_BIAS_DECAY, G_GUARD = 13, 14, 15
+N_G = 16
 OFFSET_GAP = np.array([0.0, -1.0, 1.0, 0.0, 0.0])
 OFFSET_COULOMB = np.array([0.0, 0.0, 0.0, -1.0, 1.0])
 ONE_DEGREE = math.pi / 180.0
@@ -65,11 +68,12 @@ def _sign(v: float) -> float:
 
 
 @compiled
-def place_hypotheses(C: Matrix, base: Vector, mem: Vector, static_ratio: float) -> None:
-    """Each hypothesis' constants: the design's robot at the centre, or a step off it on one axis."""
+def place_hypotheses(C: Matrix, base: Vector, mem: Vector, static_ratio: float, max_gap: float = math.inf) -> None:
+    """Each hypothesis' constants: the design's robot at the centre, or a step off it on one axis (within the
+    plausible: no play below 0 nor above ``max_gap``, no friction below 0)."""
     for j in range(C.shape[0]):
         C[j, :] = base
-        C[j, GAP] = max(mem[M_GAP] + OFFSET_GAP[j] * mem[M_GAP_STEP], 0.0)
+        C[j, GAP] = min(max(mem[M_GAP] + OFFSET_GAP[j] * mem[M_GAP_STEP], 0.0), max_gap)
         C[j, COULOMB] = max(mem[M_COULOMB] + OFFSET_COULOMB[j] * mem[M_COULOMB_STEP], 0.0)
         C[j, STATIC] = static_ratio * C[j, COULOMB]
 
@@ -101,7 +105,7 @@ def reset_law(C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, base: Vec
     mem[M_BATTERY] = math.nan
     mem[M_ACTIVE] = C.shape[0]
     history[:] = 0.0
-    place_hypotheses(C, base, mem, g[G_STATIC_RATIO])
+    place_hypotheses(C, base, mem, g[G_STATIC_RATIO], g[G_MAX_GAP])
     for j in range(C.shape[0]):
         Z[j, :] = 0.0
         Z[j, PHI] = phi0
@@ -148,19 +152,29 @@ def _advance_on_duties(c: Vector, z: Vector, mem: Vector, voc: float, tick: floa
 
 
 @compiled
-def correct(c: Vector, z: Vector, b: float, Mc: Matrix, Mg: Matrix, phi: float, phi_dot: float, tacho: float,
-            rate_sd: float, tacho_sd: float) -> tuple[float, float]:
+def predict_bias(z: Vector, b: float, r: float, a: float, T: float) -> tuple[float, float]:
+    """The host's biases a sample on: its gyro offset, tracked by the slow low-pass (offset <- a offset + (1 - a)
+    raw), leaves a rate bias r that decays by a and is fed by the body's own rate; its phi integrates it
+    (trapezoid, as the host does).  Returns (b, r)."""
+    r_new = a * r - (1.0 - a) * z[PHI_DOT]
+    return b + 0.5 * T * (r + r_new), r_new
+
+
+@compiled
+def correct(c: Vector, z: Vector, b: float, r_bias: float, Mc: Matrix, Mg: Matrix, phi: float, phi_dot: float,
+            tacho: float, rate_sd: float, tacho_sd: float) -> tuple[float, float, float]:
     """One hypothesis corrected by this sample's reading (the host's phi and rate, the tacho in whole degrees):
-    returns (its new bias, the reading's log-likelihood under it)."""
+    returns (its new phi bias, its new rate bias, the reading's log-likelihood under it)."""
     half = 0.5 * c[GAP]
     e0 = phi - b - z[PHI]
-    e1 = phi_dot - z[PHI_DOT]
+    e1 = phi_dot - r_bias - z[PHI_DOT]
     e3 = min(max(z[PSI_M], tacho), tacho + ONE_DEGREE) - z[PSI_M]     # only what leaves the tacho's bin
     log_likelihood = -0.5 * (e1 * e1 / (rate_sd * rate_sd) + e3 * e3 / (tacho_sd * tacho_sd))
     if z[MODE] != 0.0 or half <= 0.0:            # in contact: the tacho measures the wheel too
         for r in range(4):
             z[r] += Mc[r, 0] * e0 + Mc[r, 1] * e1 + Mc[r, 2] * e3
         b += Mc[4, 0] * e0 + Mc[4, 1] * e1 + Mc[4, 2] * e3
+        r_bias += Mc[5, 0] * e0 + Mc[5, 1] * e1 + Mc[5, 2] * e3
         if z[MODE] == 0.0:
             z[MODE] = 1.0
         z[PSI_M] = z[THETA] - z[PHI] + z[MODE] * half
@@ -171,11 +185,12 @@ def correct(c: Vector, z: Vector, b: float, Mc: Matrix, Mg: Matrix, phi: float, 
         for r in range(4):
             z[r] += Mg[r, 0] * e0 + Mg[r, 1] * e1
         b += Mg[4, 0] * e0 + Mg[4, 1] * e1
+        r_bias += Mg[5, 0] * e0 + Mg[5, 1] * e1
         z[PSI_M] = min(max(z[PSI_M], tacho), tacho + ONE_DEGREE)
         d = z[PSI_M] - (z[THETA] - z[PHI])
         if abs(d) > half:                        # then the wheel is at the flank the motor side is against
             z[THETA] = z[PSI_M] + z[PHI] - _sign(d) * half
-    return b, log_likelihood
+    return b, r_bias, log_likelihood
 
 
 @compiled
@@ -185,8 +200,9 @@ def compensated_volts(c: Vector, z: Vector, u: float, flank: float, T: float, ca
     it lands: (volts, the flank that must carry the torque).  The flank changes only for a torque worth
     crossing the play for (more than ``switch`` V of the motor's); a smaller one is carried where the gears are,
     or, in the gap, the motor side just follows the wheel.  In the gap the voltage stays within ``catch_up`` V
-    of ``cruise``, the steady voltage of the speed the robot is driven at (0 balancing in place): a crossing
-    spends at most that much beyond what keeping up with the wheels takes, and a torque against the drive is
+    of ``cruise`` (the steady voltage of the speed the robot is driven at, 0 balancing in place) beyond what the
+    model's static friction takes to break away: a crossing spends no more than that beyond keeping up with the
+    wheels (each crossing is a step of the voltage: its size is the chatter), and a torque against the drive is
     worth a crossing only beyond ``switch`` + CRUISE_HYSTERESIS V (the play's hunting grew with speed)."""
     alpha, beta, half = c[5], c[6], 0.5 * c[GAP]
     rho_dot = z[THETA_DOT] - z[PHI_DOT]
@@ -205,7 +221,8 @@ def compensated_volts(c: Vector, z: Vector, u: float, flank: float, T: float, ca
     else:
         w = rho_dot + (flank * half - delta) / T # reach that flank within a sample
     v = (beta * w + c[COULOMB] * _sign(w)) / alpha
-    return min(max(v, cruise - catch_up), cruise + catch_up), flank
+    limit = catch_up + c[STATIC] / alpha
+    return min(max(v, cruise - limit), cruise + limit), flank
 
 
 @compiled
@@ -236,10 +253,12 @@ def _search_step(C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, base: 
         if j != winner:
             Z[j, :] = Z[winner, :]
             B[j] = B[winner]
+            mem[M_RATE + j] = mem[M_RATE + winner]
     if winner != 0:
         Z[0, :] = Z[winner, :]
         B[0] = B[winner]
-    place_hypotheses(C, base, mem, g[G_STATIC_RATIO])
+        mem[M_RATE] = mem[M_RATE + winner]
+    place_hypotheses(C, base, mem, g[G_STATIC_RATIO], g[G_MAX_GAP])
     for j in range(n):
         _consistent(Z[j], C[j, GAP])
         L[j] = 0.0
@@ -250,7 +269,7 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
                       C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, history: Vector, phi: float,
                       phi_dot: float, theta: float, battery_mv: float, tick: float,
                       land: int, theta_ref: float = 0.0, theta_dot_ref: float = 0.0,
-                      u_ff: float = 0.0) -> tuple[float, float]:
+                      u_ff: float = 0.0, phi_ref: float = 0.0, phi_dot_ref: float = 0.0) -> tuple[float, float]:
     """One sample: predict every hypothesis with the duties that were on the motors (the last one landed
     ``land`` ticks into the period), correct it, weigh it, move the search; the linear law on the best
     estimate (driving: on its deviation from the wheels' reference, as sim/laws.py's balance_law); the voltage
@@ -266,11 +285,13 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
     if mem[M_STARTED] > 0:                               # from the last read to this one
         for j in range(n):
             _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, 0, sub)
+            B[j], mem[M_RATE + j] = predict_bias(Z[j], B[j], mem[M_RATE + j], g[G_BIAS_DECAY], T)
     mem[M_STARTED] = 1.0
     tacho = theta - phi                                  # the host's theta is tacho + phi
     best, winner = -math.inf, 0
     for j in range(n):
-        B[j], ll = correct(C[j], Z[j], B[j], Mc, Mg, phi, phi_dot, tacho, g[G_RATE_SD], g[G_TACHO_SD])
+        B[j], mem[M_RATE + j], ll = correct(C[j], Z[j], B[j], mem[M_RATE + j], Mc, Mg, phi, phi_dot, tacho,
+                                            g[G_RATE_SD], g[G_TACHO_SD])
         L[j] += ll
         if L[j] > best:
             best, winner = L[j], j
@@ -281,8 +302,8 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         winner = 0
     mem[M_WINNER] = winner
     z = Z[winner]
-    s = (K[0] * z[PHI] + K[1] * z[PHI_DOT] + K[2] * (z[THETA] - theta_ref) + K[3] * (z[THETA_DOT] - theta_dot_ref)
-         + K[4] * mem[M_XI])
+    s = (K[0] * (z[PHI] - phi_ref) + K[1] * (z[PHI_DOT] - phi_dot_ref) + K[2] * (z[THETA] - theta_ref)
+         + K[3] * (z[THETA_DOT] - theta_dot_ref) + K[4] * mem[M_XI])
     for j in range(K.shape[0] - 5):
         s += K[5 + j] * (history[j] - u_ff)
     u = u_ff - s
@@ -293,6 +314,8 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         _advance_on_duties(C[winner], ahead, mem, voc, tick, sub, land, sub, land)
     volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH],
                                             u_ff)
+    if abs(z[PHI] - phi_ref) > g[G_GUARD]:       # far from upright: the linear law's own voltage (the compensator
+        volts = u                                # is for quiet near upright; out there it is what throws a robot)
     applied = saturate(volts, limit)
     for j in range(DUTY_DEPTH - 1, 0, -1):
         mem[M_DUTIES + j] = mem[M_DUTIES + j - 1]
