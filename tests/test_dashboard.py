@@ -437,6 +437,11 @@ def test_the_designer_knows_the_balancing_controller_and_estimates_robustness(pa
     page.wait_for_function("document.getElementById('kind').value === 'balance'", timeout=10000)
     page.wait_for_function("document.getElementById('robustness').dataset.stayedUp !== undefined", timeout=20000)
     assert page.is_visible("#balance-fields") and not page.is_visible("#pid-fields")
+    # the estimate per region of play x friction, over the extended spread: 6 rows of play, 5 of friction
+    assert page.is_visible("#robustness-map")
+    assert page.locator("#robustness-map tr").count() == 7
+    assert page.locator("#robustness-map td[data-stayed-up]").count() > 20
+    assert "0-1 deg" in page.text_content("#robustness-map") and "5-6 deg" in page.text_content("#robustness-map")
     assert "k_phi" in page.text_content("#controller-out")
     assert page.get_attribute("#pzmap", "data-poles") not in (None, "0")
     page.fill("#w-phi", "1000000")

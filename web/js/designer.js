@@ -118,10 +118,44 @@ export async function showRobustness(body) {
   el.textContent = "Robustness: estimating (200 runs x 10 s over battery, mass, delay and sensor spreads)...";
   const r = await api("POST", "/api/robustness", { runs: 200, duration: 10, ...(body ? { design: body } : {}) });
   const e = r.robustness;
-  el.textContent = `Robustness (${e.runs} runs x ${fmt(e.duration)} s on the NXT physics, gear play and friction ` +
-    `spread): ${fmtPct(e.stayed_up)} stay up; 95 % of them keep p95 |phi| under ${fmt(e.p95_abs_phi_deg)} deg ` +
-    `after 2 s, wheel travel under ${fmt(100 * e.p95_travel_m)} cm, p99 |volts| under ${fmt(e.p99_abs_volts)} V.`;
+  const s = e.spread;
+  el.textContent = `Robustness (${e.runs} runs x ${fmt(e.duration)} s on the NXT physics, gear play ` +
+    `${fmt(s.gap_deg[0])}-${fmt(s.gap_deg[1])} deg, Coulomb ${fmt(s.coulomb[0])}-${fmt(s.coulomb[1])} N m): ` +
+    `${fmtPct(e.stayed_up)} stay up; 95 % of them keep p95 |phi| under ${fmt(e.p95_abs_phi_deg)} deg ` +
+    `after 2 s, wheel travel under ${fmt(100 * e.p95_travel_m)} cm, p99 |volts| under ${fmt(e.p99_abs_volts)} V ` +
+    `(the median robot's ${fmt(e.median_p99_volts)} V). By region of play and friction:`;
   el.dataset.stayedUp = String(e.stayed_up);
+  showRegions(e.regions || []);
+}
+
+// the estimate per region of gear play (rows) x Coulomb friction (columns): where the design is weak
+function showRegions(regions) {
+  const table = $("robustness-map");
+  table.replaceChildren();
+  table.hidden = !regions.length;
+  if (!regions.length) return;
+  const key = (r) => r.join("-");
+  const gaps = [...new Map(regions.map((c) => [key(c.gap_deg), c.gap_deg])).values()];
+  const frictions = [...new Map(regions.map((c) => [key(c.coulomb), c.coulomb])).values()];
+  const head = table.insertRow();
+  head.insertCell().textContent = "play \\ Coulomb";
+  for (const f of frictions) head.insertCell().textContent = `${fmt(f[0], 2)}-${fmt(f[1], 2)} N m`;
+  for (const g of gaps) {
+    const row = table.insertRow();
+    row.insertCell().textContent = `${fmt(g[0], 2)}-${fmt(g[1], 2)} deg`;
+    for (const f of frictions) {
+      const c = regions.find((x) => key(x.gap_deg) === key(g) && key(x.coulomb) === key(f));
+      const cell = row.insertCell();
+      if (!c || !c.runs) { cell.textContent = "-"; continue; }
+      const fell = c.stayed_up < 1;
+      cell.className = fell ? "bad" : (c.p95_abs_phi_deg > 0.6 ? "fair" : "good");
+      cell.textContent = fell ? `${fmtPct(c.stayed_up)} up` : `${fmt(c.p95_abs_phi_deg, 2)} deg`;
+      cell.title = `${c.runs} robots: ${fmtPct(c.stayed_up)} stayed up; p95 |phi| ${fmt(c.p95_abs_phi_deg)} deg ` +
+        `(95th percentile robot), ${fmt(c.median_abs_phi_deg)} (median); p99 |volts| ${fmt(c.median_p99_volts)} V ` +
+        "(median robot)";
+      cell.dataset.stayedUp = String(c.stayed_up);
+    }
+  }
 }
 
 // a field the user has typed into keeps what they typed: the live design fills only the others
@@ -141,6 +175,7 @@ export async function loadLiveDesign() {
     fill("b-sample-time", c.sample_time);
     fill("b-delay", d.delay);
     for (const [name, v] of Object.entries(d.weights || {})) if ($(`w-${name}`)) fill(`w-${name}`, v);
+    if (d.weights && d.weights.r !== undefined) fill("b-r", d.weights.r);
   } else {
     fill("sample-time", c.sample_time);
     fill("zeta", d.zeta);
