@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from sim.profile import Provenance, RobotProfile
+from sim.physics.profile import Provenance, RobotProfile
 from tests.helpers import Server, finished_run, mcap_topic
 
 R = 0.04

@@ -3,7 +3,7 @@
 A 30 s run of the simulated full plant at T0 = 0.1 s and at 0.01 s through the
 service's whole run path (step, scheduler, records, MCAP file, summary), against
 a baseline measured in the same run: the bare closed-loop simulation of the same
-plant and gains (sim.simulate.simulate_sampled), which the run cannot beat.
+plant and gains (sim.studies.simulate.simulate_sampled), which the run cannot beat.
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_offline
 """
@@ -18,11 +18,11 @@ from pathlib import Path
 from service.domain import ServiceCore
 from service.records import RunRequest
 from service.settings import Settings
-from sim.design import PoleSpec, design_discrete
-from sim.params import model_preset, table1
-from sim.pid_law import PidLaw
-from sim.plants import make_plant
-from sim.simulate import simulate_sampled
+from sim.control.design import PoleSpec, design_discrete
+from sim.kinds.pid_law import PidLaw
+from sim.physics.params import model_preset, table1
+from sim.physics.plants import make_plant
+from sim.studies.simulate import simulate_sampled
 
 DURATION = 30.0
 

@@ -2,10 +2,10 @@
 
 1,000 Monte Carlo runs x 30 s of the default balancing design on the `nxt` physics (T0 = 10 ms, the
 drivetrain at 1 ms ticks) over the extended spread (gear play 0-6 deg, Coulomb 0-0.025 N m, static 1-2 x,
-plus battery, mass, delay and sensor spreads) through the lane kernel (sim/balance_lanes.py), against
-baselines measured in the same run: the scalar kernel it replaced (sim/batch_kernel.py run_balance_batch)
+plus battery, mass, delay and sensor spreads) through the lane kernel (sim/kernels/balance_lanes.py), against
+baselines measured in the same run: the scalar kernel it replaced (sim/kernels/batch_kernel.py run_balance_batch)
 on the same robots (the results must be identical), the step-by-step NxtPlant + BalanceController
-(sim/simulate.py, simulate_balance) for a few runs, and the kernels with the linear law alone (the balancer
+(sim/studies/simulate.py, simulate_balance) for a few runs, and the kernels with the linear law alone (the balancer
 without its gearbox part, whose cost is the robot's physics only).  Targets: issue 17 >= 95 % stay up,
 p95 |phi| <= 1 deg; issue 21 1,000 x 30 s in <= 0.5 s.
 
@@ -19,13 +19,13 @@ import time
 
 import numpy as np
 
-from sim import robustness
-from sim.balance import design_lqr
-from sim.batch_kernel import run_balance_batch
-from sim.nxt_host import offset_tracking_alpha
-from sim.params import table1
-from sim.plants import NxtConfig, make_plant
-from sim.simulate import simulate_balance
+from sim.control.balance import design_lqr
+from sim.kernels.batch_kernel import run_balance_batch
+from sim.physics.nxt_host import offset_tracking_alpha
+from sim.physics.params import table1
+from sim.physics.plants import NxtConfig, make_plant
+from sim.studies import robustness
+from sim.studies.simulate import simulate_balance
 
 
 def timed(design, seeds=(0, 1, 2)) -> tuple[float, robustness.Robustness]:

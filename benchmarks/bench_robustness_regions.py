@@ -31,9 +31,9 @@ COULOMB_EDGES = (0.0, 0.008, 0.016, 0.025)          # N m per motor
 def cell(spread_changes: dict[str, Any], runs: int, duration: float, seed: int) -> dict[str, float]:
     import numpy as np
 
-    from sim import robustness
-    from sim.balance import design_lqr
-    from sim.params import table1
+    from sim.control.balance import design_lqr
+    from sim.physics.params import table1
+    from sim.studies import robustness
 
     p = table1()
     design = design_lqr(p)

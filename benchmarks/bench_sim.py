@@ -5,8 +5,8 @@
    python-control's input_output_response on the same closed loop, final
    states compared, speed ratio printed (target: ours >= 20x faster).
 2. 10,000 closed-loop runs (discrete PID, full model, 5 s, T0 = 0.1 s, 1 ms
-   inner step): the lane kernel (sim/batch_lanes.py, what simulate_batch runs)
-   against the scalar kernel it replaced (sim/batch_kernel.py run_batch) on the
+   inner step): the lane kernel (sim/kernels/batch_lanes.py, what simulate_batch runs)
+   against the scalar kernel it replaced (sim/kernels/batch_kernel.py run_batch) on the
    same inputs, in the same run (issue 21's target: <= 0.4 s).
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_sim
@@ -19,12 +19,12 @@ import time
 import control
 import numpy as np
 
-from sim.batch import simulate_batch
-from sim.batch_kernel import run_batch
-from sim.design import PoleSpec, design_continuous, design_discrete
-from sim.dynamics import FULL_V, REDUCED, full_constants
-from sim.params import model_preset, table1
-from sim.simulate import DEFAULT_FALL_LIMIT, continuous_closed_loop, simulate_continuous
+from sim.control.design import PoleSpec, design_continuous, design_discrete
+from sim.kernels.batch_kernel import run_batch
+from sim.physics.dynamics import FULL_V, REDUCED, full_constants
+from sim.physics.params import model_preset, table1
+from sim.studies.batch import simulate_batch
+from sim.studies.simulate import DEFAULT_FALL_LIMIT, continuous_closed_loop, simulate_continuous
 
 
 def timed(fn, repeat):

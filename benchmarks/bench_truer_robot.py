@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from sim.limit_cycle import measured_oscillation
+from sim.studies.limit_cycle import measured_oscillation
 from tests.helpers import Server, finished_run, mcap_topic
 
 R = 0.04

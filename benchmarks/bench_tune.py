@@ -16,9 +16,9 @@ import time
 
 from service.cli.tune_progress import TuneProgressBar
 from service.domain.cluster import Cluster
-from sim import autotune, robustness
-from sim.balance import design_lqr
-from sim.params import table1
+from sim.control.balance import design_lqr
+from sim.physics.params import table1
+from sim.studies import autotune, robustness
 
 
 def scaling(runs: int = 20_000, duration: float = 3.0) -> None:

@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from sim.profile import rehearsal_robot
+from sim.physics.profile import rehearsal_robot
 from tests.helpers import Server
 
 from .rehearse_identification import experiment

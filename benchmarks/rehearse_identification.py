@@ -21,7 +21,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from sim.profile import rehearsal_robot
+from sim.physics.profile import rehearsal_robot
 from tests.helpers import Server, finished_run, mcap_topic
 
 JSON = {"content-type": "application/json"}

@@ -33,9 +33,9 @@ from service.records.mcap_files import is_complete, read_metadata
 from service.requests import commands
 from service.requests.schemas import SimulateRequest
 from service.settings import Settings
-from sim.control_law import DesignSpec
-from sim.gains import DiscreteGains
-from sim.pid_law import PidLaw
+from sim.control.gains import DiscreteGains
+from sim.kinds.control_law import DesignSpec
+from sim.kinds.pid_law import PidLaw
 from tests.helpers import Server, half_sent_request, nonzero_power_sets, silent_websocket
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -295,7 +295,7 @@ def recording_at_2ms(seconds: float = 20.0) -> Row:
     compressed) end a run.  The writer compresses 64 KiB chunks (zstd, which releases the GIL)."""
     core = ServiceCore(Settings(runs_dir=tmpdir(), plant="sim", fidelity="reduced"))
     try:
-        core.design(DesignSpec(zeta=0.707, wn=5, sample_time=0.002), apply=True, force=False)
+        core.designs.design(DesignSpec(zeta=0.707, wn=5, sample_time=0.002), apply=True, force=False)
         core.start_run(RunRequest(phi0=0.01, duration=seconds))
         run = core.runs.active
         run.wait(seconds + 10)

@@ -1,7 +1,7 @@
 """Search the default balancer's constants over the Monte Carlo of the extended spread and its corners (not a test).
 
-How sim/balance/gearbox.py's OBSERVER_NOISE, CATCH_UP_VOLTS, SWITCH_VOLTS, START_GAP, MAX_GAP, SEARCH_PERIOD,
-GUARD_DEG and sim/balance/gains.py's GEARBOX_Q / GEARBOX_R were chosen (issue 28): optuna's TPE over them all
+How sim/control/balance/gearbox.py's OBSERVER_NOISE, CATCH_UP_VOLTS, SWITCH_VOLTS, START_GAP, MAX_GAP, SEARCH_PERIOD,
+GUARD_DEG and sim/control/balance/gains.py's GEARBOX_Q / GEARBOX_R were chosen (issue 28): optuna's TPE over them all
 at once, each candidate the default design with its values, scored on 300 robots x 15 s of the extended spread
 (play 0-6 deg, Coulomb 0-0.025 N m) and 60 in each corner (play 0, play 6 deg, Coulomb 0.025 N m, battery 7 V):
 
@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 import optuna
 
-from sim import robustness
-from sim.balance import design_lqr, gains
-from sim.balance import gearbox as gb
-from sim.params import table1
+from sim.control.balance import design_lqr, gains
+from sim.control.balance import gearbox as gb
+from sim.physics.params import table1
+from sim.studies import robustness
 
 EXTENDED = robustness.Spread(gap_deg=(0.0, 6.0), coulomb=(0.0, 0.025))
 CORNERS = {"play 0": {"gap_deg": (0.0, 0.0), "coulomb": (0.0, 0.0)}, "play 6": {"gap_deg": (6.0, 6.0)},

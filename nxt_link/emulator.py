@@ -18,7 +18,7 @@ gyro's raw ADC value at the last tick), ``motor_angle_deg(port)``,
 sags under the motors' current; GETBATTERYLEVEL reports it through the brick's
 ADC, in steps of 13.848 mV).  The sensor
 itself is part of the physics: the robot's gyro (its offset, noise and drift) is
-the caller's (sim/nxt_robot.py for the service's emulated plant).
+the caller's (sim/physics/nxt_robot.py for the service's emulated plant).
 ``BenchPhysics`` is a body standing still on a bench with free-spinning wheels
 and an ideal gyro, for the protocol's own tests.
 """
@@ -44,7 +44,7 @@ class BrickPhysics(Protocol):
     def battery_level_mv(self) -> float: ...
 
 
-BATTERY_ADC_STEP_MV = 13.848      # the firmware's battery reading: whole ADC steps (sim/nxt_io.py has a copy)
+BATTERY_ADC_STEP_MV = 13.848      # the firmware's battery reading: whole ADC steps (sim/physics/nxt_io.py has a copy)
 
 
 def battery_reading_mv(terminal_mv: float) -> int:

@@ -1,6 +1,6 @@
 """HiTechnic gyro: calibration at rest (the readings' mean, refused when the robot moves).
 
-Counts -> rad/s and the offset tracking are the host's estimate, not the link's: sim/nxt_host.py.
+Counts -> rad/s and the offset tracking are the host's estimate, not the link's: sim/physics/nxt_host.py.
 """
 from __future__ import annotations
 

@@ -104,20 +104,20 @@ class Settings:
     def robot_file(self) -> Path | None:
         """The profile file given with --robot (the one item that is not NAME=VALUE), where changes are saved."""
         from sim.errors import SimError
-        from sim.profile import profile_file
+        from sim.physics.profile import profile_file
         try:
             path = profile_file(self.robot)
         except SimError as exc:
             raise ValueError(f"--robot: {exc.message}") from None
         return Path(path) if path is not None else None
 
-    def robot_profile(self):  # -> sim.profile.RobotProfile (imported late: settings load before sim)
+    def robot_profile(self):  # -> sim.physics.profile.RobotProfile (imported late: settings load before sim)
         """The profile the service starts with: the file's (or the defaults), then the NAME=VALUE changes."""
-        from sim.profile import profile_from_arguments
+        from sim.physics.profile import profile_from_arguments
         return profile_from_arguments(self.robot)
 
-    def rehearsal_robot(self):  # -> sim.profile.RobotProfile | None
-        from sim.profile import parse_rehearsal
+    def rehearsal_robot(self):  # -> sim.physics.profile.RobotProfile | None
+        from sim.physics.profile import parse_rehearsal
         return parse_rehearsal(self.emulated_robot) if self.emulated_robot is not None else None
 
     @property

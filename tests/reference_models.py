@@ -1,4 +1,4 @@
-"""The plant equations written a second time, independently of sim/dynamics.py, for checks.
+"""The plant equations written a second time, independently of sim/physics/dynamics.py, for checks.
 
 Straight from the Lagrangian in matrix form, M(q) q_ddot = f(q, q_dot, input), solved with
 numpy's linear solver; nothing here is shared with the code under test but the parameters.
@@ -49,7 +49,7 @@ def nxt_rhs(x, volts, p):
 
 
 def continuous_pid(kp, ki, kd, limit, e, e_dot, xi):
-    """Eqs. (55)-(56) with clamping anti-windup, written apart from sim/laws.py: (output, d xi/dt)."""
+    """Eqs. (55)-(56) with clamping anti-windup, written apart from sim/control/laws.py: (output, d xi/dt)."""
     raw = kp * e + xi + kd * e_dot
     saturated = limit is not None and abs(raw) > limit
     xi_rate = 0.0 if saturated and raw * ki * e > 0 else ki * e
@@ -57,7 +57,7 @@ def continuous_pid(kp, ki, kd, limit, e, e_dot, xi):
 
 
 def drivetrain_rhs(y, volts, p, stiffness=3e3, damping_ratio=1.5, eps=2e-4):
-    """The truer drivetrain written apart from sim/drivetrain.py, as one smooth, stiff ODE (integrate it with an
+    """The truer drivetrain written apart from sim/physics/drivetrain.py, as one smooth, stiff ODE (integrate it with an
     implicit method): y = [phi, phi_dot, theta, theta_dot, psi, psi_dot], psi the motor side's angle relative
     to the body (both motors alike).  The hybrid model's rigid contact, plastic impacts and exact sticking
     become a stiff one-sided spring-damper on the gear play and a regularized (tanh) friction with a static
@@ -86,7 +86,7 @@ def drivetrain_rhs(y, volts, p, stiffness=3e3, damping_ratio=1.5, eps=2e-4):
 
 def battery_volts(duty, p, voc_mv, omega):
     """The motor voltage at PWM ``duty`` with the battery sagging under both motors and the brick (solved by
-    fixed-point iteration, apart from sim/drivetrain.py's closed form)."""
+    fixed-point iteration, apart from sim/physics/drivetrain.py's closed form)."""
     terminal = voc_mv / 1000.0
     for _ in range(50):
         v_max = 1.089 * terminal - 0.625

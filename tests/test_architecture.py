@@ -7,7 +7,7 @@
   front ends (cli, http_api, foxglove_server) -> requests -> domain -> runs -> loop -> hardware, with
   telemetry a sink of runs and the domain, and records, errors and settings as leaves.
 - Only the HTTP front end imports FastAPI, Starlette or uvicorn.
-- No controller-kind switch outside the law classes and their registry (sim/*_law.py, sim/law_registry.py).
+- No controller-kind switch outside the law classes and their registry (sim/*_law.py, sim/kinds/law_registry.py).
 """
 import ast
 import re
@@ -33,6 +33,17 @@ SERVICE_FLOORS: dict[str, set[str]] = {
     "settings": set(),
     "": set(),                           # service/__init__.py: the version, which every floor may read
 }
+# each floor of sim/ and the floors it may import (besides itself and sim's root: errors, jit)
+SIM_FLOORS: dict[str, set[str]] = {
+    "physics": set(),                                        # the robot: parameters, equations, the NXT's chain
+    "models": {"physics"},                                   # what a design is made on
+    "control": {"physics", "models"},                        # the laws and their design
+    "kernels": {"physics", "control"},                       # many robots or a whole run, compiled
+    "studies": {"physics", "models", "control", "kernels"},  # what is asked of a design and a robot
+    "kinds": {"physics", "models", "control", "kernels", "studies"},   # the controller kinds the service holds
+    "": set(),                                               # sim/__init__, errors, jit
+}
+MAX_MODULES_PER_FOLDER = 12
 WEB_FRAMEWORKS = {"fastapi", "starlette", "uvicorn"}
 
 
@@ -136,10 +147,16 @@ def floor(module: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
+def sim_floor(module: str) -> str:
+    """sim.physics.dynamics -> physics; sim.control.balance.hybrid -> control; sim.errors, sim -> ''."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in SIM_FLOORS else ""
+
+
 def test_the_graph_sees_the_project():
     graph = import_graph()
-    assert {"sim.dynamics", "service.domain.core", "nxt_link.brick", "service.hardware.nxt"} <= set(graph)
-    assert "sim.dynamics" in graph["sim.plants"] and "nxt_link.brick" in graph["service.hardware.nxt"]
+    assert {"sim.physics.dynamics", "service.domain.core", "nxt_link.brick", "service.hardware.nxt"} <= set(graph)
+    assert "sim.physics.dynamics" in graph["sim.physics.plants"] and "nxt_link.brick" in graph["service.hardware.nxt"]
     assert "service.hardware.config" in graph["service.hardware.interface"]      # a TYPE_CHECKING import counts
 
 
@@ -190,12 +207,39 @@ def test_only_the_http_front_end_imports_fastapi_starlette_or_uvicorn():
 
 
 def test_no_controller_kind_switch_outside_the_laws_and_their_registry():
-    """Adding a kind is a class and a line in sim/law_registry.py: no isinstance on a law's type nor a
+    """Adding a kind is a class and a line in sim/kinds/law_registry.py: no isinstance on a law's type nor a
     comparison with a kind's name anywhere else in sim/ and service/."""
     switch = re.compile(r"isinstance\([^)]*(BalanceDesign|BalanceLaw|PidLaw|DiscreteGains)\)|kind\s*[!=]=\s*\"(pid|"
                         r"balance)\"")
-    laws = {"sim/pid_law.py", "sim/balance_law.py", "sim/law_registry.py"}
+    laws = {"sim/kinds/pid_law.py", "sim/kinds/balance_law.py", "sim/kinds/law_registry.py"}
     found = [f"{p.relative_to(ROOT)}:{i}" for pkg in ("sim", "service") for p in (ROOT / pkg).rglob("*.py")
              if str(p.relative_to(ROOT)) not in laws
              for i, line in enumerate(p.read_text().splitlines(), 1) if switch.search(line)]
     assert found == []
+
+
+def test_every_sim_module_is_on_a_floor():
+    loose = [m for m in project_modules() if m.startswith("sim.") and sim_floor(m) == ""
+             and m not in ("sim.errors", "sim.jit")]
+    assert loose == [], "each module of sim/ belongs to a floor of SIM_FLOORS (errors and jit are its root)"
+
+
+def test_the_floors_of_sim_import_only_the_floors_below_them():
+    wrong = [(src, dst) for src, dsts in import_graph().items() if src.startswith("sim")
+             for dst in dsts if dst.startswith("sim") and sim_floor(dst) not in ("", sim_floor(src),
+                                                                                  *SIM_FLOORS[sim_floor(src)])]
+    assert wrong == []
+    graph = {f: {d for d in dsts if d} for f, dsts in SIM_FLOORS.items() if f}
+    assert cycles(graph) == []
+
+
+def test_no_folder_of_the_numerics_holds_more_than_twelve_modules():
+    folders: dict[Path, int] = {}
+    for path in (ROOT / "sim").rglob("*.py"):
+        if path.name != "__init__.py":
+            folders[path.parent] = folders.get(path.parent, 0) + 1
+    crowded = {str(f.relative_to(ROOT)): n for f, n in folders.items() if n > MAX_MODULES_PER_FOLDER}
+    assert crowded == {}
+    for package in {p.parent for p in (ROOT / "sim").rglob("*.py")}:
+        init = package / "__init__.py"
+        assert init.exists() and ast.get_docstring(ast.parse(init.read_text())), f"{package} says what lives there"

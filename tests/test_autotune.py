@@ -1,4 +1,4 @@
-"""Auto-tune (sim/autotune.py) and the Monte Carlo on Dask (service/domain/cluster.py, a real LocalCluster)."""
+"""Auto-tune (sim/studies/autotune.py) and the Monte Carlo on Dask (service/domain/cluster.py, a real LocalCluster)."""
 from __future__ import annotations
 
 import math
@@ -10,13 +10,13 @@ import time
 import numpy as np
 import pytest
 
-from sim import autotune, robustness
-from sim.balance import design_lqr
-from sim.balance.gains import default_weights
-from sim.balance.gearbox import needs_gearbox
+from sim.control.balance import design_lqr
+from sim.control.balance.gains import default_weights
+from sim.control.balance.gearbox import needs_gearbox
 from sim.errors import SimError
-from sim.params import table1
-from sim.profile import Provenance, RobotProfile
+from sim.physics.params import table1
+from sim.physics.profile import Provenance, RobotProfile
+from sim.studies import autotune, robustness
 
 P = table1()
 SMALL = autotune.TuneSettings(candidates=6, runs=24, duration=3.0, batch=3, seed=4)

@@ -1,4 +1,4 @@
-"""The balancing controller of sim/balance.py: its model, its delay, its design, and the robot it holds up."""
+"""The balancing controller of sim/control/balance.py: its model, its delay, its design, and the robot it holds up."""
 import dataclasses
 import math
 
@@ -7,16 +7,16 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-from sim import dynamics
-from sim.balance import closed_loop_poles, design_lqr, design_poles
-from sim.delayed import augment, discretize_with_delay
-from sim.design import PoleSpec, design_discrete
+from sim.control.balance import closed_loop_poles, design_lqr, design_poles
+from sim.control.design import PoleSpec, design_discrete
 from sim.errors import SimError
-from sim.nxt_host import offset_tracking_alpha
-from sim.nxt_linear import nxt_linear_model
-from sim.params import linear_model_from_params, table1
-from sim.plants import NxtConfig, make_plant
-from sim.simulate import Disturbance, simulate_balance, simulate_sampled
+from sim.models.delayed import augment, discretize_with_delay
+from sim.models.nxt_linear import nxt_linear_model
+from sim.physics import dynamics
+from sim.physics.nxt_host import offset_tracking_alpha
+from sim.physics.params import linear_model_from_params, table1
+from sim.physics.plants import NxtConfig, make_plant
+from sim.studies.simulate import Disturbance, simulate_balance, simulate_sampled
 
 P = table1()
 
@@ -149,12 +149,13 @@ def test_a_mismatched_delay_is_seen_by_the_stability_check():
 @pytest.mark.parametrize("noisy", [False, True])
 def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy, robot):
     """One copy of the physics and of the NXT chain: kernel and NxtPlant + BalanceController agree to 1e-9,
-    with the gyro's noise and drift on too (the same counter-based draws, sim/nxt_io.py); on the truer
+    with the gyro's noise and drift on too (the same counter-based draws, sim/physics/nxt_io.py); on the truer
     robot the balancer's gearbox part runs in both.  The kernel has no yaw (it steps the forward motion alone),
     so the robot here has two equal motors: with the default 4 % weaker one the plant's yaw loop steers it."""
-    from sim import drivetrain, robustness
-    from sim.batch_kernel import STAT_MAX_PHI, STAT_MAX_THETA
-    from sim.nxt_robot import GyroConfig
+    from sim.kernels.batch_kernel import STAT_MAX_PHI, STAT_MAX_THETA
+    from sim.physics import drivetrain
+    from sim.physics.nxt_robot import GyroConfig
+    from sim.studies import robustness
     p = P.ideal_gearbox() if robot == "ideal gearbox" else P.with_changes(left_motor_strength=1.0)
     d = design_lqr(p)
     assert (d.gearbox is None) == (robot == "ideal gearbox")
@@ -180,7 +181,7 @@ def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy, r
 
 
 def test_robustness_estimate_of_the_default_design_and_of_a_poor_one():
-    from sim import robustness
+    from sim.studies import robustness
     good = robustness.estimate(design_lqr(P), runs=60, duration=10.0, seed=1)
     assert good.stayed_up >= 0.95 and good.p95_abs_phi_deg < 2 and good.p95_travel_m < 0.3
     # the same design with a tenth of its lean feedback (linearly unstable, |z| 1.01): it falls

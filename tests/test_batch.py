@@ -2,11 +2,11 @@ import math
 
 import numpy as np
 
-from sim.batch import region_of_attraction, simulate_batch
-from sim.design import PoleSpec, design_discrete
-from sim.params import model_preset, table1
-from sim.plants import make_plant
-from sim.simulate import simulate_sampled
+from sim.control.design import PoleSpec, design_discrete
+from sim.physics.params import model_preset, table1
+from sim.physics.plants import make_plant
+from sim.studies.batch import region_of_attraction, simulate_batch
+from sim.studies.simulate import simulate_sampled
 
 P = table1()
 M = model_preset("table1")

@@ -1,5 +1,6 @@
-"""The kernels on the vector units (sim/batch_lanes.py, sim/balance_lanes.py) against the scalar ones they
-replace (sim/batch_kernel.py), on the same inputs: issue 21's 1e-9."""
+"""The kernels on the vector units (sim/kernels/batch_lanes.py, sim/kernels/balance_lanes.py) against the scalar
+ones they
+replace (sim/kernels/batch_kernel.py), on the same inputs: issue 21's 1e-9."""
 from __future__ import annotations
 
 import math
@@ -7,14 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from sim import robustness, vector_math
-from sim.balance import design_lqr
-from sim.balance_lanes import run_balance_lanes
-from sim.batch_kernel import run_balance_batch, run_batch
-from sim.batch_lanes import BLOCK, run_batch_lanes
-from sim.design import PoleSpec, design_discrete
-from sim.dynamics import FULL_V, REDUCED
-from sim.params import model_preset, table1
+from sim.control.balance import design_lqr
+from sim.control.design import PoleSpec, design_discrete
+from sim.kernels.balance_lanes import run_balance_lanes
+from sim.kernels.batch_kernel import run_balance_batch, run_batch
+from sim.kernels.batch_lanes import BLOCK, run_batch_lanes
+from sim.physics import vector_math
+from sim.physics.dynamics import FULL_V, REDUCED
+from sim.physics.params import model_preset, table1
+from sim.studies import robustness
 
 P = table1()
 

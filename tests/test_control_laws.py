@@ -1,4 +1,4 @@
-"""One control-law interface (sim/control_law.py): every registered kind through it, and a third kind written
+"""One control-law interface (sim/kinds/control_law.py): every registered kind through it, and a third kind written
 here, registered, and run by the service without a line of the service changed."""
 import dataclasses
 import math
@@ -12,10 +12,10 @@ from service.domain import ServiceCore
 from service.records import RunRequest
 from service.records.mcap_files import read_messages
 from service.settings import Settings
-from sim import law_registry
-from sim.control_law import ControlLaw, DesignSpec, LoopContext, State
 from sim.errors import DesignError, SimError
-from sim.params import linear_model_from_params, table1
+from sim.kinds import law_registry
+from sim.kinds.control_law import ControlLaw, DesignSpec, LoopContext, State
+from sim.physics.params import linear_model_from_params, table1
 
 P = table1()
 

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from sim.controllers import DiscretePID
+from sim.control.controllers import DiscretePID
+from sim.control.gains import DiscreteGains
+from sim.control.laws import continuous_pid
 from sim.errors import DesignError
-from sim.gains import DiscreteGains
-from sim.laws import continuous_pid
 from tests import reference_models
 
 G = DiscreteGains(q0=-486.915, q1=649.912, q2=-178.832, gamma=-0.040042)

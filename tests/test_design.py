@@ -5,11 +5,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from sim.design import PoleSpec, closed_loop_poles_discrete, design_continuous, design_discrete
+from sim.control.design import PoleSpec, closed_loop_poles_discrete, design_continuous, design_discrete
+from sim.control.gains import DiscreteGains
+from sim.control.poles import match_poles
 from sim.errors import SimError
-from sim.gains import DiscreteGains
-from sim.params import LinearReducedModel, model_preset
-from sim.poles import match_poles
+from sim.physics.params import LinearReducedModel, model_preset
 
 
 def assert_poles_equal(achieved, desired, rel=1e-6):
@@ -153,7 +153,7 @@ def test_poles_and_zeta_together_are_refused():
 
 
 def test_predicted_metrics_of_a_design():
-    from sim.linear import predicted_metrics
+    from sim.studies.linear import predicted_metrics
     m = model_preset("table1")
     r = design_discrete(m, PoleSpec(zeta=0.707, wn=5.0), 0.1)
     predicted = predicted_metrics(r, m)

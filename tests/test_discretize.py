@@ -3,9 +3,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from sim.discretize import discretize, paper_gamma, zoh_closed_form, zoh_scipy
 from sim.errors import ParameterError
-from sim.params import LinearReducedModel, model_preset
+from sim.models.discretize import discretize, paper_gamma, zoh_closed_form, zoh_scipy
+from sim.physics.params import LinearReducedModel, model_preset
 
 
 @pytest.mark.parametrize("T", [0.001, 0.01, 0.1, 0.5, 1.0])

@@ -1,4 +1,4 @@
-"""The truer drivetrain (sim/drivetrain.py): today's model exactly without play, dry friction and sag; each
+"""The truer drivetrain (sim/physics/drivetrain.py): today's model exactly without play, dry friction and sag; each
 effect checked against tests/reference_models.py's formulation written apart (a stiff spring-damper on the
 gear play, regularized friction, the battery solved by iteration), integrated by scipy's implicit solver."""
 import math
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sim import drivetrain as dt
-from sim.dynamics import NXT, nxt_constants, rk4
-from sim.params import table1
+from sim.physics import drivetrain as dt
+from sim.physics.dynamics import NXT, nxt_constants, rk4
+from sim.physics.params import table1
 
 from .reference_models import battery_volts, drivetrain_rhs, nxt_rhs
 

@@ -9,13 +9,14 @@ import pytest
 
 from service.hardware import PlantConfig, make_hardware
 from service.loop import ControlStep, Scheduler, SimulatedClock, StepConfig
-from sim import yaw
-from sim.balance_law import BalanceLaw
-from sim.drive import DriveLimits, DriveReference, check_command, drive_setup
+from sim.control.drive import DriveLimits, DriveReference, check_command, drive_setup
 from sim.errors import ParameterError
-from sim.nxt_robot import NxtRobot
-from sim.odometry import Odometry
-from sim.params import table1
+from sim.kinds.balance_law import BalanceLaw
+from sim.physics import yaw
+from sim.physics.nxt_robot import NxtRobot
+from sim.physics.odometry import Odometry
+from sim.physics.params import table1
+from sim.physics.profile import RobotProfile
 
 P = table1()
 T = 0.01
@@ -45,7 +46,7 @@ def test_equal_duties_turn_the_robot_toward_its_weaker_motor_and_equal_motors_dr
 
 def test_a_turn_in_place_reaches_the_yaw_equation_s_steady_rate_and_the_tachos_part_by_it():
     """Opposite duties on equal motors: the yaw settles where the motors' torque difference meets the damping and
-    the two frictions (sim/yaw.py); the tachos then differ by 2 (W / 2R) psi."""
+    the two frictions (sim/physics/yaw.py); the tachos then differ by 2 (W / 2R) psi."""
     p = P.with_changes(left_motor_strength=1.0, battery_resistance=0.0)
     robot = rolling(p, 30.0, -30.0, 1.0)
     c = robot.yaw_constants
@@ -96,7 +97,7 @@ def test_the_references_are_jerk_limited_end_on_time_and_roll_exactly_the_comman
 
 
 def test_a_drive_reference_carries_the_lean_its_acceleration_takes():
-    from sim.drive import Driver, drive_setup
+    from sim.control.drive import Driver, drive_setup
     setup = drive_setup(P)
     lean, volts = setup.lean_per_wheel_accel, setup.volts_per_wheel_accel
     # (B1) at a steady acceleration: the body leans forward ((a + c) / M g L per rad/s^2: 1.6 a / g here)
@@ -134,7 +135,8 @@ def test_a_bad_command_names_the_field_and_the_limit(speed, turn, field, text):
 def _loop(p, seconds: float, stick, deadman: float = 0.5, every: int = 10):
     """The service's ControlStep on the simulated `nxt` plant in simulated time; ``stick(t)`` gives the command a
     stick would send at t (None: nothing sent), sent every ``every`` samples."""
-    config = PlantConfig(kind="sim", fidelity="nxt", robot={k: getattr(p, k) for k in ("left_motor_strength",)})
+    robot = RobotProfile().with_robot_settings({k: getattr(p, k) for k in ("left_motor_strength",)})
+    config = PlantConfig(kind="sim", fidelity="nxt", profile=robot)
     hw = make_hardware(config, T)
     law = BalanceLaw.default(config.loop_context())
     hw.start(math.radians(0.6), 0.0)
@@ -208,7 +210,7 @@ def test_a_stick_step_to_full_speed_and_its_release_lean_the_robot_less_than_8_d
 
 
 def test_the_papers_pid_has_no_driver_and_the_balancer_has_one():
-    from sim.pid_law import PidLaw
+    from sim.kinds.pid_law import PidLaw
     config = PlantConfig(kind="sim", fidelity="full")
     law = PidLaw.default(config.loop_context())
     assert law.drive is None

@@ -259,7 +259,7 @@ def test_several_bricks_are_listed_and_one_is_picked_by_serial_or_by_name(capsys
 def test_motors_that_do_not_turn_where_the_profile_says_are_a_problem():
     from dataclasses import replace
 
-    from sim.profile import RobotProfile, Wiring
+    from sim.physics.profile import RobotProfile, Wiring
     host = rehearse("none")
     d = diagnose(host.backend, replace(RobotProfile(), wiring=Wiring(right_motor=0, left_motor=2)).wiring,
                  motors=True, lay_down=host.lay_down)

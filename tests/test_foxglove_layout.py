@@ -24,7 +24,7 @@ def test_the_layout_shows_plots_the_robot_parameters_and_events_on_channels_that
                                                       "ThreeDee"]
     teleop = next(p for p in panels if p["panelType"] == "Teleop")["config"]
     # a Twist the live server drives with (service/foxglove_server/teleop.py), within the limits and the dead-man
-    from sim.drive import DriveLimits
+    from sim.control.drive import DriveLimits
     limits = DriveLimits()
     assert teleop["publishRate"] > 1 / limits.deadman and teleop["upButton"]["value"] <= limits.max_speed
     assert abs(teleop["leftButton"]["value"]) <= limits.max_turn

@@ -1,21 +1,21 @@
-"""The balancer on the robot as it is (sim/balance/gearbox.py, hybrid.py): quiet where the linear law chatters,
+"""The balancer on the robot as it is (sim/control/balance/gearbox.py, hybrid.py): quiet where the linear law chatters,
 and it finds the gear play and friction it was not told exactly."""
 import math
 
 import numpy as np
 import pytest
 
-from sim.balance import design_lqr
-from sim.controllers import BalanceController
-from sim.nxt_host import offset_tracking_alpha
-from sim.params import table1
-from sim.plants import NxtConfig, NxtPlant
+from sim.control.balance import design_lqr
+from sim.control.controllers import BalanceController
+from sim.physics.nxt_host import offset_tracking_alpha
+from sim.physics.params import table1
+from sim.physics.plants import NxtConfig, NxtPlant
 
 P = table1()
 
 
 def run(p, design, seconds=20.0, seed=0, push_at=None):
-    """NxtPlant + BalanceController, as sim/simulate.py's loop runs them; (true |phi| deg after 5 s, |volts|
+    """NxtPlant + BalanceController, as sim/studies/simulate.py's loop runs them; (true |phi| deg after 5 s, |volts|
     commanded, the controller)."""
     plant = NxtPlant(p, "volts", config=NxtConfig(seed=seed, gyro_drift_alpha=offset_tracking_alpha(0.01)))
     phi0 = math.radians(0.6)
@@ -88,7 +88,7 @@ def test_switching_between_the_linear_and_the_gearbox_law_mid_run_is_bumpless():
 def test_the_gearbox_part_never_drops_a_robot_the_linear_law_holds(spread):
     """The same robots (the default spread with ``spread`` over it) under the default balancer and under its
     linear law alone: every robot the linear law holds for 20 s, the balancer holds too; with no play, all."""
-    from sim import robustness
+    from sim.studies import robustness
     whole = robustness.Spread(**spread)
     conditions = robustness.draw(250, whole, design_lqr(P), np.random.default_rng(5))
     quiet = robustness.run(design_lqr(P), conditions, 20.0)[0]

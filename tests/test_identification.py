@@ -10,15 +10,15 @@ from fastapi.testclient import TestClient
 
 from service.http_api.app import create_app
 from service.settings import Settings
-from sim.drivetrain import lying_constants, open_circuit_mv, robot_constants
 from sim.errors import ParameterError
-from sim.excitation import Excitation
-from sim.identify import Recording, fit_gear_play, fit_motor_test
-from sim.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
-from sim.nxt_robot import NxtRobot
-from sim.params import table1
-from sim.profile import Provenance, RobotProfile, rehearsal_robot
-from sim.replay_kernels import lying_motor_angles
+from sim.kernels.replay_kernels import lying_motor_angles
+from sim.physics.drivetrain import lying_constants, open_circuit_mv, robot_constants
+from sim.physics.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
+from sim.physics.nxt_robot import NxtRobot
+from sim.physics.params import table1
+from sim.physics.profile import Provenance, RobotProfile, rehearsal_robot
+from sim.studies.excitation import Excitation
+from sim.studies.identify import Recording, fit_gear_play, fit_motor_test
 from tests.helpers import LOOPBACK, mcap_topic, wait_ended
 
 JSON = {"content-type": "application/json"}
@@ -285,12 +285,12 @@ def test_an_emergency_stop_during_the_bring_up_check_stops_the_motors_at_once_an
         core.plant.brick_address()                       # the brick's process started (it starts on first need)
         b = core.plant.brick_info()["emulated_brick"]
         brick = RemoteBrick(b["socket"], bytes.fromhex(Path(b["key_file"]).read_text()))
-        before = core.robot_info()["bring_up"]
+        before = core.robot_setup.info()["bring_up"]
         outcome: dict = {}
 
         def check() -> None:
             try:
-                core.bring_up("motors")
+                core.robot_setup.bring_up("motors")
             except Conflict as exc:
                 outcome["refused"] = str(exc)
         t = threading.Thread(target=check)
@@ -305,13 +305,13 @@ def test_an_emergency_stop_during_the_bring_up_check_stops_the_motors_at_once_an
         assert brick.motor_duties() == [0.0, 0.0, 0.0]
         t.join(5)
         assert "emergency stop ended the bring-up check" in outcome["refused"]
-        assert brick.motor_duties() == [0.0, 0.0, 0.0] and core.robot_info()["bring_up"] == before
+        assert brick.motor_duties() == [0.0, 0.0, 0.0] and core.robot_setup.info()["bring_up"] == before
     finally:
         core.shutdown()
 
 
 def test_a_fit_whose_coulomb_friction_passes_the_profiles_static_one_is_applied_whole():
-    from sim.identify import FitResult
+    from sim.studies.identify import FitResult
     fit = FitResult("motor_test", "r1", {"coulomb": (0.019, 0.018, 0.020), "static": (0.028, 0.027, 0.029)},
                     {"coulomb": 0.012, "static": 0.018}, {}, {}, 0.0, 0)
     applied = fit.applied_to(RobotProfile())           # 0.019 alone would be above the profile's 0.018 static
@@ -382,7 +382,7 @@ class BrickCycle:
     estimate; each write runs the robot on to the next sample."""
 
     def __init__(self, truth: RobotProfile, scale: float, seed: int) -> None:
-        from sim.nxt_host import NxtHostEstimator
+        from sim.physics.nxt_host import NxtHostEstimator
         self.robot = NxtRobot(truth.params(), gyro=truth.gyro(), battery_mv=truth.values["battery_mv"], seed=seed)
         self.robot.reset(math.radians(0.6), 0.0)
         rest = []
@@ -393,7 +393,7 @@ class BrickCycle:
         self.host = NxtHostEstimator(scale, 1.0)
         self.host.calibrate(rest)
         self.host.phi = math.radians(0.6)
-        from sim.odometry import Odometry
+        from sim.physics.odometry import Odometry
         self.odometry = Odometry(truth.params().R, truth.params().W)
         self.k, self.last_volts, self.last = 0, 0.0, None
 
@@ -427,9 +427,9 @@ def balancing_recording(truth: RobotProfile, design_on: RobotProfile, seconds: f
     told of the PRBS) makes one on the emulated brick, without the wall clock: the default balancer designed
     on ``design_on``."""
     from service.loop.control_step import ControlStep, StepConfig
-    from sim.balance_law import BalanceLaw
-    from sim.control_law import LoopContext
-    from sim.params import linear_model_from_params
+    from sim.kinds.balance_law import BalanceLaw
+    from sim.kinds.control_law import LoopContext
+    from sim.physics.params import linear_model_from_params
 
     p = design_on.params()
     law = BalanceLaw.default(LoopContext(linear_model_from_params(p), p, "nxt", "volts", False))

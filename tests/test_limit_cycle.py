@@ -1,21 +1,22 @@
-"""The limit-cycle prediction (sim/limit_cycle.py): the describing function of the play beside the simulation."""
+"""The limit-cycle prediction (sim/studies/limit_cycle.py): the describing function of the play beside the
+simulation."""
 import math
 
 import numpy as np
 import pytest
 
-from sim.balance import design_lqr
-from sim.limit_cycle import (
+from sim.control.balance import design_lqr
+from sim.physics.nxt_host import offset_tracking_alpha
+from sim.physics.params import table1
+from sim.physics.plants import NxtConfig, make_plant
+from sim.studies.limit_cycle import (
     amplitude_for_gain,
     backlash_describing_function,
     dead_zone_gain,
     loop_with_mesh,
     measured_oscillation,
 )
-from sim.nxt_host import offset_tracking_alpha
-from sim.params import table1
-from sim.plants import NxtConfig, make_plant
-from sim.simulate import simulate_balance
+from sim.studies.simulate import simulate_balance
 
 P = table1()
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim.errors import ParameterError
-from sim.models import (
+from sim.models.chain import (
     controllability_determinant,
     controllability_determinant_no_jphi,
     decoupling_input,
@@ -14,7 +14,7 @@ from sim.models import (
     reduced_dynamics,
     transfer_function,
 )
-from sim.params import PhysicalParams, linear_model_from_params, model_preset, table1
+from sim.physics.params import PhysicalParams, linear_model_from_params, model_preset, table1
 
 
 def numerical_jacobian(f, x0, eps=1e-6):
@@ -70,7 +70,7 @@ def test_decoupled_full_model_phi_equals_reduced_model_phi():
 
 
 def test_open_loop_divergence_rate_is_sqrt_a21():
-    from sim.plants import make_plant
+    from sim.physics.plants import make_plant
     m = model_preset("table1")
     rate = open_loop_divergence_rate(m)
     assert rate == pytest.approx(max(np.linalg.eigvals(linearize(m)[0]).real), rel=1e-12)   # the unstable pole

@@ -1,4 +1,4 @@
-"""One NXT I/O chain (sim/nxt_io.py): the simulated `nxt` plant and the emulated brick are the same robot,
+"""One NXT I/O chain (sim/physics/nxt_io.py): the simulated `nxt` plant and the emulated brick are the same robot,
 the noise is a pure function of (seed, stream, index), and the copies the arrows force stay pinned."""
 import math
 
@@ -9,13 +9,13 @@ from nxt_link import brick as nxt_brick
 from nxt_link import emulator
 from nxt_link import protocol as P
 from nxt_link.emulator import BrickConfig, EmulatedBrick
-from sim import drivetrain, nxt_io
-from sim.balance import design_lqr
-from sim.controllers import BalanceController
-from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
-from sim.nxt_robot import NxtRobot
-from sim.params import table1
-from sim.plants import NxtConfig, NxtPlant
+from sim.control.balance import design_lqr
+from sim.control.controllers import BalanceController
+from sim.physics import drivetrain, nxt_io
+from sim.physics.nxt_host import NxtHostEstimator, offset_tracking_alpha
+from sim.physics.nxt_robot import NxtRobot
+from sim.physics.params import table1
+from sim.physics.plants import NxtConfig, NxtPlant
 
 P1 = table1()
 

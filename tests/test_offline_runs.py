@@ -9,9 +9,9 @@ from mcap.reader import make_reader
 
 from service.hardware import EmulatedNxtHardware, Hardware, NxtHardware, PlantConfig, SimulatedHardware
 from service.loop import ControlStep, Scheduler, SimulatedClock, StepConfig
-from sim.design import PoleSpec, design_discrete
-from sim.params import model_preset
-from sim.pid_law import PidLaw
+from sim.control.design import PoleSpec, design_discrete
+from sim.kinds.pid_law import PidLaw
+from sim.physics.params import model_preset
 from tests.helpers import wait_ended
 
 

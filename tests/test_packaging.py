@@ -59,7 +59,7 @@ def test_the_wheel_carries_the_dashboard_and_its_chart_library(wheel):
     assert {"web/index.html", "web/js/main.js", "web/js/estop.js", "web/style.css",
             "web/vendor/uplot/uPlot.iife.min.js", "web/vendor/uplot/uPlot.min.css", "web/vendor/uplot/LICENSE",
             "service/reproduction/report.py", "service/hardware/nxt.py", "service/cli/__main__.py",
-            "sim/dynamics.py", "nxt_link/brick.py"} <= names
+            "sim/physics/dynamics.py", "nxt_link/brick.py"} <= names
     js = {n.rsplit("/", 1)[1] for n in names if n.startswith("web/js/")}
     assert js == {p.name for p in (ROOT / "web" / "js").glob("*.js")}        # every module of the page
     assert not any(n.startswith("tests/") for n in names)

@@ -13,8 +13,8 @@ from service.domain import ServiceCore
 from service.http_api.app import create_app
 from service.settings import Settings
 from sim.errors import ParameterError
-from sim.params import linear_model_from_params
-from sim.profile import PARAMETERS, BringUp, Provenance, RobotProfile, parse_rehearsal, rehearsal_robot
+from sim.physics.params import linear_model_from_params
+from sim.physics.profile import PARAMETERS, BringUp, Provenance, RobotProfile, parse_rehearsal, rehearsal_robot
 from tests.helpers import LOOPBACK
 
 JSON = {"content-type": "application/json"}
@@ -144,8 +144,8 @@ def test_the_rehearsal_robot_is_drawn_within_its_spread_and_stays_hidden(tmp_pat
     assert 2 <= truth.values["gap_deg"] <= 4 and truth.values["L"] != nominal.values["L"]
     core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, emulated_robot="random:7"))
     try:
-        assert core.robot_info()["parameters"]["M"]["value"] == 0.6           # the profile, not the truth
-        shown = str(core.status()) + str(core.robot_info()) + str(core.model_info())
+        assert core.robot_setup.info()["parameters"]["M"]["value"] == 0.6           # the profile, not the truth
+        shown = str(core.status()) + str(core.robot_setup.info()) + str(core.designs.model_info())
         assert "random:7" not in shown and repr(truth.values["M"]) not in shown
         hw = core.plant.hardware_for(0.01)
         assert hw.robot.params.M == truth.params().M and hw.robot.params.L == truth.params().L   # inside the brick
@@ -180,7 +180,7 @@ def test_a_run_on_a_robot_that_failed_its_bring_up_is_refused_with_the_reason(tm
     core = ServiceCore(Settings(plant="emulated", runs_dir=tmp_path, loop="thread"))
     try:
         failed = replace(core.robot.profile, bring_up=BringUp(True, False, ("motor C turns backwards",)))
-        core.change_robot(failed, "bring_up", "test")
+        core.robot_setup.change(failed, "bring_up", "test")
         from service.errors import Conflict
         from service.records import RunRequest
         with pytest.raises(Conflict, match="motor C turns backwards"):

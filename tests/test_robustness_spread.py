@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from sim import robustness
-from sim.balance import design_lqr
+from sim.control.balance import design_lqr
 from sim.errors import ParameterError
-from sim.params import table1
+from sim.physics.params import table1
+from sim.studies import robustness
 
 
 def test_the_default_spread_reaches_the_edges_of_the_gearboxes_people_own():
@@ -61,7 +61,7 @@ def test_a_narrower_spread_draws_only_those_robots():
     design = design_lqr(table1())
     s = robustness.Spread.parse(["gap_deg=0,0", "coulomb=0.02,0.025"])
     conditions = robustness.draw(200, s, design, np.random.default_rng(1))
-    from sim import drivetrain
+    from sim.physics import drivetrain
     assert np.all(conditions["robot"][:, drivetrain.GAP] == 0.0)
     c = conditions["robot"][:, drivetrain.COULOMB]
     assert c.min() >= 0.02 and c.max() <= 0.025

@@ -7,9 +7,9 @@ import pytest
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
-from sim.balance.gearbox import START_GAP
-from sim.gains import DiscreteGains
-from sim.pid_law import PidLaw
+from sim.control.balance.gearbox import START_GAP
+from sim.control.gains import DiscreteGains
+from sim.kinds.pid_law import PidLaw
 from tests.helpers import LOOPBACK
 from tests.helpers import wait_ended as _wait_ended
 

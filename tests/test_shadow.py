@@ -4,10 +4,10 @@ import math
 import pytest
 
 from service.records.mcap_files import read_messages
-from sim.balance import design_lqr
-from sim.design import PoleSpec, design_discrete
-from sim.params import linear_model_from_params, table1
-from sim.shadow import BalanceShadow, PidShadow
+from sim.control.balance import design_lqr
+from sim.control.design import PoleSpec, design_discrete
+from sim.physics.params import linear_model_from_params, table1
+from sim.studies.shadow import BalanceShadow, PidShadow
 from tests.helpers import require_duration_end, wait_ended
 
 
@@ -83,8 +83,8 @@ def test_on_the_emulated_nxt_the_gap_is_larger_than_on_the_simulated_full_model(
 def test_a_diverging_design_model_stops_the_shadow_not_the_run():
     from service.hardware import PlantConfig
     from service.runs.shadow import ShadowRunner
-    from sim.gains import DiscreteGains
-    from sim.pid_law import PidLaw
+    from sim.control.gains import DiscreteGains
+    from sim.kinds.pid_law import PidLaw
     texts = []
     runner = ShadowRunner(PidLaw(DiscreteGains(1.0, 1.0, 1.0, 0.0), 0.1), PlantConfig().loop_context(), None,
                           (0.01, 0.0, 0.0, 0.0), lambda t, text: texts.append(text))

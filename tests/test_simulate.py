@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sim.design import PoleSpec, design_continuous, design_discrete
+from sim.control.design import PoleSpec, design_continuous, design_discrete
 from sim.errors import ParameterError
-from sim.params import model_preset, table1
-from sim.plants import make_plant
-from sim.simulate import Disturbance, simulate_continuous, simulate_sampled
+from sim.physics.params import model_preset, table1
+from sim.physics.plants import make_plant
+from sim.studies.simulate import Disturbance, simulate_continuous, simulate_sampled
 from tests import reference_models
 
 P = table1()

@@ -8,9 +8,11 @@ PROBE = r'''
 import math, sys, tempfile
 from pathlib import Path
 import sim
-from sim import batch_kernel, drivetrain, dynamics, laws, nxt_io
-from sim.balance import hybrid
-from sim.warmup import warm_up
+from sim.control import laws
+from sim.kernels import batch_kernel
+from sim.physics import drivetrain, dynamics, nxt_io
+from sim.control.balance import hybrid
+from sim.studies.warmup import warm_up
 
 def signatures():
     out = {}

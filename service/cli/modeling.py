@@ -11,14 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from sim.control_law import DesignSpec, LoopContext
+from sim.control.poles import parse_poles
 from sim.errors import SimError
-from sim.law_registry import default_kind, kind_of
-from sim.law_registry import design as design_law
-from sim.params import parse_robot
-from sim.poles import parse_poles
-from sim.robustness import SPREAD_FIELDS, Spread
-from sim.simulate import Disturbance, simulate_continuous
+from sim.kinds.control_law import DesignSpec, LoopContext
+from sim.kinds.law_registry import default_kind, kind_of
+from sim.kinds.law_registry import design as design_law
+from sim.physics.params import parse_robot
+from sim.physics.profile import RobotProfile
+from sim.studies.robustness import SPREAD_FIELDS, Spread
+from sim.studies.simulate import Disturbance, simulate_continuous
 
 from ..domain.modeling import robustness as robustness_estimate
 from ..hardware import PlantConfig
@@ -87,8 +88,9 @@ def spec_of(args: argparse.Namespace) -> DesignSpec:
 def context_of(args: argparse.Namespace, fidelity: str | None = None) -> LoopContext:
     """The simulated plant the command runs on (the fidelity given, or the options')."""
     fid = fidelity or getattr(args, "fidelity", None) or "full"
+    robot = PlantConfig.profile_for(RobotProfile(), parse_robot(getattr(args, "robot", [])), args.model)
     plant = PlantConfig(kind="sim", fidelity=fid, model=args.model, input_mode=getattr(args, "input_mode", None),
-                        robot=parse_robot(getattr(args, "robot", [])))
+                        profile=robot)
     plant.validate()
     return plant.loop_context()
 
@@ -140,7 +142,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if law is None:                                # a continuous PID on the continuous plant
         if args.fidelity == "nxt":
             raise SimError("fidelity", "the nxt plant is sampled: use --domain discrete")
-        from sim.design import PoleSpec, design_continuous
+        from sim.control.design import PoleSpec, design_continuous
         gains = design_continuous(ctx.model, PoleSpec(poles=spec.poles, zeta=spec.zeta, wn=spec.wn,
                                                       extra=spec.extra, allow_unstable=spec.allow_unstable)).gains
         traj = simulate_continuous(args.fidelity, gains, args.duration, model=ctx.model, params=ctx.params,
@@ -181,7 +183,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         result = robustness_estimate(law, ctx, args.runs, args.duration, args.seed, spread)
         where = "here (numba's threads, every core)"
     else:
-        from sim import robustness as mc
+        from sim.studies import robustness as mc
         with cluster:
             cluster.warm()
             t0 = time.perf_counter()
@@ -266,10 +268,10 @@ def _cluster(args: argparse.Namespace) -> Any:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Search the balancer's LQR weights and T0 for the lowest robust cost on the robot profile's spread."""
-    from sim.autotune import CostWeights, SearchSpace, TuneSettings, tune
     from sim.errors import ParameterError
-    from sim.profile import profile_from_arguments
-    from sim.robustness import chunks
+    from sim.physics.profile import profile_from_arguments
+    from sim.studies.autotune import CostWeights, SearchSpace, TuneSettings, tune
+    from sim.studies.robustness import chunks
 
     from .tune_progress import TuneProgressBar
     profile = profile_from_arguments(args.robot)
@@ -298,7 +300,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             evaluate = cluster.estimator(settings.runs, settings.duration, settings.spread, settings.seed, p,
                                          bar.chunk)
         else:
-            from sim.robustness import estimate
+            from sim.studies.robustness import estimate
 
             def evaluate(designs: list[Any]) -> list[Any]:
                 out = []

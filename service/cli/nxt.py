@@ -1,5 +1,5 @@
 """`nxt-balance doctor`, `nxt info`, `nxt gyro` and `nxt udev-rule`: a brick on USB (real, or emulated with the
-robot of sim/nxt_robot.py)."""
+robot of sim/physics/nxt_robot.py)."""
 from __future__ import annotations
 
 import argparse
@@ -17,8 +17,8 @@ from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport, find_bricks
 from nxt_link.usb_host import UDEV_INSTALL, UDEV_RULE, UDEV_RULE_FILE
 from sim.errors import SimError
-from sim.nxt_host import NxtHostEstimator
-from sim.profile import profile_from_arguments
+from sim.physics.nxt_host import NxtHostEstimator
+from sim.physics.profile import profile_from_arguments
 
 from ..hardware.doctor import Diagnosis, diagnose
 from ..hardware.usb_rehearsals import REHEARSALS, rehearse
@@ -33,8 +33,8 @@ def _backend(args: argparse.Namespace) -> Any:
         return None
     from nxt_link.emulator import EmulatedBrick
     from nxt_link.usb_backend import EmulatedUsbBackend
-    from sim.nxt_robot import NxtRobot
-    from sim.params import table1
+    from sim.physics.nxt_robot import NxtRobot
+    from sim.physics.params import table1
     return EmulatedUsbBackend([EmulatedBrick(NxtRobot(table1()))])
 
 

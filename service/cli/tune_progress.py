@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sim.autotune import Progress
+from sim.studies.autotune import Progress
 
 
 class TuneProgressBar:

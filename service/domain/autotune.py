@@ -1,4 +1,4 @@
-"""Auto-tune jobs (POST /api/tune): sim/autotune.py's search in the background, its chunks on Dask.
+"""Auto-tune jobs (POST /api/tune): sim/studies/autotune.py's search in the background, its chunks on Dask.
 
 One job at a time, between runs (it takes every core; a run's loop must keep its deadlines): a run cannot start
 while one computes, and a job cannot start during a run.  The job publishes its progress on the WebSocket
@@ -17,14 +17,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.autotune import Candidate, Progress, TuneResult, TuneSettings, tune
-from sim.control_law import DesignSpec, LoopContext
 from sim.errors import SimError
-from sim.profile import RobotProfile
-from sim.robustness import chunks
+from sim.kinds.control_law import DesignSpec, LoopContext
+from sim.physics.profile import RobotProfile
+from sim.studies.autotune import Candidate, Progress, TuneResult, TuneSettings, tune
+from sim.studies.robustness import chunks
 
 from ..errors import Conflict, NotFound, Unprocessable
 from ..telemetry import TelemetryHub
+from .cluster import SharedCluster
 
 PROGRESS_PERIOD = 0.2          # s: at most five chunk messages a second
 
@@ -60,10 +61,15 @@ class TuneJob:
 
 
 class TuneJobs:
-    def __init__(self, hub: TelemetryHub, cluster: Callable[[], Any], busy: Callable[[], str | None]) -> None:
-        """``cluster``: the Dask cluster (service/domain/cluster.py), started on first use; ``busy``: why no job may
-        start now (a run is active), or None."""
-        self.hub, self._cluster, self._busy = hub, cluster, busy
+    def __init__(self, hub: TelemetryHub, dask: str | None, lock: threading.RLock,
+                 active_run: Callable[[], str | None], profile: Callable[[], RobotProfile],
+                 context: Callable[[], LoopContext]) -> None:
+        """``dask``: the scheduler's address (``--dask``), or None for local workers (service/domain/cluster.py: the
+        cluster is started on first use and kept); ``lock``: the service's,
+        which orders a job's start with a run's; ``active_run``: the id of the run in progress, or None;
+        ``profile`` and ``context``: the live robot profile and loop a job is sized for."""
+        self.hub, self._cluster, self._service_lock = hub, SharedCluster(dask), lock
+        self._active_run, self._profile, self._context = active_run, profile, context
         self.jobs: dict[str, TuneJob] = {}
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
@@ -79,7 +85,12 @@ class TuneJobs:
             raise Conflict(f"{what} must wait: auto-tune job {job.id} is computing on every core "
                            f"(cancel it: DELETE /api/tune/{job.id})")
 
-    def start(self, settings: TuneSettings, profile: RobotProfile, ctx: LoopContext) -> TuneJob:
+    def start(self, settings: TuneSettings) -> TuneJob:
+        """A job on the live profile and loop, unless a run is active or another job computes (Conflict)."""
+        with self._service_lock:
+            return self._start(settings, self._profile(), self._context())
+
+    def _start(self, settings: TuneSettings, profile: RobotProfile, ctx: LoopContext) -> TuneJob:
         try:
             settings.checked()
         except SimError as exc:
@@ -87,9 +98,10 @@ class TuneJobs:
         if ctx.params is None or ctx.fidelity != "nxt":
             raise Conflict("auto-tune designs the balancing controller for the NXT physics; the plant is "
                            f"{ctx.fidelity} (PUT /api/plant with fidelity nxt, or an NXT plant)")
-        why = self._busy()
-        if why:
-            raise Conflict(why)
+        run = self._active_run()
+        if run is not None:
+            raise Conflict(f"auto-tune takes every core, and run {run} needs one to keep its deadlines: stop the run "
+                           f"first")
         p = ctx.params
         settings = settings.for_profile(profile)
         with self._lock:
@@ -172,3 +184,4 @@ class TuneJobs:
     def close(self) -> None:
         for job in self.jobs.values():
             job.cancel.set()
+        self._cluster.close()

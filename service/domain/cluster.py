@@ -2,7 +2,7 @@
 
 ``Cluster.local()`` starts a ``distributed.LocalCluster`` of one single-threaded worker process per core;
 ``Cluster.connect("tcp://host:8786")`` joins a scheduler started by hand (README, "Tuning at scale").  Either
-runs sim/robustness.py's chunks (``run_chunk``): each chunk draws its robots from the estimate's seed and its
+runs sim/studies/robustness.py's chunks (``run_chunk``): each chunk draws its robots from the estimate's seed and its
 own index, so a result is the same bit for bit however many workers ran it, and the same as the estimate run
 here without Dask.  A worker runs its chunk on one thread (numba's threads set to 1 inside the task: the
 worker processes are the parallelism); numba's compiled code comes from each machine's on-disk cache after its
@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from sim.autotune import Cancelled
-from sim.balance import BalanceDesign
-from sim.params import PhysicalParams
-from sim.robustness import Chunk, Robustness, Spread, chunks, run_chunk, summarize
+from sim.control.balance import BalanceDesign
+from sim.physics.params import PhysicalParams
+from sim.studies.autotune import Cancelled
+from sim.studies.robustness import Chunk, Robustness, Spread, chunks, run_chunk, summarize
 
 RETRIES = 3
 DEATH_TIMEOUT = 5.0         # s
@@ -36,7 +36,7 @@ def _run_chunk_on_one_thread(design: BalanceDesign, chunk: Chunk, duration: floa
 
 
 def _warm() -> int:
-    from sim.warmup import warm_up
+    from sim.studies.warmup import warm_up
     warm_up()
     return os.getpid()
 
@@ -115,7 +115,7 @@ class Cluster:
 
     def runner(self, design: BalanceDesign, duration: float, spread: Spread, p: PhysicalParams | None,
                progress: Callable[[int, int], None] | None = None) -> Callable[[list[Chunk]], list[ChunkResult]]:
-        """sim/robustness.py ``estimate``'s ``runner``: its chunks on the workers."""
+        """sim/studies/robustness.py ``estimate``'s ``runner``: its chunks on the workers."""
         return lambda parts: self.run_chunks([(design, c) for c in parts], duration, spread, p, progress)
 
     def close(self) -> None:
@@ -135,3 +135,26 @@ class Cluster:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class SharedCluster:
+    """The cluster a service's auto-tune jobs share: ``--dask ADDRESS``'s scheduler, or a LocalCluster of one
+    worker process per core, started at the first job (seconds, its workers warmed) and kept until ``close``."""
+
+    def __init__(self, address: str | None) -> None:
+        self.address = address
+        self._cluster: Cluster | None = None
+        self._lock = threading.Lock()
+
+    def __call__(self) -> Cluster:
+        with self._lock:
+            if self._cluster is None:
+                self._cluster = Cluster.connect(self.address) if self.address else Cluster.local()
+                self._cluster.warm()
+            return self._cluster
+
+    def close(self) -> None:
+        with self._lock:
+            cluster, self._cluster = self._cluster, None
+        if cluster is not None:
+            cluster.close()

@@ -13,10 +13,10 @@ from dataclasses import replace
 from typing import Any
 
 from nxt_link.errors import NxtError
-from sim.profile import Provenance, RobotProfile
+from sim.physics.profile import Provenance, RobotProfile
 
 from ..errors import Conflict, Unprocessable
-from ..hardware import NxtHardware
+from ..hardware import NxtHardware, PlantConfig
 from ..hardware import bring_up as check
 
 REQUIRED = ("motors", "gyro_sign", "directions")     # a robot must pass these before it runs
@@ -46,6 +46,14 @@ class GuardedBrick:
             with self._hw.lock:
                 return attr(*args, **kwargs)
         return call
+
+
+def refuse_failed(config: PlantConfig) -> None:
+    """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring)."""
+    b = config.profile.bring_up
+    if config.kind != "sim" and b.checked and not b.passed:
+        raise Conflict("the robot failed its bring-up check: " + "; ".join(b.reasons)
+                       + " (fix it and run the check again: POST /api/robot/bring-up)")
 
 
 def run_step(step: str, hw: NxtHardware, profile: RobotProfile, seconds: float, stopped: Callable[[], bool],

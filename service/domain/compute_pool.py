@@ -29,7 +29,7 @@ def _warm_worker(service_pid: int) -> None:
     # the worker ends when the service is gone: a SIGKILLed service's pool worker otherwise waited on its
     # queue for good (24 of them, 5.4 GB, after a few suite runs that kill servers)
     exit_when_orphaned(poll=0.5, parent=service_pid)
-    from sim.warmup import warm_up
+    from sim.studies.warmup import warm_up
     warm_up()
 
 

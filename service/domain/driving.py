@@ -3,7 +3,7 @@
 A command is a forward speed (m/s) and a turn rate (rad/s, > 0 turns left).  It is checked here (finite, within
 the limits), refused with the reason when nothing can drive (no run, an identification experiment, a law
 with no wheel loop: the paper's PID) and otherwise sent to the run's loop, which takes the newest at its next
-sample (sim/drive.py turns it into references).  Nothing here waits for the core's lock: a stick sends tens of
+sample (sim/control/drive.py turns it into references).  Nothing here waits for the core's lock: a stick sends tens of
 commands a second and a bring-up may hold that lock for seconds.
 
 The dead-man rule lives in the loop: a command is in force for ``deadman`` s after the sample it arrived at,
@@ -18,9 +18,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from sim.control_law import ControlLaw
-from sim.drive import DriveLimits, check_command
+from sim.control.drive import DriveLimits, check_command
 from sim.errors import ParameterError
+from sim.kinds.control_law import ControlLaw
 
 from ..errors import Conflict
 from ..hardware import HardwareError

@@ -1,10 +1,10 @@
-"""Fits of the robot profile to recorded experiments, kept until applied (sim/identify.py does the numbers).
+"""Fits of the robot profile to recorded experiments, kept until applied (sim/studies/identify.py does the numbers).
 
 A fit reads the runs' state records and loop timing, fits what each experiment shows and keeps the result
-under an id; the profile changes only when a fit is applied (ServiceCore.apply_fit: journaled, undone with
+under an id; the profile changes only when a fit is applied (RobotSetup.apply_fit: journaled, undone with
 the profile's undo).  The motor tests go first (their motor constants and friction are what a balancing
 run's replay uses); a balancing run gives the gear play: from where the balancing controller's own search
-settled, the value whose replay predicts the run best (sim/identify.py ``fit_gear_play``).
+settled, the value whose replay predicts the run best (sim/studies/identify.py ``fit_gear_play``).
 """
 from __future__ import annotations
 
@@ -13,14 +13,35 @@ import threading
 from typing import Any
 
 from sim.errors import ParameterError
-from sim.identify import FitResult, Recording, fit_gear_play, fit_motor_test
-from sim.profile import RobotProfile
+from sim.kinds.control_law import ControlLaw
+from sim.physics.profile import RobotProfile
+from sim.studies.excitation import Excitation
+from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_test
 
-from ..errors import Conflict, NotFound
+from ..errors import Conflict, NotFound, Unprocessable
+from ..records import RunRequest
 from ..runs import RunStore
 
-GAP_SEARCH_STEP = 0.25      # deg: the balancing controller's search grid for the play (sim/balance/hybrid.py)
+GAP_SEARCH_STEP = 0.25      # deg: the balancing controller's search grid for the play (sim/control/balance/hybrid.py)
 KEPT = 20                   # fits kept for applying
+
+
+def experiment_request(excitation: Excitation, plant_kind: str, law: ControlLaw, robot_lying: bool) -> RunRequest:
+    """The run an identification experiment is (sim/studies/excitation.py), recorded with its excitation: the
+    wheels-free motor test (the robot on its back: the emulated brick's is laid down by the service, a real one
+    by its user, who says so with ``robot_lying``) or a balancing run with a PRBS added to ``law``'s volts."""
+    if excitation.open_loop:
+        if plant_kind == "sim":
+            raise Unprocessable("experiment", "the wheels-free motor test needs an NXT (--plant emulated or nxt): "
+                                              "a simulated plant has no robot to lay down")
+        if plant_kind == "nxt" and not robot_lying:
+            raise Unprocessable("robot_lying", "lay the robot on its back, wheels free of anything, then say so "
+                                               "with robot_lying: true (the motors will turn both ways)")
+        return RunRequest(phi0=0.0, duration=excitation.duration, excitation=excitation)
+    if not law.outputs_volts:
+        raise Unprocessable("experiment", f"balance_prbs adds volts to a balancing controller's output; the live "
+                                          f"controller is {law.kind}")
+    return RunRequest(duration=excitation.duration, excitation=excitation)
 
 
 class Identification:

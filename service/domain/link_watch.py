@@ -19,8 +19,19 @@ from nxt_link import usb_host
 from nxt_link.errors import NxtError
 from nxt_link.transport import UsbTransport
 
-from ..hardware import NxtHardware
-from ..hardware.doctor import Check, Diagnosis, check_battery, check_brick, check_bus, check_gyro, choose_by_name
+from ..errors import Conflict
+from ..hardware import NxtHardware, PlantConfig
+from ..hardware.doctor import (
+    Check,
+    Diagnosis,
+    bus_only,
+    check_battery,
+    check_brick,
+    check_bus,
+    check_gyro,
+    choose_by_name,
+    diagnose,
+)
 from .plant import PlantOwner
 
 LOOK_EVERY = 1.0           # s between looks: at the bus while no brick answers, at the battery while one does
@@ -60,6 +71,30 @@ class LinkWatch:
         """The last diagnosis (None on a simulated plant)."""
         d = self.diagnosis
         return d.as_dict() if d is not None and self.plant.config.kind != "sim" else None
+
+    def plant_info(self) -> dict[str, Any]:
+        """The plant, and on an NXT plant what the link to the brick is (service/hardware/doctor.py's diagnosis)."""
+        return {**self.plant.info(), "link": self.state()}
+
+    @staticmethod
+    def real_bus() -> dict[str, Any]:
+        """Whether a real NXT is on USB (nothing opened), for a plant that is not the real NXT."""
+        return bus_only(usb_host.system_backend()).as_dict()
+
+    def check_ready(self, target: PlantConfig) -> None:
+        """A realtime run on an NXT plant starts only when the chain to the brick is whole: Conflict naming the
+        problem, its cause and its fix otherwise (nothing changed).  The caller holds the service's lock."""
+        if target.kind == "sim":
+            return
+        if target.kind == self.plant.config.kind:
+            d = self.fresh()
+        elif target.kind == "nxt":                 # (a run asked for on another plant: its brick, looked at first)
+            d = diagnose(usb_host.system_backend(), target.wiring, target.brick)
+        else:
+            return                                 # an emulated brick is started for the run: its start tells
+        if not d.ready:
+            raise Conflict(f"the NXT is not ready: {d.words()} (GET /api/plant has the whole diagnosis; `nxt-balance "
+                           f"doctor` the same)")
 
     def fresh(self) -> Diagnosis:
         """A diagnosis of now (the caller holds the service's lock and no run is active): the last one if it is

@@ -7,12 +7,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from sim.control_law import ControlLaw, DesignSpec, LoopContext
-from sim.discretize import discretize
-from sim.law_registry import design
-from sim.models import controllability_determinant, controllability_matrix, transfer_function
-from sim.robustness import Spread
-from sim.simulate import Disturbance
+from sim.kinds.control_law import ControlLaw, DesignSpec, LoopContext
+from sim.kinds.law_registry import design
+from sim.models.chain import controllability_determinant, controllability_matrix, transfer_function
+from sim.models.discretize import discretize
+from sim.studies.robustness import Spread
+from sim.studies.simulate import Disturbance
 
 from ..errors import Conflict, Unprocessable
 from ..hardware import PlantConfig
@@ -74,8 +74,8 @@ class Modeling:
     compute process while a run keeps its deadlines) and robustness estimates (seconds on both cores: not
     during a run)."""
 
-    def __init__(self, pool: ComputePool) -> None:
-        self.pool = pool
+    def __init__(self, pool: ComputePool | None = None) -> None:
+        self.pool = pool if pool is not None else ComputePool()
 
     def design(self, spec: DesignSpec, ctx: LoopContext) -> tuple[dict[str, Any], ControlLaw | None]:
         return self.pool.run(False, design, spec, ctx)

@@ -3,6 +3,7 @@ faults injected into it (the emulated brick: applied at once during a run, else 
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from ..errors import Conflict
@@ -81,13 +82,18 @@ class PlantOwner:
     def get_faults(self) -> dict[str, Any]:
         return {"plant": self.config.kind, **self.faults.model_dump()}
 
-    def set_faults(self, spec: FaultSpec, running: bool) -> None:
+    def set_faults(self, spec: FaultSpec, running: bool, publish_event: Callable[[dict[str, Any]], None]
+                   ) -> dict[str, Any]:
+        """Faults into the emulated brick (a running one at once; an idle one's next start takes them), told to
+        the run's clients as an event."""
         if self.config.kind != "emulated":
             raise Conflict(f"faults are injected into the emulated brick; the plant is {self.config.kind} "
                            "(PUT /api/plant {\"kind\": \"emulated\"} first)")
         self.faults = spec
         if self.hardware is not None and (running or not spec.active()):
             self.hardware.apply_faults(spec)
+        publish_event({"type": "faults", "message": f"faults injected: {spec.model_dump(exclude_defaults=True)}"})
+        return self.get_faults()
 
     def motors_off(self) -> None:
         if self.hardware is not None:

@@ -8,17 +8,22 @@ controller is of the recorded change's kind; others are listed as skipped.
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from sim.control_law import ControlLaw, DesignSpec, LoopContext
-from sim.law_registry import KINDS
+from sim.kinds.control_law import ControlLaw, DesignSpec, LoopContext
+from sim.kinds.law_registry import KINDS
 
 from ..errors import Conflict, Unprocessable
-from ..hardware import PlantConfig
+from ..hardware import PlantConfig, make_hardware
 from ..records import RunInfo, RunRequest
-from ..runs import RunStore
+from ..runs import RunManager, RunStore
+from .autotune import TuneJobs
+from .modeling import Modeling
+from .plant import PlantOwner
+from .tuning import Tuner
 
 
 def recorded_kind(gains: dict[str, float]) -> str:
@@ -131,3 +136,27 @@ def plan(info: RunInfo, store: RunStore, live: PlantConfig, measured_delay: floa
                 "replay": {"of": info.id, "adjust": list(adjust) if adjust else None, "design": design is not None,
                            "skipped_changes": skipped}}
     return ReplayPlan(request, plant, ctx, law, tuple(changes), metadata)
+
+
+class Replays:
+    """Replays started as offline runs of their own, under the service's lock like any start."""
+
+    def __init__(self, lock: threading.RLock, runs: RunManager, plant: PlantOwner, tuner: Tuner,
+                 modeling: Modeling, autotune: TuneJobs) -> None:
+        self.lock, self.runs, self.plant, self.tuner = lock, runs, plant, tuner
+        self.modeling, self.autotune = modeling, autotune
+
+    def start(self, run_id: str, design: DesignSpec | None = None,
+              adjust: tuple[str, float] | None = None) -> RunInfo:
+        """Run ``run_id`` again with ``design`` (a candidate), ``adjust`` (a gain changed by a percentage) or its
+        own recorded controller, on the live profile's model."""
+        runs = self.runs
+        the_plan = plan(runs.store.info(run_id), runs.store, self.plant.config, runs.measured_delay,
+                        self.tuner.last_of_kind, self.modeling.candidate, design, adjust)
+        with self.lock:
+            runs.check_startable()
+            self.autotune.check_no_job("a replay")
+            runs.check_request(the_plan.request, the_plan.plant, the_plan.law.sample_time)
+            return runs.start(the_plan.request, make_hardware(the_plan.plant, the_plan.law.sample_time),
+                              the_plan.plant, the_plan.ctx, the_plan.law, self.tuner.u_limit, lambda *_: None,
+                              the_plan.law_changes, the_plan.metadata)

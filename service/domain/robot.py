@@ -1,4 +1,4 @@
-"""The live robot profile (sim/profile.py): what the robot is, its file, and a journal of every change.
+"""The live robot profile (sim/physics/profile.py): what the robot is, its file, and a journal of every change.
 
 Designs, the shadow, simulations and the robustness estimate take the plant's physical parameters, which
 are the profile's (ServiceCore keeps them one).  A change is checked whole before anything moves; with a
@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sim.profile import RobotProfile
+from sim.physics.profile import RobotProfile
 
 from ..errors import Conflict, StorageFailure
 

@@ -1,7 +1,7 @@
 """The live controller and its journal: one commit path and one acceptance check for every controller kind.
 
 Every change (a design applied, a gain adjusted or set, PUT /api/controller, an undo, a plant's
-default) is a law of sim/control_law.py, checked on the loop that runs (the plant with its delay;
+default) is a law of sim/kinds/control_law.py, checked on the loop that runs (the plant with its delay;
 refused while unstable unless forced), journaled (before, after, when, which run and, once applied,
 at which sample), and handed to the active run at its next sample boundary or published to the
 clients between runs.
@@ -15,8 +15,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from sim.control_law import ControlLaw, LoopContext
-from sim.law_registry import default_kind
+from sim.kinds.control_law import ControlLaw, LoopContext
+from sim.kinds.law_registry import default_kind
 
 from ..errors import Conflict, Unprocessable, UnstableChange
 from ..runs import RunManager
@@ -171,7 +171,7 @@ class Tuner:
 
     def last_of_kind(self, kind: str, ctx: LoopContext) -> ControlLaw:
         """The last law of ``kind`` this service had, or that kind's default design on ``ctx``."""
-        from sim.law_registry import kind_of
+        from sim.kinds.law_registry import kind_of
         with self.lock:
             return self._last_of_kind.get(kind) or kind_of(kind).default(ctx)
 

@@ -62,7 +62,7 @@ class Teleop:
             if not self.allowed():
                 raise Conflict("this Foxglove server may not drive the robot (start with --foxglove-control)")
             speed, turn = twist(data)
-            self.core.drive(speed, turn, "foxglove")
+            self.core.driving.command(speed, turn, "foxglove")
         except (SimError, Conflict) as exc:
             self.refused += 1
             self._status(f"drive refused: {exc.field}: {exc.message}" if isinstance(exc, SimError) else

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from nxt_link import protocol as P
 from nxt_link.brick import Brick
-from sim.robustness import Spread
+from sim.studies.robustness import Spread
 
 BATTERY_REFUSE_MV = 6500      # below this the motors lose a fifth of their voltage: balancing is refused
 BATTERY_WARN_MV = int(Spread().battery_mv[0])   # the low end of the spread the default design is checked on

@@ -2,7 +2,7 @@
 
 A real NXT keeps running its motors when the host process that commanded them dies; only a telegram
 turns them off.  So that rehearsal is true to that, the service runs the emulated brick (nxt_link's
-EmulatedBrick with the robot of sim/nxt_robot.py) in a process of its own, and every process that talks
+EmulatedBrick with the robot of sim/physics/nxt_robot.py) in a process of its own, and every process that talks
 to it (the loop's, the service's for faults and for turning the motors off after the loop died) does so
 over the real USB code path: the emulated pyusb backend, whose device forwards each telegram here.
 
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from nxt_link.emulator import Unplugged
-from sim.profile import RobotProfile
+from sim.physics.profile import RobotProfile
 
 from .faults import FaultSpec
 
@@ -149,7 +149,7 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     """The brick's process: one thread per connection, every call under the brick's own lock."""
     import signal
 
-    from sim.warmup import warm_up
+    from sim.studies.warmup import warm_up
     # a real brick is outside the host: no signal to the service's process group (Ctrl-C, a closed terminal's
     # SIGHUP, a service manager's SIGTERM to the group) reaches it, so none may reach the emulated one
     os.setsid()

@@ -4,17 +4,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.control_law import LoopContext
 from sim.errors import ParameterError
-from sim.params import (
+from sim.kinds.control_law import LoopContext
+from sim.physics.params import (
     LinearReducedModel,
     PhysicalParams,
     linear_model_from_params,
     model_preset,
     robot_params,
 )
-from sim.plants import make_plant
-from sim.profile import RobotProfile, Wiring
+from sim.physics.plants import make_plant
+from sim.physics.profile import RobotProfile, Wiring
 
 PLANT_KINDS = ("sim", "emulated", "nxt")
 
@@ -25,16 +25,32 @@ class PlantConfig:
     fidelity: str = "full"            # sim only: reduced | full | nxt
     model: str = "table1"             # table1 | published (published: reduced fidelity only)
     input_mode: str | None = None     # v | u | volts (default per plant)
-    robot: dict[str, float] = field(default_factory=dict)     # physical parameters that differ from the
-    #                                   defaults (Table 1, the measured gearbox): the emulated or simulated
-    #                                   robot's physics, and on a real NXT the model of the robot one owns
     extra: dict[str, Any] = field(default_factory=dict)
-    # the live robot profile: its gyro and wiring (what the host reads where and how) and, for the emulated
-    # brick, the whole robot; its physical parameters are ``robot``'s (the service keeps the two one)
+    # the live robot profile, the one place the robot's physics is held: its physical parameters (the emulated
+    # or simulated robot's, and on a real NXT the model of the robot one owns), its gyro and wiring (what the
+    # host reads where and how); ``robot`` is derived from it
     profile: RobotProfile = field(default_factory=RobotProfile)
     # emulated only: the robot inside the brick when it is not the profile (a rehearsal; never shown)
     rehearsal: RobotProfile | None = None
     brick: str | None = None          # NXT plants: which brick, by name or serial, when several are plugged in
+
+    @staticmethod
+    def profile_for(live: RobotProfile, robot: dict[str, float] | None, model: str = "table1") -> RobotProfile:
+        """The profile a plant asked for with ``robot`` settings implies (sim/physics/profile.py's
+        ``with_robot_settings``: those values entered, every other physical parameter back at its default);
+        ``None`` keeps the live one.  Checked: a ParameterError names ``robot.NAME`` and its limit."""
+        if robot is None or robot == live.physics_changes():
+            return live
+        if model == "published" and robot:
+            raise ParameterError("robot", "the published model has no physical parameters to change (model table1)")
+        robot_params(robot)
+        return live.with_robot_settings(robot)
+
+    @property
+    def robot(self) -> dict[str, float]:
+        """The physical parameters that differ from the defaults (Table 1, the measured gearbox), from the
+        profile; none on the published model (it has no physics to take them)."""
+        return {} if self.model == "published" else self.profile.physics_changes()
 
     @property
     def mode(self) -> str:
@@ -53,14 +69,11 @@ class PlantConfig:
 
     def params(self) -> PhysicalParams | None:
         if self.model == "published":
-            if self.robot:
-                raise ParameterError("robot", "the published model has no physical parameters to change "
-                                              "(model table1)")
             return None
         return robot_params(self.robot)
 
     def loop_context(self, measured_delay: float | None = None) -> LoopContext:
-        """What a control law needs to know of this plant (sim/control_law.py): its sim/ model, its input
+        """What a control law needs to know of this plant (sim/kinds/control_law.py): its sim/ model, its input
         mode and, on NXT plants, the read-to-write delay measured there."""
         return LoopContext(self.linear_model(), self.params(), self.sim_fidelity, self.mode, self.kind == "sim",
                            measured_delay if self.kind != "sim" else None)
@@ -71,10 +84,7 @@ class PlantConfig:
 
     def brick_robot(self) -> RobotProfile:
         """The robot the emulated brick holds: the rehearsal's, else the one the profile describes."""
-        if self.rehearsal is not None:
-            return self.rehearsal
-        return self.profile.with_robot_settings(self.robot) if self.robot != self.profile.physics_changes() \
-            else self.profile
+        return self.rehearsal if self.rehearsal is not None else self.profile
 
     @property
     def wiring(self) -> Wiring:

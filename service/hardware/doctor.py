@@ -27,7 +27,7 @@ from nxt_link.usb_host import (
     no_backend,
     nothing_on_the_bus,
 )
-from sim.profile import SENSOR_NAMES, Wiring
+from sim.physics.profile import SENSOR_NAMES, Wiring
 
 from .brick_checks import BATTERY_FIX, MOTOR_NAMES, battery_verdict, identify_inputs, spin_motors
 

@@ -1,4 +1,4 @@
-"""An NXT plant whose brick is emulated: the robot of sim/nxt_robot.py (the simulated `nxt` plant's own)
+"""An NXT plant whose brick is emulated: the robot of sim/physics/nxt_robot.py (the simulated `nxt` plant's own)
 inside nxt_link's EmulatedBrick, reached over the real USB code path (the emulated pyusb backend).
 
 What it adds to a real brick is what only a rehearsal has: the robot is held and let go by the
@@ -13,8 +13,8 @@ from typing import Any, Protocol, cast
 
 from nxt_link.emulator import BrickConfig, EmulatedBrick
 from nxt_link.usb_backend import EmulatedUsbBackend
-from sim.nxt_robot import NxtRobot
-from sim.profile import RobotProfile
+from sim.physics.nxt_robot import NxtRobot
+from sim.physics.profile import RobotProfile
 
 from . import faults
 from .config import PlantConfig

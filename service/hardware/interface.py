@@ -34,7 +34,7 @@ class Measurement:
     gyro_offset: float | None = None          # counts: the tracked gyro offset, NXT plants
     battery_mv: float = math.nan              # NXT plants: the battery's last reading, mV
     tachos: tuple[int, int] | None = None     # NXT plants: (right, left) whole degrees, each as its wheel rolls
-    heading: float = math.nan                 # rad from the tachos (sim/odometry.py), > 0 turned left
+    heading: float = math.nan                 # rad from the tachos (sim/physics/odometry.py), > 0 turned left
     x: float = math.nan                       # m: the tachos' odometry in the plane the run started in
     y: float = math.nan
 

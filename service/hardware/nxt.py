@@ -3,7 +3,7 @@
 Each sample is the brick's control cycle split at the controller: ``read`` is
 ``Brick.read_sensors`` (the gyro and both wheels' tachos), ``write`` is
 ``Brick.drive_wheels`` (one telegram per wheel: the yaw loop drives them apart),
-five telegrams that benchmarks/bench_link.py times.  The host's estimate is sim/nxt_host.py's, the one
+five telegrams that benchmarks/bench_link.py times.  The host's estimate is sim/physics/nxt_host.py's, the one
 the simulated `nxt` plant runs.  With the default pyusb backend it talks to a real
 NXT; service/hardware/emulated.py gives it an emulated brick.
 """
@@ -21,11 +21,11 @@ from nxt_link.errors import NxtError
 from nxt_link.gyro import calibrate
 from nxt_link.transport import UsbTransport, looks_like_serial
 from nxt_link.usb_host import UsbProblem
-from sim.models import nxt_dynamics, voltage_for_wheel_acceleration
-from sim.nxt_host import NxtHostEstimator, offset_tracking_alpha
-from sim.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
-from sim.odometry import Odometry
-from sim.params import table1
+from sim.models.chain import nxt_dynamics, voltage_for_wheel_acceleration
+from sim.physics.nxt_host import NxtHostEstimator, offset_tracking_alpha
+from sim.physics.nxt_io import max_motor_voltage, mean_tacho, power_for_volts, volts_for_power
+from sim.physics.odometry import Odometry
+from sim.physics.params import table1
 
 from .config import PlantConfig
 from .faults import FaultSpec

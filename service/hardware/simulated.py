@@ -9,7 +9,7 @@ import math
 import threading
 from typing import Any
 
-from sim.plants import NxtPlant, Reading
+from sim.physics.plants import NxtPlant, Reading
 
 from .config import PlantConfig
 from .faults import FaultSpec
@@ -43,7 +43,7 @@ class SimulatedHardware:
     def read(self) -> Measurement:
         with self.lock:
             if self._started:
-                # in inner steps, as sim.simulate's sampled loop does: the very same plant calls, so a run
+                # in inner steps, as sim.studies.simulate's sampled loop does: the very same plant calls, so a run
                 # equals its offline prediction
                 inner = self.plant.inner_step
                 for _ in range(max(1, int(round(self.sample_time / inner)))):

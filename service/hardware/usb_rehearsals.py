@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from nxt_link.usb_backend import EmulatedUsbBackend, UsbHostFaults
-from sim.profile import Provenance, RobotProfile, Wiring
+from sim.physics.profile import Provenance, RobotProfile, Wiring
 
 from .emulated import LocalBrick
 

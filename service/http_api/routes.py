@@ -60,8 +60,8 @@ def status(c: ServiceCore = Depends(core)) -> dict[str, Any]:
 def get_plant(c: ServiceCore = Depends(core)) -> dict[str, Any]:
     """On an NXT plant, ``link`` is the diagnosis of the chain to the brick (what is found, the problem, its cause
     and fix); on any other, ``available.nxt`` says whether a real NXT is on USB, and if not why."""
-    info = c.plant_info()
-    bus = c.real_bus() if info["kind"] != "nxt" else info["link"]
+    info = c.link.plant_info()
+    bus = c.link.real_bus() if info["kind"] != "nxt" else info["link"]
     return {**info, "available": {"kinds": ["sim", "emulated", "nxt"], "fidelities": ["reduced", "full", "nxt"],
                                   "nxt_found": bool(bus and bus["bricks"]), "nxt": bus}}
 
@@ -86,7 +86,7 @@ def put_faults(body: FaultSpec, c: ServiceCore = Depends(core)) -> dict[str, Any
 @router.get("/robot", summary="The robot profile: every physical parameter with its unit and provenance, the "
                               "wiring, the bring-up check, the recent changes")
 def get_robot(c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.robot_info()
+    return c.robot_setup.info()
 
 
 @router.put("/robot", summary="Change the robot profile (between runs): parameters entered, or a whole TOML file")
@@ -96,7 +96,7 @@ def put_robot(body: RobotRequest, c: ServiceCore = Depends(core)) -> dict[str, A
 
 @router.post("/robot/undo", summary="Go back one change of the robot profile")
 def undo_robot(c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.undo_robot()
+    return c.robot_setup.undo()
 
 
 @router.post("/robot/experiments", status_code=201, response_model=RunInfo,
@@ -117,24 +117,24 @@ async def bring_up(body: BringUpRequest, c: ServiceCore = Depends(core)) -> dict
     prompt = BRING_UP_PROMPTS.get(body.step)
     if prompt:
         c.hub.publish("event", {"type": "bring_up", "message": prompt})
-    return await asyncio.to_thread(c.bring_up, body.step, body.robot_lying, body.reading_time())
+    return await asyncio.to_thread(c.robot_setup.bring_up, body.step, body.robot_lying, body.reading_time())
 
 
 @router.post("/robot/fit", summary="Fit the robot profile to recorded experiments (nothing changes until applied)")
 async def fit_robot(body: FitRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return await asyncio.to_thread(c.fit_robot, list(body.runs))
+    return await asyncio.to_thread(c.robot_setup.fit, list(body.runs))
 
 
 @router.post("/robot/fit/{fit_id}/apply", summary="Put a fit's values into the profile (journaled; undo: POST "
                                                   "/api/robot/undo), optionally redesigning the controller")
 def apply_fit(fit_id: str = PathParam(..., pattern=r"^\d{1,9}$"), body: ApplyFitRequest | None = None,
               c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.apply_fit(fit_id, body.redesign if body else False)
+    return c.robot_setup.apply_fit(fit_id, body.redesign if body else False)
 
 
 @router.post("/robot/redesign", summary="Design the balancer (applied) and the paper's PID on the live profile")
 def redesign(c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.redesign()
+    return c.designs.redesign()
 
 
 @router.get("/robot/profile.toml", summary="The robot profile as a file to keep (TOML)")
@@ -145,7 +145,7 @@ def robot_file(c: ServiceCore = Depends(core)) -> Response:
 
 @router.get("/model", summary="The current plant's model, discretization and controllability")
 def get_model(c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.model_info()
+    return c.designs.model_info()
 
 
 @router.post("/plant/disturb", summary="A push: the body rate jumps (simulated plants)")
@@ -156,7 +156,7 @@ def disturb(body: DisturbRequest, c: ServiceCore = Depends(core)) -> dict[str, A
 @router.put("/drive", summary="Drive while balancing: forward speed (m/s) and turn rate (rad/s, > 0 left); in force "
                            "for the dead-man time (GET /api/drive), then the references return to zero")
 def drive(body: DriveRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.drive(body.speed, body.turn, body.source)
+    return c.driving.command(body.speed, body.turn, body.source)
 
 
 @router.get("/drive", summary="Whether the live controller can drive, the limits, the dead-man time, the last command")
@@ -218,7 +218,7 @@ TuneId = PathParam(..., pattern=r"^tune-[0-9]{1,9}$", description="an auto-tune 
 @router.post("/tune", status_code=202, summary="Start an auto-tune job: the balancer's weights and T0 searched for the "
                                                "lowest robust cost (progress: \"tune\" messages on the WebSocket)")
 def start_tune(body: TuneRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.start_tune(commands.tune_settings(body or TuneRequest()))
+    return c.autotune.start(commands.tune_settings(body or TuneRequest())).as_dict(full=False)
 
 
 @router.get("/tune", summary="Every auto-tune job of this service, newest first (without their candidates)")
@@ -239,7 +239,7 @@ def cancel_tune(job_id: str = TuneId, c: ServiceCore = Depends(core)) -> dict[st
 @router.post("/tune/{job_id}/apply", summary="Make a candidate the live controller (journaled; undo: POST "
                                             "/api/controller/undo)")
 def apply_tune(body: TuneApplyRequest, job_id: str = TuneId, c: ServiceCore = Depends(core)) -> dict[str, Any]:
-    return c.apply_tune(job_id, body.candidate, body.force)
+    return c.designs.apply_tune(job_id, body.candidate, body.force)
 
 
 @router.post("/simulate", summary="Offline prediction of a candidate design on the current plant's model")

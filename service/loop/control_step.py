@@ -4,7 +4,7 @@ ros2_control's split: the hardware interface is read, the controller updates,
 the hardware is written.  The scheduler (scheduler.py) decides *when* a tick
 runs; this module decides *what* it does, so tests can drive it tick by tick and
 offline runs can drive it in simulated time.  The law is any kind of
-sim/control_law.py; nothing here knows which.
+sim/kinds/control_law.py; nothing here knows which.
 """
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.control_law import ControlLaw, Controller
-from sim.drive import DriveLimits, Driver
-from sim.excitation import Excitation
-from sim.nxt_io import max_motor_voltage
-from sim.nxt_robot import BATTERY_DEFAULT_MV
+from sim.control.drive import DriveLimits, Driver
+from sim.kinds.control_law import ControlLaw, Controller
+from sim.physics.nxt_io import max_motor_voltage
+from sim.physics.nxt_robot import BATTERY_DEFAULT_MV
+from sim.studies.excitation import Excitation
 
 from ..hardware import Hardware, Measurement
 
@@ -42,10 +42,10 @@ class StepConfig:
     u_limit: float | None
     fall_limit: float               # rad
     saturation_limit_s: float = SATURATION_LIMIT_S
-    excitation: Excitation | None = None     # an identification experiment's, in volts (sim/excitation.py)
+    excitation: Excitation | None = None     # an identification experiment's, in volts (sim/studies/excitation.py)
     pushes: tuple[tuple[int, float], ...] = ()                   # a replay's: (sample, rad/s), given before its read
     law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()   # a replay's: (sample, law, event)
-    drive_limits: DriveLimits = field(default_factory=DriveLimits)        # sim/drive.py: limits, dead-man
+    drive_limits: DriveLimits = field(default_factory=DriveLimits)        # sim/control/drive.py: limits, dead-man
     drives: tuple[tuple[int, float, float], ...] = ()    # a replay's: (sample, speed, turn) in force from then on
 
     @property
@@ -66,7 +66,7 @@ class LoopEnd:
 @dataclass
 class DriveSample:
     """Driving at one sample: the command in force (zero once the dead-man time has passed) and the references
-    the controller tracked (sim/drive.py)."""
+    the controller tracked (sim/control/drive.py)."""
 
     command_speed: float          # m/s, as last commanded
     command_turn: float           # rad/s

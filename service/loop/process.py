@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.control_law import ControlLaw
-from sim.drive import DriveLimits
+from sim.control.drive import DriveLimits
+from sim.kinds.control_law import ControlLaw
 
 from ..hardware import HardwareError
 from .control_step import LoopEnd, Tick
@@ -38,7 +38,7 @@ HEARTBEAT_TIMEOUT = 0.5      # s without one before the loop ends the run on its
 PUMP_PERIOD = 0.001          # s between the pump's looks at the shared block
 MOTORS_OFF_WAIT = 0.5       # s an emergency stop waits for the loop's process to confirm the motors are off
 REPLY_TIMEOUT = 30.0         # s a command waits for its answer (prepare calibrates: ~0.2 s)
-PRELOAD = ["service.loop.worker", "service.hardware", "sim.warmup"]
+PRELOAD = ["service.loop.worker", "service.hardware", "sim.studies.warmup"]
 
 
 class LoopProcess:

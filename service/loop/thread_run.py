@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from sim.control_law import ControlLaw
-from sim.drive import DriveLimits
+from sim.control.drive import DriveLimits
+from sim.kinds.control_law import ControlLaw
 
 from ..hardware import Hardware
 from .clock import Clock

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sim.control_law import ControlLaw
-from sim.drive import DriveLimits
-from sim.excitation import Excitation
+from sim.control.drive import DriveLimits
+from sim.kinds.control_law import ControlLaw
+from sim.studies.excitation import Excitation
 
 from ..hardware import Hardware, HardwareError, PlantConfig, make_hardware
 from ..hardware.lifetime import process_alive
@@ -52,8 +52,8 @@ class RunSpec:
     brick: tuple[str, bytes] | None          # the emulated brick's process: (address, authkey)
     path: str                                # the run's MCAP file (finished here only if the service died)
     service_pid: int
-    excitation: Excitation | None = None     # an identification experiment's (sim/excitation.py)
-    drive_limits: DriveLimits = field(default_factory=DriveLimits)   # sim/drive.py: limits and the dead-man
+    excitation: Excitation | None = None     # an identification experiment's (sim/studies/excitation.py)
+    drive_limits: DriveLimits = field(default_factory=DriveLimits)   # sim/control/drive.py: limits and the dead-man
 
 
 class LoopWorker:
@@ -282,7 +282,7 @@ def main(conn: Any, ring_name: str, heartbeat_timeout: float) -> None:
     # (the watchdog, the sender) preempted by the busy service while it holds the interpreter lock would
     # hold up the loop thread behind it (measured: 7 missed deadlines in 60 s at T0 = 2 ms under load)
     raise_priority()
-    from sim.warmup import warm_up
+    from sim.studies.warmup import warm_up
     warm_up()                                         # compiled code loaded before the first tick
     ring = SampleRing.attach(ring_name)
     worker = LoopWorker(conn, ring, heartbeat_timeout)

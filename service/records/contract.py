@@ -14,8 +14,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from sim.excitation import Excitation
-from sim.law_registry import KINDS, gain_names
+from sim.kinds.law_registry import KINDS, gain_names
+from sim.studies.excitation import Excitation
 
 RUN_ID = re.compile(r"^[0-9]{8}-[0-9]{6}-[0-9a-f]{6}$")     # e.g. 20261213-101500-a1b2c3
 RUN_ID_PATTERN = RUN_ID.pattern
@@ -90,7 +90,7 @@ class TimingRecord(Record):
 
 class ShadowRecord(Record):
     """/pendulum/shadow: the design model in closed loop with a copy of the controller at sample k
-    (sim/shadow.py), beside the measured run."""
+    (sim/studies/shadow.py), beside the measured run."""
 
     k: int
     t: float
@@ -119,7 +119,7 @@ class _ControllerChange(Record):
 
 
 # /pendulum/controller: gains in force from sample k on.  One optional field per gain of every registered
-# controller kind (sim/law_registry.py): a new kind's gains join the record, its schema and the file.
+# controller kind (sim/kinds/law_registry.py): a new kind's gains join the record, its schema and the file.
 _GAIN_FIELDS: dict[str, Any] = {name: (float | None, None) for name in gain_names()}
 ControllerRecord: type[Record] = create_model("ControllerRecord", __base__=_ControllerChange, **_GAIN_FIELDS)
 ControllerRecord.__doc__ = "/pendulum/controller: the gains in force from sample k on (the live kind's)."
@@ -135,7 +135,7 @@ class RunRequest(BaseModel):
     duration: float | None = Field(None, description="s; null = until stopped")
     fall_limit: float = Field(math.radians(45.0), description="rad")
     realtime: bool = Field(True, description="false: simulated time, as fast as the machine goes")
-    excitation: Excitation | None = Field(None, description="an identification experiment (sim/excitation.py)")
+    excitation: Excitation | None = Field(None, description="an identification experiment (sim/studies/excitation.py)")
     replay_of: str | None = Field(None, description="a replay: the recorded run it re-simulates")
     pushes: tuple[tuple[int, float], ...] = Field((), description="a replay: (sample, rad/s) pushes to give")
     drives: tuple[tuple[int, float, float], ...] = Field((), description="a replay: (sample, m/s, rad/s) drive "

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.batch import region_of_attraction
-from sim.design import PoleSpec, design_discrete
-from sim.plants import make_plant
-from sim.simulate import simulate_sampled
+from sim.control.design import PoleSpec, design_discrete
+from sim.physics.plants import make_plant
+from sim.studies.batch import region_of_attraction
+from sim.studies.simulate import simulate_sampled
 
 from .numbers import PHI0, T0, U_LIMIT, Report
 

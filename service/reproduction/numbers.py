@@ -12,8 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.batch import region_of_attraction, simulate_batch
-from sim.design import (
+from sim.control.design import (
     PoleSpec,
     closed_loop_poles_continuous,
     closed_loop_poles_discrete,
@@ -21,14 +20,15 @@ from sim.design import (
     design_discrete,
     solve_discrete_gains,
 )
-from sim.discretize import discretize, zoh_scipy
-from sim.gains import ContinuousGains, DiscreteGains
-from sim.linear import continuous_response, discrete_response, predicted_metrics
-from sim.models import controllability_determinant, controllability_determinant_no_jphi
-from sim.params import linear_model_from_params, model_preset, table1
-from sim.plants import make_plant
-from sim.poles import is_stable, s_to_z
-from sim.simulate import simulate_sampled
+from sim.control.gains import ContinuousGains, DiscreteGains
+from sim.control.poles import is_stable, s_to_z
+from sim.models.chain import controllability_determinant, controllability_determinant_no_jphi
+from sim.models.discretize import discretize, zoh_scipy
+from sim.physics.params import linear_model_from_params, model_preset, table1
+from sim.physics.plants import make_plant
+from sim.studies.batch import region_of_attraction, simulate_batch
+from sim.studies.linear import continuous_response, discrete_response, predicted_metrics
+from sim.studies.simulate import simulate_sampled
 
 T0 = 0.1
 PHI0 = math.radians(0.6)            # the paper's initial lean, 0.6 deg
@@ -331,11 +331,11 @@ def _on_the_robot(rep: Report, p, t1) -> dict[str, Any]:
     """The paper's PID and the balancing controller on the `nxt` physics (motors, sensors, link delay), on the
     ideal gearbox the design model assumes and on the robot as it is (gear play, dry friction, battery sag:
     docs/physics.md): 60 s from a 2 deg lean with a push at 30 s, and how often each stays up for 30 s."""
-    from sim.balance import design_lqr
-    from sim.nxt_host import offset_tracking_alpha
-    from sim.plants import NxtConfig
-    from sim.robustness import estimate
-    from sim.simulate import Disturbance, simulate_balance
+    from sim.control.balance import design_lqr
+    from sim.physics.nxt_host import offset_tracking_alpha
+    from sim.physics.plants import NxtConfig
+    from sim.studies.robustness import estimate
+    from sim.studies.simulate import Disturbance, simulate_balance
     push = Disturbance(*ROBOT_PUSH)
     alpha = offset_tracking_alpha(ROBOT_T0)
     pid = design_discrete(t1, PoleSpec(zeta=0.707, wn=5.0), sample_time=ROBOT_T0).gains

@@ -9,13 +9,14 @@ import math
 from dataclasses import replace
 from typing import Any
 
-from sim.autotune import CostWeights, SearchSpace, TuneSettings
-from sim.control_law import ControlLaw, DesignSpec
-from sim.gains import DiscreteGains
-from sim.pid_law import PidLaw
-from sim.robustness import Spread
+from sim.control.gains import DiscreteGains
+from sim.kinds.control_law import ControlLaw, DesignSpec
+from sim.kinds.pid_law import PidLaw
+from sim.studies.autotune import CostWeights, SearchSpace, TuneSettings
+from sim.studies.robustness import Spread
 
 from ..domain import JournalEntry, PreviewSpec, ServiceCore
+from ..domain.identification import experiment_request
 from ..errors import Unprocessable
 from ..hardware import PlantConfig
 from ..records import RunInfo, RunRequest
@@ -39,45 +40,43 @@ PID_GAINS = ("q0", "q1", "q2", "gamma")       # the fields of a PID given by its
 def robot(core: ServiceCore, body: RobotRequest) -> dict[str, Any]:
     """PUT /api/robot: a whole profile (TOML) and/or parameters entered."""
     from sim.errors import ParameterError
-    from sim.profile import RobotProfile
+    from sim.physics.profile import RobotProfile
     if body.toml is not None:
         if body.parameters:
             raise ParameterError("parameters", "give either a whole profile (toml) or parameters, not both")
         profile = RobotProfile.from_toml(body.toml)
-        return core.change_robot(profile if body.name is None else replace(profile, name=body.name), "put",
+        return core.robot_setup.change(profile if body.name is None else replace(profile, name=body.name), "put",
                                  body.note or "a whole profile (PUT /api/robot)")
     if not body.parameters and body.name is None:
         raise ParameterError("parameters", "give at least one parameter to change (or a name, or toml)")
-    return core.set_robot_parameters(dict(body.parameters), body.note, body.name)
+    return core.robot_setup.set_parameters(dict(body.parameters), body.note, body.name)
 
 
 EXPERIMENT_DEFAULTS = {"motor_test": (6.0, 0.15, 40.0), "balance_prbs": (0.3, 0.05, 60.0)}
 
 
 def experiment(core: ServiceCore, body: ExperimentRequest) -> RunInfo:
-    from sim.excitation import Excitation
+    from sim.studies.excitation import Excitation
     amplitude, bit_time, duration = EXPERIMENT_DEFAULTS[body.kind]
     excitation = Excitation(body.kind, body.amplitude or amplitude, body.bit_time or bit_time,
                             body.duration or duration, body.seed)
-    return core.start_experiment(excitation, body.robot_lying)
+    return core.start_run(experiment_request(excitation, core.plant.config.kind, core.tuner.law, body.robot_lying))
 
 
 def replay(core: ServiceCore, run_id: str, body: ReplayRequest) -> RunInfo:
     if body.design is not None and body.adjust is not None:
         raise Unprocessable("design", "give either a design or an adjust, not both")
     adjust = (body.adjust.gain, body.adjust.percent) if body.adjust is not None else None
-    return core.replay(run_id, design_spec(body.design) if body.design is not None else None, adjust)
+    return core.replays.start(run_id, design_spec(body.design) if body.design is not None else None, adjust)
 
 
 def plant_config(body: PlantRequest, core: ServiceCore) -> PlantConfig:
-    """The plant asked for; without ``robot`` the live profile's physics (a change of plant kind is not a
-    change of robot: a profile loaded from a file must survive the dashboard's plant switch)."""
-    if body.robot is not None:
-        robot = dict(body.robot)
-    else:                                    # (the published preset has no physics to take them)
-        robot = {} if body.model == "published" else core.robot.profile.physics_changes()
+    """The plant asked for; without ``robot`` the live profile (a change of plant kind is not a change of robot:
+    a profile loaded from a file must survive the dashboard's plant switch)."""
+    robot = dict(body.robot) if body.robot is not None else None
     return PlantConfig(kind=body.kind, fidelity=body.fidelity if body.kind == "sim" else "nxt", model=body.model,
-                       input_mode=body.input_mode, robot=robot)
+                       input_mode=body.input_mode,
+                       profile=PlantConfig.profile_for(core.robot.profile, robot, body.model))
 
 
 def design_spec(body: DesignRequest) -> DesignSpec:
@@ -121,7 +120,7 @@ def adjust(c: ServiceCore, body: AdjustRequest, source: str = "adjust") -> dict[
 
 
 def design(c: ServiceCore, body: DesignRequest) -> dict[str, Any]:
-    return c.design(design_spec(body), body.apply, body.force)
+    return c.designs.design(design_spec(body), body.apply, body.force)
 
 
 def simulate(c: ServiceCore, body: SimulateRequest) -> dict[str, Any]:
@@ -139,7 +138,7 @@ def simulate(c: ServiceCore, body: SimulateRequest) -> dict[str, Any]:
         law = PidLaw(DiscreteGains(**given), body.sample_time or c.tuner.law.sample_time)
     elif body.sample_time is not None and body.sample_time != c.tuner.law.sample_time:
         law = c.tuner.law.with_sample_time(body.sample_time, c.context())
-    return c.preview(law, spec)
+    return c.designs.preview(law, spec)
 
 
 def tune_settings(body: TuneRequest) -> TuneSettings:
@@ -152,4 +151,4 @@ def tune_settings(body: TuneRequest) -> TuneSettings:
 def robustness(c: ServiceCore, body: RobustnessRequest) -> dict[str, Any]:
     candidate = candidate_spec(body.design) if body.design is not None else None
     spread = Spread.parse(body.spread) if body.spread is not None else None      # (checked: 422 naming the entry)
-    return c.robustness(body.runs, body.duration, body.seed, candidate, spread)
+    return c.designs.robustness(body.runs, body.duration, body.seed, candidate, spread)

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from sim.law_registry import KINDS, gain_names
+from sim.kinds.law_registry import KINDS, gain_names
 
 
 def _one_of(choices: tuple[str, ...]) -> Callable[[str], str]:
@@ -154,7 +154,7 @@ class RobustnessRequest(Strict):
 
 
 class TuneCostRequest(Strict):
-    """The robust cost's weights (sim/autotune.py CostWeights)."""
+    """The robust cost's weights (sim/studies/autotune.py CostWeights)."""
     fell: float = Field(100.0, ge=0, le=1e6, description="per unit fraction of robots that fall")
     p95_phi_deg: float = Field(1.0, ge=0, le=1e6, description="per degree of p95 |phi|")
     p99_volts: float = Field(0.25, ge=0, le=1e6, description="per volt of p99 |V|")

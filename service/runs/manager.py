@@ -6,9 +6,11 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from sim.control_law import ControlLaw, LoopContext
-from sim.drive import DriveLimits
+from sim.control.drive import DriveLimits
+from sim.kinds.control_law import ControlLaw, LoopContext
+from sim.physics.params import table1
 
+from .. import __version__
 from ..errors import Conflict, StorageFailure, Unprocessable
 from ..hardware import Hardware, HardwareError, PlantConfig
 from ..loop.process import LoopProcess
@@ -20,6 +22,15 @@ from .store import RunStore
 
 MAX_OFFLINE_SAMPLES = 360_000   # one hour at 10 ms: a few seconds of computing
 STOP_WAIT = 10.0                # s a stop waits for the run to finish its file
+
+
+def run_metadata(plant: PlantConfig, law: ControlLaw) -> dict[str, dict[str, Any]]:
+    """What a run's file says of the software, its controller and the model it ran on."""
+    linear, params = plant.linear_model(), plant.params()
+    return {"software": {"name": "nxt-balance", "version": __version__},
+            "controller": {"kind": law.kind, **law.gains(), "design": law.describe()},
+            "model": {"preset": plant.model, "a21": linear.a21, "b2": linear.b2},
+            **({"parameters": params.as_record()} if params is not None else {})}
 
 
 class RunManager:
@@ -35,7 +46,7 @@ class RunManager:
         self.sink_factories: list[SinkFactory] = []  # front ends beyond REST (Foxglove live) take records too
         self.on_finished: Callable[[RunSession], None] | None = None
         self.lock = threading.RLock()
-        self.drive_limits = DriveLimits()          # sim/drive.py: each new run's (service/domain/driving.py sets it)
+        self.drive_limits = DriveLimits()          # each new run's (service/domain/driving.py sets it)
         store.active_info = self.info
 
     # -- checks (before anything changes) -----------------------------------------------------------
@@ -66,10 +77,13 @@ class RunManager:
 
     # -- start, stop, push ------------------------------------------------------------------------
     def start(self, request: RunRequest, hw: Hardware, plant: PlantConfig, ctx: LoopContext, law: ControlLaw,
-              u_limit: float | None, metadata: dict[str, dict[str, Any]], geometry: tuple[float, float],
-              on_law_applied: Callable[[int, int], None],
-              law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = ()) -> RunInfo:
-        """Calibrate, record and run (the caller checked with ``check_startable`` and ``check_request``)."""
+              u_limit: float | None, on_law_applied: Callable[[int, int], None],
+              law_changes: tuple[tuple[int, ControlLaw, dict[str, Any]], ...] = (),
+              metadata: dict[str, dict[str, Any]] | None = None) -> RunInfo:
+        """Calibrate, record and run (the caller checked with ``check_startable`` and ``check_request``); the
+        file's metadata is ``run_metadata``'s with ``metadata`` over it."""
+        metadata = {**run_metadata(plant, law), **(metadata or {})}
+        geometry = plant.params() or table1()          # the odometry's wheel radius and half track
         with self.lock:
             run_id = self.store.new_id()
             session = RunSession(run_id, self.store.path(run_id), request, hw, plant, ctx,
@@ -80,7 +94,7 @@ class RunManager:
             session.drive_limits = self.drive_limits
             estops = self.estops
             try:
-                session.start(metadata, geometry, cancelled=lambda: self.estops != estops)
+                session.start(metadata, (geometry.R, geometry.L), cancelled=lambda: self.estops != estops)
             except HardwareError as exc:
                 raise Conflict(str(exc)) from exc
             except RecordingError as exc:

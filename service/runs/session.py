@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from sim.control_law import ControlLaw, LoopContext
-from sim.drive import DriveLimits
+from sim.control.drive import DriveLimits
+from sim.kinds.control_law import ControlLaw, LoopContext
 
 from ..hardware import Hardware, HardwareError, PlantConfig
 from ..loop import Clock, LoopEnd, SimulatedClock, StepConfig, Tick, TickTiming, WallClock

@@ -5,9 +5,9 @@ from typing import Any
 
 import numpy as np
 
-from sim.control_law import ControlLaw, LoopContext
 from sim.errors import SimError
-from sim.metrics import response_metrics
+from sim.kinds.control_law import ControlLaw, LoopContext
+from sim.studies.metrics import response_metrics
 
 from ..loop import Timing
 

@@ -1,0 +1,109 @@
+"""Setting the robot up: the live profile changed through one path (checked, saved, the plant's model changed,
+journaled, undoable) by the parameters a person enters, a fit to recorded experiments, or a bring-up step.
+
+Every change happens between runs under the service's lock; a bring-up step drives the motors outside any run,
+and an emergency stop meanwhile ends it, motors off (commissioning.py).
+"""
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from sim.physics.profile import Provenance, RobotProfile
+
+from ..errors import Conflict, Unprocessable
+from ..hardware import NxtHardware, PlantConfig
+from ..runs import RunManager, RunStore
+from . import commissioning
+from .identification import Identification
+from .link_watch import LinkWatch
+from .plant import PlantOwner
+from .robot import RobotOwner
+
+
+class RobotSetup:
+    def __init__(self, lock: threading.RLock, runs: RunManager, robot: RobotOwner, plant: PlantOwner,
+                 link: LinkWatch, store: RunStore, sample_time: Callable[[], float],
+                 replace_plant: Callable[[PlantConfig], None], changed: Callable[[], None],
+                 redesign: Callable[[], dict[str, Any]]) -> None:
+        """``replace_plant``: the facade's one way to a new plant config (the live controller follows);
+        ``changed``: tell the clients; ``redesign``: the controller designed on the live profile."""
+        self.lock, self.runs, self.robot, self.plant, self.link = lock, runs, robot, plant, link
+        self.identification, self.sample_time = Identification(store), sample_time
+        self.replace_plant, self.changed, self.redesign = replace_plant, changed, redesign
+
+    def info(self) -> dict[str, Any]:
+        return self.robot.info()
+
+    def change(self, profile: RobotProfile, source: str, note: str) -> dict[str, Any]:
+        """Make ``profile`` the live one: checked, saved to the profile file, the plant's model changed, journaled;
+        nothing changes when any step before the last fails."""
+        with self.lock:
+            self.runs.check_idle("the robot profile can be changed")
+            before = self.robot.profile
+            config = replace(self.plant.config, profile=profile)
+            config.validate()
+            self.robot.save(profile)
+            self.replace_plant(config)
+            entry = self.robot.record(before, profile, source, note)
+        self.changed()
+        return {"profile": self.robot.info(), "change": entry.as_dict() if entry else None}
+
+    def set_parameters(self, changes: dict[str, Any], note: str = "", name: str | None = None) -> dict[str, Any]:
+        profile = self.robot.profile.with_values(changes, Provenance("user", note or "PUT /api/robot"))
+        if name is not None:
+            profile = replace(profile, name=name)
+        return self.change(profile, "put", note or "PUT /api/robot")
+
+    def undo(self) -> dict[str, Any]:
+        with self.lock:
+            entry = self.robot.last_undoable()
+            out = self.change(entry.before, "undo", f"undo of change {entry.id} ({entry.source})")
+            self.robot.undone()
+            return out
+
+    def fit(self, run_ids: list[str]) -> dict[str, Any]:
+        """Fit the profile to recorded experiments (kept under an id; the profile changes when applied).  Not
+        during a run: a balancing fit takes both cores for seconds, the loop's (and the emulated brick's)."""
+        self.runs.check_idle("a fit")
+        return self.identification.fit(run_ids, self.robot.profile)
+
+    def apply_fit(self, fit_id: str, redesign: bool = False) -> dict[str, Any]:
+        """A fit's values into the profile (identified, with their runs and intervals; journaled, undoable),
+        then, if asked, the controller redesigned on it."""
+        profile = self.robot.profile
+        for result in self.identification.get(fit_id):
+            profile = result.applied_to(profile)
+        out = self.change(profile, "identified", f"fit {fit_id}")
+        if redesign:
+            out["redesign"] = self.redesign()
+        return out
+
+    def bring_up(self, step: str, robot_lying: bool = False, seconds: float = 5.0,
+                 on_ready: Callable[[], None] = lambda: None) -> dict[str, Any]:
+        """One step of the bring-up check (commissioning.py), its findings into the profile's wiring and bring-up
+        result (journaled); an emergency stop meanwhile ends it, motors off."""
+        with self.lock:
+            self.runs.check_idle("the bring-up check")
+            kind = self.plant.config.kind
+            if kind == "sim":
+                raise Unprocessable("plant", "the bring-up check needs an NXT (--plant emulated or nxt)")
+            problem = self.link.reachable_problem()
+            if problem is not None:
+                raise Conflict(f"the NXT cannot be reached: {problem.found}: {problem.cause} Fix: {problem.fix}")
+            if step == "motors" and kind == "nxt" and not robot_lying:
+                raise Unprocessable("robot_lying", "lay the robot on its back, wheels free, then say so with "
+                                                   "robot_lying: true (each motor turns for a moment)")
+            hw = self.plant.hardware_for(self.sample_time())
+            assert isinstance(hw, NxtHardware)            # (the plant is an NXT: checked above)
+            estops = self.runs.estops
+            try:
+                profile, found = commissioning.run_step(step, hw, self.robot.profile, seconds,
+                                                        lambda: self.runs.estops != estops, on_ready)
+            finally:
+                self.plant.close_hardware()           # motors off; the link is the loop's again (a real NXT takes one)
+            out = self.change(profile, "bring_up", f"bring-up check: {step}")
+            out["found"] = found
+            return out

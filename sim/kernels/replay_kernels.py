@@ -1,0 +1,124 @@
+"""Compiled replays of recorded commands on the `nxt` physics (sim/physics/drivetrain.py), for the grey-box fits.
+
+They take the PWM the brick applied at each sample (whole percent, from the recorded volts and battery
+reading) and return what the sensors would have read.  Time is the brick's 1 ms tick (reference, section 6:
+the firmware handles one telegram per tick, and nxt_link/emulator.py paces them so): the cycle's first
+telegram reads the gyro at tick ``gyro_tick[k]`` (the state after that many ticks), the second the tacho
+one tick later (``TACHO_TICK``), the third sets the motors, whose duty acts from tick ``write_tick[k]``.
+Both come from when each sample's read really started and how long it took to the write (the recorded
+loop timing, sim/studies/identify.py ``Recording.ticks``): a read a tick late or a motor telegram a tick later is
+1 ms of a motor that accelerates the body by ~200 rad/s^2 per volt, which a replay on a fixed grid got
+wrong (a fit's values 10 % off on 10 % of such samples, against 1-5 % with them right).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from sim.jit import compiled, compiled_parallel
+from sim.physics.drivetrain import (
+    GAP,
+    MODE,
+    N_STATE,
+    OMEGA_M,
+    PHI,
+    PHI_DOT,
+    PSI_M,
+    STUCK,
+    THETA,
+    THETA_DOT,
+    robot_tick,
+)
+from sim.physics.dynamics import Vector
+
+TACHO_TICK = 1          # the tacho's telegram is handled one tick after the gyro's
+IntVector = Vector      # (int64 arrays: numba takes them as they come)
+
+
+@compiled
+def _run_to(c: Vector, x: Vector, until: int, ticks: int, duty: float, pending: float, pending_at: int,
+            voc_mv: float, tick: float) -> tuple[int, float, int]:
+    """Tick the state on to tick ``until``, the pending duty taking over from its tick on: (ticks, duty,
+    pending_at), -1 once the pending duty has landed."""
+    while ticks < until:
+        if pending_at >= 0 and ticks >= pending_at:
+            duty, pending_at = pending, -1
+        robot_tick(c, x, duty, voc_mv, tick)
+        ticks += 1
+    return ticks, duty, pending_at
+
+
+@compiled
+def lying_motor_angles(c: Vector, power: Vector, gyro_tick: IntVector, write_tick: IntVector, voc_mv: float,
+                       tick: float) -> Vector:
+    """The wheels-free motor test replayed: one wheel turned by its motor alone (sim/physics/drivetrain.py
+    lying_constants), from rest with the gear play centred.  Returns the motor side's angle, deg, at each
+    sample's tacho telegram (what the tacho counts, before the brick floors it)."""
+    n = power.shape[0]
+    out = np.empty(n)
+    x = np.zeros(N_STATE)
+    x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
+    duty = 0.0
+    pending, pending_at = 0.0, -1
+    ticks = gyro_tick[0]
+    for k in range(n):
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k] + TACHO_TICK, ticks, duty, pending, pending_at, voc_mv,
+                                          tick)
+        out[k] = math.degrees(x[PSI_M])
+        pending, pending_at = power[k] / 100.0, write_tick[k]
+    return out
+
+
+@compiled
+def balance_innovations(c: Vector, power: Vector, gyro_tick: IntVector, write_tick: IntVector, voc_mv: float,
+                        tick: float, gyro: Vector, tacho: Vector, gain: Vector, gyro_scale: float) -> Vector:
+    """A balancing run replayed as a one-step-ahead predictor: the `nxt` physics driven by the recorded PWM,
+    corrected after each sample by the sensors (``gain``: 5 x 2, rows phi, phi_dot, theta, theta_dot, gyro
+    bias; columns the gyro's and the tacho's innovation), so an unstable robot's replay stays on the record.
+    ``gyro``: counts less the host's offset, in the robot's sense; ``tacho``: whole degrees.  Returns the
+    innovations (n x 2: gyro counts, tacho degrees), what the model did not predict one sample ahead."""
+    n = power.shape[0]
+    out = np.empty((n, 2))
+    x = np.zeros(N_STATE)                      # upright at rest, where the run starts; the first second settles it
+    x[PSI_M] = math.radians(tacho[0] + 0.5)
+    x[THETA] = x[PSI_M]
+    x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
+    bias = 0.0
+    duty = 0.0
+    pending, pending_at = 0.0, -1
+    ticks = gyro_tick[0]
+    for k in range(n):
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k], ticks, duty, pending, pending_at, voc_mv, tick)
+        e_g = gyro[k] - (gyro_scale * math.degrees(x[PHI_DOT]) + bias)
+        ticks, duty, pending_at = _run_to(c, x, gyro_tick[k] + TACHO_TICK, ticks, duty, pending, pending_at, voc_mv,
+                                          tick)
+        e_t = tacho[k] - (math.degrees(x[PSI_M]) - 0.5)      # the brick floors the count: 0.5 deg low on average
+        out[k, 0], out[k, 1] = e_g, e_t
+        d_phi = gain[0, 0] * e_g + gain[0, 1] * e_t
+        d_phi_dot = gain[1, 0] * e_g + gain[1, 1] * e_t
+        d_theta = gain[2, 0] * e_g + gain[2, 1] * e_t
+        d_theta_dot = gain[3, 0] * e_g + gain[3, 1] * e_t
+        bias += gain[4, 0] * e_g + gain[4, 1] * e_t
+        x[PHI] += d_phi
+        x[PHI_DOT] += d_phi_dot
+        x[THETA] += d_theta
+        x[THETA_DOT] += d_theta_dot
+        x[PSI_M] += d_theta - d_phi                # the motor side keeps its place against the wheel
+        x[OMEGA_M] += d_theta_dot - d_phi_dot
+        x[STUCK] = 0.0                             # (re-decided at the next tick from the corrected state)
+        pending, pending_at = power[k] / 100.0, write_tick[k]
+    return out
+
+
+@compiled_parallel
+def balance_innovations_many(c: Vector, power: Vector, gyro_tick: IntVector, write_tick: IntVector, voc_mv: float,
+                             tick: float, gyro: Vector, tacho: Vector, gains: Vector, gyro_scale: float) -> Vector:
+    """``balance_innovations`` for each of several predictors' gains (m x 5 x 2), on the cores: m x n x 2."""
+    m = gains.shape[0]
+    out = np.empty((m, power.shape[0], 2))
+    for i in prange(m):
+        out[i] = balance_innovations(c, power, gyro_tick, write_tick, voc_mv, tick, gyro, tacho, gains[i],
+                                     gyro_scale)
+    return out
