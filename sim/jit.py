@@ -22,6 +22,12 @@ def compiled(fn: F) -> F:
     return cast(F, numba.njit(cache=True, error_model="numpy")(fn))
 
 
+def inlined(fn: F) -> F:
+    """As ``compiled``, and inlined into each compiled caller by numba itself (``inline="always"``): the one
+    definition of a formula that the scalar kernels and the lane kernels' branch-free loops both use (the loops
+    stay on the vector units only when no call is left in them)."""
+    return cast(F, numba.njit(cache=True, error_model="numpy", inline="always")(fn))
+
 
 def compiled_parallel(fn: F) -> F:
     """As ``compiled``, with ``prange`` loops spread over the cores, and without the GIL (a service

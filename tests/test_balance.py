@@ -152,7 +152,7 @@ def test_the_batch_kernel_runs_the_same_robot_as_the_step_by_step_plant(noisy, r
     with the gyro's noise and drift on too (the same counter-based draws, sim/physics/nxt_io.py); on the truer
     robot the balancer's gearbox part runs in both.  The kernel has no yaw (it steps the forward motion alone),
     so the robot here has two equal motors: with the default 4 % weaker one the plant's yaw loop steers it."""
-    from sim.kernels.batch_kernel import STAT_MAX_PHI, STAT_MAX_THETA
+    from sim.kernels.balance_host import STAT_MAX_PHI, STAT_MAX_THETA
     from sim.physics import drivetrain
     from sim.physics.nxt_robot import GyroConfig
     from sim.studies import robustness

@@ -13,39 +13,21 @@ import math
 import numpy as np
 from numba import prange
 
-from sim.control.balance import hybrid
-from sim.control.laws import balance_law, continuous_pid, pid_with_delay, saturate
+from sim.control.laws import continuous_pid, pid_with_delay, saturate
 from sim.jit import compiled, compiled_parallel
-from sim.physics.drivetrain import (
-    COULOMB,
-    GAP,
-    MODE,
-    N_CONSTANTS,
-    N_STATE,
-    PHI,
-    PHI_DOT,
-    PSI_M,
-    THETA,
-    THETA_DOT,
-    battery_terminal_mv,
-    robot_tick,
+from sim.kernels.balance_host import (
+    N_HOST,
+    N_STATS,
+    host_calibrate,
+    host_record,
+    host_sample,
+    host_stats,
+    host_tick,
+    law_bank,
+    queue_depth,
 )
+from sim.physics.drivetrain import GAP, MODE, N_STATE, PHI, PHI_DOT, PSI_M, THETA, THETA_DOT, robot_tick
 from sim.physics.dynamics import Vector, accelerations, rk4
-from sim.physics.nxt_io import (
-    battery_reading_mv,
-    counts_to_rate,
-    drifted_offset,
-    first_tick_at_or_after,
-    gyro_counts,
-    max_motor_voltage,
-    power_for_volts,
-    queue_pop,
-    queue_push,
-    tacho_count,
-    track_offset,
-    trapezoid,
-    wheel_angle,
-)
 
 Matrix = Vector
 
@@ -117,8 +99,6 @@ def run_continuous(kind: int, p: Vector, kp: float, ki: float, kd: float, lim: f
 
 
 # --------------------------------------------------------------------------- the balancing controller on the nxt plant
-STAT_MAX_PHI, STAT_P95_PHI, STAT_MAX_THETA, STAT_P99_VOLTS, STAT_GAP, STAT_COULOMB = 0, 1, 2, 3, 4, 5
-N_STATS = 6
 
 
 @compiled_parallel
@@ -129,18 +109,11 @@ def run_balance_batch(robot: Matrix, battery_mv: Vector, delay: Vector, offset_e
                       gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
                       land: int) -> tuple[Vector, Matrix, Matrix]:
     """The balancing controller (sim/control/controllers.py's BalanceController: sim/control/laws.py
-    ``balance_law``, or with
-    ``gearbox`` sim/control/balance/hybrid.py ``quiet_balance_law``) on N `nxt` robots, step for step what
-    sim/physics/plants.py's NxtPlant does inside sim/studies/simulate.py's sampled loop, through the same compiled chain
-    (sim/physics/nxt_io.py, sim/physics/drivetrain.py): the robot held while the host averages
-    ``calibration_samples`` gyro
-    readings (one per tick; ``offset_error`` is added to that mean: a calibration made off) and reads the
-    battery; then per sample the gyro counts (offset random walk, noise) and the tacho (the motor side of
-    the gear play), the host's offset tracking, trapezoid and wheel angle, the law, whole-percent PWM of the
-    battery as last read landing a link delay later at the next tick, the battery read again every
-    ``battery_period`` s in a telegram that follows a motor command, and the drivetrain one tick at a time.
-    The forward motion only: no yaw (sim/physics/yaw.py), so the motors' mean strength (in the robot's constants) is
-    all it sees of two unequal motors; NxtPlant with two equal motors is the same robot to 1e-9.
+    ``balance_law``, or with ``gearbox`` sim/control/balance/hybrid.py ``quiet_balance_law``) on N `nxt` robots,
+    step for step what sim/physics/plants.py's NxtPlant does inside sim/studies/simulate.py's sampled loop: the
+    host of sim/kernels/balance_host.py, the drivetrain one tick at a time.  The forward motion only: no yaw
+    (sim/physics/yaw.py), so the motors' mean strength (in the robot's constants) is all it sees of two unequal
+    motors; NxtPlant with two equal motors is the same robot to 1e-9.
 
     robot (N, 16): sim/physics/drivetrain.py constants; battery_mv (N,): the cells' open-circuit voltage; gyro
     (N, 5): offset, counts per deg/s, sign, noise, drift (the robot's GyroConfig); seeds: each robot's noise
@@ -166,111 +139,40 @@ def _balance_run(c: Vector, voc: float, delay: float, offset_error: float, gyro:
                  tick: float, samples: int, calibration_samples: int, drift_alpha: float, battery_period: float,
                  fall_limit: float, settle_after: float, gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix,
                  base: Vector, land: int, stats: Vector, final: Vector) -> float:
-    """One robot of run_balance_batch; fills stats and final, returns the time it fell (nan: it stayed up)."""
+    """One robot of run_balance_batch; fills stats and final, returns the time it fell (nan: it stayed up).
+    The host is sim/kernels/balance_host.py's, the robot sim/physics/drivetrain.py's ``robot_tick``."""
     sub = max(1, int(round(T / tick)))
-    depth = int(math.ceil(delay / T)) + 2
-    g_offset, g_scale, g_sign, g_noise, g_drift = gyro[0], gyro[1], gyro[2], gyro[3], gyro[4]
-    # the robot (sim/physics/nxt_robot.py), held for calibration
-    x = np.zeros(N_STATE)
+    x = np.zeros(N_STATE)                              # the robot (sim/physics/nxt_robot.py), held for calibration
     x[PHI], x[PSI_M] = phi0, -phi0
     x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
-    ticks = 0
-    true_offset, offset_tick = g_offset, 0
-    total = 0.0
-    for _ in range(calibration_samples):
-        true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
-        offset_tick = ticks
-        total += gyro_counts(true_offset, g_scale, g_sign, 0.0, g_noise, seed, ticks)
-        ticks += 1
-    terminal = battery_terminal_mv(c, voc, 0.0, 0.0)
-    ticks0 = ticks
-    # the host (sim/physics/nxt_host.py), and the battery as it reads it (sim/physics/plants.py NxtPlant._read_battery)
-    offset = total / calibration_samples + offset_error
-    battery = battery_reading_mv(terminal)
-    v_max = max_motor_voltage(battery)
-    battery_tick = ticks
-    battery_at = -1.0                                  # s: when a battery reading is due (< 0: none)
-    phi_hat, last_rate, last_t = phi0, 0.0, 0.0
+    hs = np.zeros(N_HOST)
+    depth = queue_depth(delay, T)
+    arrive_q, power_q = np.zeros(depth), np.zeros(depth)
     history = np.zeros(max(K.shape[0] - 5, lag, 1))
-    estimate = np.array([phi0, 0.0, 0.0, 0.0, 0.0])
-    n_hyp = hybrid.HYPOTHESES if gearbox else 1
-    C = np.zeros((n_hyp, N_CONSTANTS))
-    Z = np.zeros((n_hyp + 1, N_STATE))
-    B = np.zeros(n_hyp)
-    L = np.zeros(n_hyp)
-    mem = np.zeros(hybrid.N_MEM)
-    if gearbox:
-        hybrid.reset_law(C, Z, B, L, mem, base, g, history, phi0)
-    arrive_q = np.zeros(depth)
-    power_q = np.zeros(depth)
-    queued = 0
-    duty = 0.0
+    estimate = np.zeros(5)
+    C, Z, B, L, mem = law_bank(gearbox)
+    terminal = host_calibrate(hs, c, voc, gyro, seed, offset_error, phi0, calibration_samples, tick, gearbox, g,
+                              base, C, Z, B, L, mem, history, estimate)
+    ticks = ticks0 = calibration_samples
     t = 0.0
-    kept = 0
     phis = np.empty(samples)
     volts_seen = np.empty(samples)
-    max_phi = 0.0
-    max_theta = 0.0
     fell = math.nan
     for k in range(samples):
-        # read (NxtPlant.read): the robot's sample at this tick, the host's estimate from it
-        true_offset = drifted_offset(true_offset, g_drift, (ticks - offset_tick) * tick, seed, ticks)
-        offset_tick = ticks
-        raw = gyro_counts(true_offset, g_scale, g_sign, x[PHI_DOT], g_noise, seed, ticks)
-        tacho = tacho_count(x[PSI_M])
-        offset = track_offset(offset, raw, drift_alpha)
-        rate = counts_to_rate(raw, offset, g_scale, g_sign)
-        if k == 0:
-            phi_hat = trapezoid(phi_hat, rate, rate, 0.0)
-        else:
-            phi_hat = trapezoid(phi_hat, rate, last_rate, t - last_t)
-        last_rate, last_t = rate, t
-        # update
-        if gearbox:
-            u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C, Z, B, L, mem, history, phi_hat,
-                                               rate, wheel_angle(float(tacho), phi_hat), battery, tick, land,
-                                               0.0, 0.0, 0.0)
-        else:
-            u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate, history, phi_hat, rate,
-                                  wheel_angle(float(tacho), phi_hat), 0.0, 0.0, 0.0)
-        # write (NxtPlant.write): whole-percent PWM, arriving a link delay later; the battery read now and then
-        power = power_for_volts(u, v_max)
-        volts_seen[k] = abs(power) / 100.0 * v_max
-        queued = queue_push(arrive_q, power_q, queued, first_tick_at_or_after(ticks * tick + delay, tick), power)
-        if battery_at < 0 and (ticks - battery_tick) * tick >= battery_period - 1e-9:
-            battery_at = ticks * tick + delay          # its telegram follows the motor command's
-        # advance (NxtRobot.step), one tick at a time
-        for step in range(sub + 1):
-            if battery_at >= 0 and (ticks + 1) * tick > battery_at + 1e-12:
-                battery = battery_reading_mv(terminal)
-                v_max = max_motor_voltage(battery)
-                battery_tick = ticks
-                battery_at = -1.0
+        volts_seen[k] = host_sample(hs, k, ticks, t, x[PHI_DOT], x[PSI_M], gyro, seed, delay, drift_alpha,
+                                    battery_period, tick, K, Phi, Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg,
+                                    base, land, C, Z, B, L, mem, history, estimate, arrive_q, power_q)
+        for step in range(sub + 1):                    # advance (NxtRobot.step), one tick at a time
+            duty = host_tick(hs, ticks, tick, terminal, step == sub, arrive_q, power_q)
             if step == sub:
                 break
-            while queued > 0 and arrive_q[0] <= ticks:
-                duty = power_q[0]
-                queued = queue_pop(arrive_q, power_q, queued)
-            _applied, terminal = robot_tick(c, x, duty / 100.0, voc, tick)
+            _applied, terminal = robot_tick(c, x, duty, voc, tick)
             ticks += 1
         t = (ticks - ticks0) * tick
-        if t > settle_after:
-            phis[kept] = abs(x[PHI])
-            kept += 1
-            max_phi = max(max_phi, abs(x[PHI]))
-        max_theta = max(max_theta, abs(x[THETA]))
+        host_record(hs, k, t, x[PHI], x[THETA], settle_after, phis)
         if not abs(x[PHI]) <= fall_limit:
             fell = t
             break
-    done = k + 1 if samples > 0 else 0
-    stats[STAT_MAX_PHI] = max_phi
-    stats[STAT_MAX_THETA] = max_theta
-    if kept > 0:
-        stats[STAT_P95_PHI] = np.percentile(phis[:kept], 95.0)
-    if done > 0:
-        stats[STAT_P99_VOLTS] = np.percentile(volts_seen[:done], 99.0)
-    if gearbox:
-        w = int(mem[hybrid.M_WINNER])
-        stats[STAT_GAP], stats[STAT_COULOMB] = C[w, GAP], C[w, COULOMB]
+    host_stats(hs, phis, volts_seen, gearbox, C, mem, stats)
     final[0], final[1], final[2], final[3] = x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
     return fell

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from sim.jit import compiled, compiled_parallel
-from sim.physics.dynamics import REDUCED, Vector
+from sim.jit import compiled, compiled_parallel, inlined
+from sim.physics.dynamics import REDUCED, Vector, rk4_sum
 from sim.physics.vector_math import LANES, cos_block, sin_block
 
 Matrix = Vector
@@ -43,6 +43,24 @@ def _stage(kind: int, a: Vector, b: Vector, inv_b: Vector, c: Vector, mgl: Vecto
         delta = aj * bj - (cj * cos_j) ** 2                                                          # (17)
         forcing = u + cj * dj * dj * sj
         out[j] = (-cj * cos_j * forcing + mj * sj * aj) / delta
+
+
+@inlined
+def _stage_at(kind: int, a: Vector, b: Vector, inv_b: Vector, c: Vector, mgl: Vector, phi: Vector, s: Vector,
+              co: Vector, phi_dot: Vector, v: Vector, out: Vector) -> None:
+    """One RK4 stage at the lanes' angles ``phi``: their sines and cosines, then ``_stage``."""
+    sin_block(phi, s)
+    cos_block(phi, co)
+    _stage(kind, a, b, inv_b, c, mgl, s, co, phi_dot, v, out)
+
+
+@inlined
+def _points(phi: Vector, phi_dot: Vector, step: float, rate: Vector, acc: Vector, phi_out: Vector,
+            dot_out: Vector) -> None:
+    """An RK4 stage's point, lane by lane: phi + step * rate, phi_dot + step * acc."""
+    for j in range(phi.shape[0]):
+        phi_out[j] = phi[j] + step * rate[j]
+        dot_out[j] = phi_dot[j] + step * acc[j]
 
 
 @compiled
@@ -83,31 +101,17 @@ def _block(kind: int, plant: Matrix, gains: Matrix, x0: Matrix, first: int, W: i
             if alive[j]:
                 pk[j] = max(pk[j], abs(v))
             u2[j], u1[j], e2[j], e1[j] = u1[j], v, e1[j], e
-        for _ in range(sub):                                 # sim/physics/dynamics.py rk4, REDUCED / FULL_V branch
-            sin_block(phi, s)
-            cos_block(phi, co)
-            _stage(kind, a, b, inv_b, c, mgl, s, co, phi_dot, u, a1)
-            for j in range(W):
-                arg[j] = phi[j] + half * phi_dot[j]
-                d2[j] = phi_dot[j] + half * a1[j]
-            sin_block(arg, s)
-            cos_block(arg, co)
-            _stage(kind, a, b, inv_b, c, mgl, s, co, d2, u, a2)
-            for j in range(W):
-                arg[j] = phi[j] + half * d2[j]
-                d3[j] = phi_dot[j] + half * a2[j]
-            sin_block(arg, s)
-            cos_block(arg, co)
-            _stage(kind, a, b, inv_b, c, mgl, s, co, d3, u, a3)
-            for j in range(W):
-                arg[j] = phi[j] + h * d3[j]
-                d4[j] = phi_dot[j] + h * a3[j]
-            sin_block(arg, s)
-            cos_block(arg, co)
-            _stage(kind, a, b, inv_b, c, mgl, s, co, d4, u, a4)
-            for j in range(W):
-                phi[j] += sixth * (phi_dot[j] + 2.0 * (d2[j] + d3[j]) + d4[j])
-                phi_dot[j] += sixth * (a1[j] + 2.0 * (a2[j] + a3[j]) + a4[j])
+        for _ in range(sub):                                 # sim/physics/dynamics.py rk4, REDUCED / FULL_V branch:
+            _stage_at(kind, a, b, inv_b, c, mgl, phi, s, co, phi_dot, u, a1)   # its stages over the lanes
+            _points(phi, phi_dot, half, phi_dot, a1, arg, d2)
+            _stage_at(kind, a, b, inv_b, c, mgl, arg, s, co, d2, u, a2)
+            _points(phi, phi_dot, half, d2, a2, arg, d3)
+            _stage_at(kind, a, b, inv_b, c, mgl, arg, s, co, d3, u, a3)
+            _points(phi, phi_dot, h, d3, a3, arg, d4)
+            _stage_at(kind, a, b, inv_b, c, mgl, arg, s, co, d4, u, a4)
+            for j in range(W):                               # ... and its rk4_sum
+                phi[j] = rk4_sum(phi[j], sixth, phi_dot[j], d2[j], d3[j], d4[j])
+                phi_dot[j] = rk4_sum(phi_dot[j], sixth, a1[j], a2[j], a3[j], a4[j])
         for j in range(W):                                   # theta in closed form, the command held
             theta[j] += theta_dot[j] * duration + 0.5 * u[j] * duration * duration
             theta_dot[j] += u[j] * duration

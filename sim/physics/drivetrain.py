@@ -30,8 +30,8 @@ import math
 
 import numpy as np
 
-from sim.jit import compiled
-from sim.physics.dynamics import NXT, Vector, nxt_accelerations, nxt_constants, rk4
+from sim.jit import compiled, inlined
+from sim.physics.dynamics import NXT, Vector, nxt_accelerations, nxt_constants, rk4, rk4_sum
 from sim.physics.params import PhysicalParams
 from sim.physics.vector_math import cos, sin
 
@@ -81,17 +81,24 @@ def initial_state(phi0: float, phi_dot0: float, gap: float) -> Vector:
 
 
 # --------------------------------------------------------------------------- the pieces of motion
-@compiled
-def free_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float) -> tuple[float, float]:
-    """(phi_ddot, theta_ddot) of body and wheels with no torque through the gears (in the gap): the mass
-    matrix without the rotors, the wheel-floor friction only."""
-    a, b, c, mgl, fw = p[0], p[1], p[2], p[3], p[7]
-    s, co = sin(phi), cos(phi)
+# Each formula is written once, in a form given sin(phi) and cos(phi) and the constants one by one (``_sc``):
+# robot_tick's segments call it through the p-vector forms below, and sim/kernels/balance_lanes.py's branch-free
+# loops over lanes call it as it is (numba inlines it into both).
+@inlined
+def free_accelerations_sc(a: float, b: float, c: float, mgl: float, fw: float, s: float, co: float, phi_dot: float,
+                          theta_dot: float) -> tuple[float, float]:
     m11, m12, m22 = a, c * co, b
     r1 = -2 * fw * theta_dot + c * phi_dot * phi_dot * s
     r2 = mgl * s
     det = m11 * m22 - m12 * m12
     return (m11 * r2 - m12 * r1) / det, (m22 * r1 - m12 * r2) / det
+
+
+@compiled
+def free_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float) -> tuple[float, float]:
+    """(phi_ddot, theta_ddot) of body and wheels with no torque through the gears (in the gap): the mass
+    matrix without the rotors, the wheel-floor friction only."""
+    return free_accelerations_sc(p[0], p[1], p[2], p[3], p[7], sin(phi), cos(phi), phi_dot, theta_dot)
 
 
 @compiled
@@ -104,20 +111,25 @@ def _free_rk4(p: Vector, phi: float, phi_dot: float, theta: float, theta_dot: fl
     a3, b3 = free_accelerations(p, phi + 0.5 * h * d2, d3, w3)
     d4, w4 = phi_dot + h * a3, theta_dot + h * b3
     a4, b4 = free_accelerations(p, phi + h * d3, d4, w4)
-    return (phi + h / 6.0 * (phi_dot + 2.0 * (d2 + d3) + d4), phi_dot + h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4),
-            theta + h / 6.0 * (theta_dot + 2.0 * (w2 + w3) + w4), theta_dot + h / 6.0 * (b1 + 2.0 * (b2 + b3) + b4))
+    sixth = h / 6.0
+    return (rk4_sum(phi, sixth, phi_dot, d2, d3, d4), rk4_sum(phi_dot, sixth, a1, a2, a3, a4),
+            rk4_sum(theta, sixth, theta_dot, w2, w3, w4), rk4_sum(theta_dot, sixth, b1, b2, b3, b4))
+
+
+@inlined
+def stuck_motion_sc(a: float, b: float, c: float, mgl: float, alpha: float, fw: float, s: float, co: float,
+                    phi_dot: float, volts: float) -> tuple[float, float]:
+    r1 = 2 * alpha * volts - 2 * fw * phi_dot + c * phi_dot * phi_dot * s
+    r2 = -2 * alpha * volts + mgl * s
+    acc = (r1 + r2) / (a + b + 2 * c * co)
+    return acc, 0.5 * (r1 - (a + c * co) * acc)
 
 
 @compiled
 def stuck_motion(p: Vector, phi: float, phi_dot: float, volts: float) -> tuple[float, float]:
     """The drivetrain locked to the body by static friction: (the common angular acceleration, the friction
     torque per motor that keeps it locked).  The robot is one rigid body then; the motor's torque is internal."""
-    a, b, c, mgl, alpha, fw = p[0], p[1], p[2], p[3], p[5], p[7]
-    s, co = sin(phi), cos(phi)
-    r1 = 2 * alpha * volts - 2 * fw * phi_dot + c * phi_dot * phi_dot * s
-    r2 = -2 * alpha * volts + mgl * s
-    acc = (r1 + r2) / (a + b + 2 * c * co)
-    return acc, 0.5 * (r1 - (a + c * co) * acc)
+    return stuck_motion_sc(p[0], p[1], p[2], p[3], p[5], p[7], sin(phi), cos(phi), phi_dot, volts)
 
 
 @compiled
@@ -129,7 +141,14 @@ def _stuck_rk4(p: Vector, phi: float, phi_dot: float, volts: float, h: float) ->
     a3, _ = stuck_motion(p, phi + 0.5 * h * d2, d3, volts)
     d4 = phi_dot + h * a3
     a4, _ = stuck_motion(p, phi + h * d3, d4, volts)
-    return phi + h / 6.0 * (phi_dot + 2.0 * (d2 + d3) + d4), phi_dot + h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
+    sixth = h / 6.0
+    return rk4_sum(phi, sixth, phi_dot, d2, d3, d4), rk4_sum(phi_dot, sixth, a1, a2, a3, a4)
+
+
+@inlined
+def mesh_torque_sc(alpha: float, beta: float, rotor: float, volts: float, friction: float, phi_dot: float,
+                   theta_dot: float, phi_ddot: float, theta_ddot: float) -> float:
+    return alpha * volts - beta * (theta_dot - phi_dot) - friction - rotor * (theta_ddot - phi_ddot)
 
 
 @compiled
@@ -138,7 +157,93 @@ def mesh_torque(p: Vector, phi: float, phi_dot: float, theta_dot: float, volts: 
     forward): what the motor makes, less friction and what accelerates the rotor."""
     alpha, beta, rotor = p[5], p[6], p[ROTOR]
     phi_ddot, theta_ddot = nxt_accelerations(p, phi, phi_dot, theta_dot, volts - friction / alpha)
-    return float(alpha * volts - beta * (theta_dot - phi_dot) - friction - rotor * (theta_ddot - phi_ddot))
+    return float(mesh_torque_sc(alpha, beta, rotor, volts, friction, phi_dot, theta_dot, phi_ddot, theta_ddot))
+
+
+@inlined
+def stick_margins(static: float, alpha: float, volts: float, needed: float, mode: float) -> tuple[float, float]:
+    """Held by static friction, the torque ``needed`` to stay held: (static friction still holds, the mesh still
+    pushes), each > 0 while sticking may go on."""
+    return static - abs(needed), mode * (alpha * volts - needed)
+
+
+@inlined
+def flank_margin(gap: float, flank: float, psi: float, rel: float) -> float:
+    """In the gap: > 0 while the motor side (at psi) has not reached ``flank`` (+1 front, -1 back) of the gap
+    about the wheel's angle relative to the body (rel = theta - phi)."""
+    return 0.5 * gap - flank * (psi - rel)
+
+
+@inlined
+def contact_psi(theta: float, phi: float, mode: float, gap: float) -> float:
+    """The motor side's angle in contact on flank ``mode``."""
+    return theta - phi + mode * 0.5 * gap
+
+
+@inlined
+def slide_margin(friction: float, phi_dot: float, theta_dot: float) -> float:
+    """Sliding in contact against ``friction``: > 0 while the relative motion goes on (friction opposes it)."""
+    return (theta_dot - phi_dot) * _sign(friction)
+
+
+@inlined
+def sliding_friction(coulomb: float, static: float, omega: float) -> float:
+    """Coulomb friction against a relative motion omega != 0 (none without dry friction)."""
+    return coulomb * _sign(omega) if (coulomb > 0 or static > 0) else 0.0
+
+
+@inlined
+def rotor_direction(alpha: float, static: float, dry: bool, stuck: float, omega_m: float,
+                    volts: float) -> tuple[float, float]:
+    """In the gap at a segment's start: (which way the rotor turns, 0 at rest; the stuck flag after): a rotor at
+    rest breaks away when its torque passes static friction, one turning goes on its way."""
+    direction = 0.0
+    if stuck > 0:
+        if abs(alpha * volts) > static:
+            direction = _sign(volts)
+            stuck = 0.0
+    elif dry:
+        if omega_m != 0.0:
+            direction = _sign(omega_m)
+        elif abs(alpha * volts) > static:
+            direction = _sign(volts)
+        else:
+            stuck = 1.0
+    return direction, stuck
+
+
+@inlined
+def rotor_stop_time(alpha: float, beta: float, coulomb: float, rotor: float, dry: bool, omega_m: float, volts: float,
+                    direction: float) -> float:
+    """When the rotor alone, turning in ``direction``, stops (exact: it decelerates toward a rate of the other
+    sign); inf when it does not."""
+    if dry and direction != 0.0:
+        final = (alpha * volts - coulomb * direction) / beta
+        if final * direction < 0:
+            return (rotor / beta) * math.log((omega_m - final) / -final)
+    return math.inf
+
+
+@inlined
+def rotor_motion(alpha: float, beta: float, coulomb: float, rotor: float, omega0: float, volts: float,
+                 direction: float, tau: float) -> tuple[float, float]:
+    """The rotor alone (in the gap), turning in ``direction``: (its rate, the angle it turned) after tau s,
+    exact: J w' = alpha V - beta w - T_c direction."""
+    final = (alpha * volts - coulomb * direction) / beta
+    k = math.exp(-tau * beta / rotor)
+    return final + (omega0 - final) * k, final * tau + (omega0 - final) * (rotor / beta) * (1.0 - k)
+
+
+@inlined
+def terminal_mv_sc(r: float, rm: float, kb: float, i_idle: float, voc_mv: float, duty: float, omega_m: float) -> float:
+    numerator = voc_mv - 1000.0 * r * (i_idle + 2.0 * duty * (-0.625 * duty - kb * omega_m) / rm)
+    return numerator / (1.0 + r * 1.089 * 2.0 * duty * duty / rm)
+
+
+@inlined
+def motor_volts(duty: float, terminal_mv: float) -> float:
+    """The voltage PWM ``duty`` switches from the battery's terminal voltage: NXTway-GS's full-PWM 1.089 V_t - 0.625."""
+    return duty * (0.001089 * terminal_mv - 0.625)
 
 
 @compiled
@@ -169,12 +274,7 @@ def _narrow(lo: float, hi: float, g_lo: float, g_hi: float, tau: float, g: float
 
 @compiled
 def _rotor(p: Vector, omega0: float, volts: float, direction: float, tau: float) -> tuple[float, float]:
-    """The rotor alone (in the gap), turning in ``direction``: (its rate, the angle it turned) after tau s,
-    exact: J w' = alpha V - beta w - T_c direction."""
-    alpha, beta, coulomb, rotor = p[5], p[6], p[COULOMB], p[ROTOR]
-    final = (alpha * volts - coulomb * direction) / beta
-    k = math.exp(-tau * beta / rotor)
-    return final + (omega0 - final) * k, final * tau + (omega0 - final) * (rotor / beta) * (1.0 - k)
+    return rotor_motion(p[5], p[6], p[COULOMB], p[ROTOR], omega0, volts, direction, tau)
 
 
 # --------------------------------------------------------------------------- segments: up to an event
@@ -196,7 +296,7 @@ def _impact(p: Vector, x: Vector, flank: float) -> None:
     x[THETA_DOT] = (m22 * p_theta - m12 * p_phi) / det
     x[PHI_DOT] = (m11 * p_phi - m12 * p_theta) / det
     x[OMEGA_M] = x[THETA_DOT] - x[PHI_DOT]
-    x[PSI_M] = x[THETA] - x[PHI] + flank * 0.5 * p[GAP]
+    x[PSI_M] = contact_psi(x[THETA], x[PHI], flank, p[GAP])
     x[MODE] = flank
     x[STUCK] = 0.0
 
@@ -213,7 +313,7 @@ def _slide_at(p: Vector, x: Vector, volts: float, friction: float, tau: float) -
 def _slide_event(p: Vector, x: Vector, volts: float, friction: float, tau: float, which: int) -> float:
     f, fd, _t, td = _slide_at(p, x, volts, friction, tau)
     if which == STOP:                       # the relative motion goes on (friction opposes it)
-        return (td - fd) * _sign(friction)
+        return slide_margin(friction, fd, td)
     return float(x[MODE] * mesh_torque(p, f, fd, td, volts, friction))   # PULL: the mesh still pushes
 
 
@@ -247,11 +347,11 @@ def _slide(p: Vector, x: Vector, volts: float, span: float) -> float:
                 return 0.0
             friction = p[COULOMB] * _sign(needed)
         else:
-            friction = p[COULOMB] * _sign(omega)
+            friction = sliding_friction(p[COULOMB], p[STATIC], omega)
     end, event = span, -1
     f, fd, t, td = _slide_at(p, x, volts, friction, span)
     if dry and friction != 0.0:
-        g = (td - fd) * _sign(friction)
+        g = slide_margin(friction, fd, td)
         if g <= 0:
             end, event = _slide_root(p, x, volts, friction, span, STOP, g), STOP
             f, fd, t, td = _slide_at(p, x, volts, friction, end)
@@ -261,7 +361,7 @@ def _slide(p: Vector, x: Vector, volts: float, span: float) -> float:
             end, event = _slide_root(p, x, volts, friction, end, PULL, g), PULL
             f, fd, t, td = _slide_at(p, x, volts, friction, end)
     x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT] = f, fd, t, td
-    x[PSI_M] = t - f + x[MODE] * 0.5 * p[GAP]
+    x[PSI_M] = contact_psi(t, f, x[MODE], p[GAP])
     x[OMEGA_M] = td - fd
     if event == STOP:                      # stopped relative to the body: static friction decides next
         x[THETA_DOT] = fd
@@ -282,10 +382,8 @@ def _stick_at(p: Vector, x: Vector, volts: float, tau: float) -> tuple[float, fl
 @compiled
 def _stick_event(p: Vector, x: Vector, volts: float, tau: float, which: int) -> float:
     f, fd = _stick_at(p, x, volts, tau)
-    _acc, needed = stuck_motion(p, f, fd, volts)
-    if which == SLIP:                       # static friction still holds
-        return float(p[STATIC] - abs(needed))
-    return float(x[MODE] * (p[5] * volts - needed))                     # PULL: the mesh still pushes
+    slip, pull = _stick_checks(p, volts, f, fd, x[MODE])
+    return float(slip if which == SLIP else pull)     # static friction still holds; PULL: the mesh still pushes
 
 
 @compiled
@@ -304,7 +402,7 @@ def _stick_root(p: Vector, x: Vector, volts: float, span: float, which: int, g_e
 def _stick_checks(p: Vector, volts: float, phi: float, phi_dot: float, mode: float) -> tuple[float, float]:
     """(static friction still holds, the mesh still pushes): > 0 while sticking may go on."""
     _acc, needed = stuck_motion(p, phi, phi_dot, volts)
-    return p[STATIC] - abs(needed), mode * (p[5] * volts - needed)
+    return stick_margins(p[STATIC], p[5], volts, needed, mode)
 
 
 @compiled
@@ -318,7 +416,7 @@ def _stick(p: Vector, x: Vector, volts: float, span: float) -> float:
     if slip0 < 0 or pull0 < 0:
         x[STUCK] = 0.0
         if pull0 < 0:
-            x[PSI_M] = x[THETA] - x[PHI] + x[MODE] * 0.5 * p[GAP]
+            x[PSI_M] = contact_psi(x[THETA], x[PHI], x[MODE], p[GAP])
             x[MODE] = 0.0
         return 0.0
     end, event = span, -1
@@ -334,7 +432,7 @@ def _stick(p: Vector, x: Vector, volts: float, span: float) -> float:
     x[THETA] += f - x[PHI]
     x[PHI], x[PHI_DOT], x[THETA_DOT] = f, fd, fd
     x[OMEGA_M] = 0.0
-    x[PSI_M] = x[THETA] - x[PHI] + x[MODE] * 0.5 * p[GAP]
+    x[PSI_M] = contact_psi(x[THETA], x[PHI], x[MODE], p[GAP])
     if event >= 0:
         x[STUCK] = 0.0
     if event == PULL:
@@ -360,7 +458,7 @@ def _gap_at(p: Vector, x: Vector, volts: float, direction: float,
 def _gap_event(p: Vector, x: Vector, volts: float, direction: float, flank: float, tau: float) -> float:
     """> 0 while the motor side has not reached ``flank`` (the gap's edge ahead of it)."""
     f, _fd, t, _td, psi, _w = _gap_at(p, x, volts, direction, tau)
-    return float(0.5 * p[GAP] - flank * (psi - (t - f)))
+    return float(flank_margin(p[GAP], flank, psi, t - f))
 
 
 @compiled
@@ -369,29 +467,14 @@ def _gap(p: Vector, x: Vector, volts: float, span: float) -> float:
     flank (a plastic impact, then contact)."""
     alpha, static = p[5], p[STATIC]
     dry = p[COULOMB] > 0 or static > 0
-    direction = 0.0
-    if x[STUCK] > 0:                                        # the rotor at rest: does it break away?
-        if abs(alpha * volts) > static:
-            direction = _sign(volts)
-            x[STUCK] = 0.0
-    elif dry:
-        if x[OMEGA_M] != 0.0:
-            direction = _sign(x[OMEGA_M])
-        elif abs(alpha * volts) > static:
-            direction = _sign(volts)
-        else:
-            x[STUCK] = 1.0
-    # when the rotor would stop (exact): it decelerates toward a rate of the other sign
+    direction, x[STUCK] = rotor_direction(alpha, static, dry, x[STUCK], x[OMEGA_M], volts)
     end, event = span, -1
-    if dry and direction != 0.0:
-        final = (alpha * volts - p[COULOMB] * direction) / p[6]
-        if final * direction < 0:
-            stop = (p[ROTOR] / p[6]) * math.log((x[OMEGA_M] - final) / -final)
-            if stop < end:
-                end, event = stop, STOP
+    stop = rotor_stop_time(alpha, p[6], p[COULOMB], p[ROTOR], dry, x[OMEGA_M], volts, direction)
+    if stop < end:
+        end, event = stop, STOP
     f, fd, t, td, psi, w = _gap_at(p, x, volts, direction, end)
     for flank in (1.0, -1.0):
-        g = 0.5 * p[GAP] - flank * (psi - (t - f))          # > 0 while the motor side has not reached it
+        g = flank_margin(p[GAP], flank, psi, t - f)         # > 0 while the motor side has not reached it
         if g <= 0:
             lo, hi, side = 0.0, end, 0
             g_lo, g_hi = _gap_event(p, x, volts, direction, flank, 0.0), g
@@ -420,9 +503,7 @@ def battery_terminal_mv(p: Vector, voc_mv: float, duty: float, omega_m: float) -
     see it: the commanded duty times their strength) turning at omega_m:
     V_t = V_oc - R (I_brick + 2 d I_motor), I_motor = (d V_max(V_t) - Kb w) / Rm, V_max = 1.089 V_t - 0.625
     (NXTway-GS's full-PWM voltage): linear in V_t, solved in closed form."""
-    r, rm, kb = p[R_BATTERY], p[RM], p[KB]
-    numerator = voc_mv - 1000.0 * r * (p[I_IDLE] + 2.0 * duty * (-0.625 * duty - kb * omega_m) / rm)
-    return float(numerator / (1.0 + r * 1.089 * 2.0 * duty * duty / rm))
+    return float(terminal_mv_sc(p[R_BATTERY], p[RM], p[KB], p[I_IDLE], voc_mv, duty, omega_m))
 
 
 @compiled
@@ -440,7 +521,7 @@ def robot_tick(p: Vector, x: Vector, duty: float, voc_mv: float, h: float) -> tu
     Returns (the motor voltage applied, the battery's terminal voltage, mV)."""
     duty = duty * p[STRENGTH]              # the motors as strong as they are: a weaker one drives as a lower duty
     terminal = battery_terminal_mv(p, voc_mv, duty, x[OMEGA_M])
-    volts = duty * (0.001089 * terminal - 0.625)
+    volts = motor_volts(duty, terminal)
     left = h
     for _ in range(MAX_SEGMENTS):
         if left <= 1e-12:

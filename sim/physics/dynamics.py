@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.jit import compiled
+from sim.jit import compiled, inlined
 from sim.physics.params import LinearReducedModel, PhysicalParams
 from sim.physics.vector_math import cos, sin
 
@@ -89,6 +89,20 @@ def full_accelerations(p: Vector, phi: float, phi_dot: float, u: float) -> tuple
     return _full(p, sin(phi), cos(phi), phi_dot, u)
 
 
+@inlined
+def nxt_accelerations_sc(a: float, b: float, c: float, mgl: float, jm2: float, alpha: float, beta: float, fw: float,
+                         s: float, co: float, phi_dot: float, theta_dot: float, volts: float) -> tuple[float, float]:
+    """``nxt_accelerations`` given sin(phi) and cos(phi) and the constants one by one: the form the lane kernels'
+    loops share with it (sim/kernels/balance_lanes.py)."""
+    m11, m12, m22 = a + jm2, c * co - jm2, b + jm2
+    f_th = 2 * alpha * volts - 2 * (beta + fw) * theta_dot + 2 * beta * phi_dot
+    f_phi = -2 * alpha * volts + 2 * beta * theta_dot - 2 * beta * phi_dot
+    r1 = f_th + c * phi_dot * phi_dot * s
+    r2 = f_phi + mgl * s
+    det = m11 * m22 - m12 * m12
+    return (m11 * r2 - m12 * r1) / det, (m22 * r1 - m12 * r2) / det
+
+
 @compiled
 def nxt_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float, volts: float) -> tuple[float, float]:
     """NXTway-GS, both wheels alike: (phi_ddot, theta_ddot) for the motor voltage ``volts``.
@@ -98,15 +112,14 @@ def nxt_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float, v
       F_th  =  2 alpha V - 2 (beta + fw) th_d + 2 beta phi_d
       F_phi = -2 alpha V + 2 beta th_d - 2 beta phi_d
     """
-    a, b, c, mgl, jm2, alpha, beta, fw = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
-    s, co = sin(phi), cos(phi)
-    m11, m12, m22 = a + jm2, c * co - jm2, b + jm2
-    f_th = 2 * alpha * volts - 2 * (beta + fw) * theta_dot + 2 * beta * phi_dot
-    f_phi = -2 * alpha * volts + 2 * beta * theta_dot - 2 * beta * phi_dot
-    r1 = f_th + c * phi_dot * phi_dot * s
-    r2 = f_phi + mgl * s
-    det = m11 * m22 - m12 * m12
-    return (m11 * r2 - m12 * r1) / det, (m22 * r1 - m12 * r2) / det
+    return nxt_accelerations_sc(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], sin(phi), cos(phi), phi_dot,
+                                theta_dot, volts)
+
+
+@inlined
+def rk4_sum(x: float, sixth: float, k1: float, k2: float, k3: float, k4: float) -> float:
+    """RK4's step: x + h/6 (k1 + 2 (k2 + k3) + k4), ``sixth`` = h / 6; every RK4 here, scalar or over lanes, ends so."""
+    return x + sixth * (k1 + 2.0 * (k2 + k3) + k4)
 
 
 @compiled
@@ -141,6 +154,7 @@ def rk4(kind: int, p: Vector, phi: float, phi_dot: float, theta: float, theta_do
     eq. (23)), theta is integrated exactly in closed form and RK4 runs on (phi, phi_dot) alone:
     half the arithmetic of the inner loop, which the batch runs are made of.
     """
+    sixth = h / 6.0
     if kind == REDUCED or kind == FULL_V:
         for _ in range(steps):
             a1, _t = accelerations(kind, p, phi, phi_dot, 0.0, command)
@@ -150,8 +164,8 @@ def rk4(kind: int, p: Vector, phi: float, phi_dot: float, theta: float, theta_do
             a3, _t = accelerations(kind, p, phi + 0.5 * h * d2, d3, 0.0, command)
             d4 = phi_dot + h * a3
             a4, _t = accelerations(kind, p, phi + h * d3, d4, 0.0, command)
-            phi += h / 6.0 * (phi_dot + 2.0 * (d2 + d3) + d4)
-            phi_dot += h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
+            phi = rk4_sum(phi, sixth, phi_dot, d2, d3, d4)
+            phi_dot = rk4_sum(phi_dot, sixth, a1, a2, a3, a4)
         duration = h * steps
         theta += theta_dot * duration + 0.5 * command * duration * duration
         theta_dot += command * duration
@@ -164,10 +178,10 @@ def rk4(kind: int, p: Vector, phi: float, phi_dot: float, theta: float, theta_do
         a3, b3 = accelerations(kind, p, p3, d3, w3, command)
         p4, d4, w4 = phi + h * d3, phi_dot + h * a3, theta_dot + h * b3
         a4, b4 = accelerations(kind, p, p4, d4, w4, command)
-        phi += h / 6.0 * (phi_dot + 2.0 * (d2 + d3) + d4)
-        theta += h / 6.0 * (theta_dot + 2.0 * (w2 + w3) + w4)
-        phi_dot += h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
-        theta_dot += h / 6.0 * (b1 + 2.0 * (b2 + b3) + b4)
+        phi = rk4_sum(phi, sixth, phi_dot, d2, d3, d4)
+        theta = rk4_sum(theta, sixth, theta_dot, w2, w3, w4)
+        phi_dot = rk4_sum(phi_dot, sixth, a1, a2, a3, a4)
+        theta_dot = rk4_sum(theta_dot, sixth, b1, b2, b3, b4)
     return phi, phi_dot, theta, theta_dot
 
 

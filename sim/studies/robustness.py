@@ -21,8 +21,7 @@ import numpy as np
 
 from sim.control.balance import BalanceDesign, hybrid
 from sim.errors import ParameterError
-from sim.kernels.balance_lanes import run_balance_lanes
-from sim.kernels.batch_kernel import (
+from sim.kernels.balance_host import (
     STAT_COULOMB,
     STAT_GAP,
     STAT_MAX_PHI,
@@ -30,6 +29,7 @@ from sim.kernels.batch_kernel import (
     STAT_P95_PHI,
     STAT_P99_VOLTS,
 )
+from sim.kernels.balance_lanes import run_balance_lanes
 from sim.physics import drivetrain
 from sim.physics.nxt_host import offset_tracking_alpha
 from sim.physics.nxt_io import TICK, first_tick_at_or_after
@@ -176,7 +176,7 @@ def run(design: BalanceDesign, conditions: dict[str, np.ndarray], duration: floa
         fall_limit: float = DEFAULT_FALL_LIMIT, settle_after: float = SETTLE_AFTER,
         drift_alpha: float | None = None, kernel: Callable[..., Any] = run_balance_lanes,
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel on given conditions: (fell_at, stats (runs, batch_kernel.N_STATS), final state).  ``kernel``:
+    """The kernel on given conditions: (fell_at, stats (runs, balance_host.N_STATS), final state).  ``kernel``:
     the lane kernel, or sim/kernels/batch_kernel.py's scalar ``run_balance_batch`` (the reference; same arguments)."""
     g, est = design.gains, design.estimator
     m = est.model
