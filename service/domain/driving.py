@@ -12,7 +12,6 @@ Foxglove connection) sends nothing, so its last command lapses the same way.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -66,10 +65,9 @@ class Driving:
                 "limits": self.limits.as_dict()}
 
     def set_deadman(self, seconds: object) -> dict[str, Any]:
-        """A new dead-man time for the run in progress and the next ones."""
-        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
-            raise ParameterError("deadman", f"must be a finite number of seconds; got {seconds!r}")
-        limits = self.limits.with_deadman(float(seconds))      # ParameterError names the field and the limit
+        """A new dead-man time for the run in progress and the next ones (checked as DriveLimits checks it: a
+        ParameterError names the field and the limit, and nothing changes)."""
+        limits = self.limits.with_deadman(seconds)
         self.limits = limits
         self.runs.drive_limits = limits
         run = self.runs.active

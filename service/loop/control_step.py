@@ -17,8 +17,7 @@ from typing import Any
 
 from sim.control.drive import DriveLimits, Driver
 from sim.kinds.control_law import ControlLaw, Controller
-from sim.physics.nxt_io import max_motor_voltage
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV
+from sim.physics.nxt_io import volts_available
 from sim.studies.excitation import Excitation
 
 from ..hardware import Hardware, Measurement
@@ -188,8 +187,7 @@ class ControlStep:
                     excited(e)
             steer = 0.0
             if self.driver is not None:                  # the yaw loop, within what the battery leaves
-                battery = reading.battery_mv if math.isfinite(reading.battery_mv) else BATTERY_DEFAULT_MV
-                steer = self.driver.steer(reading.heading, u, max_motor_voltage(battery))
+                steer = self.driver.steer(reading.heading, u, volts_available(reading.battery_mv))
             self.hw.write(u, volts=self.law.outputs_volts, steer=steer)   # write
             return Tick(k, t, reading, u, self.controller.saturated, now() - started, self.hw.last_volts, e,
                         steer, drive)

@@ -22,8 +22,7 @@ from sim.control.gains import DiscreteGains
 from sim.control.laws import balance_law, pid_with_delay, saturate
 from sim.errors import DesignError
 from sim.physics.drivetrain import COULOMB, GAP, N_CONSTANTS, N_STATE
-from sim.physics.nxt_io import TICK, first_tick_at_or_after, max_motor_voltage, power_for_volts
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV
+from sim.physics.nxt_io import TICK, first_tick_at_or_after, max_motor_voltage, power_for_volts, volts_available
 
 
 @dataclass
@@ -131,7 +130,7 @@ class BalanceController:
         self.reset(phi)
         g = self._design.gains
         if self._design.gearbox is not None:
-            v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else BATTERY_DEFAULT_MV)
+            v_max = volts_available(battery_mv)
             hybrid.take_over_law(*self._bank, self._gb[5], self._gb[0], self.history, g.law_vector(), phi,
                                  phi_dot, theta, theta_dot, volts, v_max)
             return

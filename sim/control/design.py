@@ -126,13 +126,7 @@ def design_continuous(model: LinearReducedModel, spec: PoleSpec) -> DesignResult
     if b == 0 or not math.isfinite(b):
         raise DesignError("model", "the plant gain b2 is zero: the system is not controllable")
     gains = ContinuousGains(kp=(pd[2] - d0) / b, ki=pd[3] / b, kd=(pd[1] - d1) / b)
-    _check_finite_gains(gains.as_dict())
-    pc = continuous_characteristic(model, gains)
-    achieved = [complex(r) for r in np.roots(pc)]
-    return DesignResult(
-        domain="continuous", model=model.name, gains=gains, desired_poles=desired,
-        closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
-        stable=is_stable(achieved, "continuous"), zeta=spec.zeta, wn=spec.wn)
+    return _result("continuous", model, gains, desired, continuous_characteristic(model, gains), spec)
 
 
 # --------------------------------------------------------------------------- discrete
@@ -188,14 +182,8 @@ def design_discrete(model: LinearReducedModel, spec: PoleSpec, sample_time: floa
     desired = discrete_poles_from_spec(spec, T)
     dm = discretize(model, T, discretization)
     gains = solve_discrete_gains(dm, desired)
-    _check_finite_gains(gains.as_dict())
-    pc = discrete_characteristic(dm, gains)
-    achieved = [complex(r) for r in np.roots(pc)]
-    return DesignResult(
-        domain="discrete", model=model.name, gains=gains, desired_poles=desired,
-        closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in pc],
-        stable=is_stable(achieved, "discrete"), sample_time=T, discretization=discretization,
-        zeta=spec.zeta, wn=spec.wn)
+    return _result("discrete", model, gains, desired, discrete_characteristic(dm, gains), spec, sample_time=T,
+                   discretization=discretization)
 
 
 def closed_loop_poles_discrete(model: LinearReducedModel, gains: DiscreteGains, sample_time: float,
@@ -212,6 +200,16 @@ def closed_loop_poles_continuous(model: LinearReducedModel, gains: ContinuousGai
 def _pad(coeffs: np.ndarray, length: int) -> np.ndarray:
     coeffs = np.asarray(coeffs, dtype=float)
     return np.concatenate([np.zeros(length - len(coeffs)), coeffs])
+
+
+def _result(domain: str, model: LinearReducedModel, gains: G, desired: list[complex], characteristic: np.ndarray,
+            spec: PoleSpec, **discrete: Any) -> DesignResult[G]:
+    """A design's result: its gains checked finite, the poles the characteristic polynomial has, stable or not."""
+    _check_finite_gains(gains.as_dict())
+    achieved = [complex(r) for r in np.roots(characteristic)]
+    return DesignResult(domain=domain, model=model.name, gains=gains, desired_poles=desired,
+                        closed_loop_poles=achieved, characteristic_polynomial=[float(c) for c in characteristic],
+                        stable=is_stable(achieved, domain), zeta=spec.zeta, wn=spec.wn, **discrete)
 
 
 def _check_finite_gains(gains: dict[str, float]) -> None:

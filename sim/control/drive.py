@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import cast
 
 from sim.errors import ParameterError
 from sim.physics.dynamics import motor_constants, nxt_constants
@@ -57,8 +58,10 @@ class DriveLimits:
                     or not low <= value <= high:
                 raise ParameterError(name, f"must be within [{low:g}, {high:g}]; got {value!r}")
 
-    def with_deadman(self, seconds: float) -> DriveLimits:
-        return replace(self, deadman=seconds)
+    def with_deadman(self, seconds: object) -> DriveLimits:
+        """These limits with another dead-man time, checked (a bool, a string or nan is refused by name)."""
+        limits = replace(self, deadman=cast(float, seconds))      # (checked in __post_init__)
+        return replace(limits, deadman=float(limits.deadman))
 
     def as_dict(self) -> dict[str, float]:
         return {"max_speed": self.max_speed, "max_turn": self.max_turn, "accel": self.accel,

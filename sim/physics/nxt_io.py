@@ -100,6 +100,16 @@ def max_motor_voltage(battery_mv: float) -> float:
     return 0.001089 * battery_mv - 0.625
 
 
+BATTERY_DEFAULT_MV = 8000.0       # a fresh pack of six AA cells: what the host assumes before the first reading
+
+
+@compiled
+def volts_available(battery_mv: float) -> float:
+    """The full-PWM voltage, V, the host counts on: from the battery's last reading, or from BATTERY_DEFAULT_MV
+    while none has come (nan)."""
+    return max_motor_voltage(battery_mv if math.isfinite(battery_mv) else BATTERY_DEFAULT_MV)
+
+
 BATTERY_ADC_STEP_MV = 13.848      # GETBATTERYLEVEL reports whole steps of the brick's ADC
 
 

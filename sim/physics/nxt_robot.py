@@ -26,10 +26,16 @@ import numpy as np
 
 from sim.physics import drivetrain, yaw
 from sim.physics.dynamics import Vector
-from sim.physics.nxt_io import TICK, drifted_offset, first_tick_at_or_after, gyro_counts, max_motor_voltage
+from sim.physics.nxt_io import (
+    BATTERY_DEFAULT_MV,
+    TICK,
+    drifted_offset,
+    first_tick_at_or_after,
+    gyro_counts,
+    max_motor_voltage,
+)
 from sim.physics.params import PhysicalParams
 
-BATTERY_DEFAULT_MV = 8000.0
 WHEEL_PORTS = (1, 2)               # B and C (nxtOSEK wiring): the right and the left wheel's motor
 NXTWAY_WHEELS = ((1, 1), (2, 1))   # (port, polarity) of the right and the left wheel's motor
 

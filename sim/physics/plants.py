@@ -31,13 +31,14 @@ from sim.physics import dynamics
 from sim.physics.dynamics import Vector
 from sim.physics.nxt_host import NxtHostEstimator
 from sim.physics.nxt_io import (
+    BATTERY_DEFAULT_MV,
     battery_reading_mv,
     max_motor_voltage,
     mean_tacho,
     power_for_volts,
     volts_for_power,
 )
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV, WHEEL_PORTS, GyroConfig, NxtRobot
+from sim.physics.nxt_robot import WHEEL_PORTS, GyroConfig, NxtRobot
 from sim.physics.odometry import Odometry
 from sim.physics.params import LinearReducedModel, PhysicalParams, linear_model_from_params
 

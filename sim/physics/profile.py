@@ -20,7 +20,8 @@ from typing import Any
 import tomli_w
 
 from sim.errors import ParameterError
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV, GyroConfig
+from sim.physics.nxt_io import BATTERY_DEFAULT_MV
+from sim.physics.nxt_robot import GyroConfig
 from sim.physics.params import PhysicalParams, robot_params, table1
 
 SOURCES = ("default", "user", "identified")

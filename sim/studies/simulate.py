@@ -20,8 +20,7 @@ from sim.errors import ParameterError
 from sim.kernels.batch_kernel import closed_loop_rhs, run_continuous
 from sim.models.discretize import check_sample_time
 from sim.physics.dynamics import FULL_U, FULL_V, REDUCED, full_constants, reduced_constants
-from sim.physics.nxt_io import max_motor_voltage
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV
+from sim.physics.nxt_io import volts_available
 from sim.physics.params import LinearReducedModel, PhysicalParams
 from sim.physics.plants import NxtPlant, Reading, SimPlant
 from sim.studies.metrics import response_metrics
@@ -117,8 +116,7 @@ def simulate_balance(plant: SimPlant, design: BalanceDesign, duration: float, *,
         driver = Driver(drive, DriveLimits(), T)
 
         def steer(r: Reading, u: float) -> float:
-            battery = r.battery_mv if math.isfinite(r.battery_mv) else BATTERY_DEFAULT_MV
-            return driver.steer(r.heading, u, max_motor_voltage(battery))
+            return driver.steer(r.heading, u, volts_available(r.battery_mv))
     return _sampled_loop(plant, lambda r: controller.step(r.phi, r.phi_dot, r.theta, r.battery_mv), T,
                          duration, phi0, phi_dot0, disturbance, fall_limit, steer)
 

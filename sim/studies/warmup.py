@@ -14,7 +14,7 @@ from sim.control.gains import DiscreteGains
 from sim.control.laws import balance_law, continuous_pid
 from sim.physics import drivetrain, dynamics
 from sim.physics.nxt_host import NxtHostEstimator
-from sim.physics.nxt_io import max_motor_voltage, power_for_volts, tacho_count, volts_for_power
+from sim.physics.nxt_io import max_motor_voltage, power_for_volts, tacho_count, volts_available, volts_for_power
 from sim.physics.params import linear_model_from_params, table1
 from sim.physics.plants import NxtPlant
 
@@ -40,6 +40,7 @@ def warm_up() -> None:
     host.start(600.0, 0.5, 0.0)
     host.update(0.0, 600, tacho_count(0.0))
     volts_for_power(power_for_volts(1.0, max_motor_voltage(8000.0)), 8.0)
+    volts_available(float("nan"))
     # the balancing law on arrays of its shapes (a design would import python-control, 2.4 s: the service
     # imports it itself, the loop and brick processes need no design)
     balance_law(np.zeros(6), np.zeros((4, 3)), np.eye(4), np.zeros(4), np.zeros(4), 1, 0.01, 0.0, np.zeros(5),

@@ -34,8 +34,7 @@ from sim.physics.drivetrain import (
     robot_tick,
 )
 from sim.physics.dynamics import Vector
-from sim.physics.nxt_io import max_motor_voltage, power_for_volts
-from sim.physics.nxt_robot import BATTERY_DEFAULT_MV
+from sim.physics.nxt_io import BATTERY_DEFAULT_MV, max_motor_voltage, power_for_volts
 
 Matrix = Vector
 
