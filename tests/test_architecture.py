@@ -243,3 +243,23 @@ def test_no_folder_of_the_numerics_holds_more_than_twelve_modules():
     for package in {p.parent for p in (ROOT / "sim").rglob("*.py")}:
         init = package / "__init__.py"
         assert init.exists() and ast.get_docstring(ast.parse(init.read_text())), f"{package} says what lives there"
+
+
+JS_IMPORT = re.compile(r'''^\s*import\s[^;]*?from\s+["']\./([\w-]+)\.js["']''', re.M | re.S)
+
+
+def dashboard_graph() -> dict[str, set[str]]:
+    """web/js: each module -> the modules it imports (static imports of "./x.js")."""
+    folder = ROOT / "web" / "js"
+    return {path.stem: set(JS_IMPORT.findall(path.read_text())) for path in folder.glob("*.js")}
+
+
+def test_the_dashboard_graph_sees_its_modules():
+    graph = dashboard_graph()
+    assert {"main", "controls", "designer", "runs", "api"} <= set(graph)
+    assert "controls" in graph["main"] and "api" in graph["designer"]
+
+
+def test_the_dashboard_modules_import_no_circle():
+    """A section that must tell another of a change says it through events.js, not by importing it back."""
+    assert cycles(dashboard_graph()) == []

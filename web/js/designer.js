@@ -2,7 +2,7 @@
 // its adjustments and its history.
 import { api, showError } from "./api.js";
 import { charts, uUnit } from "./charts.js";
-import { render } from "./controls.js";
+import { emit } from "./events.js";
 import { state } from "./state.js";
 import { $, DEG, fmt, fmtPct, last } from "./util.js";
 
@@ -255,7 +255,7 @@ export async function refreshController() {
     const text = changed.map((k) => `${k} ${fmt(e.before[k], 5)} → <b>${fmt(e.after[k], 5)}</b>`).join(", ") || "same gains";
     return `<tr><td>${e.id}</td><td>${e.source}</td><td>${e.kind_after}</td><td>${e.k ?? "–"}</td><td>${text}</td></tr>`;
   }).join("");
-  render();
+  emit("state-changed");
 }
 
 export async function adjust(gain, percent) {

@@ -6,6 +6,7 @@ import { changePlant, emergencyStopped, onEvent, refreshStatus, render, showStat
   stopRun } from "./controls.js";
 import { adjust, applyDesign, loadLiveDesign, preview, refreshController, showSwitch } from "./designer.js";
 import { refreshDrive, wireDrive } from "./drive.js";
+import { on } from "./events.js";
 import { drawMimic } from "./mimic.js";
 import { applyFit, bringUp, fitRobot, refreshRobot, saveRobot, startExperiment, undoRobot } from "./robot.js";
 import { refreshRuns } from "./runs.js";
@@ -55,6 +56,7 @@ function wire() {
 }
 
 let connectedOnce = false;
+on("state-changed", render);               // the controller or the last run's end changed what the header shows
 wire();
 if (!CHARTS_AVAILABLE) $("no-charts").hidden = false;
 initCharts();

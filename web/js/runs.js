@@ -1,7 +1,7 @@
 // The recorded runs: the table (live duration, files), details, the two-run overlay.
 import { api } from "./api.js";
 import { charts } from "./charts.js";
-import { render } from "./controls.js";
+import { emit } from "./events.js";
 import { state } from "./state.js";
 import { $, DEG, fmt } from "./util.js";
 
@@ -14,7 +14,7 @@ function metric(s, side, key) {
 export async function refreshRuns() {
   const runs = await api("GET", "/api/runs");
   if (!state.run && !state.lastEnd && runs.length && runs[0].status === "ended") {
-    state.lastEnd = { reason: runs[0].end_reason, message: runs[0].end_message || "" }; render();
+    state.lastEnd = { reason: runs[0].end_reason, message: runs[0].end_message || "" }; emit("state-changed");
   }
   const body = $("runs-table").querySelector("tbody");
   if (!runs.length) {
