@@ -8,9 +8,11 @@ the law (sim/control/laws.py ``balance_law`` or, with the gearbox part, sim/cont
 ``quiet_balance_law``), whole-percent PWM of the battery as last read, landing a link delay later at the next
 tick, and the battery read again every ``battery_period`` s in a telegram that follows a motor command.
 
-A robot's host keeps its scalars in one row ``hs`` of N_HOST floats (counts and ticks are whole numbers there,
-exact in a float64), its arrays beside it (the link's queue, the law's history and estimate, the gearbox
-part's bank).
+W robots' hosts at once, the scalar kernel's W being 1: robot j's scalars are row j of H (W x N_HOST floats;
+counts and ticks are whole numbers there, exact in a float64), its link queue row j of two (W x depth)
+arrays (the first depth[j] its own), its law's arrays row j of the bank's.  One call a sample and one a tick
+for all of them: a call per robot per tick (with its row views, each a reference count taken and given back)
+cost the ideal gearbox's Monte Carlo 15 % more than the same code written inline.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ import numpy as np
 from sim.control.balance import hybrid
 from sim.control.laws import balance_law
 from sim.jit import compiled, inlined
-from sim.physics.drivetrain import COULOMB, GAP, N_CONSTANTS, N_STATE, battery_terminal_mv
+from sim.physics.drivetrain import COULOMB, GAP, N_CONSTANTS, N_STATE, PHI_DOT, PSI_M, battery_terminal_mv
 from sim.physics.dynamics import Vector
 from sim.physics.nxt_io import (
     battery_reading_mv,
@@ -58,15 +60,15 @@ def queue_depth(delay: float, T: float) -> int:
 
 
 @compiled
-def law_bank(gearbox: bool) -> tuple[Matrix, Matrix, Vector, Vector, Vector]:
-    """The gearbox part's bank of drivetrain hypotheses (C, Z, B, L, mem); one unused row without it."""
+def law_bank(W: int, gearbox: bool) -> tuple[np.ndarray, np.ndarray, Matrix, Matrix, Matrix]:
+    """W robots' banks of the gearbox part's drivetrain hypotheses (C, Z, B, L, mem); one unused row without it."""
     n_hyp = hybrid.HYPOTHESES if gearbox else 1
-    return (np.zeros((n_hyp, N_CONSTANTS)), np.zeros((n_hyp + 1, N_STATE)), np.zeros(n_hyp), np.zeros(n_hyp),
-            np.zeros(hybrid.N_MEM))
+    return (np.zeros((W, n_hyp, N_CONSTANTS)), np.zeros((W, n_hyp + 1, N_STATE)), np.zeros((W, n_hyp)),
+            np.zeros((W, n_hyp)), np.zeros((W, hybrid.N_MEM)))
 
 
 @compiled
-def host_calibrate(hs: Vector, c: Vector, voc: float, gyro: Vector, seed: int, offset_error: float, phi0: float,
+def host_calibrate(H: Matrix, j: int, c: Vector, voc: float, gyro: Vector, seed: int, offset_error: float, phi0: float,
                    calibration_samples: int, tick: float, gearbox: bool, g: Vector, base: Vector, C: Matrix,
                    Z: Matrix, B: Vector, L: Vector, mem: Vector, history: Vector, estimate: Vector) -> float:
     """The robot held while the host averages ``calibration_samples`` gyro readings (one a tick; ``offset_error``
@@ -79,6 +81,7 @@ def host_calibrate(hs: Vector, c: Vector, voc: float, gyro: Vector, seed: int, o
         offset_tick = q
         total += gyro_counts(true_offset, g_scale, g_sign, 0.0, g_noise, seed, q)
     terminal = battery_terminal_mv(c, voc, 0.0, 0.0)
+    hs = H[j]
     hs[H_TRUE_OFFSET], hs[H_OFFSET_TICK] = true_offset, offset_tick
     hs[H_OFFSET] = total / calibration_samples + offset_error
     hs[H_BATTERY] = battery_reading_mv(terminal)
@@ -93,71 +96,84 @@ def host_calibrate(hs: Vector, c: Vector, voc: float, gyro: Vector, seed: int, o
 
 
 @compiled
-def host_sample(hs: Vector, k: int, ticks: int, t: float, phi_dot: float, psi_m: float, gyro: Vector, seed: int,
-                delay: float, drift_alpha: float, battery_period: float, tick: float, K: Vector, Phi: Matrix,
-                Gamma0: Vector, Gamma1: Vector, M: Matrix, lag: int, T: float, gearbox: bool, g: Vector, Mc: Matrix,
-                Mg: Matrix, base: Vector, land: int, C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector,
-                history: Vector, estimate: Vector, arrive_q: Vector, power_q: Vector) -> float:
-    """Sample k at tick ``ticks`` (t s into the run): read the robot (its body rate phi_dot, its motor side psi_m),
-    estimate, run the law, queue the PWM.  Returns |volts| commanded."""
-    true_offset = drifted_offset(hs[H_TRUE_OFFSET], gyro[4], (ticks - hs[H_OFFSET_TICK]) * tick, seed, ticks)
-    hs[H_TRUE_OFFSET], hs[H_OFFSET_TICK] = true_offset, ticks
-    raw = gyro_counts(true_offset, gyro[1], gyro[2], phi_dot, gyro[3], seed, ticks)
-    tacho = tacho_count(psi_m)
-    offset = track_offset(hs[H_OFFSET], raw, drift_alpha)
-    hs[H_OFFSET] = offset
-    rate = counts_to_rate(raw, offset, gyro[1], gyro[2])
-    if k == 0:
-        phi_hat = trapezoid(hs[H_PHI_HAT], rate, rate, 0.0)
-    else:
-        phi_hat = trapezoid(hs[H_PHI_HAT], rate, hs[H_LAST_RATE], t - hs[H_LAST_T])
-    hs[H_PHI_HAT], hs[H_LAST_RATE], hs[H_LAST_T] = phi_hat, rate, t
-    if gearbox:
-        u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C, Z, B, L, mem, history, phi_hat, rate,
-                                           wheel_angle(float(tacho), phi_hat), hs[H_BATTERY], tick, land,
-                                           0.0, 0.0, 0.0)
-    else:
-        u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate, history, phi_hat, rate,
-                              wheel_angle(float(tacho), phi_hat), 0.0, 0.0, 0.0)
-    v_max = hs[H_VMAX]
-    power = power_for_volts(u, v_max)
-    hs[H_QUEUED] = queue_push(arrive_q, power_q, int(hs[H_QUEUED]), first_tick_at_or_after(ticks * tick + delay, tick),
-                              power)
-    if hs[H_BATTERY_AT] < 0 and (ticks - hs[H_BATTERY_TICK]) * tick >= battery_period - 1e-9:
-        hs[H_BATTERY_AT] = ticks * tick + delay          # its telegram follows the motor command's
-    return float(abs(power) / 100.0 * v_max)
+def host_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks: int, t: float, XT: Matrix,
+                 gyro: Matrix, seeds: Vector, delay: Vector, drift_alpha: float, battery_period: float, tick: float,
+                 K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector, M: Matrix, lag: int, T: float,
+                 gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector, land: int, C: np.ndarray,
+                 Z: np.ndarray, B: Matrix, L: Matrix, mem: Matrix, history: Matrix, estimate: Matrix,
+                 arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, volts_seen: Matrix) -> None:
+    """Sample k at tick ``ticks`` (t s into the run) on every standing robot j (robot idx[j] of the draw, its
+    state column j of XT): read it (its body rate, its motor side), estimate, run the law, queue the PWM;
+    volts_seen[j, k] gets the |volts| commanded."""
+    for j in range(H.shape[0]):
+        if not alive[j]:
+            continue
+        r = idx[j]
+        seed = int(seeds[r])
+        hs = H[j]
+        true_offset = drifted_offset(hs[H_TRUE_OFFSET], gyro[r, 4], (ticks - hs[H_OFFSET_TICK]) * tick, seed, ticks)
+        hs[H_TRUE_OFFSET], hs[H_OFFSET_TICK] = true_offset, ticks
+        raw = gyro_counts(true_offset, gyro[r, 1], gyro[r, 2], XT[PHI_DOT, j], gyro[r, 3], seed, ticks)
+        tacho = tacho_count(XT[PSI_M, j])
+        offset = track_offset(hs[H_OFFSET], raw, drift_alpha)
+        hs[H_OFFSET] = offset
+        rate = counts_to_rate(raw, offset, gyro[r, 1], gyro[r, 2])
+        if k == 0:
+            phi_hat = trapezoid(hs[H_PHI_HAT], rate, rate, 0.0)
+        else:
+            phi_hat = trapezoid(hs[H_PHI_HAT], rate, hs[H_LAST_RATE], t - hs[H_LAST_T])
+        hs[H_PHI_HAT], hs[H_LAST_RATE], hs[H_LAST_T] = phi_hat, rate, t
+        if gearbox:
+            u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C[j], Z[j], B[j], L[j], mem[j], history[j],
+                                               phi_hat, rate, wheel_angle(float(tacho), phi_hat), hs[H_BATTERY], tick,
+                                               land, 0.0, 0.0, 0.0)
+        else:
+            u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate[j], history[j], phi_hat, rate,
+                                  wheel_angle(float(tacho), phi_hat), 0.0, 0.0, 0.0)
+        v_max = hs[H_VMAX]
+        power = power_for_volts(u, v_max)
+        volts_seen[j, k] = abs(power) / 100.0 * v_max
+        hs[H_QUEUED] = queue_push(arrive_q[j, :depth[j]], power_q[j, :depth[j]], int(hs[H_QUEUED]),
+                                  first_tick_at_or_after(ticks * tick + delay[r], tick), power)
+        if hs[H_BATTERY_AT] < 0 and (ticks - hs[H_BATTERY_TICK]) * tick >= battery_period - 1e-9:
+            hs[H_BATTERY_AT] = ticks * tick + delay[r]      # its telegram follows the motor command's
+
+
+@compiled
+def host_ticks(H: Matrix, alive: np.ndarray, ticks: int, tick: float, terminal: Vector, last: bool,
+               arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, duty: Vector) -> None:
+    """Before tick ``ticks``, on every standing robot (``last``: the sample's end, no tick follows): a battery
+    reading that is due lands, and the motor commands that arrived take hold; ``duty`` gets the duty each
+    robot's motors run at (-1..1)."""
+    for j in range(H.shape[0]):
+        if not alive[j]:
+            continue
+        at = H[j, H_BATTERY_AT]
+        if at >= 0 and (ticks + 1) * tick > at + 1e-12:
+            H[j, H_BATTERY] = battery_reading_mv(terminal[j])
+            H[j, H_VMAX] = max_motor_voltage(H[j, H_BATTERY])
+            H[j, H_BATTERY_TICK] = ticks
+            H[j, H_BATTERY_AT] = -1.0
+        if not last:
+            queued = int(H[j, H_QUEUED])
+            while queued > 0 and arrive_q[j, 0] <= ticks:
+                H[j, H_DUTY] = power_q[j, 0]
+                queued = queue_pop(arrive_q[j, :depth[j]], power_q[j, :depth[j]], queued)
+            H[j, H_QUEUED] = queued
+        duty[j] = H[j, H_DUTY] / 100.0
 
 
 @inlined
-def host_tick(hs: Vector, ticks: int, tick: float, terminal: float, last: bool, arrive_q: Vector,
-              power_q: Vector) -> float:
-    """Before tick ``ticks`` (``last``: the sample's end, no tick follows): a battery reading that is due lands,
-    and the motor commands that arrived take hold.  Returns the duty the motors run at (-1..1)."""
-    at = hs[H_BATTERY_AT]
-    if at >= 0 and (ticks + 1) * tick > at + 1e-12:
-        hs[H_BATTERY] = battery_reading_mv(terminal)
-        hs[H_VMAX] = max_motor_voltage(hs[H_BATTERY])
-        hs[H_BATTERY_TICK] = ticks
-        hs[H_BATTERY_AT] = -1.0
-    if not last:
-        queued = int(hs[H_QUEUED])
-        while queued > 0 and arrive_q[0] <= ticks:
-            hs[H_DUTY] = power_q[0]
-            queued = queue_pop(arrive_q, power_q, queued)
-        hs[H_QUEUED] = queued
-    return float(hs[H_DUTY] / 100.0)
-
-
-@inlined
-def host_record(hs: Vector, k: int, t: float, phi: float, theta: float, settle_after: float, phis: Vector) -> None:
+def host_record(H: Matrix, j: int, k: int, t: float, phi: float, theta: float, settle_after: float,
+                phis: Matrix) -> None:
     """What sample k's end shows: |phi| kept for the percentile after ``settle_after`` s, the maxima."""
     if t > settle_after:
-        kept = int(hs[H_KEPT])
-        phis[kept] = abs(phi)
-        hs[H_KEPT] = kept + 1
-        hs[H_MAX_PHI] = max(hs[H_MAX_PHI], abs(phi))
-    hs[H_MAX_THETA] = max(hs[H_MAX_THETA], abs(theta))
-    hs[H_DONE] = k + 1
+        kept = int(H[j, H_KEPT])
+        phis[j, kept] = abs(phi)
+        H[j, H_KEPT] = kept + 1
+        H[j, H_MAX_PHI] = max(H[j, H_MAX_PHI], abs(phi))
+    H[j, H_MAX_THETA] = max(H[j, H_MAX_THETA], abs(theta))
+    H[j, H_DONE] = k + 1
 
 
 @compiled

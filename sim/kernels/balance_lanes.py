@@ -26,9 +26,9 @@ from sim.kernels.balance_host import (
     N_STATS,
     host_calibrate,
     host_record,
-    host_sample,
+    host_samples,
     host_stats,
-    host_tick,
+    host_ticks,
     law_bank,
     queue_depth,
 )
@@ -272,10 +272,7 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
     arrive_q, power_q = np.zeros((W, depth.max())), np.zeros((W, depth.max()))
     history = np.zeros((W, max(K.shape[0] - 5, lag, 1)))
     estimate = np.zeros((W, 5))
-    C0, Z0, B0, L0, mem0 = law_bank(gearbox)
-    C = np.zeros((W,) + C0.shape)
-    Z = np.zeros((W,) + Z0.shape)
-    B, L, mem = np.zeros((W, B0.shape[0])), np.zeros((W, L0.shape[0])), np.zeros((W, mem0.shape[0]))
+    C, Z, B, L, mem = law_bank(W, gearbox)
     phis = np.empty((W, max(samples, 1)))
     volts_seen = np.empty((W, max(samples, 1)))
     S = np.empty((N_SCRATCH, W))
@@ -288,26 +285,18 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
         XT[PHI, j], XT[PSI_M, j] = phi0[r], -phi0[r]
         XT[MODE, j] = 1.0 if c[GAP] <= 0 else 0.0
         voc[j] = battery_mv[r]
-        terminal[j] = host_calibrate(H[j], c, voc[j], gyro[r], int(seeds[r]), offset_error[r], phi0[r],
+        terminal[j] = host_calibrate(H, j, c, voc[j], gyro[r], int(seeds[r]), offset_error[r], phi0[r],
                                      calibration_samples, tick, gearbox, g, base, C[j], Z[j], B[j], L[j], mem[j],
                                      history[j], estimate[j])
     ticks = ticks0 = calibration_samples
     t = 0.0
     standing = W
     for k in range(samples):
-        for j in range(W):                               # read, update, write: each lane's host
-            if alive[j]:
-                r = idx[j]
-                volts_seen[j, k] = host_sample(H[j], k, ticks, t, XT[PHI_DOT, j], XT[PSI_M, j], gyro[r],
-                                               int(seeds[r]), delay[r], drift_alpha, battery_period, tick, K, Phi,
-                                               Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C[j], Z[j],
-                                               B[j], L[j], mem[j], history[j], estimate[j], arrive_q[j, :depth[j]],
-                                               power_q[j, :depth[j]])
+        host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K, Phi,
+                     Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L, mem, history, estimate,
+                     arrive_q, power_q, depth, volts_seen)     # read, update, write: each lane's host
         for step in range(sub + 1):                      # advance, one tick at a time
-            for j in range(W):
-                if alive[j]:
-                    duty[j] = host_tick(H[j], ticks, tick, terminal[j], step == sub, arrive_q[j, :depth[j]],
-                                        power_q[j, :depth[j]])
+            host_ticks(H, alive, ticks, tick, terminal, step == sub, arrive_q, power_q, depth, duty)
             if step == sub:
                 break
             tick_lanes(robot, idx, PT, XT, duty, voc, alive, tick, terminal, S, x_one)
@@ -315,7 +304,7 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
         t = (ticks - ticks0) * tick
         for j in range(W):
             if alive[j]:
-                host_record(H[j], k, t, XT[PHI, j], XT[THETA, j], settle_after, phis[j])
+                host_record(H, j, k, t, XT[PHI, j], XT[THETA, j], settle_after, phis)
                 if not abs(XT[PHI, j]) <= fall_limit:
                     fell[j] = t
                     alive[j] = False

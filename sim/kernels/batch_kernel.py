@@ -20,9 +20,9 @@ from sim.kernels.balance_host import (
     N_STATS,
     host_calibrate,
     host_record,
-    host_sample,
+    host_samples,
     host_stats,
-    host_tick,
+    host_ticks,
     law_bank,
     queue_depth,
 )
@@ -126,53 +126,57 @@ def run_balance_batch(robot: Matrix, battery_mv: Vector, delay: Vector, offset_e
     stats = np.full((n, N_STATS), np.nan)
     final = np.empty((n, 4))
     for i in prange(n):
-        fell_at[i] = _balance_run(robot[i], battery_mv[i], delay[i], offset_error[i], gyro[i], phi0[i],
-                                  int(seeds[i]), K, Phi, Gamma0, Gamma1, M, lag, T, tick, samples,
-                                  calibration_samples, drift_alpha, battery_period, fall_limit, settle_after,
-                                  gearbox, g, Mc, Mg, base, land, stats[i], final[i])
+        fell_at[i] = _balance_run(i, robot, battery_mv, delay, offset_error, gyro, phi0, seeds, K, Phi, Gamma0, Gamma1,
+                                  M, lag, T, tick, samples, calibration_samples, drift_alpha, battery_period,
+                                  fall_limit, settle_after, gearbox, g, Mc, Mg, base, land, stats[i], final[i])
     return fell_at, stats, final
 
 
 @compiled
-def _balance_run(c: Vector, voc: float, delay: float, offset_error: float, gyro: Vector, phi0: float, seed: int,
-                 K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector, M: Matrix, lag: int, T: float,
-                 tick: float, samples: int, calibration_samples: int, drift_alpha: float, battery_period: float,
-                 fall_limit: float, settle_after: float, gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix,
-                 base: Vector, land: int, stats: Vector, final: Vector) -> float:
-    """One robot of run_balance_batch; fills stats and final, returns the time it fell (nan: it stayed up).
-    The host is sim/kernels/balance_host.py's, the robot sim/physics/drivetrain.py's ``robot_tick``."""
+def _balance_run(i: int, robot: Matrix, battery_mv: Vector, delay: Vector, offset_error: Vector, gyro: Matrix,
+                 phi0: Vector, seeds: Vector, K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector, M: Matrix,
+                 lag: int, T: float, tick: float, samples: int, calibration_samples: int, drift_alpha: float,
+                 battery_period: float, fall_limit: float, settle_after: float, gearbox: bool, g: Vector,
+                 Mc: Matrix, Mg: Matrix, base: Vector, land: int, stats: Vector, final: Vector) -> float:
+    """Robot i of run_balance_batch; fills stats and final, returns the time it fell (nan: it stayed up).
+    The host is sim/kernels/balance_host.py's on one robot (W = 1), the robot sim/physics/drivetrain.py's
+    ``robot_tick``."""
     sub = max(1, int(round(T / tick)))
+    c, voc = robot[i], battery_mv[i]
     x = np.zeros(N_STATE)                              # the robot (sim/physics/nxt_robot.py), held for calibration
-    x[PHI], x[PSI_M] = phi0, -phi0
+    x[PHI], x[PSI_M] = phi0[i], -phi0[i]
     x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
-    hs = np.zeros(N_HOST)
-    depth = queue_depth(delay, T)
-    arrive_q, power_q = np.zeros(depth), np.zeros(depth)
-    history = np.zeros(max(K.shape[0] - 5, lag, 1))
-    estimate = np.zeros(5)
-    C, Z, B, L, mem = law_bank(gearbox)
-    terminal = host_calibrate(hs, c, voc, gyro, seed, offset_error, phi0, calibration_samples, tick, gearbox, g,
-                              base, C, Z, B, L, mem, history, estimate)
+    XT = x.reshape((N_STATE, 1))                       # (the host reads it as a block of one)
+    idx, alive = np.full(1, i), np.ones(1, dtype=np.bool_)
+    H = np.zeros((1, N_HOST))
+    depth = np.full(1, queue_depth(delay[i], T))
+    arrive_q, power_q = np.zeros((1, depth[0])), np.zeros((1, depth[0]))
+    terminal, duty = np.empty(1), np.zeros(1)
+    history = np.zeros((1, max(K.shape[0] - 5, lag, 1)))
+    estimate = np.zeros((1, 5))
+    C, Z, B, L, mem = law_bank(1, gearbox)
+    terminal[0] = host_calibrate(H, 0, c, voc, gyro[i], int(seeds[i]), offset_error[i], phi0[i], calibration_samples,
+                                 tick, gearbox, g, base, C[0], Z[0], B[0], L[0], mem[0], history[0], estimate[0])
     ticks = ticks0 = calibration_samples
     t = 0.0
-    phis = np.empty(samples)
-    volts_seen = np.empty(samples)
+    phis = np.empty((1, samples))
+    volts_seen = np.empty((1, samples))
     fell = math.nan
     for k in range(samples):
-        volts_seen[k] = host_sample(hs, k, ticks, t, x[PHI_DOT], x[PSI_M], gyro, seed, delay, drift_alpha,
-                                    battery_period, tick, K, Phi, Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg,
-                                    base, land, C, Z, B, L, mem, history, estimate, arrive_q, power_q)
+        host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K, Phi,
+                     Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L, mem, history, estimate,
+                     arrive_q, power_q, depth, volts_seen)
         for step in range(sub + 1):                    # advance (NxtRobot.step), one tick at a time
-            duty = host_tick(hs, ticks, tick, terminal, step == sub, arrive_q, power_q)
+            host_ticks(H, alive, ticks, tick, terminal, step == sub, arrive_q, power_q, depth, duty)
             if step == sub:
                 break
-            _applied, terminal = robot_tick(c, x, duty, voc, tick)
+            _applied, terminal[0] = robot_tick(c, x, duty[0], voc, tick)
             ticks += 1
         t = (ticks - ticks0) * tick
-        host_record(hs, k, t, x[PHI], x[THETA], settle_after, phis)
+        host_record(H, 0, k, t, x[PHI], x[THETA], settle_after, phis)
         if not abs(x[PHI]) <= fall_limit:
             fell = t
             break
-    host_stats(hs, phis, volts_seen, gearbox, C, mem, stats)
+    host_stats(H[0], phis[0], volts_seen[0], gearbox, C[0], mem[0], stats)
     final[0], final[1], final[2], final[3] = x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
     return fell
