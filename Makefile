@@ -7,7 +7,7 @@ WEB_STAMP := web/node_modules/.package-lock.json
 JS_STAMP := tests/js/node_modules/.package-lock.json
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test test-fast lint reproduce bench soak dist browser
+.PHONY: run test test-fast lint reproduce bench soak dist browser compiled
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,8 +27,16 @@ $(JS_STAMP): tests/js/package.json tests/js/package-lock.json
 browser:
 	@command -v chromium >/dev/null || { $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
+# numba's compiled code into its cache, once per machine and after a change of the code (a line per part, with
+# its time; cached parts load in a second or two)
+compiled: $(STAMP)
+	$(BIN)/nxt-balance compile
+
+# the loop's part first (the service's start needs it), then the service, while the other parts compile beside it
+# (the first robustness estimate or reproduction finds them done)
 run: $(STAMP)
-	$(BIN)/nxt-balance serve --plant sim
+	$(BIN)/nxt-balance compile --only loop
+	{ $(BIN)/nxt-balance compile --skip loop --jobs 1 & } ; exec $(BIN)/nxt-balance serve --plant sim
 
 # ruff everywhere; mypy in one run: strict on the numerics and the protocol, its default checks on the service
 # (pyproject.toml says which)
@@ -38,7 +46,7 @@ lint: $(STAMP)
 
 # everything on both cores (the unit layer, servers, browsers, node, builds), then the tests that assert on a
 # loop keeping wall-clock deadlines alone: they must not share the machine with CPU-bound tests
-test: lint $(WEB_STAMP) $(JS_STAMP) browser
+test: lint $(WEB_STAMP) $(JS_STAMP) browser compiled
 	$(BIN)/python -m pytest -q -m "not realtime" -n 2
 	$(BIN)/python -m pytest -q -m realtime
 
@@ -46,7 +54,7 @@ test: lint $(WEB_STAMP) $(JS_STAMP) browser
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow and not realtime"
 
-reproduce: $(STAMP)
+reproduce: compiled
 	$(BIN)/nxt-balance reproduce --out out/reproduce
 
 # the wheel, with the dashboard and its chart library inside (vendored: plain `pip wheel .` carries it too)

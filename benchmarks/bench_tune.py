@@ -7,7 +7,7 @@
    one candidate); the issue's 200 x 1,000 x 30 s is then extrapolated from the measured rate unless ``--full``
    runs it (about half an hour here).
 
-Run (from the project root): .venv/bin/python -m benchmarks.bench_tune [--full]
+Run (from the project root): .venv/bin/python -m benchmarks.bench_tune [--full] [--job C,R,S] [--no-scaling]
 """
 from __future__ import annotations
 
@@ -79,12 +79,17 @@ def tuner(candidates: int, runs: int, duration: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--full", action="store_true", help="tune 200 x 1,000 x 30 s (about half an hour here)")
+    ap.add_argument("--job", default="40,250,10", metavar="CANDIDATES,RUNS,SECONDS",
+                    help="the tuner's job (the dashboard's default: 24,100,10; issue 21's 40,250,10)")
+    ap.add_argument("--no-scaling", action="store_true", help="the tuner only")
     args = ap.parse_args()
-    scaling()
+    if not args.no_scaling:
+        scaling()
     if args.full:
         tuner(200, 1000, 30.0)
     else:
-        tuner(40, 250, 10.0)
+        candidates, runs, seconds = args.job.split(",")
+        tuner(int(candidates), int(runs), float(seconds))
 
 
 if __name__ == "__main__":

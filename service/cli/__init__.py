@@ -1,4 +1,4 @@
-"""The `nxt-balance` command: serve, design, simulate, robustness, reproduce, nxt, robot, foxglove-layout."""
+"""The `nxt-balance` command: serve, compile, design, simulate, robustness, reproduce, nxt, robot, foxglove-layout."""
 from __future__ import annotations
 
 import argparse
@@ -9,6 +9,7 @@ from sim.errors import SimError
 
 from ..errors import Conflict, Unprocessable
 from . import nxt, robot
+from .compile_step import add_compile_parser
 from .modeling import add_design_args, add_spread_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
 
 
@@ -96,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="s a drive command stays in force without a fresh one (default 0.5; longer than the "
                             "Foxglove Teleop panel's publish period when it drives; also PUT /api/drive/settings)")
     serve.set_defaults(func=cmd_serve)
+
+    add_compile_parser(sub)
 
     fl = sub.add_parser("foxglove-layout", help="print (or --out write) the Foxglove layout for live and recorded runs")
     fl.add_argument("--out", help="file to write (default: standard output)")

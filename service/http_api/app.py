@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
@@ -215,7 +216,12 @@ def run_server(args, front_ends: Sequence[FrontEndFactory] = ()) -> int:
         print(f"nxt-balance serve: {exc}", file=sys.stderr)
         return 2
     _log_to_the_console()
+    log = logging.getLogger("nxt_balance")
+    log.info("loading the compiled control loop (numba: compiled on this machine's first start or after a change "
+             "of the code, ~20 s; `nxt-balance compile` does it up front)")
+    started = time.perf_counter()
     app = create_app(settings, front_ends)
+    log.info("the service is ready in %.1f s", time.perf_counter() - started)
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="info",
                             ws_per_message_deflate=False,
                             timeout_graceful_shutdown=GRACEFUL_CLOSE_TIMEOUT)  # type: ignore[arg-type]  # a float works (asyncio.timeout); typed int
