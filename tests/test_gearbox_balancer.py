@@ -87,7 +87,10 @@ def test_switching_between_the_linear_and_the_gearbox_law_mid_run_is_bumpless():
 ], ids=["no play or friction", "no play", "extended"])
 def test_the_gearbox_part_never_drops_a_robot_the_linear_law_holds(spread):
     """The same robots (the default spread with ``spread`` over it) under the default balancer and under its
-    linear law alone: every robot the linear law holds for 20 s, the balancer holds too; with no play, all."""
+    linear law alone: every robot the linear law holds for 20 s, the balancer holds too; with no play, all.
+    (Issue 30's trial of events located on the RK4 step's dense output moved each tick by <= 2e-7 rad, and then
+    robot 211 here, an ordinary one, fell at 11.6 s, as 1 of 2,702 more did: 0 of 2,710 on this physics. The
+    property holds on this physics, not with a margin against chaos at that level.)"""
     from sim.studies import robustness
     whole = robustness.Spread(**spread)
     conditions = robustness.draw(250, whole, design_lqr(P), np.random.default_rng(5))
