@@ -333,8 +333,8 @@ def run_balance_lanes(robot: Matrix, battery_mv: Vector, delay: Vector, offset_e
                       drift_alpha: float, battery_period: float, fall_limit: float, settle_after: float,
                       gearbox: bool, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
                       land: int) -> tuple[Vector, Matrix, Matrix]:
-    """sim/kernels/batch_kernel.py ``run_balance_batch`` (same arguments and results, to a few ulp) in blocks of lanes
-    over the cores."""
+    """sim/kernels/batch_kernel.py ``run_balance_batch`` (the same arguments, the same results bit for bit) in
+    blocks of lanes over the cores."""
     n = robot.shape[0]
     fell_at = np.full(n, np.nan)
     stats = np.full((n, N_STATS), np.nan)

@@ -15,17 +15,7 @@ from numba import prange
 
 from sim.control.laws import continuous_pid, pid_with_delay, saturate
 from sim.jit import compiled, compiled_parallel
-from sim.kernels.balance_host import (
-    N_HOST,
-    N_STATS,
-    host_calibrate,
-    host_record,
-    host_samples,
-    host_stats,
-    host_ticks,
-    law_bank,
-    queue_depth,
-)
+from sim.kernels import balance_host
 from sim.physics.drivetrain import GAP, MODE, N_STATE, PHI, PHI_DOT, PSI_M, THETA, THETA_DOT, robot_tick
 from sim.physics.dynamics import Vector, accelerations, rk4
 
@@ -123,7 +113,7 @@ def run_balance_batch(robot: Matrix, battery_mv: Vector, delay: Vector, offset_e
     """
     n = robot.shape[0]
     fell_at = np.full(n, np.nan)
-    stats = np.full((n, N_STATS), np.nan)
+    stats = np.full((n, balance_host.N_STATS), np.nan)
     final = np.empty((n, 4))
     for i in prange(n):
         fell_at[i] = _balance_run(i, robot, battery_mv, delay, offset_error, gyro, phi0, seeds, K, Phi, Gamma0, Gamma1,
@@ -148,35 +138,36 @@ def _balance_run(i: int, robot: Matrix, battery_mv: Vector, delay: Vector, offse
     x[MODE] = 1.0 if c[GAP] <= 0 else 0.0
     XT = x.reshape((N_STATE, 1))                       # (the host reads it as a block of one)
     idx, alive = np.full(1, i), np.ones(1, dtype=np.bool_)
-    H = np.zeros((1, N_HOST))
-    depth = np.full(1, queue_depth(delay[i], T))
+    H = np.zeros((1, balance_host.N_HOST))
+    depth = np.full(1, balance_host.queue_depth(delay[i], T))
     arrive_q, power_q = np.zeros((1, depth[0])), np.zeros((1, depth[0]))
     terminal, duty = np.empty(1), np.zeros(1)
     history = np.zeros((1, max(K.shape[0] - 5, lag, 1)))
     estimate = np.zeros((1, 5))
-    C, Z, B, L, mem = law_bank(1, gearbox)
-    terminal[0] = host_calibrate(H, 0, c, voc, gyro[i], int(seeds[i]), offset_error[i], phi0[i], calibration_samples,
-                                 tick, gearbox, g, base, C[0], Z[0], B[0], L[0], mem[0], history[0], estimate[0])
+    C, Z, B, L, mem = balance_host.law_bank(1, gearbox)
+    terminal[0] = balance_host.host_calibrate(H, 0, c, voc, gyro[i], int(seeds[i]), offset_error[i], phi0[i],
+                                              calibration_samples, tick, gearbox, g, base, C[0], Z[0], B[0], L[0],
+                                              mem[0], history[0], estimate[0])
     ticks = ticks0 = calibration_samples
     t = 0.0
     phis = np.empty((1, samples))
     volts_seen = np.empty((1, samples))
     fell = math.nan
     for k in range(samples):
-        host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K, Phi,
-                     Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L, mem, history, estimate,
-                     arrive_q, power_q, depth, volts_seen)
+        balance_host.host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period,
+                                  tick, K, Phi, Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L,
+                                  mem, history, estimate, arrive_q, power_q, depth, volts_seen)
         for step in range(sub + 1):                    # advance (NxtRobot.step), one tick at a time
-            host_ticks(H, alive, ticks, tick, terminal, step == sub, arrive_q, power_q, depth, duty)
+            balance_host.host_ticks(H, alive, ticks, tick, terminal, step == sub, arrive_q, power_q, depth, duty)
             if step == sub:
                 break
             _applied, terminal[0] = robot_tick(c, x, duty[0], voc, tick)
             ticks += 1
         t = (ticks - ticks0) * tick
-        host_record(H, 0, k, t, x[PHI], x[THETA], settle_after, phis)
+        balance_host.host_record(H, 0, k, t, x[PHI], x[THETA], settle_after, phis)
         if not abs(x[PHI]) <= fall_limit:
             fell = t
             break
-    host_stats(H[0], phis[0], volts_seen[0], gearbox, C[0], mem[0], stats)
+    balance_host.host_stats(H[0], phis[0], volts_seen[0], gearbox, C[0], mem[0], stats)
     final[0], final[1], final[2], final[3] = x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
     return fell
