@@ -32,6 +32,7 @@ import numpy as np
 
 from sim.jit import compiled, inlined
 from sim.physics.dynamics import NXT, Vector, nxt_accelerations, nxt_constants, rk4, rk4_sum
+from sim.physics.nxt_io import max_motor_voltage
 from sim.physics.params import PhysicalParams
 from sim.physics.vector_math import cos, sin
 
@@ -242,8 +243,9 @@ def terminal_mv_sc(r: float, rm: float, kb: float, i_idle: float, voc_mv: float,
 
 @inlined
 def motor_volts(duty: float, terminal_mv: float) -> float:
-    """The voltage PWM ``duty`` switches from the battery's terminal voltage: NXTway-GS's full-PWM 1.089 V_t - 0.625."""
-    return duty * (0.001089 * terminal_mv - 0.625)
+    """The voltage PWM ``duty`` switches from the battery's terminal voltage (sim/physics/nxt_io.py's full-PWM
+    voltage, NXTway-GS's 1.089 V_t - 0.625)."""
+    return duty * max_motor_voltage(terminal_mv)
 
 
 @compiled
