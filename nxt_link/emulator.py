@@ -197,8 +197,18 @@ class EmulatedBrick:
         return self._sync()
 
     def _apply_outputs(self) -> None:
+        set_floating = getattr(self.physics, "set_floating", None)   # a physics that tells coast from brake
         for port in range(3):
             self.physics.set_duty(port, self.motor_duty(port))
+            if set_floating is not None:
+                set_floating(port, self.output_floats(port))
+
+    def output_floats(self, port: int) -> bool:
+        """The H-bridge open (coast): not driven, or driven at power 0 without BRAKE (reference section 4: BRAKE
+        makes the PWM's off-phase short the motor instead of letting it float)."""
+        o = self.outputs[port]
+        driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
+        return not driven or (o.power == 0 and not o.mode & P.BRAKE)
 
     def motor_duty(self, port: int) -> float:
         """The PWM applied: power only with MOTORON and a running state (the firmware's rule)."""

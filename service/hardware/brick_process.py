@@ -27,7 +27,7 @@ from sim.physics.profile import RobotProfile
 from .faults import FaultSpec
 
 CALLS = ("hold", "lie_down", "tilt", "turn_over", "release", "true_state", "push", "apply_faults", "park",
-         "motor_duties", "telegrams", "unplug", "plug_in", "wake")
+         "motor_duties", "telegrams", "unplug", "plug_in", "wake", "hang", "lift")
 
 
 class _Address:
@@ -101,6 +101,12 @@ class RemoteBrick:
 
     def release(self) -> None:
         self._call("release")
+
+    def hang(self, added_mass: float = 0.0, added_height: float = 0.0, seed: int = 0) -> None:
+        self._call("hang", added_mass, added_height, seed)
+
+    def lift(self, angle: float, rate: float = 0.0) -> None:
+        self._call("lift", angle, rate)
 
     def true_state(self) -> list[float]:
         state: list[float] = self._call("true_state")

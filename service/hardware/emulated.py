@@ -32,6 +32,8 @@ class BrickEndpoint(Protocol):
     def tilt(self, rate: float) -> None: ...
     def turn_over(self, duration: float) -> None: ...
     def release(self) -> None: ...
+    def hang(self, added_mass: float = 0.0, added_height: float = 0.0, seed: int = 0) -> None: ...
+    def lift(self, angle: float, rate: float = 0.0) -> None: ...
     def true_state(self) -> list[float]: ...
     def push(self, phi_dot_change: float) -> None: ...
     def apply_faults(self, spec: faults.FaultSpec) -> None: ...
@@ -82,6 +84,19 @@ class LocalBrick:
         with self.device.lock:
             self.device.sync()                  # held until now
             self.robot.release()
+
+    def hang(self, added_mass: float = 0.0, added_height: float = 0.0, seed: int = 0) -> None:
+        """The person holds the robot up by its wheels, the body hanging below the axle (with ``added_mass`` kg
+        taped ``added_height`` m from the axle), their hand as a hand is (sim/physics/hand.py)."""
+        with self.device.lock:
+            self.device.sync()
+            self.robot.hang(added_mass, added_height, seed)
+
+    def lift(self, angle: float, rate: float = 0.0) -> None:
+        """The person lifts the hanging body ``angle`` rad to one side and lets go."""
+        with self.device.lock:
+            self.device.sync()
+            self.robot.lift(angle, rate)
 
     def true_state(self) -> list[float]:
         """[phi, phi_dot, theta, theta_dot, x, y, yaw]: the body and wheels, then the pose in the plane."""

@@ -72,6 +72,32 @@ def lying_constants(p: PhysicalParams, event_tolerance: float = ROOT_TOLERANCE,
     return c
 
 
+HELD_WHEEL_INERTIA = 1e3   # kg m^2: wheels held this firmly do not turn (the robot held by its wheels)
+
+
+def hanging_constants(p: PhysicalParams, added_mass: float = 0.0, added_height: float = 0.0,
+                      event_tolerance: float = ROOT_TOLERANCE) -> Vector:
+    """The drivetrain of a robot held by its wheels, the body hanging below the axle (the body test): the same
+    motor, gear play and friction between the body and the wheels, which a hand holds still (an inertia no
+    motor moves, the axle fixed: no coupling, no floor friction); the body a compound pendulum about the axle.
+    ``added_mass`` kg taped to the body ``added_height`` m from the axle along the line through its centre of
+    mass adds m d^2 to the inertia about the axle and m g d to the gravity term."""
+    c = robot_constants(p, event_tolerance)
+    c[0], c[2], c[7] = HELD_WHEEL_INERTIA, 0.0, 0.0
+    c[1] += added_mass * added_height**2
+    c[3] += added_mass * p.g * added_height
+    return c
+
+
+def floating(c: Vector, p: PhysicalParams) -> Vector:
+    """The same drivetrain with its motors' outputs floating (coast: the H-bridge open): no current flows, so no
+    back-EMF torque and no draw on the battery; only the viscous fm and the gearbox's dry friction remain (the
+    motor's torque per volt is kept: a floating output applies no volts)."""
+    out = c.copy()
+    out[6], out[KB] = p.fm, 0.0
+    return out
+
+
 def initial_state(phi0: float, phi_dot0: float, gap: float) -> Vector:
     """At rest relative to the body, the motor side in the middle of the gap (in contact when there is none)."""
     x = np.zeros(N_STATE)

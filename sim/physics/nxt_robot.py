@@ -14,7 +14,10 @@ motors' difference makes, each wheel's motor at its own port's duty), a duty set
 at the next one,
 and a reading returns the last tick's sample.  The tacho counts the motor side of the gear play.
 While ``held`` (a person holds the robot still: calibration, between runs) the body does not move
-and the gyro sees no rate, but its noise and drift go on.
+and the gyro sees no rate, but its noise and drift go on.  ``hanging`` (the body test): a person holds the
+robot by its wheels and the body swings below the axle, the hand not perfectly still (sim/physics/hand.py).
+An output the firmware lets float (coast: no MOTORON, or power 0 without BRAKE) passes no current: its motor
+neither brakes by its back-EMF nor draws on the battery (sim/physics/drivetrain.py ``floating``).
 """
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ import numpy as np
 
 from sim.physics import drivetrain, yaw
 from sim.physics.dynamics import Vector
+from sim.physics.hand import Hand
 from sim.physics.nxt_io import (
     BATTERY_DEFAULT_MV,
     TICK,
@@ -95,6 +99,12 @@ class NxtRobot:
         # lying on its back, wheels free (the wheels-free motor test): one drivetrain state per wheel, or None
         self.lying: list[np.ndarray] | None = None
         self._lying_constants: list[np.ndarray] | None = None   # each wheel's drivetrain, made when first needed
+        self.floating = [False, False, False]     # each output's H-bridge open (coast)
+        # held by the wheels, the body hanging (the body test): (its drivetrain, floating), the hand; or None
+        self.hanging: tuple[np.ndarray, np.ndarray] | None = None
+        self.hand: Hand | None = None
+        self._hanging_inertia = 0.0               # kg m^2 about the axle, rotors included; kg m of M L (+ m d)
+        self._hanging_moment = 0.0
 
     # -- state ----------------------------------------------------------------------------------
     @property
@@ -126,6 +136,7 @@ class NxtRobot:
         self.held_rate = 0.0
         self.held_turn = None
         self.lying = None
+        self.hanging = None
 
     def release(self) -> None:
         self.held = False
@@ -139,7 +150,28 @@ class NxtRobot:
             self._lying_constants = [drivetrain.lying_constants(self.params, strength=k) for k in self.strengths]
         gap = self._lying_constants[0][drivetrain.GAP]
         self.lying = [drivetrain.initial_state(0.0, 0.0, gap) for _ in self.wheels]
+        self.hanging = None
         self.held = False
+
+    def hang(self, added_mass: float = 0.0, added_height: float = 0.0, seed: int = 0) -> None:
+        """The person holds the robot up by its wheels and the body hangs below the axle at rest (phi = pi), with
+        ``added_mass`` kg taped ``added_height`` m from the axle (the second body test), the hand as a hand is."""
+        p = self.params
+        c = drivetrain.hanging_constants(p, added_mass, added_height)
+        self.hanging = (c, drivetrain.floating(c, p))
+        self.hand = Hand(seed)
+        self._hanging_inertia = float(c[1] + c[4])
+        self._hanging_moment = p.M * p.L + added_mass * added_height
+        self.lying = None
+        self.held = False
+        self.held_turn = None
+        self.state = drivetrain.initial_state(math.pi, 0.0, c[drivetrain.GAP])
+
+    def lift(self, angle: float, rate: float = 0.0) -> None:
+        """The hanging body lifted ``angle`` rad to one side and let go at ``rate`` rad/s (a hand never lets go
+        quite at rest)."""
+        c = self.hanging[0] if self.hanging is not None else self.constants
+        self.state = drivetrain.initial_state(math.pi + float(angle), float(rate), c[drivetrain.GAP])
 
     def stand_up(self) -> None:
         """Back on its wheels, held upright (as after reset)."""
@@ -154,6 +186,13 @@ class NxtRobot:
             self.state[drivetrain.STUCK] = 0.0
 
     # -- actuators --------------------------------------------------------------------------------
+    def set_floating(self, port: int, floating: bool) -> None:
+        """Whether the firmware leaves ``port``'s output open (coast) from now on."""
+        self.floating[port] = bool(floating)
+
+    def _wheels_float(self) -> bool:
+        return all(self.floating[p] for p, _ in self.wheels)
+
     def set_duty(self, port: int, duty: float) -> None:
         """The PWM duty (-100..100) the firmware applies to ``port`` from the next tick on."""
         if self.duty[port] == duty and not any(p == port for _, p, _ in self._pending):
@@ -192,9 +231,13 @@ class NxtRobot:
             applied = []
             for (port, sign), x, c in zip(self.wheels, self.lying, self._lying_constants, strict=True):
                 duty = sign * self.duty[port] / 100.0
+                if self.floating[port]:
+                    c = drivetrain.floating(c, self.params)
                 volts, self.terminal_mv = drivetrain.robot_tick(c, x, duty, self.battery_mv, self.tick)
                 applied.append(volts)
             self.applied = sum(applied) / len(applied)
+        elif self.hanging is not None:
+            self._hanging_tick()
         elif self.held:
             self.applied, self.terminal_mv = 0.0, drivetrain.battery_terminal_mv(self.constants, self.battery_mv,
                                                                                  0.0, 0.0)
@@ -202,6 +245,21 @@ class NxtRobot:
             self._drive_tick()
         self.ticks += 1
         self.now = max(self.now, self.t)
+
+    def _hanging_tick(self) -> None:
+        """Held by the wheels: the hand's motion (an impulse on the body each tick, the pivot's acceleration times
+        the body's moment), then the drivetrain between the swinging body and the held wheels."""
+        assert self.hanging is not None and self.hand is not None
+        s = self.state
+        a = self.hand.acceleration(self.t)
+        s[drivetrain.PHI_DOT] -= self._hanging_moment * a * math.cos(float(s[drivetrain.PHI])) \
+            / self._hanging_inertia * self.tick
+        if s[drivetrain.MODE] != 0:
+            s[drivetrain.OMEGA_M] = s[drivetrain.THETA_DOT] - s[drivetrain.PHI_DOT]
+            s[drivetrain.STUCK] = 0.0
+        c = self.hanging[1] if self._wheels_float() else self.hanging[0]
+        self.applied, self.terminal_mv = drivetrain.robot_tick(c, s, self.duty_fraction(), self.battery_mv,
+                                                               self.tick)
 
     def _drive_tick(self) -> None:
         """On its wheels: the forward motion and pitch (sim/physics/drivetrain.py) on the motors' strength-weighted mean
@@ -212,6 +270,8 @@ class NxtRobot:
         s, y = self.state, self.yaw_state
         turning = yaw.counter_rotating(self.yaw_constants, float(y[yaw.YAW_RATE]), float(s[drivetrain.OMEGA_M]))
         constants = self._turning_constants if turning else self.constants
+        if self._wheels_float():
+            constants = drivetrain.floating(constants, self.params)
         theta0, heading0 = float(s[drivetrain.THETA]), float(y[yaw.YAW])
         self.applied, self.terminal_mv = drivetrain.robot_tick(constants, s, mean, self.battery_mv, self.tick)
         v_max = max_motor_voltage(self.terminal_mv)
@@ -237,6 +297,7 @@ class NxtRobot:
         now, and holds it as it was (the gyro-scale step of the bring-up check)."""
         self.held = True
         self.lying = None
+        self.hanging = None
         self.held_turn = (self.t, float(duration))
 
     def held_body_rate(self) -> float:
