@@ -122,3 +122,47 @@ def balance_innovations_many(c: Vector, power: Vector, gyro_tick: IntVector, wri
         out[i] = balance_innovations(c, power, gyro_tick, write_tick, voc_mv, tick, gyro, tacho, gains[i],
                                      gyro_scale)
     return out
+
+
+@compiled
+def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, u: float, engaged: bool) -> float:
+    drag = c * w + coulomb * math.tanh(w / 0.02) if engaged else 0.0
+    return -w2 * math.sin(d) - drag - u
+
+
+@compiled
+def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float: float, visc_brake: float,
+                coulomb: float, motor: float, gap: float, delta0: float, rate0: float, step: float) -> Vector:
+    """The body test's pendulum (sim/studies/body_test.py): the body hanging below a held axle, delta rad from
+    hanging, delta'' = -w2 sin(delta) - c delta' - coulomb tanh(delta' / 0.02) - motor V; c is ``visc_float``
+    while the motors float and ``visc_brake`` while driven (their back-EMF brakes).  The drag acts once the
+    body has moved ``gap`` rad since it last turned back (the gear play crossed: until then the rotors are
+    not dragged), the motors' torque always (they cross the play by themselves).  ``volts[k]`` and
+    ``braked[k]`` hold from sample k to k + 1; RK4 on ``step`` s (at most), from (delta0, rate0) at t[0], the
+    play just crossed.  Returns delta' (rad/s) at each t[k]."""
+    n = t.shape[0]
+    out = np.empty(n)
+    d, w = delta0, rate0
+    turned_at, sense = delta0 - (gap if rate0 >= 0 else -gap), 1.0 if rate0 >= 0 else -1.0
+    out[0] = w
+    for k in range(n - 1):
+        span = t[k + 1] - t[k]
+        m = max(1, int(math.ceil(span / step)))
+        h = span / m
+        c = visc_brake if braked[k] > 0.5 else visc_float
+        u = motor * volts[k]
+        for _ in range(m):
+            engaged = u != 0.0 or abs(d - turned_at) >= gap
+            a1 = _swing_acc(d, w, w2, c, coulomb, u, engaged)
+            d2, w2_ = d + 0.5 * h * w, w + 0.5 * h * a1
+            a2 = _swing_acc(d2, w2_, w2, c, coulomb, u, engaged)
+            d3, w3 = d + 0.5 * h * w2_, w + 0.5 * h * a2
+            a3 = _swing_acc(d3, w3, w2, c, coulomb, u, engaged)
+            d4, w4 = d + h * w3, w + h * a3
+            a4 = _swing_acc(d4, w4, w2, c, coulomb, u, engaged)
+            d += h / 6.0 * (w + 2 * w2_ + 2 * w3 + w4)
+            w += h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+            if w * sense < 0.0:                 # turned back: the play to cross again
+                sense, turned_at = -sense, d
+        out[k + 1] = w
+    return out
