@@ -119,11 +119,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 def cmd_fit(args: argparse.Namespace) -> int:
     fit = _call(args, "POST", "/api/robot/fit", {"runs": args.runs})
     for f in fit["fits"]:
-        print(f"{f['kind']} ({f['run']}): nrmse {f['nrmse']}, held out {f['held_out_nrmse']}")
+        print(f"{f['kind']} ({f.get('run')}): nrmse {f.get('nrmse')}, held out {f.get('held_out_nrmse')}")
         for name, p in f["parameters"].items():
             low_high = (f"[{p['interval'][0]:.4g}, {p['interval'][1]:.4g}]" if p["interval"]
                         else "(not pinned by the run)")
-            print(f"  {name:10} {p['value']:.5g}  {low_high}  (was {p['start']:.4g})")
+            print(f"  {name:10} {p['value']:.5g}  {low_high}  (was {p.get('start', float('nan')):.4g})")
         if f["fixed"].get("not_pinned"):
             print(f"  {f['fixed']['not_pinned']}")
     if args.apply:
@@ -139,6 +139,89 @@ def cmd_apply(args: argparse.Namespace) -> int:
     out = _call(args, "POST", f"/api/robot/fit/{args.fit}/apply", {"redesign": args.redesign})
     print(f"applied: {', '.join(out['change']['changed']) if out['change'] else 'nothing new'}")
     return 0
+
+
+def _found_lines(step: dict[str, Any]) -> list[str]:
+    f = step.get("found") or {}
+    if step["name"] == "fit" and f.get("values"):
+        out = []
+        for r in f["values"]:
+            iv = f" [{r['interval'][0]:.4g}, {r['interval'][1]:.4g}]" if r.get("interval") else ""
+            truth = f", hidden truth {r['truth']:.4g}" if r.get("truth") is not None else ""
+            out.append(f"    {r['name']:>12} = {r['value']:.4g}{iv} (default {r['default']:.4g}{truth}) "
+                       f"from {r['from']}")
+        return out
+    return [f"    {k}: {v}" for k, v in f.items() if k != "checks"]
+
+
+def cmd_setup(args: argparse.Namespace) -> int:
+    """The guided setup (POST /api/robot/setup ...): each step's instructions, then Enter when done (s: skip, q:
+    cancel); ``--yes``: go on without asking (the emulated brick's person does what each step asks).  Ctrl-C
+    cancels the job (the running step ends, motors off)."""
+    inputs = dict(item.split("=", 1) for item in args.input)
+    job = _call(args, "GET", "/api/robot/setup")
+    if job["state"] != "running":
+        job = _call(args, "POST", "/api/robot/setup")
+    shown: set[tuple[str, str]] = set()
+    try:
+        while job["state"] == "running":
+            cur = job["current"]
+            key = (cur["name"], cur["state"])
+            if cur["state"] == "waiting" and key not in shown:
+                print(f"\n== {cur['title']} ==\n{cur['instructions']}", file=sys.stderr)
+                shown.add(key)
+                values = {}
+                for name, what in cur["inputs"].items():
+                    raw = inputs.get(name)
+                    if raw is None and not args.yes:
+                        raw = input(f"  {what}: ").strip() or None
+                    if raw is not None:
+                        values[name] = float(raw)
+                answer = "" if args.yes else input("  Enter when done (s: skip, q: cancel) ").strip().lower()
+                if answer == "q":
+                    _call(args, "DELETE", "/api/robot/setup")
+                    print("cancelled", file=sys.stderr)
+                    return 1
+                if answer == "s":
+                    job = _call(args, "POST", "/api/robot/setup/skip")
+                    continue
+                job = _call(args, "POST", "/api/robot/setup/continue", {"inputs": values} if values else {})
+                continue
+            if cur["state"] == "failed" and key not in shown:
+                shown.add(key)
+                shown.discard((cur["name"], "waiting"))
+                print(f"  failed: {cur['message']}", file=sys.stderr)
+                answer = "s" if args.yes else input("  Enter to try again (s: skip, q: cancel) ").strip().lower()
+                if answer == "q":
+                    _call(args, "DELETE", "/api/robot/setup")
+                    return 1
+                try:
+                    job = _call(args, "POST", "/api/robot/setup/skip" if answer == "s" else
+                                "/api/robot/setup/continue")
+                except ServiceError as exc:
+                    print(f"  {exc}", file=sys.stderr)
+                    if args.yes:
+                        _call(args, "DELETE", "/api/robot/setup")
+                        return 1
+                continue
+            if cur["state"] == "running":
+                prompt = f"  {cur['prompt']}" if cur.get("prompt") else ""
+                print(f"\r  {cur['name']}: {cur['progress'] * 100:3.0f} %{prompt}   ", end="", file=sys.stderr,
+                      flush=True)
+            time.sleep(0.3)
+            before = {s["name"]: s["state"] for s in job["steps"]}
+            job = _call(args, "GET", "/api/robot/setup")
+            for step in job["steps"]:
+                if step["state"] == "passed" and before.get(step["name"]) != "passed":
+                    print(f"\n  {step['title']}: passed", file=sys.stderr)
+                    for line in _found_lines(step):
+                        print(line)
+    except KeyboardInterrupt:
+        _call(args, "DELETE", "/api/robot/setup")
+        print("\ncancelled: the step ended, motors off", file=sys.stderr)
+        return 130
+    print(f"\nsetup {job['state']}: {job['message']} (robot busy {job['robot_seconds']} s)", file=sys.stderr)
+    return 0 if job["state"] == "done" else 1
 
 
 def add_parser(sub: Any) -> None:
@@ -170,8 +253,14 @@ def add_parser(sub: Any) -> None:
     ex.add_argument("--seed", type=int, default=1)
     ex.add_argument("--robot-lying", action="store_true")
     ex.set_defaults(func=cmd_experiment)
-    fit = rs.add_parser("fit", help="fit the profile to recorded experiments")
-    fit.add_argument("runs", nargs="+")
+    su = rs.add_parser("setup", help="the guided setup of a new robot: each step's instructions, Enter when done")
+    su.add_argument("--yes", action="store_true", help="go on without asking (the emulated brick's person does "
+                                                       "what each step asks; a failed step is skipped)")
+    su.add_argument("--input", action="append", default=[], metavar="NAME=VALUE",
+                    help="a reading a step asks for: robot_mass_kg, wheel_mass_kg, added_mass_kg, added_height_m")
+    su.set_defaults(func=cmd_setup)
+    fit = rs.add_parser("fit", help="fit the profile to recorded experiments (none given: the latest of each kind)")
+    fit.add_argument("runs", nargs="*")
     fit.add_argument("--apply", action="store_true")
     fit.add_argument("--redesign", action="store_true")
     fit.set_defaults(func=cmd_fit)

@@ -18,6 +18,7 @@ from sim.physics.profile import Provenance, RobotProfile
 from ..errors import Conflict, Unprocessable
 from ..hardware import NxtHardware, PlantConfig
 from ..hardware import bring_up as check
+from ..records import RunRequest
 
 REQUIRED = ("motors", "gyro_sign", "directions")     # a robot must pass these before it runs
 STEPS = REQUIRED + ("gyro_scale",)                   # a calibration for identification, not a condition
@@ -48,12 +49,19 @@ class GuardedBrick:
         return call
 
 
-def refuse_failed(config: PlantConfig) -> None:
-    """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring)."""
+def refuse_failed(config: PlantConfig, request: RunRequest | None = None) -> None:
+    """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring); on a real
+    NXT balancing is refused until the wiring steps passed (a motor wired backwards throws the robot at full
+    power): only the wheels-free motor test may run before."""
     b = config.profile.bring_up
     if config.kind != "sim" and b.checked and not b.passed:
         raise Conflict("the robot failed its bring-up check: " + "; ".join(b.reasons)
-                       + " (fix it and run the check again: POST /api/robot/bring-up)")
+                       + " (fix it and run the check again: POST /api/robot/bring-up, or the setup)")
+    open_loop = request is not None and request.excitation is not None and request.excitation.open_loop
+    if config.kind == "nxt" and not b.passed and not open_loop:
+        missing = [s for s in REQUIRED if s not in b.done]
+        raise Conflict(f"balancing is refused until the wiring has passed its checks ({', '.join(missing)} not yet): "
+                       f"run the setup (POST /api/robot/setup, or the dashboard's Setup panel)")
 
 
 def run_step(step: str, hw: NxtHardware, profile: RobotProfile, seconds: float, stopped: Callable[[], bool],

@@ -1,7 +1,8 @@
 """The service facade: the one lock and the one place of policy (what spans parts: a run's start with its plant and
 law, a plant change, stopping, status, shutdown) over parts with one job each, which the front ends reach where
 the facade would only pass through: ``plant``, ``link``, ``robot``, ``robot_setup``, ``tuner``, ``designs``,
-``replays``, ``autotune``, ``driving``, ``runs``, ``store``.  Framework-free (tests/test_architecture.py checks it)."""
+``replays``, ``autotune``, ``driving``, ``setup``, ``runs``,
+``store``.  Framework-free (tests/test_architecture.py checks it)."""
 from __future__ import annotations
 
 import os
@@ -14,6 +15,7 @@ from sim.control.drive import DriveLimits
 from sim.kinds.control_law import ControlLaw, LoopContext
 from sim.studies.warmup import warm_up
 
+from ..errors import Unprocessable
 from ..hardware import FaultSpec, PlantConfig
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
 from ..records import RunInfo, RunRequest
@@ -29,6 +31,8 @@ from .modeling import Modeling
 from .plant import PlantOwner
 from .robot import RobotOwner
 from .robot_setup import RobotSetup
+from .setup_job import SetupJobs
+from .setup_runner import SetupRunner
 from .tuning import Tuner
 
 
@@ -60,13 +64,22 @@ class ServiceCore:
                                lambda: self.runs.active is not None)
         self.driving = Driving(self.runs, lambda: self.tuner.law, DriveLimits(deadman=settings.drive_deadman))
         # the brick between runs: found, kept awake, its battery read, its diagnosis kept (domain/link_watch.py)
-        self.link = LinkWatch(self.plant, self.lock, lambda: self.runs.active is None and not self.runs.closing,
-                              lambda: self.tuner.law.sample_time, self.publish_status)
+        self.link = LinkWatch(self.plant, self.lock, lambda: self.runs.active is None and not self.runs.closing
+                              and self.robot_setup.busy is None, lambda: self.tuner.law.sample_time,
+                              self.publish_status)
         self.replays = replay.Replays(self.lock, self.runs, self.plant, self.tuner, self.modeling, self.autotune)
         self.robot_setup = RobotSetup(self.lock, self.runs, self.robot, self.plant, self.link,
                                       self.store, lambda: self.tuner.law.sample_time,
                                       self._replace_plant, self.publish_status, self.designs.redesign)
+        self.setup = SetupJobs(SetupRunner(self), lambda: set(self.robot.profile.bring_up.done),
+                               lambda job: self.hub.publish("setup", job), lambda: self.runs.estops, self._check_setup)
         self.link.start()
+
+    def _check_setup(self) -> None:
+        if self.plant.config.kind == "sim":
+            raise Unprocessable("plant", "the setup is for a robot: it needs an NXT (--plant emulated or nxt; "
+                                         "PUT /api/plant)")
+        self.runs.check_idle("the setup")
 
     def context(self) -> LoopContext:
         """The loop a law would run in now: the plant's model and the delay measured on it."""
@@ -103,13 +116,14 @@ class ServiceCore:
         with self.lock:
             self.runs.check_startable()
             self.autotune.check_no_job("a run")
+            self.robot_setup.check_not_busy("a run")
             target = plant or self.plant.config
             if plant is not None:
                 plant.validate()
             if law is not None:
                 self.tuner.check(law[0], target.loop_context(self.runs.measured_delay), law[1])
             self.runs.check_request(request, target, (law[0] if law else self.tuner.law).sample_time)
-            commissioning.refuse_failed(target)
+            commissioning.refuse_failed(target, request)
             if request.realtime:
                 self.link.check_ready(target)
             if plant is not None:                      # everything checked: now change what was asked for
@@ -143,6 +157,8 @@ class ServiceCore:
 
     def shutdown(self, timeout: float = 5.0) -> None:
         """Motors off, the run ended and its file finished (within ``timeout``), no new run after."""
+        if self.setup.running():
+            self.setup.cancel()
         self.runs.shutdown(self.plant.hardware, timeout)
         self.link.stop()
         self.plant.leave()

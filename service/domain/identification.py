@@ -15,12 +15,16 @@ from typing import Any
 from sim.errors import ParameterError
 from sim.kinds.control_law import ControlLaw
 from sim.physics.profile import RobotProfile
+from sim.studies.body_test import BodyFound, SwingRecording, body_from_swings, fit_swing
 from sim.studies.excitation import Excitation
 from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_test
 
 from ..errors import Conflict, NotFound, Unprocessable
 from ..records import RunRequest
 from ..runs import RunStore
+from .experiments import Experiments
+
+Fitted = FitResult | BodyFound
 
 GAP_SEARCH_STEP = 0.25      # deg: the balancing controller's search grid for the play (sim/control/balance/hybrid.py)
 KEPT = 20                   # fits kept for applying
@@ -45,17 +49,32 @@ def experiment_request(excitation: Excitation, plant_kind: str, law: ControlLaw,
 
 
 class Identification:
-    def __init__(self, store: RunStore) -> None:
+    def __init__(self, store: RunStore, experiments: Experiments | None = None) -> None:
         self.store = store
-        self.fits: dict[str, tuple[FitResult, ...]] = {}
+        self.experiments = experiments
+        self.fits: dict[str, tuple[Fitted, ...]] = {}
         self._ids = itertools.count(1)
         self.lock = threading.Lock()
 
-    def fit(self, run_ids: list[str], profile: RobotProfile) -> dict[str, Any]:
-        """Each run's fit, starting from ``profile`` (ParameterError naming the run when it cannot be fitted)."""
-        if not run_ids:
+    def fit(self, run_ids: list[str], profile: RobotProfile, swings: dict[str, SwingRecording] | None = None,
+            body: dict[str, float] | None = None) -> dict[str, Any]:
+        """Each run's fit, starting from ``profile`` (ParameterError naming the run when it cannot be fitted); then,
+        given the two body tests (``swings``: plain and taped) and the scale's masses (``body``), the body.
+        The body goes first: the motor test's and the balancing run's replays use it."""
+        if not run_ids and not (swings and body):
             raise ParameterError("runs", "give at least one recorded experiment (POST /api/robot/experiments)")
-        results = []
+        results: list[Fitted] = []
+        if swings and body:
+            if "plain" not in swings or "taped" not in swings:
+                raise ParameterError("body_tests", "the body needs both swings, without and with the taped mass; "
+                                                   f"recorded: {', '.join(swings) or 'none'}")
+            try:
+                found = body_from_swings(fit_swing(swings["plain"]), fit_swing(swings["taped"]),
+                                         body["robot_mass_kg"], body["wheel_mass_kg"], profile)
+            except KeyError as exc:
+                raise ParameterError(str(exc.args[0]), "the scale's reading is needed for the body") from None
+            results.append(found)
+            profile = found.applied_to(profile)
         experiments = []
         for run_id in run_ids:
             info = self.store.info(run_id)                     # NotFound for a run that does not exist
@@ -89,7 +108,7 @@ class Identification:
                 del self.fits[old]
         return {"id": fit_id, "fits": [r.as_dict() for r in results]}
 
-    def get(self, fit_id: str) -> tuple[FitResult, ...]:
+    def get(self, fit_id: str) -> tuple[Fitted, ...]:
         with self.lock:
             if fit_id not in self.fits:
                 raise NotFound(fit_id, f"no fit {fit_id} (fits are kept until the service restarts, the last "

@@ -33,6 +33,7 @@ from ..requests.schemas import (
     RobotRequest,
     RobustnessRequest,
     RunStartRequest,
+    SetupContinueRequest,
     SimulateRequest,
     TuneApplyRequest,
     TuneRequest,
@@ -120,8 +121,51 @@ async def bring_up(body: BringUpRequest, c: ServiceCore = Depends(core)) -> dict
     return await asyncio.to_thread(c.robot_setup.bring_up, body.step, body.robot_lying, body.reading_time())
 
 
+# -------------------------------------------------------------------------- the guided setup (a background job)
+@router.post("/robot/setup", status_code=201, summary="Start the guided setup of the robot: a job of steps, each "
+                                                       "waiting for the person (POST .../continue), with progress "
+                                                       "on the WebSocket ('setup' messages)")
+def start_setup(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.setup.start()
+
+
+@router.get("/robot/setup", summary="The setup job: its state, every step (instructions, state, what it found) and "
+                                    "the current one")
+def get_setup(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.setup.get()
+
+
+@router.post("/robot/setup/continue", summary="The person did what the waiting step asks: run it (a failed step: "
+                                              "again; ``step``: go back to an earlier one)")
+def continue_setup(body: SetupContinueRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    body = body or SetupContinueRequest()
+    return c.setup.proceed(body.inputs, body.step)
+
+
+@router.post("/robot/setup/skip", summary="Skip the waiting step (refused for a step a later one needs that never "
+                                          "passed on this robot)")
+def skip_setup(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.setup.skip()
+
+
+@router.delete("/robot/setup", summary="Cancel the setup: a running step ends at its next telegram, motors off")
+async def cancel_setup(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return await asyncio.to_thread(c.setup.cancel)
+
+
+@router.get("/robot/experiments", summary="The identification experiments recorded on this robot, newest first "
+                                          "(what a fit with no runs takes: the latest of each kind)")
+def list_experiments(c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    return c.robot_setup.experiments.listing()
+
+
 @router.post("/robot/fit", summary="Fit the robot profile to recorded experiments (nothing changes until applied)")
-async def fit_robot(body: FitRequest, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+async def fit_robot(body: FitRequest | None = None, c: ServiceCore = Depends(core)) -> dict[str, Any]:
+    """Without ``runs``: the latest experiment of each kind recorded on this robot (GET /api/robot/experiments),
+    the body tests with the scale's readings (``body``) included."""
+    if body is None or not body.runs:
+        scale = {str(k): v for k, v in body.body.items()} if body is not None and body.body else None
+        return await asyncio.to_thread(c.robot_setup.fit_latest, scale)
     return await asyncio.to_thread(c.robot_setup.fit, list(body.runs))
 
 

@@ -252,7 +252,10 @@ class ExperimentRequest(Strict):
 
 class FitRequest(Strict):
     runs: list[Annotated[str, Field(pattern=r"^\d{8}-\d{6}-[0-9a-f]{6}$")]] = Field(
-        ..., min_length=1, max_length=8, description="recorded experiments to fit (ids of runs)")
+        [], max_length=8, description="recorded experiments to fit (ids of runs); none: the latest of each kind "
+                                      "recorded on this robot (GET /api/robot/experiments)")
+    body: dict[Literal["robot_mass_kg", "wheel_mass_kg"], Annotated[float, Field(gt=0, le=5)]] | None = Field(
+        None, description="the kitchen scale's readings for the body tests (kg): the whole robot and one wheel")
 
 
 class ApplyFitRequest(Strict):
@@ -284,3 +287,13 @@ class ReplayRequest(Strict):
 
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, json_schema_extra={"examples": [
         {"adjust": {"gain": "k_phi", "percent": 3}}, {"design": {"kind": "balance", "r": 4000}}]})
+
+
+class SetupContinueRequest(Strict):
+    """The person did what the setup's waiting step asks (a failed step: try it again)."""
+
+    inputs: dict[str, float] | None = Field(None, description=(
+        "what the step asks to enter: body_swing robot_mass_kg (0.05-5) and wheel_mass_kg (0.001-1); "
+        "body_swing_mass added_mass_kg (0.02-1) and added_height_m (0.02-0.5). On the emulated brick its person "
+        "reads them off the scale when left out"))
+    step: str | None = Field(None, description="go back to this earlier step and do it again")
