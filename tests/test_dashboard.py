@@ -530,7 +530,9 @@ def test_a_fit_from_the_robot_card_shows_its_values_and_residuals_and_applies(br
         pg = browser.new_page(viewport={"width": 1280, "height": 800})
         pg.goto(s.url + "/")
         pg.wait_for_selector('#robot-table tr[data-param="Kb"]')
-        pg.fill("#fit-runs", run["id"])
+        # no id typed: the experiments recorded on this robot are listed, the latest of each kind chosen
+        pg.wait_for_function("document.getElementById('fit-runs').selectedOptions.length > 0")
+        assert pg.eval_on_selector("#fit-runs", "s => [...s.selectedOptions].map(o => o.value)") == [run["id"]]
         pg.click("#fit")
         pg.wait_for_function("Number(document.getElementById('chart-fit').dataset.points || 0) > 500", timeout=30000)
         assert "Kb = " in pg.inner_text("#fit-out") and "held out" in pg.inner_text("#fit-out")
@@ -626,6 +628,59 @@ def test_the_on_screen_pad_and_a_gamepad_drive_too(browser, tmp_path):
         pg.evaluate("window.__stick = [0.05, 0.08]")                       # back within the dead zone: let go
         pg.wait_for_function("document.getElementById('drive-card').dataset.speed === '0'", timeout=2000)
         httpx.post(s.url + f"/api/runs/{run['id']}/stop")
+        pg.close()
+    finally:
+        s.stop()
+
+
+def test_the_setup_panel_shows_every_step_in_words_runs_them_and_an_emergency_stop_ends_it(browser, tmp_path):
+    """Issue 31 from the dashboard on random:2: before starting, every step's instructions are on the page as
+    text (no hover: a touch screen has none); a step waits for Continue, shows its drawing, runs, and shows what
+    it found; EMERGENCY STOP during the body test ends the setup, motors off, the profile unchanged."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated", args=["--emulated-robot", "random:2"])
+    try:
+        pg = browser.new_page(viewport={"width": 1280, "height": 900})
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#setup-steps li[data-step='first_balance']")
+        steps = pg.locator("#setup-steps li")
+        assert steps.count() == 12
+        for i in range(steps.count()):
+            text = steps.nth(i).inner_text()
+            assert steps.nth(i).is_visible() and len(text) > 60, text        # the words themselves, not a title
+        assert "hold the robot up by both wheels" in pg.inner_text("#setup-steps li[data-step='body_swing']")
+        pg.click("#setup-start")
+        pg.wait_for_selector("#setup-current:not([hidden])")
+        assert "USB" in pg.inner_text("#setup-instructions") and pg.is_visible("#setup-drawing svg")
+        for name in ("connection", "motors", "gyro_sign", "directions"):
+            pg.wait_for_function(f"document.querySelector(\"#setup-steps li[data-step='{name}']\")"
+                                 ".className === 'step-waiting'", timeout=20000)
+            if name == "motors":
+                assert "on its back" in pg.inner_text("#setup-instructions")
+                pg.locator("#setup").screenshot(path=str(OUTPUT / "dashboard-setup-step.png"))
+            pg.click("#setup-continue")
+            pg.wait_for_function(f"document.querySelector(\"#setup-steps li[data-step='{name}']\")"
+                                 ".className === 'step-passed'", timeout=30000)
+        assert "gyro_sign: 1" in pg.inner_text("#setup-steps li[data-step='gyro_sign']")
+        for name in ("gyro_scale", "motor_test"):
+            pg.wait_for_function(f"document.querySelector(\"#setup-steps li[data-step='{name}']\")"
+                                 ".className === 'step-waiting'", timeout=20000)
+            pg.click("#setup-skip")
+        pg.wait_for_function("document.querySelector(\"#setup-steps li[data-step='body_swing']\")"
+                             ".className === 'step-waiting'", timeout=20000)
+        assert pg.is_visible("#setup-input-robot_mass_kg")           # the scale's reading asked for
+        before = httpx.get(s.url + "/api/robot").json()
+        pg.click("#setup-continue")
+        pg.wait_for_function("document.getElementById('setup-prompt').textContent.includes('LET GO')",
+                             timeout=20000)
+        pg.locator("#setup").screenshot(path=str(OUTPUT / "dashboard-setup-running.png"))
+        pg.click("#estop")
+        pg.wait_for_function("document.getElementById('setup-status').textContent.startsWith('cancelled')",
+                             timeout=10000)
+        assert "emergency stop" in pg.inner_text("#setup-status")
+        assert httpx.get(s.url + "/api/robot").json() == before
+        pg.locator("#setup").screenshot(path=str(OUTPUT / "dashboard-setup-stopped.png"))
         pg.close()
     finally:
         s.stop()

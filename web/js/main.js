@@ -13,6 +13,7 @@ import { refreshRuns } from "./runs.js";
 import { state } from "./state.js";
 import { connect, reconnect } from "./telemetry.js";
 import { submitToken, whenTokenChanges } from "./token.js";
+import { cancelSetup, onSetup, proceed, refreshSetup, skipStep, startSetup } from "./setup.js";
 import { cancelTune, onTune, refreshTune, startTune } from "./tune.js";
 import { $ } from "./util.js";
 
@@ -24,6 +25,7 @@ function refreshAll() {
   refreshRobot().catch(() => {});
   refreshDrive().catch(() => {});
   refreshTune().catch(() => {});
+  refreshSetup().catch(() => {});
 }
 
 function wire() {
@@ -52,11 +54,16 @@ function wire() {
   whenTokenChanges(() => { reconnect(); refreshAll(); });
   $("tune-start").onclick = () => startTune().catch(() => {});
   $("tune-cancel").onclick = () => cancelTune().catch(() => {});
+  $("setup-start").onclick = () => startSetup().catch(() => {});
+  $("setup-cancel").onclick = () => cancelSetup().catch(() => {});
+  $("setup-continue").onclick = () => proceed().catch(() => {});
+  $("setup-skip").onclick = () => skipStep().catch(() => {});
   wireDrive();
 }
 
 let connectedOnce = false;
-on("state-changed", render);               // the controller or the last run's end changed what the header shows
+on("state-changed", render);
+on("robot-changed", () => { refreshRobot().catch(() => {}); refreshController().catch(() => {}); });               // the controller or the last run's end changed what the header shows
 wire();
 if (!CHARTS_AVAILABLE) $("no-charts").hidden = false;
 initCharts();
@@ -70,6 +77,7 @@ connect({
   status: (msg) => showStatus(msg.status),
   event: (msg) => { onEvent(msg.event); if (msg.event.type === "run_started") refreshDrive().catch(() => {}); },
   tune: (msg) => onTune(msg.tune),
+  setup: (msg) => onSetup(msg.setup),
   controller: () => { refreshController().catch(() => {}); refreshDrive().catch(() => {}); },
   // after a reconnect the page may have missed events (a run that started or ended): load it all again
   open: () => { render(); if (connectedOnce) refreshAll(); connectedOnce = true; },

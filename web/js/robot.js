@@ -65,6 +65,32 @@ export function showRobot(robot) {
 
 export async function refreshRobot() {
   showRobot(await api("GET", "/api/robot"));
+  await refreshExperiments();
+}
+
+const KIND_NAMES = { motor_test: "motor test", balance_prbs: "balancing test" };
+
+// the experiments recorded on this robot to choose from, the latest of each kind chosen (no ids to type)
+export async function refreshExperiments() {
+  const ex = await api("GET", "/api/robot/experiments");
+  const select = $("fit-runs");
+  select.replaceChildren();
+  for (const [kind, runs] of Object.entries(ex.runs)) {
+    for (const r of runs) {
+      const opt = document.createElement("option");
+      opt.value = r.id;
+      const when = r.started_at ? new Date(r.started_at * 1000).toLocaleString() : r.id;
+      opt.textContent = `${KIND_NAMES[kind] || kind}, ${when} (${r.end_reason})`;
+      opt.selected = ex.latest[kind] === r.id;
+      select.append(opt);
+    }
+  }
+  for (const b of ex.body_tests) {
+    const opt = document.createElement("option");
+    opt.disabled = true;
+    opt.textContent = `body test${b.added_mass_kg ? ` with ${fmt(b.added_mass_kg)} kg taped` : ""}, ${b.at}`;
+    select.append(opt);
+  }
 }
 
 export async function saveRobot() {
@@ -100,12 +126,12 @@ export async function startExperiment(kind) {
 let lastFit = null;
 
 export async function fitRobot() {
-  const runs = $("fit-runs").value.split(",").map((s) => s.trim()).filter(Boolean);
+  const runs = [...$("fit-runs").selectedOptions].map((o) => o.value).filter(Boolean);
   $("fit-out").textContent = "fitting...";
   lastFit = await api("POST", "/api/robot/fit", { runs });
   const lines = [];
   for (const f of lastFit.fits) {
-    lines.push(`${f.kind} (run ${f.run}): nrmse ${JSON.stringify(f.nrmse)}, held out ${JSON.stringify(f.held_out_nrmse)}`);
+    lines.push(`${f.kind}${f.run ? ` (run ${f.run})` : ""}: nrmse ${JSON.stringify(f.nrmse)}, held out ${JSON.stringify(f.held_out_nrmse)}`);
     for (const [k, p] of Object.entries(f.parameters)) {
       const range = p.interval ? `[${fmt(p.interval[0])}, ${fmt(p.interval[1])}]` : "(not pinned by the run)";
       lines.push(`  ${k} = ${fmt(p.value)}  ${range}  (was ${fmt(p.start)})`);
