@@ -15,7 +15,7 @@ from service.http_api.app import create_app
 from service.settings import Settings
 from sim.physics.nxt_robot import NxtRobot
 from sim.physics.profile import rehearsal_robot
-from sim.studies.body_test import SwingRecording, body_from_swings, fit_swing
+from sim.studies.body.swings import SwingRecording, body_from_swings, fit_swing
 from tests.helpers import LOOPBACK
 
 JSON = {"content-type": "application/json"}
@@ -193,7 +193,7 @@ def test_balancing_a_real_nxt_is_refused_until_its_wiring_passed():
     from sim.studies.excitation import Excitation
     config = PlantConfig(kind="nxt", fidelity="nxt")
     with pytest.raises(Conflict, match="wiring"):
-        commissioning.refuse_failed(config, RunRequest(duration=10))
+        commissioning.refuse_unwired(config, RunRequest(duration=10))
     motor_test = RunRequest(duration=10, excitation=Excitation("motor_test", 6.0, 0.15, 10.0, 1))
-    commissioning.refuse_failed(config, motor_test)                    # the wheels-free motor test may run
-    commissioning.refuse_failed(PlantConfig(kind="emulated", fidelity="nxt"), RunRequest(duration=10))
+    commissioning.refuse_unwired(config, motor_test)                    # the wheels-free motor test may run
+    commissioning.refuse_unwired(PlantConfig(kind="emulated", fidelity="nxt"), RunRequest(duration=10))

@@ -49,15 +49,20 @@ class GuardedBrick:
         return call
 
 
-def refuse_failed(config: PlantConfig, request: RunRequest | None = None) -> None:
-    """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring); on a real
-    NXT balancing is refused until the wiring steps passed (a motor wired backwards throws the robot at full
-    power): only the wheels-free motor test may run before."""
+def refuse_failed(config: PlantConfig) -> None:
+    """A run on a robot whose bring-up check failed is refused, saying why (sim plants have no wiring)."""
     b = config.profile.bring_up
     if config.kind != "sim" and b.checked and not b.passed:
         raise Conflict("the robot failed its bring-up check: " + "; ".join(b.reasons)
                        + " (fix it and run the check again: POST /api/robot/bring-up, or the setup)")
-    open_loop = request is not None and request.excitation is not None and request.excitation.open_loop
+
+
+def refuse_unwired(config: PlantConfig, request: RunRequest) -> None:
+    """On a real NXT balancing is refused until the wiring steps passed (a motor wired backwards throws the robot
+    at full power): only the wheels-free motor test may run before.  After the link's own checks (a brick that
+    is not there is the first thing to say)."""
+    b = config.profile.bring_up
+    open_loop = request.excitation is not None and request.excitation.open_loop
     if config.kind == "nxt" and not b.passed and not open_loop:
         missing = [s for s in REQUIRED if s not in b.done]
         raise Conflict(f"balancing is refused until the wiring has passed its checks ({', '.join(missing)} not yet): "

@@ -123,9 +123,10 @@ class ServiceCore:
             if law is not None:
                 self.tuner.check(law[0], target.loop_context(self.runs.measured_delay), law[1])
             self.runs.check_request(request, target, (law[0] if law else self.tuner.law).sample_time)
-            commissioning.refuse_failed(target, request)
+            commissioning.refuse_failed(target)
             if request.realtime:
                 self.link.check_ready(target)
+            commissioning.refuse_unwired(target, request)
             if plant is not None:                      # everything checked: now change what was asked for
                 self.set_plant(plant)
             if law is not None:

@@ -9,7 +9,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from sim.studies.body_test import SwingRecording
+from sim.studies.body.swings import SwingRecording
 
 from ..runs import RunStore
 

@@ -15,7 +15,7 @@ from typing import Any
 from sim.errors import ParameterError
 from sim.kinds.control_law import ControlLaw
 from sim.physics.profile import RobotProfile
-from sim.studies.body_test import BodyFound, SwingRecording, body_from_swings, fit_swing
+from sim.studies.body.swings import BodyFound, SwingRecording, body_from_swings, fit_swing
 from sim.studies.excitation import Excitation
 from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_test
 

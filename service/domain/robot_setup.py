@@ -13,7 +13,7 @@ from typing import Any
 
 from nxt_link.errors import NxtError
 from sim.physics.profile import Provenance, RobotProfile
-from sim.studies.body_test import SwingRecording
+from sim.studies.body.swings import SwingRecording
 
 from ..errors import Conflict, Unprocessable
 from ..hardware import NxtHardware, PlantConfig, body_test

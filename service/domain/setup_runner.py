@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -19,9 +19,6 @@ from ..records import RunRequest
 from .identification import experiment_request
 from .setup_job import Cancelled, StepContext
 
-if TYPE_CHECKING:
-    from .core import ServiceCore
-
 EXPERIMENT = {"motor_test": ("motor_test", 6.0, 0.15, 40.0), "balancing_test": ("balance_prbs", 0.3, 0.05, 60.0)}
 FIRST_BALANCE_SECONDS = 20.0
 LIFT_DEG = 45.0                  # how far the emulated person lifts the hanging body before letting go
@@ -30,7 +27,9 @@ POLL = 0.1
 
 
 class SetupRunner:
-    def __init__(self, core: ServiceCore) -> None:
+    def __init__(self, core: Any) -> None:
+        """``core``: the facade (service/domain/core.py: its parts, start_run and stop_run; not imported here, it
+        imports this)."""
         self.core = core
         self.body: dict[str, float] = {}            # the scale's readings of this setup (robot, wheel)
 
@@ -142,7 +141,7 @@ class SetupRunner:
         return out
 
     def _swing(self, added: tuple[float, float], ctx: StepContext) -> dict[str, Any]:
-        from sim.studies.body_test import fit_swing
+        from sim.studies.body.swings import fit_swing
         c = self.core
         emulated = c.plant.config.kind == "emulated"
         rng = np.random.default_rng(len(c.robot_setup.experiments.swings()))

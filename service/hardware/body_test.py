@@ -1,5 +1,5 @@
 """The body test on the brick: the robot held up by its wheels, the body let go to swing below the axle, then
-pushed by the motors (sim/studies/body_test.py fits what it records).
+pushed by the motors (sim/studies/body/swings.py fits what it records).
 
 Over the brick's direct commands, outside any run (as the bring-up steps): the motors' outputs float (coast)
 while the body swings freely, so that only the gearbox's friction slows it, then a few pushes in brake mode
@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 
 from nxt_link.brick import Brick
-from sim.studies.body_test import SwingRecording
+from sim.studies.body.swings import SwingRecording
 
 REST_READINGS = 60
 FREE_SECONDS = 6.0            # s of free swing recorded after the prompt (a swing from 45 deg dies in ~3 s)

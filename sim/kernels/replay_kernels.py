@@ -133,7 +133,7 @@ def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, u: float
 @compiled
 def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float: float, visc_brake: float,
                 coulomb: float, motor: float, gap: float, delta0: float, rate0: float, step: float) -> Vector:
-    """The body test's pendulum (sim/studies/body_test.py): the body hanging below a held axle, delta rad from
+    """The body test's pendulum (sim/studies/body/swings.py): the body hanging below a held axle, delta rad from
     hanging, delta'' = -w2 sin(delta) - c delta' - coulomb tanh(delta' / 0.02) - motor V; c is ``visc_float``
     while the motors float and ``visc_brake`` while driven (their back-EMF brakes).  The drag acts once the
     body has moved ``gap`` rad since it last turned back (the gear play crossed: until then the rotors are

@@ -53,8 +53,8 @@ def the_pid_batches() -> None:
 
 
 def the_identification_replays() -> None:
-    """The fits' replays of recorded PWM on the physics (sim/kernels/replay_kernels.py)."""
-    from sim.kernels.replay_kernels import balance_innovations_many, lying_motor_angles
+    """The fits' replays of recorded PWM on the physics and the body test's pendulum (sim/kernels/replay_kernels.py)."""
+    from sim.kernels.replay_kernels import balance_innovations_many, lying_motor_angles, swing_rates
     from sim.physics.drivetrain import lying_constants, robot_constants
     from sim.physics.nxt_io import TICK
     from sim.physics.params import table1
@@ -66,6 +66,7 @@ def the_identification_replays() -> None:
     lying_motor_angles(lying_constants(p), power, gyro_tick, write_tick, 8000.0, TICK)
     balance_innovations_many(robot_constants(p), power, gyro_tick, write_tick, 8000.0, TICK, np.zeros(n),
                              np.zeros(n), np.zeros((1, 5, 2)), 1.0)
+    swing_rates(np.arange(n, dtype=np.float64) * 0.003, np.zeros(n), np.zeros(n), 100.0, 0.1, 5.0, 0.5, 0.0, 0.03, 0.5, 0.0, 0.002)
 
 
 def the_reference_kernels() -> None:

@@ -37,7 +37,7 @@ G = 9.81
 STEP = 0.002                 # s: the fit's integration step
 MIN_SWING_DEG_S = 30.0       # a let-go swing reaches at least this rate (else nobody let go of anything)
 START_RATE_DEG_S = 3.0      # the body counts as at rest below this (the gyro's noise is ~0.5)
-MIN_CYCLES = 1.5             # the free swing must last this many periods to give one
+MIN_CYCLES = 1.0             # the free swing must last this many periods to give one
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class SwingFit:
 
 
 NAMES = ("w2", "visc_float", "visc_brake", "coulomb", "motor", "gap")
-FADED = 0.3                  # the free swing is fitted while its peaks exceed this share of the first (below, the
+FADED = 0.2                  # the free swing is fitted while its peaks exceed this share of the first (below, the
 #                              gearbox's static friction and play hold a body that only rocks in the play)
 
 
@@ -134,7 +134,7 @@ def _frequency_guess(t: np.ndarray, rate: np.ndarray) -> float:
     """w2 from the rate's zero crossings (half periods)."""
     s = np.sign(rate)
     crossings = t[1:][np.diff(s) != 0]
-    if crossings.size < 3:
+    if crossings.size < 2:
         raise ParameterError("swing", "the body did not swing: lift it about 45 deg to one side and let go")
     half = float(np.median(np.diff(crossings)))
     return (math.pi / half) ** 2
