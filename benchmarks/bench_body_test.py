@@ -12,7 +12,7 @@ import time
 from sim.errors import ParameterError
 from sim.physics.nxt_robot import NxtRobot
 from sim.physics.profile import rehearsal_robot
-from sim.studies.body.swings import body_from_swings, fit_swing
+from sim.studies.body.swings import body_from_swings, fit_swings
 from tests.test_setup import _swing
 
 
@@ -24,8 +24,8 @@ def main() -> None:
         truth = rehearsal_robot(seed)
         p = truth.params()
         try:
-            plain = fit_swing(_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True))
-            taped = fit_swing(_swing(NxtRobot(p, gyro=truth.gyro()), 0.2, 0.2, pushes=False))
+            plain, taped = fit_swings([_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True),
+                                       _swing(NxtRobot(p, gyro=truth.gyro()), 0.2, 0.2, pushes=False)])
         except ParameterError as exc:
             print(f"random:{seed} no fit: {exc}")
             worst = {k: float("inf") for k in worst}

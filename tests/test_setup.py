@@ -15,10 +15,11 @@ from service.http_api.app import create_app
 from service.settings import Settings
 from sim.physics.nxt_robot import NxtRobot
 from sim.physics.profile import rehearsal_robot
-from sim.studies.body.swings import SwingRecording, body_from_swings, fit_swing
+from sim.studies.body.swings import SwingRecording, body_from_swings, fit_swings
 from tests.helpers import LOOPBACK
 
 JSON = {"content-type": "application/json"}
+LIFT = 45.0
 
 
 def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRecording:
@@ -27,7 +28,7 @@ def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRe
     for port in range(3):
         robot.set_floating(port, True)
     robot.hang(mass, height, seed=3)
-    robot.lift(math.radians(45), 0.02)
+    robot.lift(math.radians(LIFT), 0.02)
     t, raw, duty, braked = [], [], [], []
     schedule = [(0.0, 6.0, False)] + ([(35.0, 0.25, True), (0.0, 0.6, True), (-35.0, 0.25, True),
                                        (0.0, 0.8, True)] if pushes else [])
@@ -48,21 +49,22 @@ def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRe
 
 
 def test_two_swings_and_a_scale_give_the_body_and_kt_of_a_robot_that_is_not_table_1():
-    """random:1 (25 % off Table 1 in M, L, Kt, ...): M L within 5 %, Jphi and Kt within 15 % from the robot's own
-    physics (gear play, dry friction, the hand's tremor, the gyro's noise), and the period's law checked: the taped
-    mass slows the swing."""
+    """random:1 (25 % off Table 1 in M, L, Kt, ...): M L within 5 %, Jphi and Kt within 10 % (issue 31's targets)
+    from the robot's own physics (gear play, dry friction, the hand's tremor, the gyro's noise), the play found
+    within 30 %, and the period's law checked: the taped mass slows the swing."""
     truth = rehearsal_robot(1)
     p = truth.params()
-    plain = fit_swing(_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True))
-    taped = fit_swing(_swing(NxtRobot(p, gyro=truth.gyro()), 0.2, 0.2, pushes=False))
+    plain, taped = fit_swings([_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True),
+                               _swing(NxtRobot(p, gyro=truth.gyro()), 0.2, 0.2, pushes=False)])
     j1 = p.M * p.L ** 2 + p.Jphi + 2 * p.n ** 2 * p.jm
     assert plain.value("w2") == pytest.approx(p.M * p.g * p.L / j1, rel=0.03)
     assert taped.value("w2") < plain.value("w2")
     body = body_from_swings(plain, taped, round(p.M + 2 * p.m, 3), round(p.m, 3), truth)
     found = {k: v[0] for k, v in body.values.items()}
     assert found["M"] * found["L"] == pytest.approx(p.M * p.L, rel=0.05)
-    assert found["Jphi"] == pytest.approx(p.Jphi, rel=0.15)
-    assert found["Kt"] == pytest.approx(p.Kt, rel=0.15)
+    assert found["Jphi"] == pytest.approx(p.Jphi, rel=0.10)
+    assert found["Kt"] == pytest.approx(p.Kt, rel=0.10)
+    assert plain.value("gap") == pytest.approx(math.radians(p.gap_deg), rel=0.3)
     assert body.values["L"][1] < found["L"] < body.values["L"][2]
     profile = body.applied_to(truth)
     assert profile.source("Jphi").source == "identified" and "body test" in profile.source("Jphi").note

@@ -15,7 +15,7 @@ from typing import Any
 from sim.errors import ParameterError
 from sim.kinds.control_law import ControlLaw
 from sim.physics.profile import RobotProfile
-from sim.studies.body.swings import BodyFound, SwingRecording, body_from_swings, fit_swing
+from sim.studies.body.swings import BodyFound, SwingRecording, body_from_swings, fit_swings
 from sim.studies.excitation import Excitation
 from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_test
 
@@ -69,8 +69,8 @@ class Identification:
                 raise ParameterError("body_tests", "the body needs both swings, without and with the taped mass; "
                                                    f"recorded: {', '.join(swings) or 'none'}")
             try:
-                found = body_from_swings(fit_swing(swings["plain"]), fit_swing(swings["taped"]),
-                                         body["robot_mass_kg"], body["wheel_mass_kg"], profile)
+                plain, taped = fit_swings([swings["plain"], swings["taped"]])      # one gearbox's play
+                found = body_from_swings(plain, taped, body["robot_mass_kg"], body["wheel_mass_kg"], profile)
             except KeyError as exc:
                 raise ParameterError(str(exc.args[0]), "the scale's reading is needed for the body") from None
             results.append(found)

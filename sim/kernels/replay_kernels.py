@@ -124,10 +124,20 @@ def balance_innovations_many(c: Vector, power: Vector, gyro_tick: IntVector, wri
     return out
 
 
+ENGAGE_WIDTH = 0.005    # rad: the play's drag comes in over this much travel (a ramp: a cost continuous in gap)
+
+
 @compiled
-def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, u: float, engaged: bool) -> float:
-    drag = c * w + coulomb * math.tanh(w / 0.02) if engaged else 0.0
+def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, u: float, engaged: float) -> float:
+    drag = engaged * (c * w + coulomb * math.tanh(w / 0.02))
     return -w2 * math.sin(d) - drag - u
+
+
+@compiled
+def _engaged(d: float, turned_at: float, gap: float, driven: bool) -> float:
+    if driven:
+        return 1.0
+    return min(max((abs(d - turned_at) - gap) / ENGAGE_WIDTH + 0.5, 0.0), 1.0)
 
 
 @compiled
@@ -137,7 +147,7 @@ def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float:
     hanging, delta'' = -w2 sin(delta) - c delta' - coulomb tanh(delta' / 0.02) - motor V; c is ``visc_float``
     while the motors float and ``visc_brake`` while driven (their back-EMF brakes).  The drag acts once the
     body has moved ``gap`` rad since it last turned back (the gear play crossed: until then the rotors are
-    not dragged), the motors' torque always (they cross the play by themselves).  ``volts[k]`` and
+    not dragged; a ramp over ENGAGE_WIDTH), the motors' torque always (they cross the play by themselves).  ``volts[k]`` and
     ``braked[k]`` hold from sample k to k + 1; RK4 on ``step`` s (at most), from (delta0, rate0) at t[0], the
     play just crossed.  Returns delta' (rad/s) at each t[k]."""
     n = t.shape[0]
@@ -151,15 +161,15 @@ def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float:
         h = span / m
         c = visc_brake if braked[k] > 0.5 else visc_float
         u = motor * volts[k]
+        driven = u != 0.0
         for _ in range(m):
-            engaged = u != 0.0 or abs(d - turned_at) >= gap
-            a1 = _swing_acc(d, w, w2, c, coulomb, u, engaged)
+            a1 = _swing_acc(d, w, w2, c, coulomb, u, _engaged(d, turned_at, gap, driven))
             d2, w2_ = d + 0.5 * h * w, w + 0.5 * h * a1
-            a2 = _swing_acc(d2, w2_, w2, c, coulomb, u, engaged)
+            a2 = _swing_acc(d2, w2_, w2, c, coulomb, u, _engaged(d2, turned_at, gap, driven))
             d3, w3 = d + 0.5 * h * w2_, w + 0.5 * h * a2
-            a3 = _swing_acc(d3, w3, w2, c, coulomb, u, engaged)
+            a3 = _swing_acc(d3, w3, w2, c, coulomb, u, _engaged(d3, turned_at, gap, driven))
             d4, w4 = d + h * w3, w + h * a3
-            a4 = _swing_acc(d4, w4, w2, c, coulomb, u, engaged)
+            a4 = _swing_acc(d4, w4, w2, c, coulomb, u, _engaged(d4, turned_at, gap, driven))
             d += h / 6.0 * (w + 2 * w2_ + 2 * w3 + w4)
             w += h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
             if w * sense < 0.0:                 # turned back: the play to cross again

@@ -30,7 +30,7 @@ from scipy.optimize import least_squares
 
 from sim.errors import ParameterError
 from sim.kernels.replay_kernels import swing_rates
-from sim.physics.nxt_io import max_motor_voltage
+from sim.physics.nxt_io import ADC_MAX, max_motor_voltage
 from sim.physics.profile import Provenance, RobotProfile
 
 G = 9.81
@@ -95,6 +95,7 @@ class SwingFit:
                 "added_height_m": self.added_height, "notes": self.notes}
 
 
+GAP_STARTS = (0.0, 0.03, 0.06, 0.1)      # rad: where the fit's play starts (each its own fit)
 NAMES = ("w2", "visc_float", "visc_brake", "coulomb", "motor", "gap")
 FADED = 0.2                  # the free swing is fitted while its peaks exceed this share of the first (below, the
 #                              gearbox's static friction and play hold a body that only rocks in the play)
@@ -115,7 +116,7 @@ def _start(t: np.ndarray, rate: np.ndarray, free: np.ndarray) -> int:
 
 
 def _without_the_faded_swing(t: np.ndarray, rate: np.ndarray, braked: np.ndarray, volts: np.ndarray
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The free swing up to its first half swing whose peak is under FADED x the first's, then the pushes."""
     free = np.flatnonzero(braked < 0.5)
     s = np.sign(rate[free])
@@ -127,7 +128,7 @@ def _without_the_faded_swing(t: np.ndarray, rate: np.ndarray, braked: np.ndarray
             cut = int(edges[i])
             break
     keep = np.concatenate([free[:cut], np.flatnonzero(braked >= 0.5)])
-    return t[keep], rate[keep], braked[keep], volts[keep]
+    return t[keep], rate[keep], braked[keep], volts[keep], keep
 
 
 def _frequency_guess(t: np.ndarray, rate: np.ndarray) -> float:
@@ -140,8 +141,26 @@ def _frequency_guess(t: np.ndarray, rate: np.ndarray) -> float:
     return (math.pi / half) ** 2
 
 
-def fit_swing(rec: SwingRecording) -> SwingFit:
-    """The pendulum of one body test (module docstring), fitted to its rates from the let-go on."""
+@dataclass
+class _Prepared:
+    """One recording cut for the fit: the free swing and the pushes, the readings that count, the first guesses."""
+
+    tf: np.ndarray
+    rf: np.ndarray
+    tp: np.ndarray
+    rp: np.ndarray
+    vp: np.ndarray
+    bp: np.ndarray
+    ok_f: np.ndarray
+    ok_p: np.ndarray
+    w2: float
+    delta0: float
+    rate0: float
+    driven: bool
+    rms_signal: float
+
+
+def _prepare(rec: SwingRecording) -> _Prepared:
     t, rate = np.asarray(rec.t, dtype=float), rec.rates()
     braked = np.asarray(rec.braked, dtype=float)
     duty = np.asarray(rec.duty, dtype=float)
@@ -150,8 +169,7 @@ def fit_swing(rec: SwingRecording) -> SwingFit:
         raise ParameterError("swing", f"has {t.size} readings; a body test needs >= 100")
     k0 = _start(t, rate, braked < 0.5)
     t, rate, braked, volts = t[k0:] - t[k0], rate[k0:], braked[k0:], volts[k0:]
-    free = braked < 0.5
-    t, rate, braked, volts = _without_the_faded_swing(t, rate, braked, volts)
+    t, rate, braked, volts, keep = _without_the_faded_swing(t, rate, braked, volts)
     free = braked < 0.5
     if np.max(np.abs(rate[free])) < math.radians(MIN_SWING_DEG_S):
         raise ParameterError("swing", f"the body swung at most {math.degrees(np.max(np.abs(rate[free]))):.0f} deg/s "
@@ -159,52 +177,91 @@ def fit_swing(rec: SwingRecording) -> SwingFit:
     w2_guess = _frequency_guess(t[free], rate[free])
     if t[free][-1] < MIN_CYCLES * 2 * math.pi / math.sqrt(w2_guess):
         raise ParameterError("swing", "the free swing was too short to time: let it swing until it stops")
-    # the excursion at the let-go: the angle the rate swings through (its integral's half range over the first
-    # half period), refined by the fit
+    # the excursion at the let-go: half the angle the rate swings through over the first half period
     half = int(np.searchsorted(t, math.pi / math.sqrt(w2_guess)))
     angle = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     delta0 = -0.5 * (angle[half] - angle[0]) if half > 1 else 0.5
-    driven = bool(np.any(np.abs(volts) > 0))
-    x0 = np.array([w2_guess, 0.1, 5.0, 0.5, 20.0 if driven else 0.0, 0.03, delta0, rate[0], 0.0, 0.0])
-    lo = np.array([1.0, 0.0, 0.0, 0.0, -1e3 if driven else -1e-9, 0.0, -2.0, -5.0, -0.5, -5.0])
-    hi = np.array([1e4, 50.0, 200.0, 100.0, 1e3 if driven else 1e-9, 0.2, 2.0, 5.0, 0.5, 5.0])
+    # a reading at the ADC's ends is a rate past the gyro's range: not a measurement of it (the model runs on)
+    raw = np.asarray(rec.raw, dtype=float)[k0:][keep]
+    ok = (raw > 0) & (raw < ADC_MAX)
     pushed = ~free
-    tf, rf = t[free], rate[free]
-    tp, rp, vp, bp = t[pushed], rate[pushed], volts[pushed], braked[pushed]
+    return _Prepared(t[free], rate[free], t[pushed] - (t[pushed][0] if pushed.any() else 0.0), rate[pushed],
+                     volts[pushed], braked[pushed], ok[free], ok[pushed], w2_guess, float(delta0), float(rate[0]),
+                     bool(np.any(np.abs(volts) > 0)), float(np.sqrt(np.mean(rate * rate))))
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        """The free swing from the let-go, the pushes from their start (each its own initial state)."""
-        model_free = swing_rates(tf, np.zeros(tf.size), np.zeros(tf.size), x[0], x[1], x[2], x[3], x[4], x[5],
-                                 x[6], x[7], STEP)
-        if tp.size == 0:
-            free_only: np.ndarray = model_free - rf
-            return free_only
-        model_push = swing_rates(tp - tp[0], vp, bp, x[0], x[1], x[2], x[3], x[4], x[5], x[8], x[9], STEP)
-        both: np.ndarray = np.concatenate([model_free - rf, model_push - rp])
-        return both
 
-    # diff_step: the play's switch falls on the integration grid (a cost flat in steps of h): differences wider
-    result = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", method="trf", diff_step=1e-3)
+# the shared parameter (one gearbox's play: an angle, whatever the inertia) first, then each recording's own
+# (its friction is torque over its own inertia): w2, the two viscous rates, the dry friction, the push per volt and
+# the two segments' starts
+OWN = ("w2", "visc_float", "visc_brake", "coulomb", "motor", "delta0", "rate0", "delta0_push", "rate0_push")
+N_OWN = len(OWN)
+
+
+def _residual(x: np.ndarray, parts: list[_Prepared]) -> np.ndarray:
+    gap = x[0]
+    out = []
+    for n, q in enumerate(parts):
+        w2, vf, vb, coulomb, motor, d0, r0, d0p, r0p = x[1 + N_OWN * n: 1 + N_OWN * (n + 1)]
+        zeros = np.zeros(q.tf.size)
+        model = swing_rates(q.tf, zeros, zeros, w2, vf, vb, coulomb, motor, gap, d0, r0, STEP)
+        out.append((model - q.rf)[q.ok_f])
+        if q.tp.size:
+            model = swing_rates(q.tp, q.vp, q.bp, w2, vf, vb, coulomb, motor, gap, d0p, r0p, STEP)
+            out.append((model - q.rp)[q.ok_p])
+    joined: np.ndarray = np.concatenate(out)
+    return joined
+
+
+def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
+    """The pendulums of body tests of one robot (module docstring), fitted together from each let-go on: one
+    gearbox's play shared, each swing its own w2, friction and push per volt."""
+    parts = [_prepare(rec) for rec in recs]
+    x0, lo, hi = [0.03], [0.0], [0.2]
+    for q in parts:
+        x0 += [q.w2, 0.1, 5.0, 0.5, 20.0 if q.driven else 0.0, q.delta0, q.rate0, 0.0, 0.0]
+        lo += [1.0, 0.0, 0.0, 0.0, -1e3 if q.driven else -1e-9, -2.0, -5.0, -0.5, -5.0]
+        hi += [1e4, 50.0, 200.0, 100.0, 1e3 if q.driven else 1e-9, 2.0, 5.0, 0.5, 5.0]
+    start, bounds = np.array(x0), (np.array(lo), np.array(hi))
+    # the play's size moves the cost only through where the drag comes in: started from a few sizes, the best kept
+    result = None
+    for gap in GAP_STARTS:
+        start[0] = gap
+        trial = least_squares(_residual, start.copy(), bounds=bounds, x_scale="jac", method="trf", diff_step=1e-4,
+                              args=(parts,))
+        if result is None or trial.cost < result.cost:
+            result = trial
+    assert result is not None
     r = result.fun
-    dof = max(r.size - x0.size, 1)
-    sigma2 = float(r @ r) / dof
+    sigma2 = float(r @ r) / max(r.size - start.size, 1)
     try:
-        cov = np.linalg.pinv(result.jac.T @ result.jac) * sigma2
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        sd = np.sqrt(np.maximum(np.diag(np.linalg.pinv(result.jac.T @ result.jac) * sigma2), 0.0))
     except np.linalg.LinAlgError:
-        sd = np.full(x0.size, math.inf)
+        sd = np.full(start.size, math.inf)
     # the residuals are correlated (the hand, the play): widen by the lag-1 autocorrelation's factor
     rho = float(np.corrcoef(r[1:], r[:-1])[0, 1]) if r.size > 3 else 0.0
     widen = math.sqrt((1 + max(rho, 0.0)) / (1 - min(max(rho, 0.0), 0.99)))
-    values = {}
-    for i, name in enumerate(NAMES):
+
+    def entry(i: int) -> tuple[float, float, float]:
         v, e = float(result.x[i]), 1.96 * widen * float(sd[i])
-        values[name] = (v, v - e, v + e)
-    notes = []
-    if not driven:
-        notes.append("no pushes recorded: the motors' torque per volt not measured")
-    return SwingFit(values, float(np.sqrt(np.mean(r * r))), float(np.sqrt(np.mean(rate * rate))), int(r.size),
-                    rec.added_mass, rec.added_height, notes)
+        return v, v - e, v + e
+    fits = []
+    per_part = _residual(result.x, parts)
+    offset = 0
+    for n, (rec, q) in enumerate(zip(recs, parts, strict=True)):
+        count = int(q.ok_f.sum() + q.ok_p.sum())
+        mine = per_part[offset:offset + count]
+        offset += count
+        values = {name: entry(1 + N_OWN * n + k) for k, name in enumerate(OWN[:5])}
+        values["gap"] = entry(0)
+        notes = [] if q.driven else ["no pushes recorded: the motors' torque per volt not measured"]
+        fits.append(SwingFit({k: values[k] for k in NAMES}, float(np.sqrt(np.mean(mine * mine))), q.rms_signal,
+                             count, rec.added_mass, rec.added_height, notes))
+    return fits
+
+
+def fit_swing(rec: SwingRecording) -> SwingFit:
+    """One body test's pendulum alone (``fit_swings`` of one)."""
+    return fit_swings([rec])[0]
 
 
 @dataclass
