@@ -147,7 +147,8 @@ def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float:
     hanging, delta'' = -w2 sin(delta) - c delta' - coulomb tanh(delta' / 0.02) - motor V; c is ``visc_float``
     while the motors float and ``visc_brake`` while driven (their back-EMF brakes).  The drag acts once the
     body has moved ``gap`` rad since it last turned back (the gear play crossed: until then the rotors are
-    not dragged; a ramp over ENGAGE_WIDTH), the motors' torque always (they cross the play by themselves).  ``volts[k]`` and
+    not dragged; a ramp over ENGAGE_WIDTH), the motors' torque always (they cross the play by
+    themselves).  ``volts[k]`` and
     ``braked[k]`` hold from sample k to k + 1; RK4 on ``step`` s (at most), from (delta0, rate0) at t[0], the
     play just crossed.  Returns delta' (rad/s) at each t[k]."""
     n = t.shape[0]
