@@ -185,6 +185,11 @@ def test_an_emergency_stop_during_a_step_turns_the_motors_off_ends_the_step_and_
     assert job["state"] == "cancelled" and "emergency stop" in job["message"]
     assert c.get("/api/robot").json() == profile
     assert c.get("/api/robot/experiments").json()["body_tests"] == []
+    # the cancel is a stop too: no content type, no body, and it says there is nothing left to cancel
+    c.post("/api/robot/setup", json={})
+    r = c.request("DELETE", "/api/robot/setup", headers={"origin": "http://elsewhere.example"})
+    assert r.status_code == 200 and r.json()["state"] == "cancelled"
+    assert c.request("DELETE", "/api/robot/setup").status_code == 409
 
 
 def test_balancing_a_real_nxt_is_refused_until_its_wiring_passed():

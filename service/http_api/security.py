@@ -10,9 +10,10 @@ resolves to 127.0.0.1.  So, in front of every route:
   (its Host) and the configured CORS origins.  Requests without Origin (curl, scripts) pass.
 - State-changing requests must be ``application/json`` or carry ``X-NXT-Balance``: both make a
   browser ask first (preflight), which a foreign origin fails.
-- Stopping only makes the robot safer: ``POST /api/estop`` and ``POST /api/runs/{id}/stop`` pass the Host,
-  Origin and Content-Type rules (a bare ``curl -X POST``, any page, any host name that reaches the
-  service may stop it); the token still applies to them beyond loopback.
+- Stopping only makes the robot safer: ``POST /api/estop``, ``POST /api/runs/{id}/stop`` and the setup's cancel
+  (``DELETE /api/robot/setup``: the running step ends, motors off) pass the Host, Origin and Content-Type
+  rules (a bare ``curl -X POST``, any page, any host name that reaches the service may stop it); the token
+  still applies to them beyond loopback.
 - Beyond loopback, every /api route needs ``Authorization: Bearer <token>`` (the WebSocket checks
   it itself: header or first message, service/api.py); the token never travels in a URL, so the
   access log never prints it.
@@ -33,11 +34,17 @@ SAFE_METHODS = {"GET", "HEAD", "OPTIONS"}
 LOOPBACK_HOSTS = {"localhost", "127.0.0.1", "::1"}
 CUSTOM_HEADER = "x-nxt-balance"
 STOP_PATHS = re.compile(r"^/api/(estop|runs/[^/]+/stop)/?$")
+CANCEL_PATHS = re.compile(r"^/api/robot/setup/?$")
 
 
 def is_stop(scope: Scope) -> bool:
-    """A stop or an emergency stop: never refused for a missing header or body, nor for its origin."""
-    return scope["type"] == "http" and scope.get("method") == "POST" and bool(STOP_PATHS.match(scope.get("path", "")))
+    """A stop, an emergency stop or the setup's cancel: never refused for a missing header or body, nor for its
+    origin."""
+    if scope["type"] != "http":
+        return False
+    method, path = scope.get("method"), scope.get("path", "")
+    return ((method == "POST" and bool(STOP_PATHS.match(path)))
+            or (method == "DELETE" and bool(CANCEL_PATHS.match(path))))
 
 
 def host_name(host: str) -> str:
