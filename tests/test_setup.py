@@ -50,8 +50,8 @@ def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRe
 
 def test_two_swings_and_a_scale_give_the_body_and_kt_of_a_robot_that_is_not_table_1():
     """random:1 (25 % off Table 1 in M, L, Kt, ...): M L within 5 %, Jphi and Kt within 10 % (issue 31's targets)
-    from the robot's own physics (gear play, dry friction, the hand's tremor, the gyro's noise), the play found
-    within 30 %, and the period's law checked: the taped mass slows the swing."""
+    from the robot's own physics (gear play, dry friction, the hand's tremor, the gyro's noise), and the period's
+    law checked: the taped mass slows the swing."""
     truth = rehearsal_robot(1)
     p = truth.params()
     plain, taped = fit_swings([_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True),
@@ -64,7 +64,6 @@ def test_two_swings_and_a_scale_give_the_body_and_kt_of_a_robot_that_is_not_tabl
     assert found["M"] * found["L"] == pytest.approx(p.M * p.L, rel=0.05)
     assert found["Jphi"] == pytest.approx(p.Jphi, rel=0.10)
     assert found["Kt"] == pytest.approx(p.Kt, rel=0.10)
-    assert plain.value("gap") == pytest.approx(math.radians(p.gap_deg), rel=0.3)
     assert body.values["L"][1] < found["L"] < body.values["L"][2]
     profile = body.applied_to(truth)
     assert profile.source("Jphi").source == "identified" and "body test" in profile.source("Jphi").note

@@ -22,7 +22,6 @@ from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_
 from ..errors import Conflict, NotFound, Unprocessable
 from ..records import RunRequest
 from ..runs import RunStore
-from .experiments import Experiments
 
 Fitted = FitResult | BodyFound
 
@@ -49,9 +48,8 @@ def experiment_request(excitation: Excitation, plant_kind: str, law: ControlLaw,
 
 
 class Identification:
-    def __init__(self, store: RunStore, experiments: Experiments | None = None) -> None:
+    def __init__(self, store: RunStore) -> None:
         self.store = store
-        self.experiments = experiments
         self.fits: dict[str, tuple[Fitted, ...]] = {}
         self._ids = itertools.count(1)
         self.lock = threading.Lock()

@@ -6,6 +6,7 @@ and an emergency stop meanwhile ends it, motors off (commissioning.py).
 """
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import replace
@@ -25,6 +26,8 @@ from .link_watch import LinkWatch
 from .plant import PlantOwner
 from .robot import RobotOwner
 
+log = logging.getLogger("nxt_balance.setup")
+
 
 class RobotSetup:
     def __init__(self, lock: threading.RLock, runs: RunManager, robot: RobotOwner, plant: PlantOwner,
@@ -35,7 +38,7 @@ class RobotSetup:
         ``changed``: tell the clients; ``redesign``: the controller designed on the live profile."""
         self.lock, self.runs, self.robot, self.plant, self.link = lock, runs, robot, plant, link
         self.experiments = Experiments(store)
-        self.identification, self.sample_time = Identification(store, self.experiments), sample_time
+        self.identification, self.sample_time = Identification(store), sample_time
         self.busy: str | None = None          # the step now driving the brick outside any run
         self.replace_plant, self.changed, self.redesign = replace_plant, changed, redesign
 
@@ -161,7 +164,10 @@ class RobotSetup:
             raise Conflict(f"the body test lost the brick: {exc}") from None
         finally:
             self._end_brick_step()
-        self.experiments.save_swing(rec)
+        try:
+            self.experiments.save_swing(rec)
+        except OSError as exc:               # a failing disk loses the file, not the step (the fit needs it later)
+            log.warning("the body test could not be kept: %s", exc)
         return rec
 
     def mark_done(self, step: str) -> None:

@@ -48,7 +48,7 @@ class SetupRunner:
         ctx.progress(1.0)
         problem = d.problem
         found: dict[str, Any] = {"brick": d.brick, "battery_mv": d.battery_mv,
-                 "checks": [{"name": k.name, "state": k.state, "found": k.found} for k in d.checks]}
+                                 "checks": [{"name": k.name, "state": k.state, "found": k.found} for k in d.checks]}
         if problem is not None:
             found["failed"] = f"{problem.found}: {problem.cause} Fix: {problem.fix}"
         return found

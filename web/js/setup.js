@@ -65,6 +65,10 @@ function showStep(step) {
   $("setup-found").textContent = (step.message && step.state === "failed" ? `${step.message}\n` : "")
     + (step.state === "failed" ? "" : foundText(step));
   const inputs = $("setup-inputs");
+  // what the person typed survives a new message about the same step
+  const typed = inputs.dataset.step === step.name
+    ? Object.fromEntries([...inputs.querySelectorAll("input")].map((i) => [i.name, i.value])) : {};
+  inputs.dataset.step = step.name;
   inputs.replaceChildren();
   for (const [name, what] of Object.entries(step.inputs || {})) {
     const label = document.createElement("label");
@@ -74,6 +78,7 @@ function showStep(step) {
     input.step = "any";
     input.name = name;
     input.id = `setup-input-${name}`;
+    input.value = typed[name] || "";
     label.append(input);
     inputs.append(label);
   }

@@ -198,29 +198,54 @@ N_OWN = len(OWN)
 
 
 def _residual(x: np.ndarray, parts: list[_Prepared]) -> np.ndarray:
+    """The free swings (one play, each its own pendulum and friction)."""
     gap = x[0]
     out = []
     for n, q in enumerate(parts):
-        w2, vf, vb, coulomb, motor, d0, r0, d0p, r0p = x[1 + N_OWN * n: 1 + N_OWN * (n + 1)]
+        w2, vf, vb, coulomb, motor, d0, r0, _d0p, _r0p = x[1 + N_OWN * n: 1 + N_OWN * (n + 1)]
         zeros = np.zeros(q.tf.size)
         model = swing_rates(q.tf, zeros, zeros, w2, vf, vb, coulomb, motor, gap, d0, r0, STEP)
         out.append((model - q.rf)[q.ok_f])
-        if q.tp.size:
-            model = swing_rates(q.tp, q.vp, q.bp, w2, vf, vb, coulomb, motor, gap, d0p, r0p, STEP)
-            out.append((model - q.rp)[q.ok_p])
     joined: np.ndarray = np.concatenate(out)
     return joined
 
 
+def _push_residual(y: np.ndarray, q: _Prepared, w2: float, vf: float, coulomb: float, gap: float) -> np.ndarray:
+    """The pushes of one swing (its pendulum, friction and play as the free swings found them)."""
+    vb, motor, d0p, r0p = y
+    model = swing_rates(q.tp, q.vp, q.bp, w2, vf, vb, coulomb, motor, gap, d0p, r0p, STEP)
+    out: np.ndarray = (model - q.rp)[q.ok_p]
+    return out
+
+
+def _interval_factor(r: np.ndarray) -> float:
+    """The residuals are correlated (the hand, the play): intervals widened by the lag-1 autocorrelation's factor."""
+    rho = float(np.corrcoef(r[1:], r[:-1])[0, 1]) if r.size > 3 else 0.0
+    return math.sqrt((1 + max(rho, 0.0)) / (1 - min(max(rho, 0.0), 0.99)))
+
+
+def _sd(result: Any, count: int) -> np.ndarray:
+    r = result.fun
+    sigma2 = float(r @ r) / max(r.size - count, 1)
+    try:
+        out: np.ndarray = np.sqrt(np.maximum(np.diag(np.linalg.pinv(result.jac.T @ result.jac) * sigma2), 0.0))
+    except np.linalg.LinAlgError:
+        out = np.full(count, math.inf)
+    widened: np.ndarray = out * (1.96 * _interval_factor(r))
+    return widened
+
+
 def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
-    """The pendulums of body tests of one robot (module docstring), fitted together from each let-go on: one
-    gearbox's play shared, each swing its own w2, friction and push per volt."""
+    """The pendulums of body tests of one robot (module docstring), fitted from each let-go on.  First the free
+    swings together (one gearbox's play shared, each its own w2 and friction); then each one's pushes with its
+    pendulum held as found (the pushes' model, the motor's back-EMF and the command's timing, must not move the
+    period: fitted with them, w2 came out 0.2-1.7 % low over the USB path)."""
     parts = [_prepare(rec) for rec in recs]
     x0, lo, hi = [0.03], [0.0], [0.2]
     for q in parts:
-        x0 += [q.w2, 0.1, 5.0, 0.5, 20.0 if q.driven else 0.0, q.delta0, q.rate0, 0.0, 0.0]
-        lo += [1.0, 0.0, 0.0, 0.0, -1e3 if q.driven else -1e-9, -2.0, -5.0, -0.5, -5.0]
-        hi += [1e4, 50.0, 200.0, 100.0, 1e3 if q.driven else 1e-9, 2.0, 5.0, 0.5, 5.0]
+        x0 += [q.w2, 0.1, 5.0, 0.5, 0.0, q.delta0, q.rate0, 0.0, 0.0]
+        lo += [1.0, 0.0, 5.0 - 1e-9, 0.0, -1e-9, -2.0, -5.0, -1e-9, -1e-9]
+        hi += [1e4, 50.0, 5.0 + 1e-9, 100.0, 1e-9, 2.0, 5.0, 1e-9, 1e-9]
     start, bounds = np.array(x0), (np.array(lo), np.array(hi))
     # the play's size moves the cost only through where the drag comes in: started from a few sizes, the best kept
     result = None
@@ -231,31 +256,34 @@ def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
         if result is None or trial.cost < result.cost:
             result = trial
     assert result is not None
-    r = result.fun
-    sigma2 = float(r @ r) / max(r.size - start.size, 1)
-    try:
-        sd = np.sqrt(np.maximum(np.diag(np.linalg.pinv(result.jac.T @ result.jac) * sigma2), 0.0))
-    except np.linalg.LinAlgError:
-        sd = np.full(start.size, math.inf)
-    # the residuals are correlated (the hand, the play): widen by the lag-1 autocorrelation's factor
-    rho = float(np.corrcoef(r[1:], r[:-1])[0, 1]) if r.size > 3 else 0.0
-    widen = math.sqrt((1 + max(rho, 0.0)) / (1 - min(max(rho, 0.0), 0.99)))
+    x, spread = result.x, _sd(result, start.size)
 
     def entry(i: int) -> tuple[float, float, float]:
-        v, e = float(result.x[i]), 1.96 * widen * float(sd[i])
-        return v, v - e, v + e
+        return float(x[i]), float(x[i] - spread[i]), float(x[i] + spread[i])
     fits = []
-    per_part = _residual(result.x, parts)
-    offset = 0
     for n, (rec, q) in enumerate(zip(recs, parts, strict=True)):
-        count = int(q.ok_f.sum() + q.ok_p.sum())
-        mine = per_part[offset:offset + count]
-        offset += count
-        values = {name: entry(1 + N_OWN * n + k) for k, name in enumerate(OWN[:5])}
-        values["gap"] = entry(0)
-        notes = [] if q.driven else ["no pushes recorded: the motors' torque per volt not measured"]
+        base = 1 + N_OWN * n
+        values = {"w2": entry(base), "visc_float": entry(base + 1), "coulomb": entry(base + 3), "gap": entry(0)}
+        values["visc_brake"] = values["motor"] = (0.0, 0.0, 0.0)
+        zeros = np.zeros(q.tf.size)
+        free_error = (swing_rates(q.tf, zeros, zeros, x[base], x[base + 1], 0.0, x[base + 3], 0.0, x[0],
+                                  x[base + 5], x[base + 6], STEP) - q.rf)[q.ok_f]
+        errors = [free_error]
+        notes = []
+        if q.driven and q.tp.size:
+            push = least_squares(_push_residual, np.array([5.0, 20.0, 0.0, 0.0]),
+                                 bounds=(np.array([0.0, -1e3, -0.5, -5.0]), np.array([200.0, 1e3, 0.5, 5.0])),
+                                 x_scale="jac", method="trf", diff_step=1e-4,
+                                 args=(q, x[base], x[base + 1], x[base + 3], x[0]))
+            ps = _sd(push, 4)
+            values["visc_brake"] = (float(push.x[0]), float(push.x[0] - ps[0]), float(push.x[0] + ps[0]))
+            values["motor"] = (float(push.x[1]), float(push.x[1] - ps[1]), float(push.x[1] + ps[1]))
+            errors.append(push.fun)
+        else:
+            notes.append("no pushes recorded: the motors' torque per volt not measured")
+        mine = np.concatenate(errors)
         fits.append(SwingFit({k: values[k] for k in NAMES}, float(np.sqrt(np.mean(mine * mine))), q.rms_signal,
-                             count, rec.added_mass, rec.added_height, notes))
+                             int(mine.size), rec.added_mass, rec.added_height, notes))
     return fits
 
 
