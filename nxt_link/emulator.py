@@ -203,18 +203,20 @@ class EmulatedBrick:
             if set_floating is not None:
                 set_floating(port, self.output_floats(port))
 
+    def _driven(self, port: int) -> bool:
+        """The firmware's rule: an output drives only with MOTORON and a running state."""
+        o = self.outputs[port]
+        return bool(o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
+
     def output_floats(self, port: int) -> bool:
         """The H-bridge open (coast): not driven, or driven at power 0 without BRAKE (reference section 4: BRAKE
         makes the PWM's off-phase short the motor instead of letting it float)."""
         o = self.outputs[port]
-        driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
-        return not driven or (o.power == 0 and not o.mode & P.BRAKE)
+        return not self._driven(port) or (o.power == 0 and not o.mode & P.BRAKE)
 
     def motor_duty(self, port: int) -> float:
-        """The PWM applied: power only with MOTORON and a running state (the firmware's rule)."""
-        o = self.outputs[port]
-        driven = (o.mode & P.MOTORON) and o.run_state in (P.RUN_RUNNING, P.RUN_RAMPUP, P.RUN_RAMPDOWN)
-        return float(max(-100, min(100, o.power))) if driven else 0.0
+        """The PWM applied: power only while driven."""
+        return float(max(-100, min(100, self.outputs[port].power))) if self._driven(port) else 0.0
 
     def motors_off(self) -> bool:
         return all(self.motor_duty(p) == 0.0 for p in range(3))

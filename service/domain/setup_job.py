@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import Conflict, Unprocessable
-from .setup_steps import BY_NAME, EXPERIMENTS, INPUT_LIMITS, STEPS, StepSpec
+from .setup_steps import BY_NAME, INPUT_LIMITS, STEPS, StepSpec
 
 PROGRESS_EVERY = 0.25          # s between progress messages of a running step
 
@@ -312,4 +312,4 @@ def _checked_inputs(spec: StepSpec, inputs: dict[str, Any]) -> dict[str, float]:
     return out
 
 
-__all__ = ["EXPERIMENTS", "Cancelled", "SetupJobs", "StepContext"]
+__all__ = ["Cancelled", "SetupJobs", "StepContext"]

@@ -123,8 +123,7 @@ class SetupRunner:
     def _first_balance(self, _inputs: dict[str, Any], ctx: StepContext) -> dict[str, Any]:
         return self._run(RunRequest(duration=FIRST_BALANCE_SECONDS), FIRST_BALANCE_SECONDS, ctx, let_go=True)
 
-    def _scale(self, names: tuple[str, ...], inputs: dict[str, Any], added: tuple[float, float] | None = None
-               ) -> dict[str, float]:
+    def _scale(self, names: tuple[str, ...], inputs: dict[str, Any]) -> dict[str, float]:
         """The person's readings: given, or on the emulated brick read off its hidden robot (a kitchen scale to the
         gram, a tape measure to the millimetre)."""
         out = {n: float(inputs[n]) for n in names if n in inputs}
@@ -136,7 +135,7 @@ class SetupRunner:
         if missing and truth is not None:
             p = truth.params()
             reading = {"robot_mass_kg": round(p.M + 2 * p.m, 3), "wheel_mass_kg": round(p.m, 3),
-                       "added_mass_kg": (added or EMULATED_TAPE)[0], "added_height_m": (added or EMULATED_TAPE)[1]}
+                       "added_mass_kg": EMULATED_TAPE[0], "added_height_m": EMULATED_TAPE[1]}
             out.update({n: reading[n] for n in missing})
         return out
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .commissioning import REQUIRED
+
 
 @dataclass(frozen=True)
 class StepSpec:
@@ -16,8 +18,7 @@ class StepSpec:
     robot_seconds: float = 0.0                     # about how long the robot is busy
 
 
-WIRING = ("motors", "gyro_sign", "directions")       # balancing is refused until these passed
-EXPERIMENTS = ("motor_test", "body_swing", "body_swing_mass", "balancing_test")
+WIRING = REQUIRED                                    # balancing is refused until these passed
 
 STEPS: tuple[StepSpec, ...] = (
     StepSpec("connection", "Connect the NXT",

@@ -103,8 +103,8 @@ class NxtRobot:
         # held by the wheels, the body hanging (the body test): (its drivetrain, floating), the hand; or None
         self.hanging: tuple[np.ndarray, np.ndarray] | None = None
         self.hand: Hand | None = None
-        self._hanging_inertia = 0.0               # kg m^2 about the axle, rotors included; kg m of M L (+ m d)
-        self._hanging_moment = 0.0
+        self._hanging_inertia = 0.0               # kg m^2 about the axle, rotors included
+        self._hanging_moment = 0.0                # kg m: M L (+ m d of a taped mass)
 
     # -- state ----------------------------------------------------------------------------------
     @property

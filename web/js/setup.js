@@ -158,7 +158,3 @@ export async function cancelSetup() {
 export function onSetup(j) {
   showSetup(j);
 }
-
-export function currentJob() {
-  return job;
-}
