@@ -73,8 +73,7 @@ class NxtRobot:
         self.wheels = tuple((int(p), int(s)) for p, s in wheels)
         self.constants = drivetrain.robot_constants(params)
         # the forward motion while the motors turn opposite ways: their frictions cancel in it (sim/physics/yaw.py)
-        self._turning_constants = self.constants.copy()
-        self._turning_constants[drivetrain.COULOMB] = self._turning_constants[drivetrain.STATIC] = 0.0
+        self._turning_constants = yaw.turning_constants(self.constants)
         self.yaw_constants = yaw.yaw_constants(params)
         self.strengths = (params.right_motor_strength, params.left_motor_strength)
         self.yaw_state = np.zeros(2)              # [psi, psi'] (rad, rad/s; > 0 turns left, seen from above)
@@ -266,17 +265,14 @@ class NxtRobot:
         duty, then the yaw (sim/physics/yaw.py) on their difference, then the pose."""
         right, left = self.wheel_duties()
         k_right, k_left = self.strengths
-        mean = (k_right * right + k_left * left) / (k_right + k_left)    # x the mean strength: the constants'
         s, y = self.state, self.yaw_state
-        turning = yaw.counter_rotating(self.yaw_constants, float(y[yaw.YAW_RATE]), float(s[drivetrain.OMEGA_M]))
-        constants = self._turning_constants if turning else self.constants
+        constants, turning_constants = self.constants, self._turning_constants
         if self._wheels_float():
             constants = drivetrain.floating(constants, self.params)
+            turning_constants = drivetrain.floating(turning_constants, self.params)
         theta0, heading0 = float(s[drivetrain.THETA]), float(y[yaw.YAW])
-        self.applied, self.terminal_mv = drivetrain.robot_tick(constants, s, mean, self.battery_mv, self.tick)
-        v_max = max_motor_voltage(self.terminal_mv)
-        yaw.yaw_tick(self.yaw_constants, y, k_right * right * v_max, k_left * left * v_max,
-                     float(s[drivetrain.OMEGA_M]), self.tick)
+        self.applied, self.terminal_mv = yaw.drive_tick(constants, turning_constants, self.yaw_constants, s, y, right,
+                                                        left, k_right, k_left, self.battery_mv, self.tick)
         ds = self.params.R * (float(s[drivetrain.THETA]) - theta0)
         heading = 0.5 * (heading0 + float(y[yaw.YAW]))
         self.pose[0] += ds * math.cos(heading)

@@ -25,7 +25,9 @@ import math
 import numpy as np
 
 from sim.jit import compiled
+from sim.physics import drivetrain
 from sim.physics.dynamics import Vector, motor_constants
+from sim.physics.nxt_io import max_motor_voltage
 from sim.physics.params import PhysicalParams
 
 # yaw constants
@@ -79,3 +81,26 @@ def yaw_tick(c: Vector, y: Vector, v_right: float, v_left: float, omega_m: float
     k = math.exp(-span * rate)
     y[YAW] += final * span + (w0 - final) * (1.0 - k) / rate
     y[YAW_RATE] = 0.0 if stops and span < h else final + (w0 - final) * k
+
+
+def turning_constants(c: Vector) -> Vector:
+    """The forward motion's constants (sim/physics/drivetrain.py) while the motor sides turn opposite ways: their dry
+    frictions cancel in it (they act on the yaw instead)."""
+    out = c.copy()
+    out[drivetrain.COULOMB] = out[drivetrain.STATIC] = 0.0
+    return out
+
+
+@compiled
+def drive_tick(c: Vector, c_turning: Vector, yc: Vector, x: Vector, y: Vector, right: float, left: float,
+               k_right: float, k_left: float, voc_mv: float, h: float) -> tuple[float, float]:
+    """The robot on its wheels, one tick: the forward motion and pitch (drivetrain.robot_tick, ``c_turning`` while
+    the motor sides counter-rotate) on the motors' strength-weighted mean duty, then the yaw on their
+    difference (each motor's strength times its duty times the battery-limited maximum).  ``right``, ``left``:
+    each wheel's duty, -1..1, as its cable turns it.  Returns (motor volts, battery terminal mV)."""
+    mean = (k_right * right + k_left * left) / (k_right + k_left)    # x the mean strength: the constants'
+    turning = counter_rotating(yc, y[YAW_RATE], x[drivetrain.OMEGA_M])
+    volts, terminal_mv = drivetrain.robot_tick(c_turning if turning else c, x, mean, voc_mv, h)
+    v_max = max_motor_voltage(terminal_mv)
+    yaw_tick(yc, y, k_right * right * v_max, k_left * left * v_max, x[drivetrain.OMEGA_M], h)
+    return volts, terminal_mv
