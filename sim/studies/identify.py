@@ -45,6 +45,29 @@ MIN_EXCITED_SECONDS = 0.5       # s of excitation a recording must carry to be a
 #                                 the controller's whole command as the input, so what remains is still a fit)
 
 
+def wheel_powers(volts: float, battery_mv: float, command: float | None = None,
+                 steer: float | None = None) -> tuple[float, float]:
+    """Each wheel's PWM (whole percent of the battery-limited maximum, > 0 rolling it forward) at one sample, as
+    service/hardware/nxt.py wrote it: the command plus (right) or minus (left) the yaw loop's steer; without
+    the command and steer, both the mean PWM of the volts the brick was sent."""
+    v_max = max_motor_voltage(battery_mv)
+    if command is None or steer is None:
+        both = float(round(volts / v_max * 100.0))
+        return both, both
+    return float(power_for_volts(command + steer, v_max)), float(power_for_volts(command - steer, v_max))
+
+
+def sample_power(volts: float, battery_mv: float, command: float | None = None, steer: float | None = None,
+                 strengths: tuple[float, float] = (1.0, 1.0), right_only: bool = False) -> float:
+    """The PWM the forward motion got at one sample (``wheel_powers``): the wheels' strength-weighted mean
+    (sim/physics/nxt_robot.py), or the right wheel's alone (``right_only``: the motor test's)."""
+    right, left = wheel_powers(volts, battery_mv, command, steer)
+    if right_only:
+        return right
+    k_right, k_left = strengths
+    return (k_right * right + k_left * left) / (k_right + k_left)
+
+
 @dataclass(frozen=True)
 class Recording:
     """What a fit needs of a run: per sample, the sensors and the command (the state records' fields), and when
@@ -99,22 +122,13 @@ class Recording:
                    col("u") if steered else None, col("steer") if steered else None)
 
     def power(self, strengths: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
-        """The PWM (whole percent of the battery-limited maximum) the replayed drivetrain sees: the motor test's
-        right wheel's, or the forward motion's, the wheels' strength-weighted mean (sim/physics/nxt_robot.py), each
-        wheel's as service/hardware/nxt.py wrote it (the command plus or minus the steer)."""
-        vmax = np.array([max_motor_voltage(b) for b in self.battery_mv])
+        """The PWM (whole percent of the battery-limited maximum) the replayed drivetrain sees at each sample
+        (``sample_power``; the motor test's the right wheel's alone)."""
+        right_only = self.kind == "motor_test"
         if self.command is None or self.steer is None:
-            power: np.ndarray = np.round(self.volts / vmax * 100.0)
-            return power
-        right = np.array([power_for_volts(u + s, v) for u, s, v in zip(self.command, self.steer, vmax, strict=True)],
-                         dtype=float)
-        if self.kind == "motor_test":
-            return right
-        left = np.array([power_for_volts(u - s, v) for u, s, v in zip(self.command, self.steer, vmax, strict=True)],
-                        dtype=float)
-        k_right, k_left = strengths
-        weighted: np.ndarray = (k_right * right + k_left * left) / (k_right + k_left)
-        return weighted
+            return np.array([sample_power(v, b) for v, b in zip(self.volts, self.battery_mv, strict=True)])
+        return np.array([sample_power(v, b, u, s, strengths, right_only)
+                         for v, b, u, s in zip(self.volts, self.battery_mv, self.command, self.steer, strict=True)])
 
     def check_excited(self) -> None:
         excited = float(np.count_nonzero(self.excitation)) * self.sample_time
