@@ -22,6 +22,12 @@ def compiled(fn: F) -> F:
     return cast(F, numba.njit(cache=True, error_model="numpy")(fn))
 
 
+def released(fn: F) -> F:
+    """As ``compiled``, without the GIL: a compiled call that takes milliseconds on a service thread leaves the
+    interpreter to the others (the live loop's thread above all)."""
+    return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
+
+
 def inlined(fn: F) -> F:
     """As ``compiled``, and inlined into each compiled caller by numba itself (``inline="always"``): the one
     definition of a formula that the scalar kernels and the lane kernels' branch-free loops both use (the loops

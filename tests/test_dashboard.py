@@ -9,7 +9,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.helpers import ROOT, Server, wait_ended
+from tests.helpers import ROOT, Server, finished_run, wait_ended
 
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
 pytestmark = pytest.mark.slow
@@ -546,9 +546,40 @@ def test_a_fit_from_the_robot_card_shows_its_values_and_residuals_and_applies(br
         s.stop()
 
 
+@pytest.mark.realtime            # the emulated robot balancing in wall-clock time (the figure replays its ticks)
+def test_the_live_view_shows_the_model_error_against_its_floor(browser, tmp_path):
+    # random:3 in the brick, Table 1's profile in the service: the model is wrong, and the page says so in words
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    s = Server(runs, plant="emulated", args=["--emulated-robot", "random:3"])
+    try:
+        pg = browser.new_page(viewport={"width": 1280, "height": 900})
+        errors = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(s.url + "/")
+        pg.wait_for_selector("#conn.on", timeout=10000)
+        # the designer's robustness estimate on load takes both cores for seconds: the run after it
+        pg.wait_for_function("document.getElementById('robustness').dataset.stayedUp !== undefined", timeout=30000)
+        run = httpx.post(s.url + "/api/runs", json={"duration": 8}).json()
+        pg.wait_for_function("document.getElementById('trust').dataset.ratio", timeout=10000)
+        text = pg.text_content("#trust")
+        assert "x its floor" in text and "exact model: 1x" in text, text
+        pg.wait_for_timeout(3000)
+        assert float(pg.get_attribute("#trust", "data-ratio")) >= 2.0
+        assert "warn" in pg.get_attribute("#trust", "class")
+        OUTPUT.mkdir(exist_ok=True)
+        pg.locator("#live").screenshot(path=str(OUTPUT / "dashboard-model-trust.png"))
+        info = finished_run(s.url, run["id"])[0]
+        pg.close()
+    finally:
+        s.stop()
+    assert errors == []
+    assert info["summary"]["model_trust"]["ratio"] >= 2.0
+
+
 @pytest.mark.realtime            # the emulated robot balancing in wall-clock time while the keys drive it
 def test_arrow_keys_drive_the_emulated_robot_and_letting_go_stops_it(browser, tmp_path):
-    from tests.helpers import finished_run, mcap_topic
+    from tests.helpers import mcap_topic
     runs = tmp_path / "runs"
     runs.mkdir()
     s = Server(runs, plant="emulated")

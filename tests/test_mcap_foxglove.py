@@ -27,7 +27,8 @@ def test_finished_run_is_an_indexed_file_with_json_schema_channels(client, tmp_p
     assert idx["topics"]["/pendulum/controller"] == 1
     assert all(enc == "jsonschema" for _, enc in idx["schemas"])
     assert {"pendulum.State", "pendulum.Controller", "pendulum.Event", "pendulum.Timing", "pendulum.Shadow",
-            "foxglove.FrameTransforms", "foxglove.SceneUpdate", "foxglove.Log"} == {n for n, _ in idx["schemas"]}
+            "pendulum.ModelTrust", "foxglove.FrameTransforms", "foxglove.SceneUpdate",
+            "foxglove.Log"} == {n for n, _ in idx["schemas"]}
     assert idx["topics"]["/scene"] == 1 and idx["topics"]["/tf"] == 10     # 10 Hz loop: every sample
     assert idx["topics"]["/log"] == idx["topics"]["/pendulum/events"]       # each event, for the Log panel
     assert {"run", "controller", "model", "parameters", "summary"} <= set(idx["metadata"])

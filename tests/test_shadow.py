@@ -7,7 +7,7 @@ from service.records.mcap_files import read_messages
 from sim.control.balance import design_lqr
 from sim.control.design import PoleSpec, design_discrete
 from sim.physics.params import linear_model_from_params, table1
-from sim.studies.shadow import BalanceShadow, PidShadow
+from sim.studies.model_check.shadow import BalanceShadow, PidShadow
 from tests.helpers import require_duration_end, wait_ended
 
 

@@ -8,6 +8,7 @@ not for the check), and an emergency stop since the check began ends it at its n
 from __future__ import annotations
 
 import datetime
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -160,8 +161,13 @@ def _with_gyro_scale(profile: RobotProfile, turned: check.TurnFindings) -> Robot
     nothing (the answer says why).  A calibration, not a condition: it neither passes nor fails the robot."""
     if turned.scale is None:
         return profile
-    profile = profile.with_entries({"gyro_scale": (turned.scale, Provenance(
-        "identified", "bring-up: one full turn by hand", None, turned.interval()))})
+    # the readings at rest before the turn: their spread, less the ADC's rounding, is the gyro's noise (the floor
+    # of the model-trust figure, sim/studies/model_check/trust.py)
+    noise = math.sqrt(max(turned.offset_sd ** 2 - 1.0 / 12.0, 0.0))
+    profile = profile.with_entries({
+        "gyro_scale": (turned.scale, Provenance("identified", "bring-up: one full turn by hand", None,
+                                                turned.interval())),
+        "gyro_noise": (noise, Provenance("identified", f"bring-up: {check.REST_READINGS} readings at rest"))})
     b = profile.bring_up
     return replace(profile, bring_up=replace(b, done=tuple(sorted(set(b.done) | {"gyro_scale"}))))
 

@@ -7,6 +7,7 @@ from .contract import (
     RUN_ID_PATTERN,
     ControllerRecord,
     EventRecord,
+    ModelTrustRecord,
     Record,
     RunInfo,
     RunRequest,
@@ -19,5 +20,5 @@ from .contract import (
 )
 
 __all__ = ["CHANNELS", "ENCODING", "RUN_ID", "RUN_ID_PATTERN", "SCHEMA_ENCODING", "ControllerRecord", "EventRecord",
-           "Record", "RunInfo", "RunRequest", "ShadowRecord", "StateRecord", "TimingRecord", "channel_schemas",
-           "csv_columns", "log_time_ns", "mcap_schema", "schema_bytes", "to_json"]
+           "ModelTrustRecord", "Record", "RunInfo", "RunRequest", "ShadowRecord", "StateRecord", "TimingRecord",
+           "channel_schemas", "csv_columns", "log_time_ns", "mcap_schema", "schema_bytes", "to_json"]

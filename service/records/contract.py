@@ -90,7 +90,7 @@ class TimingRecord(Record):
 
 class ShadowRecord(Record):
     """/pendulum/shadow: the design model in closed loop with a copy of the controller at sample k
-    (sim/studies/shadow.py), beside the measured run."""
+    (sim/studies/model_check/shadow.py), beside the measured run."""
 
     k: int
     t: float
@@ -98,6 +98,18 @@ class ShadowRecord(Record):
     u: float = Field(description="the model controller's output (the PID's u, or volts for the balancer)")
     phi_error: float = Field(description="rad, measured phi minus the model's")
     gap_rms: float = Field(description="rad, RMS of phi_error over the last 2 s")
+
+
+class ModelTrustRecord(Record):
+    """/pendulum/model_trust: how well the profile's drivetrain explains the run (sim/studies/model_check/trust.py): a
+    window of 0.4 s from sample k, its start fitted; what no start explains, against what an exact model leaves."""
+
+    k: int
+    t: float
+    window_counts: float = Field(description="gyro counts: RMS of what the window's best fit leaves")
+    figure_counts: float | None = Field(None, description="gyro counts: the median window over the last 10 s")
+    floor_counts: float = Field(description="gyro counts: what an exact model leaves (the gyro's noise at rest)")
+    ratio: float | None = Field(None, description="figure / floor: 1 for an exact model")
 
 
 class EventRecord(Record):
@@ -175,6 +187,7 @@ CHANNELS: dict[str, tuple[str, type[Record]]] = {
     "/pendulum/events": ("pendulum.Event", EventRecord),
     "/pendulum/controller": ("pendulum.Controller", ControllerRecord),
     "/pendulum/shadow": ("pendulum.Shadow", ShadowRecord),
+    "/pendulum/model_trust": ("pendulum.ModelTrust", ModelTrustRecord),
 }
 
 

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 from sim.control.drive import DriveLimits
 from sim.kinds.control_law import ControlLaw, LoopContext
+from sim.studies.model_check.trust import floor_counts
 
 from ..hardware import Hardware, HardwareError, PlantConfig
 from ..loop import Clock, LoopEnd, SimulatedClock, StepConfig, Tick, TickTiming, WallClock
@@ -40,6 +41,7 @@ from .recorder import McapRecorder, RecordingError
 from .shadow import ShadowRunner
 from .store import END_RECORD, START_RECORD, info_metadata
 from .summary import summarize
+from .trust import TrustRunner
 
 
 def _finite(v: float) -> float | None:
@@ -114,6 +116,7 @@ class RunSession:
         self.more_sinks = more_sinks
         self.shadow_enabled = shadow
         self.shadow: ShadowRunner | None = None
+        self.trust: TrustRunner | None = None
         self._laws: dict[int, ControlLaw] = {}       # journal entry -> the law it asked for (for the shadow)
         self._gap_max = 0.0
         self.sinks: list[RecordSink] = []
@@ -164,6 +167,21 @@ class RunSession:
             r = self.request
             self.shadow = ShadowRunner(c.law, self.ctx, c.u_limit, (r.phi0, r.phi_dot0, 0.0, 0.0), self._emit_shadow)
             self.shadow.start()
+        self.trust = self._model_trust()
+        if self.trust is not None:
+            self.trust.start()
+
+    def _model_trust(self) -> TrustRunner | None:
+        """The model-trust fit (service/runs/trust.py) on an NXT plant (emulated or real) standing on its wheels (not
+        the motor test's lying robot).  Not on the simulated plant: it is the profile, its model exact by making."""
+        r, params = self.request, self.ctx.params
+        if not self.shadow_enabled or params is None or self.plant.kind == "sim" or \
+                (r.excitation is not None and r.excitation.open_loop):
+            return None
+        profile = self.plant.profile
+        return TrustRunner(params, profile.values["gyro_scale"] * float(profile.wiring.gyro_sign),
+                           self.controller.sample_time, floor_counts(float(profile.values["gyro_noise"])),
+                           self._emit_trust, command_is_volts=self.controller.law.outputs_volts)
 
     def go(self) -> None:
         """Announce the run (before its first sample exists, so no client clears that away) and start the
@@ -269,6 +287,8 @@ class RunSession:
         if self.shadow is not None:
             m = tick.measurement
             self.shadow.tick(tick.k, state.t, (m.phi, m.phi_dot, m.theta, m.theta_dot))
+        if self.trust is not None:
+            self.trust.sample(state, timing.lateness)
         if len(self._t) < MAX_SAMPLES_KEPT:
             self._t.append(state.t)
             self._phi.append(phi)
@@ -279,6 +299,11 @@ class RunSession:
         """One record to every sink: the same text in the file and on the live server."""
         for sink in self.sinks:
             sink.put(topic, t, text)
+
+    def _emit_trust(self, t: float, text: str) -> None:
+        """The model-trust thread: its record to the clients (a few a second) and every sink."""
+        self.hub.publish("model_trust", {"run": self.id, **json.loads(text)})
+        self._emit("/pendulum/model_trust", t, text)
 
     def _emit_shadow(self, t: float, text: str) -> None:
         """The shadow's thread: its record to the clients and every sink."""
@@ -318,6 +343,8 @@ class RunSession:
                     self.shadow.change(k, law)
         if event.get("type") == "push" and self.shadow is not None:
             self.shadow.push(k, float(event.get("phi_dot_change", 0.0)))
+        if event.get("type") == "push" and self.trust is not None:
+            self.trust.push(k)
         message = str(event.get("message", event["type"]))
         self._emit("/pendulum/events", t, to_json(EventRecord(
             k=k, t=t, type=str(event["type"]), message=message, phi_dot_change=event.get("phi_dot_change"))))
@@ -359,6 +386,8 @@ class RunSession:
                                       "gap_rms_deg_max": math.degrees(self._gap_max),
                                       "stopped": self.shadow.stopped,
                                       "model": self.controller.law.shadow_model}
+        if self.trust is not None:
+            self.summary["model_trust"] = self.trust.close()        # its last records before the file closes
         rec = self.recorder
         assert rec is not None
         self.summary["dropped_records"] = rec.dropped

@@ -1,7 +1,7 @@
 """The shadow model beside a live run, on its own thread (off the loop's critical path).
 
 The loop thread only appends what each tick measured (a deque append); this thread steps the design
-model (sim/studies/shadow.py, through the law's ``shadow``) to the same sample, applies the run's gain
+model (sim/studies/model_check/shadow.py, through the law's ``shadow``) to the same sample, applies the run's gain
 changes and pushes at the samples they took effect, and publishes a /pendulum/shadow record per
 sample: the model's phi and u, the error to the measured phi, and its RMS over the last 2 s.  A
 change of controller kind restarts the shadow from the state measured at that sample (the other

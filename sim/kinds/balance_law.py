@@ -18,7 +18,7 @@ from sim.errors import DesignError, ParameterError, SimError
 from sim.kinds.control_law import DesignSpec, LoopContext, Sensed, State
 from sim.physics.params import PhysicalParams, table1
 from sim.studies import robustness as monte_carlo
-from sim.studies.shadow import BalanceShadow
+from sim.studies.model_check.shadow import BalanceShadow
 from sim.studies.simulate import DEFAULT_FALL_LIMIT, simulate_balance
 
 if TYPE_CHECKING:

@@ -7,7 +7,7 @@ A law is a value (frozen): its gains, its sample time and what it was designed f
 - ``controller``: the step object a running loop calls once per sample (read -> law -> write);
   ``Controller.set_law`` swaps in another law of the same kind at a sample boundary, and
   ``take_over`` starts it from a running robot without a bump (a change of kind mid-run).
-- ``shadow``: the law's design model in closed loop with a copy of it (sim/studies/shadow.py).
+- ``shadow``: the law's design model in closed loop with a copy of it (sim/studies/model_check/shadow.py).
 - ``predict``: the law simulated offline on the plant of a ``LoopContext``.
 - ``closed_loop_poles``: the stability check of the loop that runs, on the plant with its delay.
 - ``scaled`` / ``with_gain``: one gain changed (the paper's "q0 + 3 %"), checked again by the caller.

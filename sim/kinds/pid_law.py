@@ -21,7 +21,7 @@ from sim.errors import DesignError, SimError
 from sim.kinds.control_law import DesignSpec, LoopContext, Sensed, State
 from sim.physics.params import model_preset, table1
 from sim.studies.linear import predicted_metrics
-from sim.studies.shadow import PidShadow
+from sim.studies.model_check.shadow import PidShadow
 from sim.studies.simulate import DEFAULT_FALL_LIMIT, simulate_sampled
 
 if TYPE_CHECKING:

@@ -68,6 +68,17 @@ def the_identification_replays() -> None:
                              np.zeros(n), np.zeros((1, 5, 2)), 1.0)
     swing_rates(np.arange(n, dtype=np.float64) * 0.003, np.zeros(n), np.zeros(n), 100.0, 0.1, 5.0, 0.5, 0.0, 0.03,
                 0.5, 0.0, 0.002)
+    the_model_trust_fit()
+
+
+def the_model_trust_fit() -> None:
+    """The model-trust figure's window fit, which runs beside every run on an NXT (sim/kernels/trust_kernel.py):
+    one window of a robot at rest, on one phase."""
+    from sim.physics.params import table1
+    from sim.studies.model_check.trust import WINDOW, ModelTrust, TrustSample
+    trust = ModelTrust(table1(), 1.0, phases=(0.0,))
+    for k in range(WINDOW + 1):
+        trust.add(TrustSample(k, 600.0, 0.0, 0.0, 0.0, 0.0, 8000.0, k * 0.01, 0.004))
 
 
 def the_reference_kernels() -> None:
@@ -89,6 +100,6 @@ GROUPS: tuple[tuple[str, str, Callable[[], None]], ...] = (
     ("loop", "the control loop (the robot, its sensors and link, the laws)", the_control_loop),
     ("monte-carlo", "the balancing Monte Carlo (robustness estimate, auto-tune)", the_balancing_monte_carlo),
     ("pid", "the PID batches and loops (reproduction, previews)", the_pid_batches),
-    ("identification", "the identification replays (fits)", the_identification_replays),
+    ("identification", "the identification replays (fits) and the model-trust fit", the_identification_replays),
     ("reference", "the reference kernels (tests, benchmarks)", the_reference_kernels),
 )

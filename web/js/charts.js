@@ -87,7 +87,7 @@ export function setAxisLabel(chart, label) {
 }
 
 export const live = { k: [], t: [], phi: [], phi_dot: [], u: [], theta: [], theta_dot: [], shadow: new Map(), count: 0,
-  lastT: null, gap: null, dirty: false };
+  lastT: null, gap: null, trust: null, dirty: false };
 export const charts = {};
 
 export function uUnit() {
@@ -143,7 +143,7 @@ export function pushShadow(records) {
 
 export function clearLive() {
   for (const k of LIVE_KEYS) live[k] = [];
-  live.shadow = new Map(); live.count = 0; live.gap = null; live.lastT = null; live.dirty = true;
+  live.shadow = new Map(); live.count = 0; live.gap = null; live.trust = null; live.lastT = null; live.dirty = true;
   clearPath();
 }
 
@@ -169,8 +169,28 @@ export function redraw() {
     $("legend-theta").textContent = `theta ${fmt(last(live.theta))} rad · theta_dot ${fmt(last(live.theta_dot))} rad/s`;
     $("gap").textContent = live.gap == null ? "gap -" : `gap (RMS of phi - model, last 2 s) ${fmt(live.gap * DEG)} deg`;
     $("gap").dataset.gap = live.gap == null ? "" : String(live.gap * DEG);
+    showTrust(live.trust);
     $("sample-count").textContent = String(live.count);
     drawMimic();
   }
   requestAnimationFrame(redraw);
+}
+
+// The model-trust figure (service/runs/trust.py): the live one, a few times a second.
+export function pushTrust(record) {
+  live.trust = record;
+  live.dirty = true;
+}
+
+export function trustText(t) {
+  if (!t || t.ratio == null) return "model error -";
+  return `model error ${fmt(t.ratio)}x its floor (${fmt(t.figure_counts)} gyro counts, last 10 s; ` +
+    `exact model: 1x = ${fmt(t.floor_counts)} counts)`;
+}
+
+function showTrust(t) {
+  const el = $("trust");
+  el.textContent = trustText(t);
+  el.dataset.ratio = t && t.ratio != null ? String(t.ratio) : "";
+  el.classList.toggle("warn", !!(t && t.ratio != null && t.ratio >= 2));
 }

@@ -1,7 +1,7 @@
 // nxt-balance dashboard: talks to the service only through /api and /ws/telemetry.  This module wires the
 // sections together; EMERGENCY STOP is estop.js, wired before any of this.
 import { api } from "./api.js";
-import { CHARTS_AVAILABLE, initCharts, pushSamples, pushShadow, redraw } from "./charts.js";
+import { CHARTS_AVAILABLE, initCharts, pushSamples, pushShadow, pushTrust, redraw } from "./charts.js";
 import { changePlant, emergencyStopped, onEvent, refreshStatus, render, showStatus, startRun,
   stopRun } from "./controls.js";
 import { adjust, applyDesign, loadLiveDesign, preview, refreshController, showSwitch } from "./designer.js";
@@ -76,6 +76,7 @@ connect({
   },
   status: (msg) => showStatus(msg.status),
   event: (msg) => { onEvent(msg.event); if (msg.event.type === "run_started") refreshDrive().catch(() => {}); },
+  model_trust: (msg) => pushTrust(msg.model_trust),
   tune: (msg) => onTune(msg.tune),
   setup: (msg) => onSetup(msg.setup),
   controller: () => { refreshController().catch(() => {}); refreshDrive().catch(() => {}); },

@@ -1,6 +1,6 @@
 // The recorded runs: the table (live duration, files), details, the two-run overlay.
 import { api } from "./api.js";
-import { charts } from "./charts.js";
+import { charts, trustText } from "./charts.js";
 import { emit } from "./events.js";
 import { state } from "./state.js";
 import { $, DEG, fmt } from "./util.js";
@@ -54,6 +54,7 @@ export async function showDetails(id) {
     ["settling_time", "overshoot", "peak_abs_u", "iae"].map(row).join("") + "</tbody></table>" +
     `<p>timing: ${tm.ticks ?? "–"} ticks, missed ${tm.missed ?? "–"}, lateness p50 ${fmt(tm.lateness_ms_p50)} / p99 ${fmt(tm.lateness_ms_p99)} ms, ` +
     `read-to-write p50 ${fmt(tm.read_to_write_ms_p50)} ms</p>` +
+    `<p class="run-trust">${runTrust(s.model_trust)}</p>` +
     `<p>model gap (shadow): max ${fmt(s.shadow && s.shadow.gap_rms_deg_max)} deg · gain changes: ${(r.gain_changes || []).length}` +
     (p.note ? ` · ${p.note}` : "") + `</p>` +
     `<p>calibration: ${Object.entries(r.calibration || {}).map(([k, v]) => `${k} ${fmt(v)}`).join(", ") || "none (simulated)"}` +
@@ -98,4 +99,11 @@ export async function toggleOverlay(id, on) {
   $("chart-runs").dataset.runs = String(traces.length);
   $("legend-runs").textContent = traces.map((tr, j) => `${j ? "red" : "blue"}: ${tr.id}`).join(" · ");
   refreshRuns().catch(() => {});
+}
+
+// The run's model-trust figure (its summary's model_trust: over every window of the run).
+function runTrust(t) {
+  if (!t) return "model error: not measured (a plant without a gyro and motors, or the motor test)";
+  if (t.figure_counts == null) return `model error: no window fitted${t.stopped ? ` (${t.stopped})` : ""}`;
+  return trustText(t).replace("last 10 s", `the whole run, ${t.windows} windows`);
 }
