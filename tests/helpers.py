@@ -24,6 +24,16 @@ ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = "http://127.0.0.1"      # TestClient's base URL: its default Host "testserver" is not served
 
 
+def open_dashboard(browser, url: str):
+    """The dashboard at ``url`` on a 1280 x 900 page, connected; (the page, the list its page errors go to)."""
+    page = browser.new_page(viewport={"width": 1280, "height": 900})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url + "/")
+    page.wait_for_selector("#conn.on", timeout=10000)
+    return page, errors
+
+
 def wait_ended(get, run_id, timeout=20):
     """Poll GET /api/runs/{id} (``get`` is client.get or httpx.get with a base URL) until it ended."""
     deadline = time.time() + timeout

@@ -9,7 +9,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.helpers import ROOT, Server, finished_run, wait_ended
+from tests.helpers import ROOT, Server, finished_run, open_dashboard, wait_ended
 
 OUTPUT = Path(__file__).resolve().parent.parent / "test-output"
 pytestmark = pytest.mark.slow
@@ -553,11 +553,7 @@ def test_the_live_view_shows_the_model_error_against_its_floor(browser, tmp_path
     runs.mkdir()
     s = Server(runs, plant="emulated", args=["--emulated-robot", "random:3"])
     try:
-        pg = browser.new_page(viewport={"width": 1280, "height": 900})
-        errors = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(s.url + "/")
-        pg.wait_for_selector("#conn.on", timeout=10000)
+        pg, errors = open_dashboard(browser, s.url)
         # the designer's robustness estimate on load takes both cores for seconds: the run after it
         pg.wait_for_function("document.getElementById('robustness').dataset.stayedUp !== undefined", timeout=30000)
         run = httpx.post(s.url + "/api/runs", json={"duration": 8}).json()
@@ -584,11 +580,7 @@ def test_arrow_keys_drive_the_emulated_robot_and_letting_go_stops_it(browser, tm
     runs.mkdir()
     s = Server(runs, plant="emulated")
     try:
-        pg = browser.new_page(viewport={"width": 1280, "height": 900})
-        errors = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(s.url + "/")
-        pg.wait_for_selector("#conn.on", timeout=10000)
+        pg, errors = open_dashboard(browser, s.url)
         run = httpx.post(s.url + "/api/runs", json={"duration": 20}).json()
         pg.wait_for_function("document.getElementById('drive-limits').textContent.includes('m/s')", timeout=10000)
         pg.wait_for_function("Number(document.getElementById('sample-count').textContent) > 100", timeout=10000)

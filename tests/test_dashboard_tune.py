@@ -3,7 +3,7 @@ tune, see its progress and the Pareto front, apply a candidate (journaled), undo
 import httpx
 import pytest
 
-from tests.helpers import ROOT, Server
+from tests.helpers import ROOT, Server, open_dashboard
 
 pytestmark = pytest.mark.slow
 
@@ -13,11 +13,7 @@ def test_a_tune_from_the_dashboard_shows_progress_and_the_front_and_applies_a_ca
     runs.mkdir()
     server = Server(runs, plant="emulated")
     try:
-        pg = browser.new_page(viewport={"width": 1280, "height": 900})
-        errors = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.goto(server.url + "/")
-        pg.wait_for_selector("#conn.on", timeout=10000)
+        pg, errors = open_dashboard(browser, server.url)
         for field, value in (("#tune-candidates", "6"), ("#tune-runs", "40"), ("#tune-duration", "3"),
                              ("#tune-batch", "3"), ("#tune-w-travel", "8")):
             pg.fill(field, value)
