@@ -13,9 +13,9 @@ from sim.physics.drivetrain import GAP, robot_constants
 from sim.physics.nxt_host import offset_tracking_alpha
 from sim.physics.nxt_io import TICK, max_motor_voltage, power_for_volts
 from sim.physics.plants import NxtConfig, NxtPlant
-from sim.physics.profile import RobotProfile, rehearsal_robot
+from sim.physics.profile import Provenance, RobotProfile, rehearsal_robot
 from sim.physics.yaw import turning_constants, yaw_constants
-from sim.studies.model_check.trust import ModelTrust, TrustSample, floor_counts
+from sim.studies.model_check.trust import ModelTrust, TrustSample, floor_counts, play_from_windows
 
 SAMPLE = 0.01
 
@@ -93,6 +93,18 @@ def test_the_figure_tells_a_wrong_model_from_a_right_one(seed):
     assert right["windows"] >= 45 and wrong["windows"] >= 45
     assert right["ratio"] <= 1.2, right
     assert wrong["ratio"] >= 2.0, wrong
+
+
+def test_the_play_is_the_one_whose_physics_explains_the_balancing_run_best():
+    # random:8 is where the one-sample-ahead replay (fit_gear_play) found 3.3 x the play over the emulated brick
+    # and the first balance on it fell; the windows' figure has its least at the truth
+    truth = rehearsal_robot(8)
+    guess = truth.with_values({"gap_deg": 4.0}, Provenance("user", "the default"))
+    samples = balancing_run(truth, guess, 1200)[0]
+    gap, (low, high), figures = play_from_windows(samples, truth.params(), truth.gyro().counts_per_deg_s,
+                                                  link="simulated", seconds=10.0)
+    assert gap == pytest.approx(truth.values["gap_deg"], rel=0.06), figures
+    assert low < gap < high and len(figures) == 13
 
 
 def test_windows_with_a_push_or_a_missed_sample_are_not_fitted():

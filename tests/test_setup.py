@@ -29,22 +29,28 @@ def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRe
         robot.set_floating(port, True)
     robot.hang(mass, height, seed=3)
     robot.lift(math.radians(LIFT), 0.02)
-    t, raw, duty, braked = [], [], [], []
+    t, raw, duty, braked, battery = [], [], [], [], []
     schedule = [(0.0, 6.0, False)] + ([(35.0, 0.25, True), (0.0, 0.6, True), (-35.0, 0.25, True),
                                        (0.0, 0.8, True)] if pushes else [])
+    reading = robot.battery_level_mv()
     for power, seconds, brake in schedule:
         for port in (1, 2):
             robot.set_floating(port, not brake)
             robot.set_duty(port, power)
         end = robot.t + seconds
+        first = True
         while robot.t < end:
             for _ in range(3):
                 robot.step()
+            if first and power != 0:        # as service/hardware/body_test.py: read under the push's load
+                reading = robot.battery_level_mv()
+            first = False
             t.append(robot.t)
             raw.append(robot.gyro_counts())
             duty.append(power)
             braked.append(brake)
-    return SwingRecording(t, raw, duty, braked, robot.gyro.offset, [robot.battery_mv] * len(t), mass, height,
+            battery.append(reading)
+    return SwingRecording(t, raw, duty, braked, robot.gyro.offset, battery, mass, height,
                           robot.gyro.counts_per_deg_s, 1)
 
 

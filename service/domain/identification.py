@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import threading
+import time
 from typing import Any
 
 from sim.errors import ParameterError
@@ -18,6 +19,7 @@ from sim.physics.profile import RobotProfile
 from sim.studies.body.swings import BodyFound, SwingRecording, body_from_swings, fit_swings
 from sim.studies.excitation import Excitation
 from sim.studies.identify import FitResult, Recording, fit_gear_play, fit_motor_test
+from sim.studies.model_check.trust import play_from_windows, samples_of
 
 from ..errors import Conflict, NotFound, Unprocessable
 from ..records import RunRequest
@@ -91,9 +93,11 @@ class Identification:
                 if excitation.kind == "motor_test":
                     results.append(fit_motor_test(rec, profile))
                     profile = results[-1].applied_to(profile)      # the next fit starts from this one's result
-                else:        # the play: from where the balancer's own search settled, the best replay's
+                else:        # the play: what best explains the run's windows, or from the balancer's search, the
+                    #              best replay's (a recording without each wheel's tacho)
                     searched = _found_by_the_balancer(run_id, info.summary or {}, profile)
-                    result = fit_gear_play(rec, searched.applied_to(profile))
+                    result = _play_from_windows(rec, profile) if rec.tachos is not None else \
+                        fit_gear_play(rec, searched.applied_to(profile))
                     result.fixed["balancer_search_gap_deg"] = searched.parameters["gap_deg"][0]
                     results.append(result)
                     profile = result.applied_to(profile)
@@ -112,6 +116,23 @@ class Identification:
                 raise NotFound(fit_id, f"no fit {fit_id} (fits are kept until the service restarts, the last "
                                        f"{KEPT})")
             return self.fits[fit_id]
+
+
+def _play_from_windows(rec: Recording, profile: RobotProfile) -> FitResult:
+    """The play with which the profile's physics (its body and motor as found so far) best explains the balancing
+    run's 0.4 s windows, each from a fitted start (sim/studies/model_check/trust.py ``play_from_windows``).  Over
+    the emulated brick, random:0-9, it found the play within a few % where the one-sample-ahead replay
+    (``fit_gear_play``) was 57-244 % off on three robots of nine and a first balance fell on its value."""
+    started = time.perf_counter()
+    scale = float(profile.values["gyro_scale"]) * float(profile.wiring.gyro_sign)
+    gap, (low, high), figures = play_from_windows(samples_of(rec), profile.params(), scale, rec.sample_time)
+    return FitResult("balance_prbs", rec.run_id, {"gap_deg": (gap, low, high)},
+                     {"gap_deg": float(profile.values["gap_deg"])}, {}, {}, time.perf_counter() - started,
+                     len(figures),
+                     fixed={"method": "the play whose physics best explains the run's windows (their median "
+                                      "model-trust figure; the interval: the plays tried either side)",
+                            "figure_counts_by_play_deg": {f"{g:.3f}": round(v, 3) for g, v in sorted(figures.items())},
+                            "gyro_scale": scale, "Kb": profile.params().Kb, "Kt": profile.params().Kt})
 
 
 def _found_by_the_balancer(run_id: str, summary: dict[str, Any], profile: RobotProfile) -> FitResult:

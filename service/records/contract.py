@@ -107,8 +107,9 @@ class ModelTrustRecord(Record):
     k: int
     t: float
     window_counts: float = Field(description="gyro counts: RMS of what the window's best fit leaves")
-    figure_counts: float | None = Field(None, description="gyro counts: the median window over the last 10 s")
-    floor_counts: float = Field(description="gyro counts: what an exact model leaves (the gyro's noise at rest)")
+    figure_counts: float | None = Field(None, description="gyro counts: the 10th percentile of the windows over "
+                                                          "the last 10 s")
+    floor_counts: float = Field(description="gyro counts: what an exact model leaves (the gyro's noise, rounded)")
     ratio: float | None = Field(None, description="figure / floor: 1 for an exact model")
 
 

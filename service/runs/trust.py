@@ -2,8 +2,8 @@
 
 The loop thread only appends each sample's state record (a deque append); this thread turns them into the
 fit's samples, fits a window every STRIDE samples (the compiled fit runs without the GIL) and publishes a
-/pendulum/model_trust record for each: the window's figure, the live figure (its lower quartile over the last 10 s)
-and the floor it is measured against.  A thread that falls behind drops what it cannot fit (the figure is
+/pendulum/model_trust record for each: the window's figure, the live figure (the 10th percentile over the last
+10 s) and the floor it is measured against.  A thread that falls behind drops what it cannot fit (the figure is
 an aid: it never holds the run back).
 """
 from __future__ import annotations

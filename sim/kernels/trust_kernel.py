@@ -157,11 +157,13 @@ def _improve(robot: Robot, window: Window, q: Vector, stuck: float, work: Work, 
             jac[:, j] = (r_try - r) / STEPS[j]
         jtj = jac.T @ jac
         g = jac.T @ r
+        if not (np.all(np.isfinite(jtj)) and np.all(np.isfinite(g))):
+            break                       # a replay that left the numbers: this start goes no further
         improved, converged = False, False
         while lam < 1e8:
             a = jtj.copy()
-            for j in range(N_START):
-                a[j, j] += lam * (jtj[j, j] + 1e-9)
+            for j in range(N_START):    # (the ridge keeps a start element the window does not see solvable)
+                a[j, j] += lam * (jtj[j, j] + 1e-6)
             q_try = q + np.linalg.solve(a, -g)
             c_try = residuals(robot, window, q_try, stuck, work, r_try)
             if c_try < cost:

@@ -89,6 +89,7 @@ class Recording:
     # a recording without them: the mean PWM from the volts)
     command: np.ndarray | None = None
     steer: np.ndarray | None = None
+    tachos: np.ndarray | None = None    # n x 2: each wheel's tacho, whole degrees (None: a recording without them)
 
     @classmethod
     def from_states(cls, states: list[dict[str, Any]], sample_time: float, kind: str, run_id: str = "",
@@ -117,9 +118,11 @@ class Recording:
         tacho = "tacho_right" if kind == "motor_test" and all(s.get("tacho_right") is not None for s in states) \
             else "tacho_deg"
         steered = all(s.get("steer") is not None and s.get("u") is not None for s in states)
+        both = all(s.get("tacho_right") is not None and s.get("tacho_left") is not None for s in states)
         return cls(sample_time, col("gyro_raw"), col("gyro_offset", math.nan), col(tacho), col("volts"),
                    col("battery_mv"), col("excitation"), k * sample_time + late, rtw, kind, run_id,
-                   col("u") if steered else None, col("steer") if steered else None)
+                   col("u") if steered else None, col("steer") if steered else None,
+                   np.column_stack([col("tacho_right"), col("tacho_left")]) if both else None)
 
     def power(self, strengths: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
         """The PWM (whole percent of the battery-limited maximum) the replayed drivetrain sees at each sample

@@ -12,7 +12,8 @@ a few times (brake mode: their back-EMF brakes it too), J1 delta'' = ... - 2 alp
 A second swing with a mass m taped d from the axle (w2' = (M g L + m g d) / (J1 + m d^2)) separates the two:
 
     J1 = m d (d w2' - g) / (w2 - w2'),   M L = J1 w2 / g,   L = M L / M,   Jphi = J1 - M L^2 - 2 n^2 Jm,
-    alpha = (alpha / J1) J1,   Kt = alpha Rm / n  (Rm, n, Jm: the profile's; Rm is not identified here).
+    alpha = (alpha / J1) J1,   Kt = alpha Rm / (n s)  (Rm, n, Jm and s, the motors' mean strength: the profile's;
+    Rm is not identified here; the pushes drive both motors, so alpha is the mean of theirs).
 
 Each swing is fitted by output error on the gyro's rate (scipy least_squares on the pendulum of
 sim/kernels/replay_kernels.py ``swing_rates``), from the moment the body was let go (its largest excursion).
@@ -337,7 +338,7 @@ def body_from_swings(plain: SwingFit, taped: SwingFit, robot_mass: float, wheel_
         j1 = m * d * (d * w2b - G) / (w2a - w2b)
         ml = j1 * w2a / G
         L = ml / M
-        return L, j1 - M * L ** 2 - rotors, abs(push) * j1 / 2.0 * p.Rm / p.n, j1
+        return L, j1 - M * L ** 2 - rotors, abs(push) * j1 / 2.0 * p.Rm / p.n / p.mean_motor_strength, j1
 
     w2a, w2b, push = plain.value("w2"), taped.value("w2"), plain.value("motor")
     L, jphi, kt, j1 = body(w2a, w2b, push)

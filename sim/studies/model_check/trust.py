@@ -253,3 +253,61 @@ class ModelTrust:
         starts = np.array(rows)
         assert starts.shape[1] == N_START + 1
         return starts
+
+
+# --------------------------------------------------------------------------- the play from a balancing run
+PLAY_GRID_DEG = np.geomspace(1.0, 10.0, 9)      # the plays tried (27 % apart), then two about the best
+PLAY_SECONDS = 20.0                             # of the run, after its first second (the balancer settling)
+
+
+def samples_of(rec: Any) -> list[TrustSample]:
+    """A recorded run (sim/studies/identify.py ``Recording`` with both tachos) as the fit's samples, each wheel's PWM
+    as the service wrote it."""
+    from sim.studies.identify import wheel_powers
+    if rec.tachos is None:
+        raise ValueError("the recording has no tacho of each wheel")
+    out = []
+    for i in range(len(rec.gyro_raw)):
+        steered = rec.command is not None and rec.steer is not None and rec.steer[i] != 0.0
+        right, left = wheel_powers(float(rec.volts[i]), float(rec.battery_mv[i]),
+                                   float(rec.command[i]) if steered else None, float(rec.steer[i]) if steered else None)
+        out.append(TrustSample(int(round(rec.read_at[i] / rec.sample_time)), float(rec.gyro_raw[i]),
+                               float(rec.tachos[i, 0]), float(rec.tachos[i, 1]), right, left, float(rec.battery_mv[i]),
+                               float(rec.read_at[i]), float(rec.read_to_write[i])))
+    return out
+
+
+def play_from_windows(samples: list[TrustSample], params: PhysicalParams, gyro_scale: float,
+                      sample_time: float = 0.01, workers: int = 2, link: str = "nxt",
+                      seconds: float = PLAY_SECONDS) -> tuple[float, tuple[float, float], dict[float, float]]:
+    """The gear play (deg) with which the profile's physics best explains a balancing run's windows: the least
+    median window figure over PLAY_GRID_DEG, then twice two plays about the best, each pair half the last's
+    step away (to ~3 %); the rest of the profile as it is (the body and motor found before).  The plays run on
+    ``workers`` threads (the fit releases the GIL).  Returns the play, the plays either side of it that were
+    tried (what the run tells apart), and the figure (counts) at each play tried.  ``link``: ModelTrust's;
+    ``seconds``: of the run used (after its first)."""
+    from concurrent.futures import ThreadPoolExecutor
+    start = int(1.0 / sample_time)
+    chosen = samples[start:start + int(seconds / sample_time)]
+    figures: dict[float, float] = {}
+
+    def trust_at(gap: float, phases: tuple[float, ...]) -> ModelTrust:
+        trust = ModelTrust(params.with_changes(gap_deg=gap), gyro_scale, sample_time, phases=phases, link=link)
+        for sample in chosen:
+            trust.add(sample)
+        rms = [w.rms_counts for w in trust.windows]
+        figures[gap] = float(np.median(rms)) if rms else math.inf
+        return trust
+
+    first = float(PLAY_GRID_DEG[len(PLAY_GRID_DEG) // 2])
+    phase = trust_at(first, tuple(float(p) for p in PHASES) if link == "nxt" else (0.0,)).phases   # kept for the rest
+    with ThreadPoolExecutor(workers) as pool:
+        list(pool.map(lambda g: trust_at(float(g), phase), [g for g in PLAY_GRID_DEG if g != first]))
+        step = float(PLAY_GRID_DEG[1] / PLAY_GRID_DEG[0])
+        for _ in range(2):
+            step = step ** 0.5
+            best = min(figures, key=lambda g: figures[g])
+            list(pool.map(lambda g: trust_at(g, phase), (best / step, best * step)))
+    gaps = sorted(figures)
+    i = gaps.index(min(figures, key=lambda g: figures[g]))
+    return gaps[i], (gaps[max(i - 1, 0)], gaps[min(i + 1, len(gaps) - 1)]), figures
