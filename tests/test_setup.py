@@ -145,7 +145,8 @@ def test_the_setup_walks_a_new_robot_from_wiring_to_its_body_with_every_instruct
         job = _wait_step(c, spec.name, ("passed", "failed"), timeout=90)
         step = next(s for s in job["steps"] if s["name"] == spec.name)
         assert step["state"] == "passed", step
-    job = c.get("/api/robot/setup").json()
+    # the last skip is taken by the job's thread, as every continue and skip is: the job ends just after it
+    job = _wait_step(c, STEPS[-1].name, (), timeout=10)
     assert job["state"] == "done" and job["robot_seconds"] < 300
     fit = next(s for s in job["steps"] if s["name"] == "fit")["found"]
     rows = {r["name"]: r for r in fit["values"]}
