@@ -14,7 +14,6 @@ from collections.abc import Callable
 from typing import Any
 
 from sim.physics.params import PhysicalParams
-from sim.studies.identify import wheel_powers
 from sim.studies.model_check.trust import ModelTrust, TrustSample
 
 from ..records import ModelTrustRecord, StateRecord, to_json
@@ -78,12 +77,10 @@ class TrustRunner:
         if r.gyro_raw is None or r.tacho_right is None or r.tacho_left is None or r.volts is None or \
                 r.battery_mv is None:
             raise ValueError("the run's samples carry no gyro counts, tachos, volts or battery (not an NXT plant)")
-        # each wheel's PWM from the command where the law's output is volts and the yaw loop steered; else the volts
-        steered = self.command_is_volts and r.steer is not None and r.steer != 0.0
-        right, left = wheel_powers(r.volts, r.battery_mv, r.u if steered else None, r.steer if steered else None)
-        found = self.trust.add(TrustSample(r.k, float(r.gyro_raw), float(r.tacho_right), float(r.tacho_left), right,
-                                           left, float(r.battery_mv), r.k * self.sample_time + lateness,
-                                           r.read_to_write))
+        # (the law's output is each wheel's command only where it is volts)
+        found = self.trust.add(TrustSample.of(r.k, r.gyro_raw, (r.tacho_right, r.tacho_left), r.volts, r.battery_mv,
+                                              r.u if self.command_is_volts else None, r.steer,
+                                              r.k * self.sample_time + lateness, r.read_to_write))
         if found is None:
             return
         figure = self.trust.figure()

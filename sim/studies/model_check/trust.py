@@ -85,6 +85,17 @@ class TrustSample:
     read_to_write: float | None = None
     pushed: bool = False            # an outside push at this sample: no model explains it, no window holds it
 
+    @classmethod
+    def of(cls, k: int, gyro_raw: float, tachos: tuple[float, float], volts: float, battery_mv: float,
+           command: float | None, steer: float | None, read_at: float, read_to_write: float | None) -> TrustSample:
+        """A sample from what a run records: each wheel's PWM from the command (volts) and the yaw loop's steer
+        where it steered, else from the volts the brick was sent (sim/studies/identify.py ``wheel_powers``)."""
+        from sim.studies.identify import wheel_powers
+        steered = command is not None and steer is not None and steer != 0.0
+        right, left = wheel_powers(volts, battery_mv, command if steered else None, steer if steered else None)
+        return cls(k, float(gyro_raw), float(tachos[0]), float(tachos[1]), right, left, float(battery_mv), read_at,
+                   read_to_write)
+
 
 @dataclass(frozen=True)
 class WindowFigure:
@@ -263,18 +274,14 @@ PLAY_SECONDS = 20.0                             # of the run, after its first se
 def samples_of(rec: Any) -> list[TrustSample]:
     """A recorded run (sim/studies/identify.py ``Recording`` with both tachos) as the fit's samples, each wheel's PWM
     as the service wrote it."""
-    from sim.studies.identify import wheel_powers
     if rec.tachos is None:
         raise ValueError("the recording has no tacho of each wheel")
-    out = []
-    for i in range(len(rec.gyro_raw)):
-        steered = rec.command is not None and rec.steer is not None and rec.steer[i] != 0.0
-        right, left = wheel_powers(float(rec.volts[i]), float(rec.battery_mv[i]),
-                                   float(rec.command[i]) if steered else None, float(rec.steer[i]) if steered else None)
-        out.append(TrustSample(int(round(rec.read_at[i] / rec.sample_time)), float(rec.gyro_raw[i]),
-                               float(rec.tachos[i, 0]), float(rec.tachos[i, 1]), right, left, float(rec.battery_mv[i]),
-                               float(rec.read_at[i]), float(rec.read_to_write[i])))
-    return out
+    steered = rec.command is not None and rec.steer is not None
+    return [TrustSample.of(int(round(rec.read_at[i] / rec.sample_time)), rec.gyro_raw[i], tuple(rec.tachos[i]),
+                           float(rec.volts[i]), float(rec.battery_mv[i]),
+                           float(rec.command[i]) if steered else None, float(rec.steer[i]) if steered else None,
+                           float(rec.read_at[i]), float(rec.read_to_write[i]))
+            for i in range(len(rec.gyro_raw))]
 
 
 def play_from_windows(samples: list[TrustSample], params: PhysicalParams, gyro_scale: float,
