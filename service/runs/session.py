@@ -28,6 +28,7 @@ from ..loop.worker import RunSpec
 from ..records import (
     ControllerRecord,
     EventRecord,
+    ModelTrustRecord,
     RunInfo,
     RunRequest,
     StateRecord,
@@ -300,10 +301,10 @@ class RunSession:
         for sink in self.sinks:
             sink.put(topic, t, text)
 
-    def _emit_trust(self, t: float, text: str) -> None:
+    def _emit_trust(self, record: ModelTrustRecord) -> None:
         """The model-trust thread: its record to the clients (a few a second) and every sink."""
-        self.hub.publish("model_trust", {"run": self.id, **json.loads(text)})
-        self._emit("/pendulum/model_trust", t, text)
+        self.hub.publish("model_trust", {"run": self.id, **record.model_dump(exclude_none=True)})
+        self._emit("/pendulum/model_trust", record.t, to_json(record))
 
     def _emit_shadow(self, t: float, text: str) -> None:
         """The shadow's thread: its record to the clients and every sink."""

@@ -16,7 +16,7 @@ from typing import Any
 from sim.physics.params import PhysicalParams
 from sim.studies.model_check.trust import ModelTrust, TrustSample
 
-from ..records import ModelTrustRecord, StateRecord, to_json
+from ..records import ModelTrustRecord, StateRecord
 
 POLL_S = 0.05
 MAX_BACKLOG = 1000                  # samples (10 s): more waiting and the oldest are dropped (a CPU-starved thread)
@@ -24,7 +24,7 @@ MAX_BACKLOG = 1000                  # samples (10 s): more waiting and the oldes
 
 class TrustRunner:
     def __init__(self, params: PhysicalParams, gyro_scale: float, sample_time: float, floor_counts: float,
-                 emit: Callable[[float, str], None], command_is_volts: bool) -> None:
+                 emit: Callable[[ModelTrustRecord], None], command_is_volts: bool) -> None:
         self.trust = ModelTrust(params, gyro_scale, sample_time, floor_counts)      # (an NXT's link: "nxt")
         self.sample_time, self.emit = sample_time, emit
         self.command_is_volts = command_is_volts
@@ -88,4 +88,4 @@ class TrustRunner:
         self.last = ModelTrustRecord(k=found.k, t=round(found.k * self.sample_time, 6),
                                      window_counts=found.rms_counts, figure_counts=figure, floor_counts=floor,
                                      ratio=None if figure is None else figure / floor)
-        self.emit(self.last.t, to_json(self.last))
+        self.emit(self.last)

@@ -83,7 +83,6 @@ class TrustSample:
     battery_mv: float
     read_at: float
     read_to_write: float | None = None
-    pushed: bool = False            # an outside push at this sample: no model explains it, no window holds it
 
     @classmethod
     def of(cls, k: int, gyro_raw: float, tachos: tuple[float, float], volts: float, battery_mv: float,
@@ -185,7 +184,7 @@ class ModelTrust:
     # -- one window --------------------------------------------------------------------------------
     def _fit(self, samples: list[TrustSample]) -> WindowFigure | None:
         before, window = samples[0], samples[1:]
-        if any(s.pushed or s.k in self.pushes for s in samples):
+        if any(s.k in self.pushes for s in samples):
             self._path = None
             return None
         gyro = np.array([s.gyro_raw for s in window])
