@@ -7,12 +7,15 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from service.domain.setup_steps import STEPS
+from service.hardware import body_test
 from service.http_api.app import create_app
 from service.settings import Settings
+from sim.kernels.replay_kernels import push_rates
 from sim.physics.nxt_robot import NxtRobot
 from sim.physics.profile import rehearsal_robot
 from sim.studies.body.swings import SwingRecording, body_from_swings, fit_swings
@@ -30,8 +33,8 @@ def _swing(robot: NxtRobot, mass: float, height: float, pushes: bool) -> SwingRe
     robot.hang(mass, height, seed=3)
     robot.lift(math.radians(LIFT), 0.02)
     t, raw, duty, braked, battery = [], [], [], [], []
-    schedule = [(0.0, 6.0, False)] + ([(35.0, 0.25, True), (0.0, 0.6, True), (-35.0, 0.25, True),
-                                       (0.0, 0.8, True)] if pushes else [])
+    schedule = [(0.0, 6.0, False)] + ([(float(power), seconds, True) for power, seconds in body_test.PUSHES]
+                                      if pushes else [])
     reading = robot.battery_level_mv()
     for power, seconds, brake in schedule:
         for port in (1, 2):
@@ -73,6 +76,36 @@ def test_two_swings_and_a_scale_give_the_body_and_kt_of_a_robot_that_is_not_tabl
     assert body.values["L"][1] < found["L"] < body.values["L"][2]
     profile = body.applied_to(truth)
     assert profile.source("Jphi").source == "identified" and "body test" in profile.source("Jphi").note
+
+
+def test_a_push_reaches_the_hanging_body_only_once_the_motor_side_has_crossed_the_play():
+    """push_rates: from the far flank a push first carries the motor side across the 3 deg play (at its unloaded
+    rate, ~5 rad/s here: ~10 ms), so the body is still at rest after 5 ms; from the near flank it is pushed at
+    once.  Once across, both are pushed alike.  (The model's sign: a positive volt pushes delta back, so its near
+    flank is the motor side behind the body's, s = -gap/2.)"""
+    gap = math.radians(3.0)
+    t = np.arange(0.0, 0.1, 0.001)
+    volts = np.full(t.size, 2.8)
+    c, motor = 14.0, 24.0                      # random:8's fitted drag and torque per volt: ~4.8 rad/s unloaded
+    rates = {side: push_rates(t, volts, 66.0, c, 0.5, motor, gap, 0.0, 0.0, side * gap / 2, 0.0005)
+             for side in (-1, 1)}
+    assert abs(rates[1][5]) < 1e-3 < abs(rates[-1][5])
+    assert rates[-1][5] < 0
+    crossing = np.argmax(np.abs(rates[1]) > 1e-3) * 0.001
+    assert 0.006 < crossing < 0.015
+    late = np.diff(rates[1][40:60]).mean(), np.diff(rates[-1][40:60]).mean()
+    assert late[0] == pytest.approx(late[1], rel=0.3)
+
+
+def test_the_service_push_schedule_gives_random_8s_kt():
+    """random:8's large back-EMF makes its motor side cross the play slowly: with the service's own pushes (150 ms
+    ones among them) a model without the crossing read its Kt 10 % low; with it, within 5 %."""
+    truth = rehearsal_robot(8)
+    p = truth.params()
+    plain, taped = fit_swings([_swing(NxtRobot(p, gyro=truth.gyro()), 0.0, 0.0, pushes=True),
+                               _swing(NxtRobot(p, gyro=truth.gyro()), 0.2, 0.2, pushes=False)])
+    body = body_from_swings(plain, taped, round(p.M + 2 * p.m, 3), round(p.m, 3), truth)
+    assert body.values["Kt"][0] == pytest.approx(p.Kt, rel=0.05)
 
 
 def test_a_floating_output_neither_brakes_nor_draws_current():

@@ -177,3 +177,74 @@ def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float:
                 sense, turned_at = -sense, d
         out[k + 1] = w
     return out
+
+
+@compiled
+def _push_drag(w: float, c: float, coulomb: float, u: float) -> float:
+    """The drivetrain's pull on the body (rad/s^2, against it), engaged: its viscous and dry drag and the push."""
+    return c * w + coulomb * math.tanh(w / 0.02) + u
+
+
+@compiled
+def _shaft_rate(c: float, coulomb: float, u: float) -> float:
+    """The motor side's rate (rad/s, in the body's terms) where, free in the play, nothing loads it: the push
+    against its back-EMF and dry drag (the rotor's inertia, ~0.5 % of J1, left out: it spins up in < 1 ms)."""
+    if abs(u) <= coulomb or c <= 0.0:
+        return 0.0
+    return -(u - math.copysign(coulomb, u)) / c
+
+
+@compiled
+def _flank(s: float, w: float, gap: float, c: float, coulomb: float, u: float) -> float:
+    """How far the motor side bears on a flank (0..1, a ramp over ENGAGE_WIDTH): on the front one only while it
+    pushes the body forward, on the back one only while it pushes it back."""
+    drag = _push_drag(w, c, coulomb, u)
+    if drag < 0.0:
+        return min(max((s - 0.5 * gap) / ENGAGE_WIDTH + 0.5, 0.0), 1.0)
+    if drag > 0.0:
+        return min(max((-s - 0.5 * gap) / ENGAGE_WIDTH + 0.5, 0.0), 1.0)
+    return 0.0
+
+
+@compiled
+def _push_derivs(d: float, w: float, s: float, w2: float, c: float, coulomb: float, u: float, gap: float,
+                 shaft: float) -> tuple[float, float]:
+    e = _flank(s, w, gap, c, coulomb, u)
+    return -w2 * math.sin(d) - e * _push_drag(w, c, coulomb, u), (1.0 - e) * (shaft - w)
+
+
+@compiled
+def push_rates(t: Vector, volts: Vector, w2: float, visc_brake: float, coulomb: float, motor: float, gap: float,
+               delta0: float, rate0: float, side0: float, step: float) -> Vector:
+    """The body test's pushes (sim/studies/body/swings.py): the hanging body driven by the motors in brake mode,
+    delta'' = -w2 sin(delta) - e (c delta' + coulomb tanh(delta' / 0.02) + motor V), c = ``visc_brake``.
+    The push reaches the body only once the motor side has crossed the gear play (e = 1 on a flank): s, where
+    the motor side sits in the play relative to the body's side (rad of the body's angle, -gap/2..gap/2 from
+    ``side0``), moves at the unloaded motor side's rate minus the body's while free.  Each push and each
+    reversal crosses the play first: a motor whose back-EMF is large crosses it slowly (random:8's 2.75 deg at
+    ~5 rad/s: ~10 ms of a 150 ms push), which, left out, read the torque per volt 10 % low.
+    ``volts[k]`` holds from sample k to k + 1; RK4 on ``step`` s at most.  Returns delta' (rad/s) at each t[k]."""
+    n = t.shape[0]
+    out = np.empty(n)
+    d, w, s = delta0, rate0, side0
+    out[0] = w
+    c = visc_brake
+    for k in range(n - 1):
+        span = t[k + 1] - t[k]
+        m = max(1, int(math.ceil(span / step)))
+        h = span / m
+        u = motor * volts[k]
+        shaft = _shaft_rate(c, coulomb, u)
+        for _ in range(m):
+            a1, v1 = _push_derivs(d, w, s, w2, c, coulomb, u, gap, shaft)
+            a2, v2 = _push_derivs(d + 0.5 * h * w, w + 0.5 * h * a1, s + 0.5 * h * v1, w2, c, coulomb, u, gap,
+                                  shaft)
+            a3, v3 = _push_derivs(d + 0.5 * h * (w + 0.5 * h * a1), w + 0.5 * h * a2, s + 0.5 * h * v2, w2, c,
+                                  coulomb, u, gap, shaft)
+            w3 = w + 0.5 * h * a2
+            a4, v4 = _push_derivs(d + h * w3, w + h * a3, s + h * v3, w2, c, coulomb, u, gap, shaft)
+            d += h / 6.0 * (w + 2 * (w + 0.5 * h * a1) + 2 * w3 + (w + h * a3))
+            w += h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+            s += h / 6.0 * (v1 + 2 * v2 + 2 * v3 + v4)
+        out[k + 1] = w
+    return out

@@ -54,7 +54,7 @@ def the_pid_batches() -> None:
 
 def the_identification_replays() -> None:
     """The fits' replays of recorded PWM on the physics and the body test's pendulum (sim/kernels/replay_kernels.py)."""
-    from sim.kernels.replay_kernels import balance_innovations_many, lying_motor_angles, swing_rates
+    from sim.kernels.replay_kernels import balance_innovations_many, lying_motor_angles, push_rates, swing_rates
     from sim.physics.drivetrain import lying_constants, robot_constants
     from sim.physics.nxt_io import TICK
     from sim.physics.params import table1
@@ -68,6 +68,8 @@ def the_identification_replays() -> None:
                              np.zeros(n), np.zeros((1, 5, 2)), 1.0)
     swing_rates(np.arange(n, dtype=np.float64) * 0.003, np.zeros(n), np.zeros(n), 100.0, 0.1, 5.0, 0.5, 0.0, 0.03,
                 0.5, 0.0, 0.002)
+    push_rates(np.arange(n, dtype=np.float64) * 0.003, np.full(n, 2.0), 100.0, 5.0, 0.5, 20.0, 0.03, 0.0, 0.0, 0.0,
+               0.002)
     the_model_trust_fit()
 
 

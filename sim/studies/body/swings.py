@@ -16,7 +16,9 @@ A second swing with a mass m taped d from the axle (w2' = (M g L + m g d) / (J1 
     Rm is not identified here; the pushes drive both motors, so alpha is the mean of theirs).
 
 Each swing is fitted by output error on the gyro's rate (scipy least_squares on the pendulum of
-sim/kernels/replay_kernels.py ``swing_rates``), from the moment the body was let go (its largest excursion).
+sim/kernels/replay_kernels.py ``swing_rates``), from the moment the body was let go (its largest excursion);
+the pushes on ``push_rates``, where each push first crosses the gear play (left out, random:8's Kt read 10-15 %
+low: its motor side crosses 2.75 deg at ~5 rad/s, ~10 ms of a 150 ms push).
 What it leaves out: the rotors' inertia crossing the gear play at each reversal (2 n^2 Jm is ~0.5 % of J1) and
 the hand's motion (noise on the rate; sim/physics/hand.py).  Pure computation: arrays in, numbers out.
 """
@@ -30,7 +32,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from sim.errors import ParameterError
-from sim.kernels.replay_kernels import swing_rates
+from sim.kernels.replay_kernels import ENGAGE_WIDTH, push_rates, swing_rates
 from sim.physics.nxt_io import ADC_MAX, max_motor_voltage
 from sim.physics.profile import Provenance, RobotProfile
 
@@ -211,10 +213,11 @@ def _residual(x: np.ndarray, parts: list[_Prepared]) -> np.ndarray:
     return joined
 
 
-def _push_residual(y: np.ndarray, q: _Prepared, w2: float, vf: float, coulomb: float, gap: float) -> np.ndarray:
-    """The pushes of one swing (its pendulum, friction and play as the free swings found them)."""
-    vb, motor, d0p, r0p = y
-    model = swing_rates(q.tp, q.vp, q.bp, w2, vf, vb, coulomb, motor, gap, d0p, r0p, STEP)
+def _push_residual(y: np.ndarray, q: _Prepared, w2: float, coulomb: float, gap: float) -> np.ndarray:
+    """The pushes of one swing (its pendulum, friction and play as the free swings found them; where the motor
+    side sits in the play at the first push, fitted)."""
+    vb, motor, d0p, r0p, side0 = y
+    model = push_rates(q.tp, q.vp, w2, vb, coulomb, motor, gap, d0p, r0p, side0, STEP)
     out: np.ndarray = (model - q.rp)[q.ok_p]
     return out
 
@@ -234,6 +237,21 @@ def _sd(result: Any, count: int) -> np.ndarray:
         out = np.full(count, math.inf)
     widened: np.ndarray = out * (1.96 * _interval_factor(r))
     return widened
+
+
+def _fit_pushes(q: _Prepared, w2: float, coulomb: float, gap: float) -> Any:
+    """The pushes' drag and torque per volt, from each flank and the middle of the play at the first push (where
+    the motor side sat after the faded swing is not seen: the best of the three kept)."""
+    reach = 0.5 * gap + ENGAGE_WIDTH
+    best = None
+    for side in (-0.5 * gap, 0.0, 0.5 * gap):
+        trial = least_squares(_push_residual, np.array([5.0, 20.0, 0.0, 0.0, side]),
+                              bounds=(np.array([0.0, -1e3, -0.5, -5.0, -reach - 1e-9]),
+                                      np.array([200.0, 1e3, 0.5, 5.0, reach + 1e-9])),
+                              x_scale="jac", method="trf", diff_step=1e-4, args=(q, w2, coulomb, gap))
+        if best is None or trial.cost < best.cost:
+            best = trial
+    return best
 
 
 def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
@@ -272,11 +290,8 @@ def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
         errors = [free_error]
         notes = []
         if q.driven and q.tp.size:
-            push = least_squares(_push_residual, np.array([5.0, 20.0, 0.0, 0.0]),
-                                 bounds=(np.array([0.0, -1e3, -0.5, -5.0]), np.array([200.0, 1e3, 0.5, 5.0])),
-                                 x_scale="jac", method="trf", diff_step=1e-4,
-                                 args=(q, x[base], x[base + 1], x[base + 3], x[0]))
-            ps = _sd(push, 4)
+            push = _fit_pushes(q, x[base], x[base + 3], x[0])
+            ps = _sd(push, 5)
             values["visc_brake"] = (float(push.x[0]), float(push.x[0] - ps[0]), float(push.x[0] + ps[0]))
             values["motor"] = (float(push.x[1]), float(push.x[1] - ps[1]), float(push.x[1] + ps[1]))
             errors.append(push.fun)
