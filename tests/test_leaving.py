@@ -44,6 +44,18 @@ def _running(url: str, run_id: str, stalls: MachineStalls) -> None:
         raise AssertionError(f"the run ended before the signal: {info}")
 
 
+def _driven(brick: RemoteBrick, within: float = 1.0) -> list[float]:
+    """The duties at the first moment the balancing robot's motors are driven (asked every 5 ms, for at most
+    ``within`` s): its command rounds to 0 % PWM now and then (seen at one instant, all three at 0 with the run
+    balancing), so one look may find a driven robot idle.  The signal follows at once."""
+    deadline = time.monotonic() + within
+    duties = brick.motor_duties()
+    while not any(d != 0 for d in duties) and time.monotonic() < deadline:
+        time.sleep(0.005)
+        duties = brick.motor_duties()
+    return duties
+
+
 def _ended(path: Path, timeout: float = 10.0) -> dict:
     deadline = time.monotonic() + timeout
     while not is_complete(path):
@@ -65,7 +77,7 @@ def test_a_signal_to_the_service_or_its_group_turns_the_motors_off_and_ends_the_
             status = httpx.get(server.url + "/api/status").json()
             brick, loop_pid = _brick(status), status["loop"]["pid"]
             _running(server.url, run_id, stalls)
-            before = brick.motor_duties()
+            before = _driven(brick)
             if target == "group":
                 os.killpg(server.proc.pid, sig)
             else:
@@ -137,7 +149,7 @@ def test_closing_the_terminal_mid_run_turns_the_motors_off_within_100_ms(tmp_pat
             status = httpx.get(url + "/api/status").json()
             brick, loop_pid = _brick(status), status["loop"]["pid"]
             _running(url, run_id, stalls)
-            before = brick.motor_duties()
+            before = _driven(brick)
             os.close(terminal)               # the window closed, the SSH session lost
             terminal = -1
             time.sleep(AFTER)
