@@ -118,6 +118,23 @@ def test_scheduler_and_step_in_simulated_time_without_a_thread():
     assert abs(ticks[-1][0].measurement.phi) < abs(ticks[0][0].measurement.phi)
 
 
+@pytest.mark.parametrize("clock_start", [0.0, 37192.804814167])
+def test_a_runs_length_in_samples_does_not_depend_on_where_the_clock_started(clock_start):
+    """A 6 s run at 10 ms is 600 samples whatever the clock read at its start: deadlines summed 0.01 at a time
+    from 37,192.8 s (this machine's uptime once) drifted 1.2e-9 s by the 600th, past the duration's tolerance,
+    and a realtime run ended after 601 samples where its replay ended after 600."""
+    model = model_preset("table1")
+    gains = design_discrete(model, PoleSpec(zeta=0.707, wn=5.0), 0.01).gains
+    hw = CountingHardware(PlantConfig(kind="sim", fidelity="full"), 0.01)
+    hw.start(0.02, 0.0)
+    ticks, ends = [], []
+    step = ControlStep(hw, PidLaw(gains, 0.01), StepConfig(0.01, 6.0, None, math.radians(45)), on_event=lambda e: None)
+    Scheduler(step, SimulatedClock(clock_start), 0.01, on_sample=lambda t, timing: ticks.append(t),
+              on_end=ends.append).run()
+    assert len(ticks) == 600 and ends[0].reason == "duration"
+    assert [t.t for t in ticks] == [k * 0.01 for k in range(600)]
+
+
 def test_every_plant_keeps_the_interfaces_promises():
     """Simulated and emulated plants: a push moves the true state, writes reach the motors until motors_off and
     none after it; faults only on the emulated brick.  A real NXT that is not there: a clear refusal."""

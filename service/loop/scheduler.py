@@ -116,7 +116,7 @@ class Scheduler:
             while True:
                 self.clock.sleep_until(deadline)
                 started = self.clock.now()
-                t = deadline - t_start
+                t = self.k * T
                 end = self.step.before(self.k, t)
                 if end is not None:
                     break
@@ -130,15 +130,18 @@ class Scheduler:
                 end = self.step.after(tick)
                 if end is not None:
                     break
+                # each deadline from its sample's index, not a running sum: 0.01 s added 600 times to this
+                # machine's clock (~37,000 s) drifted 1.2e-9 s, past the duration's 1e-9 s tolerance, which
+                # ended a 6 s run after 600 samples or 601 by chance
                 self.k += 1
-                deadline += T
+                deadline = t_start + self.k * T
                 now = self.clock.now()
                 if now > deadline:                                  # overran: skip the missed slots
                     skipped = int((now - deadline) // T) + 1
                     self.timing.missed += skipped
                     missed_streak += skipped
-                    deadline += skipped * T
                     self.k += skipped
+                    deadline = t_start + self.k * T
                     late_since = started if late_since is None else late_since
                     if now - late_since > self.missed_time_limit:
                         end = LoopEnd("deadline_misses", f"{missed_streak} deadlines missed in a row "
