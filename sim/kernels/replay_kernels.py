@@ -128,49 +128,42 @@ ENGAGE_WIDTH = 0.005    # rad: the play's drag comes in over this much travel (a
 
 
 @compiled
-def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, u: float, engaged: float) -> float:
-    drag = engaged * (c * w + coulomb * math.tanh(w / 0.02))
-    return -w2 * math.sin(d) - drag - u
+def _swing_acc(d: float, w: float, w2: float, c: float, coulomb: float, engaged: float) -> float:
+    return -w2 * math.sin(d) - engaged * (c * w + coulomb * math.tanh(w / 0.02))
 
 
 @compiled
-def _engaged(d: float, turned_at: float, gap: float, driven: bool) -> float:
-    if driven:
-        return 1.0
+def _engaged(d: float, turned_at: float, gap: float) -> float:
     return min(max((abs(d - turned_at) - gap) / ENGAGE_WIDTH + 0.5, 0.0), 1.0)
 
 
 @compiled
-def swing_rates(t: Vector, volts: Vector, braked: Vector, w2: float, visc_float: float, visc_brake: float,
-                coulomb: float, motor: float, gap: float, delta0: float, rate0: float, step: float) -> Vector:
-    """The body test's pendulum (sim/studies/body/swings.py): the body hanging below a held axle, delta rad from
-    hanging, delta'' = -w2 sin(delta) - c delta' - coulomb tanh(delta' / 0.02) - motor V; c is ``visc_float``
-    while the motors float and ``visc_brake`` while driven (their back-EMF brakes).  The drag acts once the
-    body has moved ``gap`` rad since it last turned back (the gear play crossed: until then the rotors are
-    not dragged; a ramp over ENGAGE_WIDTH), the motors' torque always (they cross the play by
-    themselves).  ``volts[k]`` and
-    ``braked[k]`` hold from sample k to k + 1; RK4 on ``step`` s (at most), from (delta0, rate0) at t[0], the
-    play just crossed.  Returns delta' (rad/s) at each t[k]."""
+def swing_rates(t: Vector, w2: float, visc_float: float, coulomb: float, gap: float, delta0: float, rate0: float,
+                step: float) -> Vector:
+    """The body test's free swing (sim/studies/body/swings.py): the body hanging below a held axle with the
+    motors' outputs floating, delta rad from hanging, delta'' = -w2 sin(delta) - c delta' - coulomb
+    tanh(delta' / 0.02), c = ``visc_float``.  The drag acts once the body has moved ``gap`` rad since it last
+    turned back (the gear play crossed: until then the rotors are not dragged; a ramp over ENGAGE_WIDTH).  RK4
+    on ``step`` s (at most), from (delta0, rate0) at t[0], the play just crossed.  Returns delta' (rad/s) at
+    each t[k].  (The pushes that follow: ``push_rates``.)"""
     n = t.shape[0]
     out = np.empty(n)
     d, w = delta0, rate0
     turned_at, sense = delta0 - (gap if rate0 >= 0 else -gap), 1.0 if rate0 >= 0 else -1.0
     out[0] = w
+    c = visc_float
     for k in range(n - 1):
         span = t[k + 1] - t[k]
         m = max(1, int(math.ceil(span / step)))
         h = span / m
-        c = visc_brake if braked[k] > 0.5 else visc_float
-        u = motor * volts[k]
-        driven = u != 0.0
         for _ in range(m):
-            a1 = _swing_acc(d, w, w2, c, coulomb, u, _engaged(d, turned_at, gap, driven))
+            a1 = _swing_acc(d, w, w2, c, coulomb, _engaged(d, turned_at, gap))
             d2, w2_ = d + 0.5 * h * w, w + 0.5 * h * a1
-            a2 = _swing_acc(d2, w2_, w2, c, coulomb, u, _engaged(d2, turned_at, gap, driven))
+            a2 = _swing_acc(d2, w2_, w2, c, coulomb, _engaged(d2, turned_at, gap))
             d3, w3 = d + 0.5 * h * w2_, w + 0.5 * h * a2
-            a3 = _swing_acc(d3, w3, w2, c, coulomb, u, _engaged(d3, turned_at, gap, driven))
+            a3 = _swing_acc(d3, w3, w2, c, coulomb, _engaged(d3, turned_at, gap))
             d4, w4 = d + h * w3, w + h * a3
-            a4 = _swing_acc(d4, w4, w2, c, coulomb, u, _engaged(d4, turned_at, gap, driven))
+            a4 = _swing_acc(d4, w4, w2, c, coulomb, _engaged(d4, turned_at, gap))
             d += h / 6.0 * (w + 2 * w2_ + 2 * w3 + w4)
             w += h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
             if w * sense < 0.0:                 # turned back: the play to cross again
@@ -237,13 +230,13 @@ def push_rates(t: Vector, volts: Vector, w2: float, visc_brake: float, coulomb: 
         shaft = _shaft_rate(c, coulomb, u)
         for _ in range(m):
             a1, v1 = _push_derivs(d, w, s, w2, c, coulomb, u, gap, shaft)
-            a2, v2 = _push_derivs(d + 0.5 * h * w, w + 0.5 * h * a1, s + 0.5 * h * v1, w2, c, coulomb, u, gap,
-                                  shaft)
-            a3, v3 = _push_derivs(d + 0.5 * h * (w + 0.5 * h * a1), w + 0.5 * h * a2, s + 0.5 * h * v2, w2, c,
-                                  coulomb, u, gap, shaft)
+            w2_ = w + 0.5 * h * a1
+            a2, v2 = _push_derivs(d + 0.5 * h * w, w2_, s + 0.5 * h * v1, w2, c, coulomb, u, gap, shaft)
             w3 = w + 0.5 * h * a2
-            a4, v4 = _push_derivs(d + h * w3, w + h * a3, s + h * v3, w2, c, coulomb, u, gap, shaft)
-            d += h / 6.0 * (w + 2 * (w + 0.5 * h * a1) + 2 * w3 + (w + h * a3))
+            a3, v3 = _push_derivs(d + 0.5 * h * w2_, w3, s + 0.5 * h * v2, w2, c, coulomb, u, gap, shaft)
+            w4 = w + h * a3
+            a4, v4 = _push_derivs(d + h * w3, w4, s + h * v3, w2, c, coulomb, u, gap, shaft)
+            d += h / 6.0 * (w + 2 * w2_ + 2 * w3 + w4)
             w += h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
             s += h / 6.0 * (v1 + 2 * v2 + 2 * v3 + v4)
         out[k + 1] = w

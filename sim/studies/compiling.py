@@ -66,8 +66,7 @@ def the_identification_replays() -> None:
     lying_motor_angles(lying_constants(p), power, gyro_tick, write_tick, 8000.0, TICK)
     balance_innovations_many(robot_constants(p), power, gyro_tick, write_tick, 8000.0, TICK, np.zeros(n),
                              np.zeros(n), np.zeros((1, 5, 2)), 1.0)
-    swing_rates(np.arange(n, dtype=np.float64) * 0.003, np.zeros(n), np.zeros(n), 100.0, 0.1, 5.0, 0.5, 0.0, 0.03,
-                0.5, 0.0, 0.002)
+    swing_rates(np.arange(n, dtype=np.float64) * 0.003, 100.0, 0.1, 0.5, 0.03, 0.5, 0.0, 0.002)
     push_rates(np.arange(n, dtype=np.float64) * 0.003, np.full(n, 2.0), 100.0, 5.0, 0.5, 20.0, 0.03, 0.0, 0.0, 0.0,
                0.002)
     the_model_trust_fit()

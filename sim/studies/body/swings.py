@@ -153,7 +153,6 @@ class _Prepared:
     tp: np.ndarray
     rp: np.ndarray
     vp: np.ndarray
-    bp: np.ndarray
     ok_f: np.ndarray
     ok_p: np.ndarray
     w2: float
@@ -189,7 +188,7 @@ def _prepare(rec: SwingRecording) -> _Prepared:
     ok = (raw > 0) & (raw < ADC_MAX)
     pushed = ~free
     return _Prepared(t[free], rate[free], t[pushed] - (t[pushed][0] if pushed.any() else 0.0), rate[pushed],
-                     volts[pushed], braked[pushed], ok[free], ok[pushed], w2_guess, float(delta0), float(rate[0]),
+                     volts[pushed], ok[free], ok[pushed], w2_guess, float(delta0), float(rate[0]),
                      bool(np.any(np.abs(volts) > 0)), float(np.sqrt(np.mean(rate * rate))))
 
 
@@ -205,9 +204,8 @@ def _residual(x: np.ndarray, parts: list[_Prepared]) -> np.ndarray:
     gap = x[0]
     out = []
     for n, q in enumerate(parts):
-        w2, vf, vb, coulomb, motor, d0, r0, _d0p, _r0p = x[1 + N_OWN * n: 1 + N_OWN * (n + 1)]
-        zeros = np.zeros(q.tf.size)
-        model = swing_rates(q.tf, zeros, zeros, w2, vf, vb, coulomb, motor, gap, d0, r0, STEP)
+        w2, vf, _vb, coulomb, _motor, d0, r0, _d0p, _r0p = x[1 + N_OWN * n: 1 + N_OWN * (n + 1)]
+        model = swing_rates(q.tf, w2, vf, coulomb, gap, d0, r0, STEP)
         out.append((model - q.rf)[q.ok_f])
     joined: np.ndarray = np.concatenate(out)
     return joined
@@ -284,9 +282,8 @@ def fit_swings(recs: list[SwingRecording]) -> list[SwingFit]:
         base = 1 + N_OWN * n
         values = {"w2": entry(base), "visc_float": entry(base + 1), "coulomb": entry(base + 3), "gap": entry(0)}
         values["visc_brake"] = values["motor"] = (0.0, 0.0, 0.0)
-        zeros = np.zeros(q.tf.size)
-        free_error = (swing_rates(q.tf, zeros, zeros, x[base], x[base + 1], 0.0, x[base + 3], 0.0, x[0],
-                                  x[base + 5], x[base + 6], STEP) - q.rf)[q.ok_f]
+        free_error = (swing_rates(q.tf, x[base], x[base + 1], x[base + 3], x[0], x[base + 5], x[base + 6], STEP)
+                      - q.rf)[q.ok_f]
         errors = [free_error]
         notes = []
         if q.driven and q.tp.size:
