@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.foxglove_client import FoxgloveClient
-from tests.helpers import Server, free_port, wait_ended
+from tests.helpers import Server, finished_run, free_port, mcap_topic, wait_ended
 
 pytestmark = pytest.mark.slow
 
@@ -167,17 +167,19 @@ def test_foxglove_s_own_client_library_subscribes_and_receives_every_sample(live
     time.sleep(1.0)                                     # connected and subscribed before the run starts
     run_id = httpx.post(server.url + "/api/runs", json={"duration": 2}).json()["id"]
     out = json.loads(node.communicate(timeout=30)[0])
-    info = wait_ended(lambda p: httpx.get(server.url + p), run_id)
+    info, data = finished_run(server.url, run_id)
     assert out["protocol"] == "foxglove.sdk.v1" and out["errors"] == []
     assert out["channel"] == {"topic": "/pendulum/state", "encoding": "json", "schemaName": "pendulum.State"}
-    assert out["ks"] == list(range(info["samples"]))     # every sample, in order
+    # every sample the run recorded, in order: against the file, not range(samples), since a tick the loop
+    # could not keep (a loaded CI machine: sample 18 once) is skipped and counted, never recorded
+    recorded = [m["k"] for m in mcap_topic(data, "/pendulum/state")]
+    assert len(recorded) == info["samples"] and out["ks"] == recorded
 
 
 @pytest.mark.realtime          # the emulated robot balancing in wall-clock time while it is driven
 def test_foxglove_teleop_drives_the_robot_and_a_lost_client_lets_its_command_lapse(tmp_path):
     """@foxglove/ws-protocol advertising a geometry_msgs/Twist channel and publishing on it at 10 Hz, as Foxglove's
     Teleop panel does; then the client disconnects without a word: the command lapses by the dead-man rule."""
-    from tests.helpers import finished_run, mcap_topic
     runs = tmp_path / "runs"
     runs.mkdir()
     port = free_port()
