@@ -5,6 +5,7 @@ the facade would only pass through: ``plant``, ``link``, ``robot``, ``robot_setu
 ``store``.  Framework-free (tests/test_architecture.py checks it)."""
 from __future__ import annotations
 
+import gc
 import os
 import threading
 from collections.abc import Callable
@@ -74,6 +75,12 @@ class ServiceCore:
         self.setup = SetupJobs(SetupRunner(self), lambda: set(self.robot.profile.bring_up.done),
                                lambda job: self.hub.publish("setup", job), lambda: self.runs.estops, self._check_setup)
         self.link.start()
+        # the start-up heap (the app, numpy, control, the compiled kernels: ~240,000 objects) out of the
+        # collector's reach: a full collection of it holds the GIL 0.15-0.33 s on this machine, longer on a
+        # loaded CI host, which stalled the heartbeat the loop's process watches past its 0.5 s and ended a
+        # run "service_lost"
+        gc.collect()
+        gc.freeze()
 
     def _check_setup(self) -> None:
         if self.plant.config.kind == "sim":

@@ -28,6 +28,7 @@ from sim.control.drive import DriveLimits
 from sim.kinds.control_law import ControlLaw
 
 from ..hardware import HardwareError
+from ..hardware.realtime import raise_priority
 from .control_step import LoopEnd, Tick
 from .ring import SampleRing
 from .scheduler import MAX_TIMING_KEPT, TickTiming, Timing
@@ -126,6 +127,10 @@ class LoopProcess:
             self.run.crashed(process.exitcode)
 
     def _heartbeat(self) -> None:
+        # at the loop's priority where the system allows it: the heartbeat says the service is there, and a
+        # loaded machine's other processes (2 cores: a browser, builds, a second server) must not hold it
+        # back past HEARTBEAT_TIMEOUT and end a run the service would have answered for
+        raise_priority()
         while not self.closing:
             self.ring.beat()
             time.sleep(HEARTBEAT_PERIOD)

@@ -91,9 +91,13 @@ class Scheduler:
     def start(self) -> None:
         # Objects alive now (the app, numpy, the plant) never need collecting: freezing them
         # keeps the collector's pauses short while the loop runs.  Collect first: garbage frozen
-        # here (the previous run's cycles, still uncollected) would never be freed.
-        gc.collect()
-        gc.freeze()
+        # here (the previous run's cycles, still uncollected) would never be freed.  Only before a
+        # wall-clock run: a collection holds the GIL (0.15-0.33 s of the service's heap), and a run on
+        # a simulated clock (a replay, a preview) has no deadline to protect, while the service's other
+        # threads (the heartbeat a loop process watches) do.
+        if self.clock.realtime:
+            gc.collect()
+            gc.freeze()
         self.thread.start()
 
     def run(self) -> None:
