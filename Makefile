@@ -32,11 +32,12 @@ browser:
 compiled: $(STAMP)
 	$(BIN)/nxt-balance compile
 
-# the loop's part first (the service's start needs it), then the service, while the other parts compile beside it
-# (the first robustness estimate or reproduction finds them done)
+# the service at once: its start-up compiles the loop's part itself (it says so), while the other parts compile
+# beside it at a lower priority (the first robustness estimate or reproduction finds them done).  On an empty
+# cache it answered on its port after 19.7-23.4 s (median 20.4) against 26.1-28.2 s (27.3) with the loop's part
+# compiled first and then the service (farm-bench, three pairs); without the nice, 20.1-32.8 s
 run: $(STAMP)
-	$(BIN)/nxt-balance compile --only loop
-	{ $(BIN)/nxt-balance compile --skip loop --jobs 1 & } ; exec $(BIN)/nxt-balance serve --plant sim
+	{ nice -n 10 $(BIN)/nxt-balance compile --skip loop --jobs 1 & } ; exec $(BIN)/nxt-balance serve --plant sim
 
 # ruff everywhere; mypy in one run: strict on the numerics and the protocol, its default checks on the service
 # (pyproject.toml says which)
