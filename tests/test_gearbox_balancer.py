@@ -102,3 +102,29 @@ def test_the_gearbox_part_never_drops_a_robot_the_linear_law_holds(spread):
     assert not dropped.any(), f"{dropped.sum()} robots the linear law holds fell"
     if whole.gap_deg == (0.0, 0.0):
         assert not np.isfinite(quiet).any()
+
+
+def test_the_look_ahead_reused_as_the_next_prediction_changes_no_bit():
+    """hybrid.quiet_balance_law takes the winner's first stretch of each period from the last sample's look-ahead
+    (the same robot_tick call on the same state): two controllers on the same readings, one of them made to
+    predict every stretch afresh, agree bit for bit in every command and every hypothesis' state."""
+    from sim.control.balance import hybrid
+    plant = NxtPlant(P, "volts", config=NxtConfig(seed=4, gyro_drift_alpha=offset_tracking_alpha(0.01)))
+    phi0 = math.radians(0.6)
+    plant.reset(phi0)
+    reusing, afresh = BalanceController(design_lqr(P)), BalanceController(design_lqr(P))
+    reusing.reset(phi0)
+    afresh.reset(phi0)
+    reused = 0
+    for k in range(2000):
+        r = plant.read()
+        reused += reusing._bank[4][hybrid.M_AHEAD] > 0
+        afresh._bank[4][hybrid.M_AHEAD] = 0.0
+        u = reusing.step(r.phi, r.phi_dot, r.theta, r.battery_mv)
+        assert afresh.step(r.phi, r.phi_dot, r.theta, r.battery_mv) == u, f"sample {k}"
+        for a, b in zip(reusing._bank, afresh._bank, strict=True):
+            assert np.array_equal(a, b) or a is reusing._bank[4], f"sample {k}"
+        assert np.array_equal(np.delete(reusing._bank[4], hybrid.M_AHEAD), np.delete(afresh._bank[4], hybrid.M_AHEAD))
+        plant.write(u, in_volts=True)
+        plant.advance(0.01)
+    assert abs(plant.x[0]) < 0.2 and reused > 1500      # it balanced, and nearly every sample reused its look-ahead

@@ -45,7 +45,10 @@ M_DUTIES = 13            # the duties written, newest first: the one written las
 DUTY_DEPTH = 7           # enough for a link delay of up to 5 sample times
 HYPOTHESES = 5
 M_RATE = M_DUTIES + DUTY_DEPTH     # each hypothesis' bias of the host's gyro rate, rad/s (its offset tracking's)
-N_MEM = M_RATE + HYPOTHESES
+# the last look-ahead (row H of Z): which hypothesis it moved (index + 1; 0: none to reuse), on which emf and duty
+M_AHEAD = M_RATE + HYPOTHESES
+M_AHEAD_VOC, M_AHEAD_DUTY = M_AHEAD + 1, M_AHEAD + 2
+N_MEM = M_AHEAD + 3
 # the design's parameters (GearboxDesign.parameters())
 G_START_GAP, G_START_COULOMB, G_GAP_STEP, G_COULOMB_STEP, G_MIN_GAP_STEP, G_MIN_COULOMB_STEP = 0, 1, 2, 3, 4, 5
 G_STATIC_RATIO, G_PERIOD, G_CATCH_UP, G_RATE_SD, G_TACHO_SD, G_RECHECK, G_SWITCH = 6, 7, 8, 9, 10, 11, 12
@@ -69,7 +72,9 @@ def _sign(v: float) -> float:
 @compiled
 def place_hypotheses(C: Matrix, base: Vector, mem: Vector, static_ratio: float, max_gap: float = math.inf) -> None:
     """Each hypothesis' constants: the design's robot at the centre, or a step off it on one axis (within the
-    plausible: no play below 0 nor above ``max_gap``, no friction below 0)."""
+    plausible: no play below 0 nor above ``max_gap``, no friction below 0).  New constants: the last look-ahead
+    is no longer any hypothesis' prediction."""
+    mem[M_AHEAD] = 0.0
     for j in range(C.shape[0]):
         C[j, :] = base
         C[j, GAP] = min(max(mem[M_GAP] + OFFSET_GAP[j] * mem[M_GAP_STEP], 0.0), max_gap)
@@ -281,11 +286,23 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         mem[M_BATTERY] = battery_mv
     v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else mem[M_VOC])
     voc = mem[M_VOC]
+    ahead = Z[C.shape[0]]
     if mem[M_STARTED] > 0:                               # from the last read to this one
+        # the last sample's look-ahead moved its winner over this period's first stretch already (from the same
+        # state, constants, emf and duty: robot_tick is a function of them), so that stretch is taken from it
+        # (a link delay within a period only: then the stretch is one robot_tick call either way)
+        reuse = int(mem[M_AHEAD]) - 1
+        if not (0 < land <= sub and mem[M_AHEAD_VOC] == voc and mem[M_AHEAD_DUTY] == mem[M_DUTIES + 1]):
+            reuse = -1
         for j in range(n):
-            _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, 0, sub)
+            if j == reuse:
+                Z[j, :] = ahead
+                _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, land, sub - land)
+            else:
+                _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, 0, sub)
             B[j], mem[M_RATE + j] = predict_bias(Z[j], B[j], mem[M_RATE + j], g[G_BIAS_DECAY], T)
     mem[M_STARTED] = 1.0
+    mem[M_AHEAD] = 0.0
     tacho = theta - phi                                  # the host's theta is tacho + phi
     best, winner = -math.inf, 0
     for j in range(n):
@@ -307,10 +324,10 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         s += K[5 + j] * (history[j] - u_ff)
     u = u_ff - s
     mem[M_XI] += T * (z[THETA] - theta_ref)
-    ahead = Z[C.shape[0]]
     ahead[:] = z
     if land > 0:                                         # to when this sample's command lands
         _advance_on_duties(C[winner], ahead, mem, voc, tick, sub, land, sub, land)
+        mem[M_AHEAD], mem[M_AHEAD_VOC], mem[M_AHEAD_DUTY] = winner + 1.0, voc, mem[M_DUTIES]
     volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH],
                                             u_ff)
     if abs(z[PHI] - phi_ref) > g[G_GUARD]:       # far from upright: the linear law's own voltage (the compensator
