@@ -76,6 +76,28 @@ def test_the_balancing_lanes_match_the_scalar_kernel_on_the_truer_robot(gearbox,
     assert math.isfinite(float(np.nanmax(lanes[1])))
 
 
+def test_the_blocks_are_even_and_a_robots_result_does_not_depend_on_its_block():
+    """n robots go in as few blocks of at most BLOCK lanes as fit, of even size (100: two of 52, where they were
+    64 + 36 padded to 64, 128 lanes' work for 100 robots), and a robot's result is the same bit for bit in a
+    block of 4 lanes, of 36 (65 robots) or of 52 (100)."""
+    from sim.kernels.balance_lanes import BLOCK as ROBOTS_BLOCK
+    from sim.kernels.balance_lanes import lane_width
+    for n in (1, 4, 5, 63, 64, 65, 100, 250, 1000, 10_000):
+        width = vector_math.block_width(n, ROBOTS_BLOCK)
+        blocks = -(-n // width)
+        assert width % vector_math.LANES == 0 and width <= ROBOTS_BLOCK and lane_width(n) == width
+        assert blocks == -(-n // ROBOTS_BLOCK) and blocks * width - n < blocks * vector_math.LANES
+    assert lane_width(100) == 52 and lane_width(1000) == 64
+    design = design_lqr(P)
+    spread = robustness.Spread(gap_deg=(0.0, 6.0), coulomb=(0.0, 0.03), phi0_deg=14.0)
+    conditions = robustness.draw(100, spread, design, np.random.default_rng(3))
+    every = robustness.run(design, conditions, 2.0)
+    for n in (4, 65):
+        some = robustness.run(design, {k: v[:n] for k, v in conditions.items()}, 2.0)
+        for part, whole in zip(some, every, strict=True):
+            np.testing.assert_array_equal(part, whole[:n])
+
+
 def test_no_runs_is_an_empty_answer_not_a_crash():
     final, fell_at, peak = run_batch_lanes(FULL_V, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros((0, 2)), 0.1, 10,
                                            -1.0, 0.6, 5)

@@ -68,7 +68,7 @@ from sim.physics.drivetrain import (
     terminal_mv_sc,
 )
 from sim.physics.dynamics import Vector, nxt_accelerations_sc, rk4_sum
-from sim.physics.vector_math import LANES, cos_block, sin_block
+from sim.physics.vector_math import block_width, cos_block, sin_block
 
 Matrix = Vector
 
@@ -322,8 +322,8 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
 
 @compiled
 def lane_width(n: int) -> int:
-    """Robots per block for n robots: BLOCK, or all n rounded up to whole vector registers when fewer."""
-    return min(BLOCK, max(1, (n + LANES - 1) // LANES) * LANES)
+    """Robots per block for n robots: even blocks of at most BLOCK (sim/physics/vector_math.py ``block_width``)."""
+    return block_width(n, BLOCK)
 
 
 @compiled_parallel

@@ -18,7 +18,7 @@ from numba import prange
 
 from sim.jit import compiled, compiled_parallel, inlined
 from sim.physics.dynamics import REDUCED, Vector, rk4_sum
-from sim.physics.vector_math import LANES, cos_block, sin_block
+from sim.physics.vector_math import LANES, block_width, cos_block, sin_block
 
 Matrix = Vector
 
@@ -135,8 +135,8 @@ def _block(kind: int, plant: Matrix, gains: Matrix, x0: Matrix, first: int, W: i
 
 @compiled
 def lane_width(n: int) -> int:
-    """Lanes per block for n runs: BLOCK, or all n rounded up to whole vector registers when fewer."""
-    return min(BLOCK, max(1, (n + LANES - 1) // LANES) * LANES)
+    """Lanes per block for n runs: even blocks of at most BLOCK (sim/physics/vector_math.py ``block_width``)."""
+    return block_width(n, BLOCK)
 
 
 @compiled_parallel

@@ -36,6 +36,17 @@ Vector = NDArray[np.float64]
 LANES = 4                                       # doubles in an AVX2 register
 
 
+@compiled
+def block_width(n: int, most: int) -> int:
+    """Lanes per block for n runs in blocks of at most ``most`` lanes: as few blocks as that allows, of even
+    size, each rounded up to whole vector registers.  (A block's last lanes repeat its last run: 100 robots in
+    blocks of 64 were 64 + 36 padded to 64, 128 lanes' work; two blocks of 52 are 104.)  A lane's arithmetic
+    does not depend on its block or its place in it, so the results do not depend on the width."""
+    blocks = max(1, (n + most - 1) // most)
+    per = (n + blocks - 1) // blocks
+    return max(1, (per + LANES - 1) // LANES) * LANES
+
+
 def _libmvec_available() -> bool:
     if platform.machine() not in ("x86_64", "AMD64") or not llvm.get_host_cpu_features().get("avx2", False):
         return False
