@@ -122,9 +122,8 @@ def test_the_look_ahead_reused_as_the_next_prediction_changes_no_bit():
         afresh._bank[4][hybrid.M_AHEAD] = 0.0
         u = reusing.step(r.phi, r.phi_dot, r.theta, r.battery_mv)
         assert afresh.step(r.phi, r.phi_dot, r.theta, r.battery_mv) == u, f"sample {k}"
-        for a, b in zip(reusing._bank, afresh._bank, strict=True):
-            assert np.array_equal(a, b) or a is reusing._bank[4], f"sample {k}"
-        assert np.array_equal(np.delete(reusing._bank[4], hybrid.M_AHEAD), np.delete(afresh._bank[4], hybrid.M_AHEAD))
+        for a, b in zip(reusing._bank, afresh._bank, strict=True):     # (C, Z, B, L, mem: each look-ahead marked anew)
+            assert np.array_equal(a, b), f"sample {k}"
         plant.write(u, in_volts=True)
         plant.advance(0.01)
     assert abs(plant.x[0]) < 0.2 and reused > 1500      # it balanced, and nearly every sample reused its look-ahead
