@@ -7,7 +7,7 @@ WEB_STAMP := web/node_modules/.package-lock.json
 JS_STAMP := tests/js/node_modules/.package-lock.json
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test test-fast lint reproduce bench soak dist browser compiled
+.PHONY: run test test-ready test-fast lint reproduce bench soak dist browser compiled
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -45,9 +45,14 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy sim nxt_link service
 
+# what the suite needs, made side by side: the downloads (npm, Debian's chromium) wait on the network while
+# pip, the lint and the compile keep the cores busy
+test-ready: lint $(WEB_STAMP) $(JS_STAMP) browser compiled
+
 # everything on both cores (the unit layer, servers, browsers, node, builds), then the tests that assert on a
 # loop keeping wall-clock deadlines alone: they must not share the machine with CPU-bound tests
-test: lint $(WEB_STAMP) $(JS_STAMP) browser compiled
+test:
+	$(MAKE) --no-print-directory -j4 -Oline test-ready
 	$(BIN)/python -m pytest -q -m "not realtime" -n 2
 	$(BIN)/python -m pytest -q -m realtime
 
