@@ -19,6 +19,7 @@ from sim.studies.warmup import warm_up
 from ..errors import Unprocessable
 from ..hardware import FaultSpec, PlantConfig
 from ..hardware.realtime import CPU_WAKE_SETTING, cpu_wake_limit
+from ..loop.process import LoopProcess
 from ..records import RunInfo, RunRequest
 from ..runs import RunManager, RunStore
 from ..settings import Settings
@@ -41,6 +42,8 @@ class ServiceCore:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         cpu_wake_limit(os.environ.get(CPU_WAKE_SETTING, "0"))   # the loop reads it at each run: wrong -> no start
+        if settings.loop == "process":
+            LoopProcess.start_forkserver()   # its preload runs beside the loading below (answers ~0.3 s sooner)
         warm_up()                        # compiled plant and law code loaded (0.3 s) before any run's first tick
         import control  # noqa: F401  (2.4 s: now, not inside the first request that designs, past a client's timeout)
         self.lock = threading.RLock()    # orders what spans parts: a start with its plant and gains, a plant change

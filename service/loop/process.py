@@ -20,6 +20,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
+from multiprocessing import forkserver
 from typing import Any
 
 import numpy as np
@@ -55,9 +56,18 @@ class LoopProcess:
         self._start()
         threading.Thread(target=self._heartbeat, name="loop-heartbeat", daemon=True).start()
 
-    def _start(self) -> None:
+    @staticmethod
+    def start_forkserver() -> None:
+        """The forkserver started now: its preload (0.7-1.0 s of imports here) runs on the other core while the
+        service loads its own, and the first ``LoopProcess`` waits only for a fork.  Idempotent (``_start`` calls
+        it too)."""
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
+        forkserver.ensure_running()
+
+    def _start(self) -> None:
+        self.start_forkserver()
+        ctx = mp.get_context("forkserver")
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, self.ring.name, self.heartbeat_timeout),
                                    name="nxt-balance-loop", daemon=True)
