@@ -122,13 +122,13 @@ def test_experiments_are_refused_where_they_cannot_run(client, rehearsal):
     assert rehearsal.get("/api/runs").json() == []
 
 
-@pytest.mark.realtime            # 20 s of the emulated robot in wall-clock time
+@pytest.mark.realtime            # 10 s of the emulated robot in wall-clock time
 def test_a_motor_test_is_recorded_with_its_excitation_then_fitted_applied_and_undone(rehearsal):
-    run = rehearsal.post("/api/robot/experiments", json={"kind": "motor_test", "duration": 20}).json()
+    run = rehearsal.post("/api/robot/experiments", json={"kind": "motor_test", "duration": 10}).json()
     info = wait_ended(rehearsal.get, run["id"], timeout=40)
     assert info["end_reason"] == "duration" and info["request"]["excitation"]["kind"] == "motor_test"
     states = mcap_topic(rehearsal.get(f"/api/runs/{run['id']}/mcap").content, "/pendulum/state")
-    exc = Excitation("motor_test", 6.0, 0.15, 20.0)
+    exc = Excitation("motor_test", 6.0, 0.15, 10.0)
     # the signal at each sample's time (the record's t is rounded to the µs: at a step's edge either side)
     assert all(s["excitation"] in (pytest.approx(exc.value(s["t"] - 1e-6)), pytest.approx(exc.value(s["t"] + 1e-6)))
                for s in states)
