@@ -88,22 +88,26 @@ def _stage(PT: Matrix, S: Matrix, phi: Vector, phi_dot: Vector, theta_dot: Vecto
            out_theta: Vector) -> None:
     """Each lane's accelerations for its regime, term for term as sim/physics/drivetrain.py computes them: SLIDE
     ``nxt_accelerations`` at the friction-reduced voltage, FREE ``free_accelerations``, STICK ``stuck_motion``
-    (out_theta unused; the friction torque it needs in S[_NEEDED]).  S[_S], S[_C] hold sin and cos of phi."""
+    (out_theta unused; the friction torque it needs in S[_NEEDED]).  S[_S], S[_C] hold sin and cos of phi.
+    All three computed, one kept: no branch, so the loops stay on the vector units.  In two loops: the held
+    drivetrain's first (its acceleration parked in out_theta), then the other two and the choice; one loop
+    holding all three formulas' values took 7.8-8.8 ns a lane against 5.0 (the same bits)."""
     s_, c_, regime, veff, volts, needed = S[_S], S[_C], S[_REGIME], S[_VEFF], S[_VOLTS], S[_NEEDED]
+    for j in range(out_phi.shape[0]):
+        stick_acc, needed[j] = stuck_motion_sc(PT[0, j], PT[1, j], PT[2, j], PT[3, j], PT[5, j], PT[7, j], s_[j],
+                                               c_[j], phi_dot[j], volts[j])
+        out_theta[j] = stick_acc
     for j in range(out_phi.shape[0]):
         a, b, c, mgl, jm2, alpha, beta, fw = (PT[0, j], PT[1, j], PT[2, j], PT[3, j], PT[4, j], PT[5, j], PT[6, j],
                                               PT[7, j])
         s, co = s_[j], c_[j]
         pd, td = phi_dot[j], theta_dot[j]
-        # all three computed, one kept: no branch, so the loop stays on the vector units
-        stick_acc, stick_needed = stuck_motion_sc(a, b, c, mgl, alpha, fw, s, co, pd, volts[j])
         free_phi, free_theta = free_accelerations_sc(a, b, c, mgl, fw, s, co, pd, td)
         nxt_phi, nxt_theta = nxt_accelerations_sc(a, b, c, mgl, jm2, alpha, beta, fw, s, co, pd, td, veff[j])
         mode = regime[j]
         stick, free = mode == STICK, mode == FREE
-        out_phi[j] = stick_acc if stick else (free_phi if free else nxt_phi)
+        out_phi[j] = out_theta[j] if stick else (free_phi if free else nxt_phi)
         out_theta[j] = 0.0 if stick else (free_theta if free else nxt_theta)
-        needed[j] = stick_needed
 
 
 @compiled
