@@ -88,7 +88,7 @@ def _stage(PT: Matrix, S: Matrix, phi: Vector, phi_dot: Vector, theta_dot: Vecto
            out_theta: Vector) -> None:
     """Each lane's accelerations for its regime, term for term as sim/physics/drivetrain.py computes them: SLIDE
     ``nxt_accelerations`` at the friction-reduced voltage, FREE ``free_accelerations``, STICK ``stuck_motion``
-    (out_theta unused; the friction torque it needs in S[_NEEDED]).  S[_S], S[_C] hold sin and cos of phi.
+    (its out_theta 0; the friction torque it needs in S[_NEEDED]).  S[_S], S[_C] hold sin and cos of phi.
     All three computed, one kept: no branch, so the loops stay on the vector units.  In two loops: the held
     drivetrain's first (its acceleration parked in out_theta), then the other two and the choice; one loop
     holding all three formulas' values took 7.8-8.8 ns a lane against 5.0 (the same bits)."""
