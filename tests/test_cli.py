@@ -101,3 +101,16 @@ def test_robustness_command(capsys):
     assert code == 0 and r["runs"] == 20 and r["stayed_up"] >= 0.95 and r["spread"]["battery_mv"] == [7000, 8400]
     code, _, err = run(capsys, "robustness", "--kind", "pid", "--runs", "2")
     assert code == 2 and "kind" in err
+
+
+def test_the_robot_client_imports_none_of_the_numerics_and_says_where_the_service_is_missing():
+    """`nxt-balance robot ...` talks to a running service over REST: in a fresh interpreter it loads neither numba,
+    scipy, python-control nor the service's own code, and with no service there it says so and how to start it."""
+    import subprocess
+    import sys
+    probe = ("import sys\nfrom service.cli import main\ncode = main(['robot', '--url', 'http://127.0.0.1:9', 'show'])\n"
+             "heavy = sorted(m for m in ('numba', 'scipy', 'control', 'fastapi', 'usb', 'service.domain', "
+             "'service.cli.modeling') if m in sys.modules)\nprint(code, heavy)\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert out.stdout.split("\n")[0] == "2 []", out.stdout + out.stderr
+    assert "cannot reach the service at http://127.0.0.1:9" in out.stderr and "nxt-balance serve" in out.stderr

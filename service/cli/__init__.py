@@ -8,9 +8,11 @@ from collections.abc import Sequence
 from sim.errors import SimError
 
 from ..errors import Conflict, Unprocessable
-from . import nxt, robot
-from .compile_step import add_compile_parser
-from .modeling import add_design_args, add_spread_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
+from . import robot
+
+# `nxt-balance robot ...` is a client of a running service (argparse and urllib): it is parsed apart, and the
+# numerics, USB and service code the other commands need are imported only for them (the command answered
+# after 1.3-1.5 s of imports before, ~0.15 s now)
 
 
 def cmd_reproduce(args) -> int:
@@ -50,6 +52,9 @@ def cmd_serve(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import nxt
+    from .compile_step import add_compile_parser
+    from .modeling import add_design_args, add_spread_args, cmd_design, cmd_robustness, cmd_simulate, cmd_tune
     parser = argparse.ArgumentParser(prog="nxt-balance", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -212,11 +217,19 @@ def _join_pole_values(argv: list[str]) -> list[str]:
     return out
 
 
+def robot_parser() -> argparse.ArgumentParser:
+    """`nxt-balance robot ...` alone: the same subcommand ``build_parser`` holds, without the others' imports."""
+    parser = argparse.ArgumentParser(prog="nxt-balance", description=__doc__)
+    robot.add_parser(parser.add_subparsers(dest="command", required=True))
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    words = _join_pole_values(list(sys.argv[1:] if argv is None else argv))
+    if words[:1] == ["robot"]:
+        return robot.run(robot_parser().parse_args(words))
     parser = build_parser()
-    args = parser.parse_args(_join_pole_values(list(sys.argv[1:] if argv is None else argv)))
-    if args.command == "robot":
-        return robot.run(args)
+    args = parser.parse_args(words)
     try:
         return int(args.func(args))
     except (SimError, Unprocessable, Conflict) as exc:
