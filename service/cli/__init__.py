@@ -12,7 +12,7 @@ from . import robot
 
 # `nxt-balance robot ...` is a client of a running service (argparse and urllib): it is parsed apart, and the
 # numerics, USB and service code the other commands need are imported only for them (the command answered
-# after 1.3-1.5 s of imports before, ~0.15 s now)
+# after 1.6 s of imports before, 0.10-0.11 s now)
 
 
 def cmd_reproduce(args) -> int:
