@@ -11,7 +11,7 @@ from sim.physics import drivetrain as dt
 from sim.physics.dynamics import NXT, nxt_constants, rk4
 from sim.physics.params import table1
 
-from .reference_models import battery_volts, drivetrain_rhs, nxt_rhs
+from .reference_models import battery_volts, drivetrain_rhs, full_rhs, nxt_rhs
 
 # two equal motors: the references here are about the play, friction and sag (a motor's strength is a duty
 # scale: test_a_weaker_motor_drives_as_a_lower_duty)
@@ -176,3 +176,58 @@ def test_a_weaker_motor_drives_as_a_lower_duty():
         assert dt.robot_tick(c_weak, a, duty, VOC, 1e-3) == dt.robot_tick(c_nominal, b, lower, VOC, 1e-3)
         assert np.array_equal(a, b)
     assert dt.robot_constants(weak.ideal_gearbox())[dt.STRENGTH] == 1.0    # the design model's: equal motors
+
+
+def _first_event(rhs, y0, span, events):
+    """The earliest of the events' first zeros within the span (solve_ivp's own event location on DOP853's
+    dense output at rtol 1e-12), inf when none."""
+    for e in events:
+        e.terminal = True
+    sol = solve_ivp(rhs, (0.0, span), y0, events=events, rtol=1e-12, atol=1e-14, method="DOP853")
+    found = [t[0] for t in sol.t_events if len(t)]
+    return min(found) if found else math.inf
+
+
+def test_events_are_timed_on_the_step_s_cubic_within_a_microsecond_of_the_exact_event():
+    """Each segment locates its event on its RK4 step's dense output (no step per guess). Against the event
+    of the same smooth piece found by solve_ivp (the gap's flank, the relative motion stopping, the mesh
+    starting to pull), at the robot's 1 ms tick: the promise is 1e-6 s at worst, 1e-8 s for the median
+    (measured: flank 6e-11 s median, 1e-8 s worst; stop 1e-9 / 1.5e-7 s; pull 7e-10 / 2.4e-9 s)."""
+    p = P.with_changes(battery_resistance=0.0)
+    c = dt.robot_constants(p)
+    alpha, beta, rotor, gap = c[5], c[6], c[dt.ROTOR], c[dt.GAP]
+    v_max = 0.001089 * VOC - 0.625
+    errors_s = {"flank": [], "slide": []}
+    x = dt.initial_state(0.01, 0.0, gap)
+    for duty in duties(4000, seed=2):
+        volts, x0 = duty * v_max, x.copy()
+        if x0[dt.MODE] == 0 and x0[dt.STUCK] == 0 and x0[dt.OMEGA_M] != 0:
+            y = x0.copy()
+            used = dt._gap(c, y, volts, 1e-3)
+            if y[dt.MODE] != 0 and used < 1e-3:                  # it met a flank inside the tick
+                way = math.copysign(1.0, x0[dt.OMEGA_M])
+
+                def gap_rhs(_t, s, v=volts, way=way):
+                    body = full_rhs(s[:4], -2 * p.fw * s[3], p)
+                    return np.concatenate([body, [s[5], (alpha * v - beta * s[5] - p.coulomb * way) / rotor]])
+                flanks = [lambda _t, s, f=f: 0.5 * gap - f * (s[4] - (s[2] - s[0])) for f in (1.0, -1.0)]
+                y0 = x0[[dt.PHI, dt.PHI_DOT, dt.THETA, dt.THETA_DOT, dt.PSI_M, dt.OMEGA_M]]
+                errors_s["flank"].append(used - _first_event(gap_rhs, y0, 1e-3, flanks))
+        elif x0[dt.MODE] != 0 and x0[dt.STUCK] == 0 and x0[dt.THETA_DOT] != x0[dt.PHI_DOT]:
+            used = dt._slide(c, x0.copy(), volts, 1e-3)
+            if used < 1e-3:                                      # it stopped sliding or left the flank
+                friction = p.coulomb * math.copysign(1.0, x0[dt.THETA_DOT] - x0[dt.PHI_DOT])
+                veff = volts - friction / alpha
+
+                def pull(_t, s, v=volts, fr=friction, veff=veff, mode=x0[dt.MODE]):
+                    rates = nxt_rhs(s, veff, p)
+                    return mode * (alpha * v - beta * (s[3] - s[1]) - fr - rotor * (rates[3] - rates[1]))
+                events = [lambda _t, s, fr=friction: (s[3] - s[1]) * fr, pull]
+                if all(e(0.0, x0[:4]) > 0 for e in events):      # a crossing inside the tick, not at its start
+                    errors_s["slide"].append(
+                        used - _first_event(lambda _t, s, veff=veff: nxt_rhs(s, veff, p), x0[:4], 1e-3, events))
+        dt.robot_tick(c, x, duty, VOC, 1e-3)
+    for kind, errs in errors_s.items():
+        errs = np.abs(errs)
+        assert len(errs) > 20, kind                              # the run holds events of each kind
+        assert np.max(errs) < 1e-6 and np.median(errs) < 1e-8, (kind, np.max(errs), np.median(errs))

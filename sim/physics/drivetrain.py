@@ -107,6 +107,41 @@ def initial_state(phi0: float, phi_dot0: float, gap: float) -> Vector:
     return x
 
 
+# RK4's stages over one step of h s from (phi, phi_dot, theta, theta_dot): each component's four slopes
+# (phi: phi_dot, d2, d3, d4; phi_dot: a1..a4; theta: theta_dot, w2, w3, w4; theta_dot: b1..b4), the start's own
+# rates left out: d2, d3, d4, a1, a2, a3, a4, w2, w3, w4, b1, b2, b3, b4.  The step's end is ``rk4_end``; the state
+# anywhere inside it is ``dense``, from the same slopes (no further step).
+Stages = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float, float]
+
+
+@inlined
+def rk4_end(phi: float, phi_dot: float, theta: float, theta_dot: float, h: float,
+            k: Stages) -> tuple[float, float, float, float]:
+    """The step's end: sim/physics/dynamics.py ``rk4``'s sums, bit for bit."""
+    sixth = h / 6.0
+    return (rk4_sum(phi, sixth, phi_dot, k[0], k[1], k[2]), rk4_sum(phi_dot, sixth, k[3], k[4], k[5], k[6]),
+            rk4_sum(theta, sixth, theta_dot, k[7], k[8], k[9]), rk4_sum(theta_dot, sixth, k[10], k[11], k[12], k[13]))
+
+
+@inlined
+def dense(phi: float, phi_dot: float, theta: float, theta_dot: float, h: float, k: Stages,
+          tau: float) -> tuple[float, float, float, float]:
+    """The state tau s into the step (0 <= tau <= h) on RK4's continuous extension (Hairer, Norsett, Wanner,
+    Solving ODEs I, II.6: weights b1(s) = s - 3 s^2/2 + 2 s^3/3, b2 = b3 = s^2 - 2 s^3/3, b4 = 2 s^3/3 - s^2/2
+    at s = tau/h; RK4's 1/6, 1/3, 1/3, 1/6 at s = 1): a cubic in tau, third order (its error O(h^4) against
+    the step's O(h^5)).  Events are located on it, as the issue asks: no RK4 step per guess."""
+    if tau == 0.0:
+        return phi, phi_dot, theta, theta_dot
+    s = tau / h
+    s2 = s * s
+    s3 = s2 * s
+    w1, w23, w4 = s - 1.5 * s2 + s3 * (2.0 / 3.0), s2 - s3 * (2.0 / 3.0), s3 * (2.0 / 3.0) - 0.5 * s2
+    return (phi + h * (w1 * phi_dot + w23 * (k[0] + k[1]) + w4 * k[2]),
+            phi_dot + h * (w1 * k[3] + w23 * (k[4] + k[5]) + w4 * k[6]),
+            theta + h * (w1 * theta_dot + w23 * (k[7] + k[8]) + w4 * k[9]),
+            theta_dot + h * (w1 * k[10] + w23 * (k[11] + k[12]) + w4 * k[13]))
+
+
 # --------------------------------------------------------------------------- the pieces of motion
 # Each formula is written once, in a form given sin(phi) and cos(phi) and the constants one by one (``_sc``):
 # robot_tick's segments call it through the p-vector forms below, and sim/kernels/balance_lanes.py's branch-free
@@ -129,8 +164,8 @@ def free_accelerations(p: Vector, phi: float, phi_dot: float, theta_dot: float) 
 
 
 @compiled
-def _free_rk4(p: Vector, phi: float, phi_dot: float, theta: float, theta_dot: float,
-              h: float) -> tuple[float, float, float, float]:
+def _free_stages(p: Vector, phi: float, phi_dot: float, theta_dot: float, h: float) -> Stages:
+    """RK4's stages over h s in the gap (``free_accelerations``): see ``Stages``."""
     a1, b1 = free_accelerations(p, phi, phi_dot, theta_dot)
     d2, w2 = phi_dot + 0.5 * h * a1, theta_dot + 0.5 * h * b1
     a2, b2 = free_accelerations(p, phi + 0.5 * h * phi_dot, d2, w2)
@@ -138,9 +173,7 @@ def _free_rk4(p: Vector, phi: float, phi_dot: float, theta: float, theta_dot: fl
     a3, b3 = free_accelerations(p, phi + 0.5 * h * d2, d3, w3)
     d4, w4 = phi_dot + h * a3, theta_dot + h * b3
     a4, b4 = free_accelerations(p, phi + h * d3, d4, w4)
-    sixth = h / 6.0
-    return (rk4_sum(phi, sixth, phi_dot, d2, d3, d4), rk4_sum(phi_dot, sixth, a1, a2, a3, a4),
-            rk4_sum(theta, sixth, theta_dot, w2, w3, w4), rk4_sum(theta_dot, sixth, b1, b2, b3, b4))
+    return d2, d3, d4, a1, a2, a3, a4, w2, w3, w4, b1, b2, b3, b4
 
 
 @inlined
@@ -160,7 +193,9 @@ def stuck_motion(p: Vector, phi: float, phi_dot: float, volts: float) -> tuple[f
 
 
 @compiled
-def _stuck_rk4(p: Vector, phi: float, phi_dot: float, volts: float, h: float) -> tuple[float, float]:
+def _stuck_stages(p: Vector, phi: float, phi_dot: float, volts: float, h: float) -> Stages:
+    """RK4's stages over h s held by static friction (``stuck_motion``; theta's rows are phi's: the drivetrain
+    turns with the body)."""
     a1, _ = stuck_motion(p, phi, phi_dot, volts)
     d2 = phi_dot + 0.5 * h * a1
     a2, _ = stuck_motion(p, phi + 0.5 * h * phi_dot, d2, volts)
@@ -168,8 +203,7 @@ def _stuck_rk4(p: Vector, phi: float, phi_dot: float, volts: float, h: float) ->
     a3, _ = stuck_motion(p, phi + 0.5 * h * d2, d3, volts)
     d4 = phi_dot + h * a3
     a4, _ = stuck_motion(p, phi + h * d3, d4, volts)
-    sixth = h / 6.0
-    return rk4_sum(phi, sixth, phi_dot, d2, d3, d4), rk4_sum(phi_dot, sixth, a1, a2, a3, a4)
+    return d2, d3, d4, a1, a2, a3, a4, d2, d3, d4, a1, a2, a3, a4
 
 
 @inlined
@@ -306,9 +340,15 @@ def _rotor(p: Vector, omega0: float, volts: float, direction: float, tau: float)
 
 
 # --------------------------------------------------------------------------- segments: up to an event
-# Each segment integrates from the state x for at most ``span`` s and stops at its first event (located to
-# the constants' EVENT_TOLERANCE by regula falsi on the event's function), applies what the event changes,
-# and returns the time it used.  Event functions are > 0 before the event.
+# Each segment takes one RK4 step over the ``span`` s it has (the common case: nothing happens in it, and that
+# step is the tick), checks at the step's end whether an event fell inside it, and if so locates its first
+# event on the step's dense output (``dense``: the same stages, no step per guess) to the constants'
+# EVENT_TOLERANCE by regula falsi on the event's function, moves the state there by one RK4 step from the
+# segment's start, applies what the event changes, and returns the time it used.  Event functions are > 0
+# before the event.  The state at the event is RK4's, not the cubic's: the gearbox part's observers step whole
+# sample periods (10 ms), where the cubic's O(h^4) state put the default robot's p95 |phi| at 0.44-3.35 deg over
+# six seeds (0.45-0.60 with the RK4 step; 0.41-0.59 with an RK4 step a guess; 20 s runs of
+# tests/test_gearbox_balancer.py's).
 STOP, PULL, SLIP, MEET = 0, 1, 2, 3
 
 
@@ -330,30 +370,37 @@ def _impact(p: Vector, x: Vector, flank: float) -> None:
 
 
 @compiled
-def _slide_at(p: Vector, x: Vector, volts: float, friction: float, tau: float) -> tuple[float, float, float, float]:
-    """In contact, sliding: the state tau s on (today's equations, Coulomb friction as a torque)."""
-    if tau == 0.0:
-        return x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
-    return rk4(NXT, p, x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], volts - friction / p[5], tau, 1)
+def _slide_stages(p: Vector, phi: float, phi_dot: float, theta_dot: float, volts: float, h: float) -> Stages:
+    """RK4's stages over h s in contact (``nxt_accelerations`` at ``volts``, friction already taken off):
+    sim/physics/dynamics.py ``rk4``'s NXT step, term for term."""
+    a1, b1 = nxt_accelerations(p, phi, phi_dot, theta_dot, volts)
+    p2, d2, w2 = phi + 0.5 * h * phi_dot, phi_dot + 0.5 * h * a1, theta_dot + 0.5 * h * b1
+    a2, b2 = nxt_accelerations(p, p2, d2, w2, volts)
+    p3, d3, w3 = phi + 0.5 * h * d2, phi_dot + 0.5 * h * a2, theta_dot + 0.5 * h * b2
+    a3, b3 = nxt_accelerations(p, p3, d3, w3, volts)
+    p4, d4, w4 = phi + h * d3, phi_dot + h * a3, theta_dot + h * b3
+    a4, b4 = nxt_accelerations(p, p4, d4, w4, volts)
+    return d2, d3, d4, a1, a2, a3, a4, w2, w3, w4, b1, b2, b3, b4
 
 
 @compiled
-def _slide_event(p: Vector, x: Vector, volts: float, friction: float, tau: float, which: int) -> float:
-    f, fd, _t, td = _slide_at(p, x, volts, friction, tau)
+def _slide_event(p: Vector, x: Vector, k: Stages, h: float, volts: float, friction: float, tau: float,
+                 which: int) -> float:
+    f, fd, _t, td = dense(x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], h, k, tau)
     if which == STOP:                       # the relative motion goes on (friction opposes it)
         return slide_margin(friction, fd, td)
     return float(x[MODE] * mesh_torque(p, f, fd, td, volts, friction))   # PULL: the mesh still pushes
 
 
 @compiled
-def _slide_root(p: Vector, x: Vector, volts: float, friction: float, span: float, which: int,
-                g_end: float) -> float:
+def _slide_root(p: Vector, x: Vector, k: Stages, h: float, volts: float, friction: float, span: float,
+                which: int, g_end: float) -> float:
     lo, hi, side = 0.0, span, 0
-    g_lo, g_hi = _slide_event(p, x, volts, friction, 0.0, which), g_end
+    g_lo, g_hi = _slide_event(p, x, k, h, volts, friction, 0.0, which), g_end
     for _ in range(100):
         tau = _locate(g_lo, g_hi, lo, hi)
-        lo, hi, g_lo, g_hi, side = _narrow(lo, hi, g_lo, g_hi, tau, _slide_event(p, x, volts, friction, tau, which),
-                                           side)
+        lo, hi, g_lo, g_hi, side = _narrow(lo, hi, g_lo, g_hi, tau,
+                                           _slide_event(p, x, k, h, volts, friction, tau, which), side)
         if hi - lo < p[EVENT_TOLERANCE]:
             break
     return hi
@@ -363,7 +410,7 @@ def _slide_root(p: Vector, x: Vector, volts: float, friction: float, span: float
 def _slide(p: Vector, x: Vector, volts: float, span: float) -> float:
     """In contact, the drivetrain turning relative to the body (Coulomb friction against it): until the span,
     the relative motion stops (then static friction decides) or the mesh would have to pull (the gap).
-    One RK4 over the span when nothing happens in it (the common case); an event is located from there."""
+    One RK4 over the span when nothing happens in it (the common case); an event is located on its cubic."""
     dry = p[COULOMB] > 0 or p[STATIC] > 0
     omega = x[THETA_DOT] - x[PHI_DOT]
     friction = 0.0
@@ -376,18 +423,23 @@ def _slide(p: Vector, x: Vector, volts: float, span: float) -> float:
             friction = p[COULOMB] * _sign(needed)
         else:
             friction = sliding_friction(p[COULOMB], p[STATIC], omega)
+    phi, phi_dot, theta, theta_dot = x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT]
+    veff = volts - friction / p[5]
+    k = _slide_stages(p, phi, phi_dot, theta_dot, veff, span)
     end, event = span, -1
-    f, fd, t, td = _slide_at(p, x, volts, friction, span)
+    f, fd, t, td = rk4_end(phi, phi_dot, theta, theta_dot, span, k)
     if dry and friction != 0.0:
         g = slide_margin(friction, fd, td)
         if g <= 0:
-            end, event = _slide_root(p, x, volts, friction, span, STOP, g), STOP
-            f, fd, t, td = _slide_at(p, x, volts, friction, end)
+            end, event = _slide_root(p, x, k, span, volts, friction, span, STOP, g), STOP
+            f, fd, t, td = rk4_end(phi, phi_dot, theta, theta_dot, end,
+                                   _slide_stages(p, phi, phi_dot, theta_dot, veff, end))
     if p[GAP] > 0:
         g = x[MODE] * mesh_torque(p, f, fd, td, volts, friction)
         if g < 0:
-            end, event = _slide_root(p, x, volts, friction, end, PULL, g), PULL
-            f, fd, t, td = _slide_at(p, x, volts, friction, end)
+            end, event = _slide_root(p, x, k, span, volts, friction, end, PULL, g), PULL
+            f, fd, t, td = rk4_end(phi, phi_dot, theta, theta_dot, end,
+                                   _slide_stages(p, phi, phi_dot, theta_dot, veff, end))
     x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT] = f, fd, t, td
     x[PSI_M] = contact_psi(t, f, x[MODE], p[GAP])
     x[OMEGA_M] = td - fd
@@ -401,26 +453,21 @@ def _slide(p: Vector, x: Vector, volts: float, span: float) -> float:
 
 
 @compiled
-def _stick_at(p: Vector, x: Vector, volts: float, tau: float) -> tuple[float, float]:
-    if tau == 0.0:
-        return x[PHI], x[PHI_DOT]
-    return _stuck_rk4(p, x[PHI], x[PHI_DOT], volts, tau)
-
-
-@compiled
-def _stick_event(p: Vector, x: Vector, volts: float, tau: float, which: int) -> float:
-    f, fd = _stick_at(p, x, volts, tau)
+def _stick_event(p: Vector, x: Vector, k: Stages, h: float, volts: float, tau: float, which: int) -> float:
+    f, fd, _t, _td = dense(x[PHI], x[PHI_DOT], x[PHI], x[PHI_DOT], h, k, tau)
     slip, pull = _stick_checks(p, volts, f, fd, x[MODE])
     return float(slip if which == SLIP else pull)     # static friction still holds; PULL: the mesh still pushes
 
 
 @compiled
-def _stick_root(p: Vector, x: Vector, volts: float, span: float, which: int, g_end: float) -> float:
+def _stick_root(p: Vector, x: Vector, k: Stages, h: float, volts: float, span: float, which: int,
+                g_end: float) -> float:
     lo, hi, side = 0.0, span, 0
-    g_lo, g_hi = _stick_event(p, x, volts, 0.0, which), g_end
+    g_lo, g_hi = _stick_event(p, x, k, h, volts, 0.0, which), g_end
     for _ in range(100):
         tau = _locate(g_lo, g_hi, lo, hi)
-        lo, hi, g_lo, g_hi, side = _narrow(lo, hi, g_lo, g_hi, tau, _stick_event(p, x, volts, tau, which), side)
+        lo, hi, g_lo, g_hi, side = _narrow(lo, hi, g_lo, g_hi, tau, _stick_event(p, x, k, h, volts, tau, which),
+                                           side)
         if hi - lo < p[EVENT_TOLERANCE]:
             break
     return hi
@@ -447,16 +494,18 @@ def _stick(p: Vector, x: Vector, volts: float, span: float) -> float:
             x[PSI_M] = contact_psi(x[THETA], x[PHI], x[MODE], p[GAP])
             x[MODE] = 0.0
         return 0.0
+    phi, phi_dot = x[PHI], x[PHI_DOT]
+    k = _stuck_stages(p, phi, phi_dot, volts, span)
     end, event = span, -1
-    f, fd = _stick_at(p, x, volts, span)
+    f, fd, _t, _td = rk4_end(phi, phi_dot, phi, phi_dot, span, k)
     slip, pull = _stick_checks(p, volts, f, fd, x[MODE])
     if slip < 0:
-        end, event = _stick_root(p, x, volts, span, SLIP, slip), SLIP
-        f, fd = _stick_at(p, x, volts, end)
+        end, event = _stick_root(p, x, k, span, volts, span, SLIP, slip), SLIP
+        f, fd, _t, _td = rk4_end(phi, phi_dot, phi, phi_dot, end, _stuck_stages(p, phi, phi_dot, volts, end))
         _slip, pull = _stick_checks(p, volts, f, fd, x[MODE])
     if gap and pull < 0:
-        end, event = _stick_root(p, x, volts, end, PULL, pull), PULL
-        f, fd = _stick_at(p, x, volts, end)
+        end, event = _stick_root(p, x, k, span, volts, end, PULL, pull), PULL
+        f, fd, _t, _td = rk4_end(phi, phi_dot, phi, phi_dot, end, _stuck_stages(p, phi, phi_dot, volts, end))
     x[THETA] += f - x[PHI]
     x[PHI], x[PHI_DOT], x[THETA_DOT] = f, fd, fd
     x[OMEGA_M] = 0.0
@@ -469,13 +518,16 @@ def _stick(p: Vector, x: Vector, volts: float, span: float) -> float:
 
 
 @compiled
-def _gap_at(p: Vector, x: Vector, volts: float, direction: float,
+def _gap_at(p: Vector, x: Vector, k: Stages, h: float, volts: float, direction: float,
             tau: float) -> tuple[float, float, float, float, float, float]:
-    """In the gap: body and wheels free (RK4), the rotor alone (exact); the state tau s on, with psi_m and
-    omega_m."""
+    """In the gap: body and wheels free (the step's dense output), the rotor alone (exact); the state tau s on,
+    with psi_m and omega_m."""
     if tau == 0.0:
         return x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], x[PSI_M], x[OMEGA_M]
-    f, fd, t, td = _free_rk4(p, x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], tau)
+    if tau == h:
+        f, fd, t, td = rk4_end(x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], h, k)
+    else:
+        f, fd, t, td = dense(x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], h, k, tau)
     if x[STUCK] > 0:
         return f, fd, t, td, x[PSI_M], 0.0
     w, turned = _rotor(p, x[OMEGA_M], volts, direction, tau)
@@ -483,9 +535,10 @@ def _gap_at(p: Vector, x: Vector, volts: float, direction: float,
 
 
 @compiled
-def _gap_event(p: Vector, x: Vector, volts: float, direction: float, flank: float, tau: float) -> float:
+def _gap_event(p: Vector, x: Vector, k: Stages, h: float, volts: float, direction: float, flank: float,
+               tau: float) -> float:
     """> 0 while the motor side has not reached ``flank`` (the gap's edge ahead of it)."""
-    f, _fd, t, _td, psi, _w = _gap_at(p, x, volts, direction, tau)
+    f, _fd, t, _td, psi, _w = _gap_at(p, x, k, h, volts, direction, tau)
     return float(flank_margin(p[GAP], flank, psi, t - f))
 
 
@@ -500,20 +553,22 @@ def _gap(p: Vector, x: Vector, volts: float, span: float) -> float:
     stop = rotor_stop_time(alpha, p[6], p[COULOMB], p[ROTOR], dry, x[OMEGA_M], volts, direction)
     if stop < end:
         end, event = stop, STOP
-    f, fd, t, td, psi, w = _gap_at(p, x, volts, direction, end)
+    k = _free_stages(p, x[PHI], x[PHI_DOT], x[THETA_DOT], end)
+    f, fd, t, td, psi, w = _gap_at(p, x, k, end, volts, direction, end)
     for flank in (1.0, -1.0):
         g = flank_margin(p[GAP], flank, psi, t - f)         # > 0 while the motor side has not reached it
         if g <= 0:
             lo, hi, side = 0.0, end, 0
-            g_lo, g_hi = _gap_event(p, x, volts, direction, flank, 0.0), g
+            g_lo, g_hi = _gap_event(p, x, k, end, volts, direction, flank, 0.0), g
             for _ in range(100):
                 tau = _locate(g_lo, g_hi, lo, hi)
                 lo, hi, g_lo, g_hi, side = _narrow(lo, hi, g_lo, g_hi, tau,
-                                                   _gap_event(p, x, volts, direction, flank, tau), side)
+                                                   _gap_event(p, x, k, end, volts, direction, flank, tau), side)
                 if hi - lo < p[EVENT_TOLERANCE]:
                     break
+            f, fd, t, td, psi, w = _gap_at(p, x, _free_stages(p, x[PHI], x[PHI_DOT], x[THETA_DOT], hi), hi, volts,
+                                           direction, hi)
             end, event = hi, MEET + (0 if flank > 0 else 1)
-            f, fd, t, td, psi, w = _gap_at(p, x, volts, direction, end)
             break
     x[PHI], x[PHI_DOT], x[THETA], x[THETA_DOT], x[PSI_M], x[OMEGA_M] = f, fd, t, td, psi, w
     if event == STOP:                      # the rotor stopped: held by static friction, or back the other way
