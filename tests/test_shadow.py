@@ -1,6 +1,7 @@
 """The shadow model (issue 11): the design model beside the run, with the run's changes and pushes."""
 import math
 
+import numpy as np
 import pytest
 
 from service.records.mcap_files import read_messages
@@ -26,15 +27,21 @@ def test_the_pid_shadow_is_the_reduced_model_in_closed_loop_and_settles():
 @pytest.mark.parametrize("robot", ["ideal gearbox", "play and friction"])
 def test_the_balance_shadow_settles_and_a_push_moves_it(robot):
     """The shadow is the nxt physics of the plant: still on an ideal gearbox, the small limit cycle of the
-    play and friction on the truer robot (quantization and the catch-up through the play)."""
-    p = table1().ideal_gearbox() if robot == "ideal gearbox" else table1()
-    shadow = BalanceShadow(design_lqr(p), None, math.radians(1), params=p)
+    play and friction on the truer robot (quantization and the catch-up through the play).  The limit cycle is
+    judged over 10 s, not by its peak in one window: its path moves with any change of the physics' last bits
+    (the peak of 3-5 s was 0.67-1.74 deg over five starts, the p95 of 3-13 s 0.43-0.74 deg)."""
+    ideal = robot == "ideal gearbox"
+    p = table1().ideal_gearbox() if ideal else table1()
+    shadow, twin = (BalanceShadow(design_lqr(p), None, math.radians(1), params=p) for _ in range(2))
     for _ in range(300):
-        shadow.step()
-    settled = max(abs(shadow.step()[0]) for _ in range(200))
-    assert settled < math.radians(0.2 if robot == "ideal gearbox" else 1.0)
-    shadow.push(0.3)
-    assert max(abs(shadow.step()[0]) for _ in range(50)) > settled + math.radians(0.2)
+        shadow.step(), twin.step()
+    settled = np.degrees([abs(shadow.step()[0]) for _ in range(1000)])
+    for _ in range(1000):
+        twin.step()
+    assert np.percentile(settled, 95) < (0.2 if ideal else 1.0) and settled.max() < (0.2 if ideal else 2.0)
+    shadow.push(0.3)                                     # the twin, unpushed, goes on as the shadow would have
+    pushed, unpushed = (max(abs(s.step()[0]) for _ in range(50)) for s in (shadow, twin))
+    assert math.degrees(pushed) > math.degrees(unpushed) + 0.5
 
 
 def test_on_the_simulated_full_model_the_shadow_tracks_the_run_closely(client):
