@@ -68,9 +68,11 @@ def test_on_the_nxt_physics_the_gap_is_larger_and_changes_and_pushes_reach_the_s
     assert 0.02 < gap < 5, gap                                                # motors, noise, quantization
     shadow = _topic(client, run_id, "/pendulum/shadow")
     push_k = next(e["k"] for e in _topic(client, run_id, "/pendulum/events") if e["type"] == "push")
-    before = max(abs(s["phi"]) for s in shadow if push_k - 20 <= s["k"] < push_k)
-    after = max(abs(s["phi"]) for s in shadow if push_k <= s["k"] < push_k + 30)
-    assert after > 3 * before                                                 # the push moved the model too
+    # the push moved the model too: forward (the push's sign), well beyond the limit cycle's usual lean (its p95
+    # over the second before; the peak of a short window moves with the cycle's phase at the push: 0.93 deg once)
+    before = np.percentile([abs(s["phi"]) for s in shadow if push_k - 100 <= s["k"] < push_k], 95)
+    after = max(s["phi"] for s in shadow if push_k <= s["k"] < push_k + 30)
+    assert after > before + math.radians(0.5), (math.degrees(after), math.degrees(before))
 
 
 @pytest.mark.realtime          # a wall-clock run on the emulated brick
