@@ -95,6 +95,44 @@ def host_calibrate(H: Matrix, j: int, c: Vector, voc: float, gyro: Vector, seed:
     return terminal
 
 
+@inlined
+def host_read(H: Matrix, j: int, r: int, k: int, ticks: int, t: float, XT: Matrix, gyro: Matrix, seeds: Vector,
+              drift_alpha: float, tick: float) -> tuple[float, float, float]:
+    """Sample k's reading on robot j (robot r of the draw, its state column j of XT), as the host makes it: its
+    gyro counts (the offset's random walk, noise) and tacho, the offset tracking, the trapezoid.  Returns the
+    host's (phi, phi_dot, theta)."""
+    seed = int(seeds[r])
+    hs = H[j]
+    true_offset = drifted_offset(hs[H_TRUE_OFFSET], gyro[r, 4], (ticks - hs[H_OFFSET_TICK]) * tick, seed, ticks)
+    hs[H_TRUE_OFFSET], hs[H_OFFSET_TICK] = true_offset, ticks
+    raw = gyro_counts(true_offset, gyro[r, 1], gyro[r, 2], XT[PHI_DOT, j], gyro[r, 3], seed, ticks)
+    tacho = tacho_count(XT[PSI_M, j])
+    offset = track_offset(hs[H_OFFSET], raw, drift_alpha)
+    hs[H_OFFSET] = offset
+    rate = counts_to_rate(raw, offset, gyro[r, 1], gyro[r, 2])
+    if k == 0:
+        phi_hat = trapezoid(hs[H_PHI_HAT], rate, rate, 0.0)
+    else:
+        phi_hat = trapezoid(hs[H_PHI_HAT], rate, hs[H_LAST_RATE], t - hs[H_LAST_T])
+    hs[H_PHI_HAT], hs[H_LAST_RATE], hs[H_LAST_T] = phi_hat, rate, t
+    return phi_hat, rate, wheel_angle(float(tacho), phi_hat)
+
+
+@inlined
+def host_write(H: Matrix, j: int, r: int, k: int, ticks: int, u: float, delay: Vector, battery_period: float,
+               tick: float, arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, volts_seen: Matrix) -> None:
+    """The law's u (V) on robot j: whole-percent PWM of the battery as last read, queued to land a link delay
+    later; a battery reading asked for when due.  volts_seen[j, k] gets the |volts| commanded."""
+    hs = H[j]
+    v_max = hs[H_VMAX]
+    power = power_for_volts(u, v_max)
+    volts_seen[j, k] = abs(power) / 100.0 * v_max
+    hs[H_QUEUED] = queue_push(arrive_q[j, :depth[j]], power_q[j, :depth[j]], int(hs[H_QUEUED]),
+                              first_tick_at_or_after(ticks * tick + delay[r], tick), power)
+    if hs[H_BATTERY_AT] < 0 and (ticks - hs[H_BATTERY_TICK]) * tick >= battery_period - 1e-9:
+        hs[H_BATTERY_AT] = ticks * tick + delay[r]      # its telegram follows the motor command's
+
+
 @compiled
 def host_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks: int, t: float, XT: Matrix,
                  gyro: Matrix, seeds: Vector, delay: Vector, drift_alpha: float, battery_period: float, tick: float,
@@ -103,40 +141,20 @@ def host_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks: i
                  Z: np.ndarray, B: Matrix, L: Matrix, mem: Matrix, history: Matrix, estimate: Matrix,
                  arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, volts_seen: Matrix) -> None:
     """Sample k at tick ``ticks`` (t s into the run) on every standing robot j (robot idx[j] of the draw, its
-    state column j of XT): read it (its body rate, its motor side), estimate, run the law, queue the PWM;
-    volts_seen[j, k] gets the |volts| commanded."""
+    state column j of XT): read it, estimate, run the law, queue the PWM; volts_seen[j, k] gets the |volts|
+    commanded."""
     for j in range(H.shape[0]):
         if not alive[j]:
             continue
         r = idx[j]
-        seed = int(seeds[r])
-        hs = H[j]
-        true_offset = drifted_offset(hs[H_TRUE_OFFSET], gyro[r, 4], (ticks - hs[H_OFFSET_TICK]) * tick, seed, ticks)
-        hs[H_TRUE_OFFSET], hs[H_OFFSET_TICK] = true_offset, ticks
-        raw = gyro_counts(true_offset, gyro[r, 1], gyro[r, 2], XT[PHI_DOT, j], gyro[r, 3], seed, ticks)
-        tacho = tacho_count(XT[PSI_M, j])
-        offset = track_offset(hs[H_OFFSET], raw, drift_alpha)
-        hs[H_OFFSET] = offset
-        rate = counts_to_rate(raw, offset, gyro[r, 1], gyro[r, 2])
-        if k == 0:
-            phi_hat = trapezoid(hs[H_PHI_HAT], rate, rate, 0.0)
-        else:
-            phi_hat = trapezoid(hs[H_PHI_HAT], rate, hs[H_LAST_RATE], t - hs[H_LAST_T])
-        hs[H_PHI_HAT], hs[H_LAST_RATE], hs[H_LAST_T] = phi_hat, rate, t
+        phi_hat, rate, theta = host_read(H, j, r, k, ticks, t, XT, gyro, seeds, drift_alpha, tick)
         if gearbox:
             u, _raw = hybrid.quiet_balance_law(K, T, 0.0, g, Mc, Mg, base, C[j], Z[j], B[j], L[j], mem[j], history[j],
-                                               phi_hat, rate, wheel_angle(float(tacho), phi_hat), hs[H_BATTERY], tick,
-                                               land, 0.0, 0.0, 0.0)
+                                               phi_hat, rate, theta, H[j, H_BATTERY], tick, land, 0.0, 0.0, 0.0)
         else:
             u, _raw = balance_law(K, M, Phi, Gamma0, Gamma1, lag, T, 0.0, estimate[j], history[j], phi_hat, rate,
-                                  wheel_angle(float(tacho), phi_hat), 0.0, 0.0, 0.0)
-        v_max = hs[H_VMAX]
-        power = power_for_volts(u, v_max)
-        volts_seen[j, k] = abs(power) / 100.0 * v_max
-        hs[H_QUEUED] = queue_push(arrive_q[j, :depth[j]], power_q[j, :depth[j]], int(hs[H_QUEUED]),
-                                  first_tick_at_or_after(ticks * tick + delay[r], tick), power)
-        if hs[H_BATTERY_AT] < 0 and (ticks - hs[H_BATTERY_TICK]) * tick >= battery_period - 1e-9:
-            hs[H_BATTERY_AT] = ticks * tick + delay[r]      # its telegram follows the motor command's
+                                  theta, 0.0, 0.0, 0.0)
+        host_write(H, j, r, k, ticks, u, delay, battery_period, tick, arrive_q, power_q, depth, volts_seen)
 
 
 @compiled

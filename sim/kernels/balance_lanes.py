@@ -9,7 +9,10 @@ time goes: there ``tick_lanes`` classifies each lane as sim/physics/drivetrain.p
 (sliding in contact, in the gap, held by static friction), moves them all one RK4 step of the whole tick
 together over the block's arrays with libmvec's sin and cos (sim/physics/vector_math.py), checks whether an event
 fell inside the tick, and hands those lanes (about 5 % of lane-ticks on the robustness robots) to ``robot_tick``
-itself, from their unchanged state.  Every formula of the tick is drivetrain.py's own (its ``_sc`` forms, inlined
+itself, from their unchanged state.  With the gearbox part, its law's phases (sim/control/balance/hybrid.py) run
+lane by lane too, but its hypotheses move on lanes between them (``gearbox_samples``): the block's banks, up to
+5 W drivetrain states, through the same ``tick_lanes`` over each stretch of a duty (a stretch is several ticks,
+so more of them hold an event: about a third go to ``robot_tick``).  Every formula of the tick is drivetrain.py's own (its ``_sc`` forms, inlined
 into these loops), and the sines are the same functions, so the two kernels agree bit for bit by construction
 (tests/test_batch_lanes.py checks it; benchmarks/bench_robustness.py on 1,000 x 30 s).
 """
@@ -20,15 +23,19 @@ import math
 import numpy as np
 from numba import prange
 
+from sim.control.balance import hybrid
 from sim.jit import compiled, compiled_parallel
 from sim.kernels.balance_host import (
+    H_BATTERY,
     N_HOST,
     N_STATS,
     host_calibrate,
+    host_read,
     host_record,
     host_samples,
     host_stats,
     host_ticks,
+    host_write,
     law_bank,
     queue_depth,
 )
@@ -250,6 +257,120 @@ def tick_lanes(robot: Matrix, idx: np.ndarray, PT: Matrix, XT: Matrix, duty: Vec
                 XT[r, j] = x_one[r]
 
 
+# the gearbox part's hypotheses moved on lanes: a job is one drivetrain state of a robot's bank (row ``row`` of
+# its Z, the constants of row ``crow`` of its C) moved from tick ``start`` to the stretch's end; the buffers
+# hold a block's jobs (5 a robot at most) as tick_lanes' arrays, whole vector registers wide
+(_J_LANE, _J_ROW, _J_CROW, _J_START) = range(4)
+
+
+@compiled
+def bank_buffers(cap: int) -> tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
+                                   np.ndarray, np.ndarray]:
+    """Room for ``cap`` jobs (rounded up to whole vector registers): the constants by rows and by columns, the
+    states, duties, emfs, which job moves, the terminal voltages, tick_lanes' scratch, its scalar state, the
+    jobs' row numbers (tick_lanes' idx) and the jobs themselves (4 x cap)."""
+    cap = block_width(cap, cap)
+    return (np.zeros(cap * N_CONSTANTS), np.zeros(N_CONSTANTS * cap), np.zeros(N_STATE * cap), np.zeros(cap),
+            np.zeros(cap), np.zeros(cap, dtype=np.bool_), np.zeros(cap), np.zeros(N_SCRATCH * cap),
+            np.zeros(N_STATE), np.arange(cap), np.zeros((4, cap), dtype=np.int64))
+
+
+@compiled
+def move_bank(m: int, end: int, C: np.ndarray, Z: np.ndarray, mem: Matrix, voc_of: Vector, tick: float, sub: int,
+              land: int, buffers: tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
+                                        np.ndarray, np.ndarray]) -> None:
+    """The first m jobs of ``buffers`` moved to tick ``end`` on their robot's duties, stretch by stretch
+    (hybrid.py ``advance_on_duties``: each stretch one robot_tick of its length, here tick_lanes on all the
+    jobs at once).  A job joins at the stretch that starts at its ``start`` (the ends of the stretches are the
+    same points whatever the start: hybrid.py ``duty_stretch``)."""
+    if m == 0:
+        return
+    cr_buf, pt_buf, xt_buf, duty_buf, voc_buf, alive_buf, term_buf, s_buf, x_one, idx_buf, jobs = buffers
+    w = block_width(m, m)                                # whole registers: the pad repeats the last job, idle
+    CR = cr_buf[:w * N_CONSTANTS].reshape((w, N_CONSTANTS))
+    PT = pt_buf[:N_CONSTANTS * w].reshape((N_CONSTANTS, w))
+    XT = xt_buf[:N_STATE * w].reshape((N_STATE, w))
+    S = s_buf[:N_SCRATCH * w].reshape((N_SCRATCH, w))
+    duty, voc, alive, terminal, idx = duty_buf[:w], voc_buf[:w], alive_buf[:w], term_buf[:w], idx_buf[:w]
+    lane, row, crow, start = jobs[_J_LANE], jobs[_J_ROW], jobs[_J_CROW], jobs[_J_START]
+    tau = end
+    for c in range(w):
+        q = min(c, m - 1)
+        j, i, ci = lane[q], row[q], crow[q]
+        for r in range(N_CONSTANTS):
+            v = C[j, ci, r]
+            CR[c, r] = v
+            PT[r, c] = v
+        for r in range(N_STATE):
+            XT[r, c] = Z[j, i, r]
+        voc[c] = voc_of[j]
+        if c < m:
+            tau = min(tau, start[c])
+    while tau < end:
+        stop, dj = hybrid.duty_stretch(tau, end, sub, land)
+        for c in range(w):
+            alive[c] = c < m and start[c] <= tau
+            duty[c] = mem[lane[min(c, m - 1)], hybrid.M_DUTIES + dj]
+        tick_lanes(CR, idx, PT, XT, duty, voc, alive, (stop - tau) * tick, terminal, S, x_one)
+        tau = stop
+    for c in range(m):
+        j, i = lane[c], row[c]
+        for r in range(N_STATE):
+            Z[j, i, r] = XT[r, c]
+
+
+@compiled
+def gearbox_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks: int, t: float, XT: Matrix,
+                    gyro: Matrix, seeds: Vector, delay: Vector, drift_alpha: float, battery_period: float,
+                    tick: float, K: Vector, T: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector, land: int,
+                    C: np.ndarray, Z: np.ndarray, B: Matrix, L: Matrix, mem: Matrix, history: Matrix,
+                    arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, volts_seen: Matrix, laws: Matrix,
+                    buffers: tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
+                                   np.ndarray, np.ndarray]) -> None:
+    """sim/kernels/balance_host.py ``host_samples`` with the gearbox part, its law's phases (hybrid.py
+    ``quiet_balance_law``) robot by robot, and the moves of the hypotheses between them on lanes: the block's
+    whole banks over the period, then each winner to when its command lands.  laws (W, 7): each robot's reading
+    (phi, phi_dot, theta), hypotheses running, winner, linear-law volts, the emf its law sees (mV)."""
+    W = H.shape[0]
+    sub = max(1, int(round(T / tick)))
+    jobs = buffers[10]
+    voc_of = laws[:, 6]
+    m = 0
+    for j in range(W):
+        if not alive[j]:
+            continue
+        laws[j, 0], laws[j, 1], laws[j, 2] = host_read(H, j, idx[j], k, ticks, t, XT, gyro, seeds, drift_alpha, tick)
+        n, reuse, voc_of[j] = hybrid.law_predict_start(C[j], Z[j], mem[j], H[j, H_BATTERY], T, tick, land)
+        laws[j, 3] = n
+        if hybrid.law_started(mem[j]):
+            for i in range(n):
+                jobs[_J_LANE, m], jobs[_J_ROW, m], jobs[_J_CROW, m] = j, i, i
+                jobs[_J_START, m] = land if i == reuse else 0
+                m += 1
+    move_bank(m, sub, C, Z, mem, voc_of, tick, sub, land, buffers)
+    m = 0
+    ahead = C.shape[1]
+    for j in range(W):
+        if not alive[j]:
+            continue
+        n = int(laws[j, 3])
+        if hybrid.law_started(mem[j]):
+            hybrid.law_predicted(Z[j], B[j], mem[j], g, T, n)
+        winner, laws[j, 5] = hybrid.law_correct(K, T, g, Mc, Mg, base, C[j], Z[j], B[j], L[j], mem[j], history[j],
+                                                laws[j, 0], laws[j, 1], laws[j, 2], n, 0.0, 0.0, 0.0, 0.0, 0.0)
+        laws[j, 4] = winner
+        jobs[_J_LANE, m], jobs[_J_ROW, m], jobs[_J_CROW, m], jobs[_J_START, m] = j, ahead, winner, sub
+        m += 1
+    if land > 0:                                         # each winner to when this sample's command lands
+        move_bank(m, sub + land, C, Z, mem, voc_of, tick, sub, land, buffers)
+    for j in range(W):
+        if not alive[j]:
+            continue
+        u, _raw = hybrid.law_output(T, 0.0, g, C[j], Z[j], mem[j], history[j], H[j, H_BATTERY], land,
+                                    int(laws[j, 4]), laws[j, 5], 0.0, 0.0)
+        host_write(H, j, idx[j], k, ticks, u, delay, battery_period, tick, arrive_q, power_q, depth, volts_seen)
+
+
 @compiled
 def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector, offset_error: Vector,
            gyro: Matrix, phi0: Vector, seeds: Vector, K: Vector, Phi: Matrix, Gamma0: Vector, Gamma1: Vector,
@@ -281,6 +402,8 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
     volts_seen = np.empty((W, max(samples, 1)))
     S = np.empty((N_SCRATCH, W))
     x_one = np.empty(N_STATE)
+    laws = np.zeros((W, 7))
+    buffers = bank_buffers(W * hybrid.HYPOTHESES if gearbox else 1)
     for j in range(W):                                   # the robot, held for calibration
         r = idx[j]
         c = robot[r]
@@ -296,9 +419,14 @@ def _block(first: int, W: int, robot: Matrix, battery_mv: Vector, delay: Vector,
     t = 0.0
     standing = W
     for k in range(samples):
-        host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K, Phi,
-                     Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L, mem, history, estimate,
-                     arrive_q, power_q, depth, volts_seen)     # read, update, write: each lane's host
+        if gearbox:                                      # read, update, write: each lane's host
+            gearbox_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K,
+                            T, g, Mc, Mg, base, land, C, Z, B, L, mem, history, arrive_q, power_q, depth,
+                            volts_seen, laws, buffers)
+        else:
+            host_samples(H, alive, idx, k, ticks, t, XT, gyro, seeds, delay, drift_alpha, battery_period, tick, K,
+                         Phi, Gamma0, Gamma1, M, lag, T, gearbox, g, Mc, Mg, base, land, C, Z, B, L, mem, history,
+                         estimate, arrive_q, power_q, depth, volts_seen)
         for step in range(sub + 1):                      # advance, one tick at a time
             host_ticks(H, alive, ticks, tick, terminal, step == sub, arrive_q, power_q, depth, duty)
             if step == sub:

@@ -142,20 +142,6 @@ def take_over_law(C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, base:
 
 
 @compiled
-def _advance_on_duties(c: Vector, z: Vector, mem: Vector, voc: float, tick: float, sub: int, land: int,
-                       first: int, count: int) -> None:
-    """Move z on ``count`` ticks, from ``first`` ticks after the last sample's read, on the duties that were on
-    the motors then: the duty written j samples before that one (mem[M_DUTIES + j]) lands ``land - j sub``
-    ticks after that read (a link delay of ``land`` ticks); a duty's whole stretch goes in one step."""
-    tau, end = first, first + count
-    while tau < end:
-        j = max(0, -((tau - land) // sub))                 # the newest duty landed by tick tau
-        stop = end if j == 0 else min(end, land - (j - 1) * sub)
-        robot_tick(c, z, mem[M_DUTIES + min(j, DUTY_DEPTH - 1)], voc, (stop - tau) * tick)
-        tau = stop
-
-
-@compiled
 def predict_bias(z: Vector, b: float, r: float, a: float, T: float) -> tuple[float, float]:
     """The host's biases a sample on: its gyro offset, tracked by the slow low-pass (offset <- a offset + (1 - a)
     raw), leaves a rate bias r that decays by a and is fed by the body's own rate; its phi integrates it
@@ -269,38 +255,77 @@ def _search_step(C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, base: 
 
 
 @compiled
-def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
-                      C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, history: Vector, phi: float,
-                      phi_dot: float, theta: float, battery_mv: float, tick: float,
-                      land: int, theta_ref: float = 0.0, theta_dot_ref: float = 0.0,
-                      u_ff: float = 0.0, phi_ref: float = 0.0, phi_dot_ref: float = 0.0) -> tuple[float, float]:
-    """One sample: predict every hypothesis with the duties that were on the motors (the last one landed
-    ``land`` ticks into the period), correct it, weigh it, move the search; the linear law on the best
-    estimate (driving: on its deviation from the wheels' reference, as sim/control/laws.py's balance_law); the voltage
-    through the gearbox.  Returns (applied, unlimited) volts."""
+def law_predict_start(C: Matrix, Z: Matrix, mem: Vector, battery_mv: float, T: float, tick: float,
+                      land: int) -> tuple[int, int, float]:
+    """A sample's first phase: a new battery reading gives the cells' emf; the hypotheses running now and the
+    one whose first stretch the last sample's look-ahead already moved (its state taken from it: row H of Z).
+    Returns (hypotheses running, that one's index or -1, the emf in mV).  Then, once started
+    (``law_started``), each hypothesis is moved over the period (``advance_on_duties``: from 0, or for the
+    reused one from ``land``, to ``sub`` ticks) and ``law_predicted`` carries its biases on."""
     n = int(mem[M_ACTIVE])                               # hypotheses running now (1 once settled)
     sub = max(1, int(round(T / tick)))
     if math.isfinite(battery_mv) and battery_mv != mem[M_BATTERY]:    # a new reading: the cells' emf
         w0 = int(mem[M_WINNER])
         mem[M_VOC] = open_circuit_mv(C[w0], battery_mv, mem[M_DUTIES] * C[w0, STRENGTH], Z[w0, OMEGA_M])
         mem[M_BATTERY] = battery_mv
-    v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else mem[M_VOC])
-    voc = mem[M_VOC]
-    ahead = Z[C.shape[0]]
-    if mem[M_STARTED] > 0:                               # from the last read to this one
+    reuse = -1
+    if mem[M_STARTED] > 0:
         # the last sample's look-ahead moved its winner over this period's first stretch already (from the same
         # state, constants, emf and duty: robot_tick is a function of them), so that stretch is taken from it
         # (a link delay within a period only: then the stretch is one robot_tick call either way)
         reuse = int(mem[M_AHEAD]) - 1
-        if not (0 < land <= sub and mem[M_AHEAD_VOC] == voc and mem[M_AHEAD_DUTY] == mem[M_DUTIES + 1]):
+        if not (0 < land <= sub and mem[M_AHEAD_VOC] == mem[M_VOC] and mem[M_AHEAD_DUTY] == mem[M_DUTIES + 1]):
             reuse = -1
-        for j in range(n):
-            if j == reuse:
-                Z[j, :] = ahead
-                _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, land, sub - land)
-            else:
-                _advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, 0, sub)
-            B[j], mem[M_RATE + j] = predict_bias(Z[j], B[j], mem[M_RATE + j], g[G_BIAS_DECAY], T)
+        if 0 <= reuse < n:
+            Z[reuse, :] = Z[C.shape[0]]
+    return n, reuse, mem[M_VOC]
+
+
+@compiled
+def law_started(mem: Vector) -> bool:
+    """Whether a sample came before: then there is a period to predict the hypotheses over."""
+    return bool(mem[M_STARTED] > 0)
+
+
+@compiled
+def advance_on_duties(c: Vector, z: Vector, mem: Vector, voc: float, tick: float, sub: int, land: int,
+                      first: int, count: int) -> None:
+    """Move z on ``count`` ticks, from ``first`` ticks after the last sample's read, on the duties that were on
+    the motors then (``duty_stretch`` says which, over which ticks); a duty's whole stretch goes in one step."""
+    tau, end = first, first + count
+    while tau < end:
+        stop, j = duty_stretch(tau, end, sub, land)
+        robot_tick(c, z, mem[M_DUTIES + j], voc, (stop - tau) * tick)
+        tau = stop
+
+
+@compiled
+def duty_stretch(tau: int, end: int, sub: int, land: int) -> tuple[int, int]:
+    """The stretch of ticks from ``tau`` (ticks after the last sample's read) on one duty: (its end, before
+    ``end``; the duty's place in mem[M_DUTIES:]).  The duty written j samples before the last one lands ``land -
+    j sub`` ticks after that read (a link delay of ``land`` ticks).  Its ends are those points whatever the
+    start: a walk from any of them is the tail of the walk from 0."""
+    j = max(0, -((tau - land) // sub))                 # the newest duty landed by tick tau
+    stop = end if j == 0 else min(end, land - (j - 1) * sub)
+    return stop, min(j, DUTY_DEPTH - 1)
+
+
+@compiled
+def law_predicted(Z: Matrix, B: Vector, mem: Vector, g: Vector, T: float, n: int) -> None:
+    """After the hypotheses moved over the period: their biases of the host's phi and rate a sample on."""
+    for j in range(n):
+        B[j], mem[M_RATE + j] = predict_bias(Z[j], B[j], mem[M_RATE + j], g[G_BIAS_DECAY], T)
+
+
+@compiled
+def law_correct(K: Vector, T: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector, C: Matrix, Z: Matrix,
+                B: Vector, L: Vector, mem: Vector, history: Vector, phi: float, phi_dot: float, theta: float,
+                n: int, theta_ref: float, theta_dot_ref: float, u_ff: float, phi_ref: float,
+                phi_dot_ref: float) -> tuple[int, float]:
+    """Every hypothesis corrected by this sample's reading and weighed, the search moved, the linear law on the
+    best estimate (driving: on its deviation from the wheels' reference); row H of Z gets the winner's state,
+    for ``advance_on_duties`` to move on to when this sample's command lands (``land`` ticks, from ``sub``).
+    Returns (the winner, the linear law's volts)."""
     mem[M_STARTED] = 1.0
     mem[M_AHEAD] = 0.0
     tacho = theta - phi                                  # the host's theta is tacho + phi
@@ -324,15 +349,27 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
         s += K[5 + j] * (history[j] - u_ff)
     u = u_ff - s
     mem[M_XI] += T * (z[THETA] - theta_ref)
-    ahead[:] = z
-    if land > 0:                                         # to when this sample's command lands
-        _advance_on_duties(C[winner], ahead, mem, voc, tick, sub, land, sub, land)
+    Z[C.shape[0], :] = z
+    return winner, u
+
+
+@compiled
+def law_output(T: float, limit: float, g: Vector, C: Matrix, Z: Matrix, mem: Vector, history: Vector,
+               battery_mv: float, land: int, winner: int, u: float, u_ff: float,
+               phi_ref: float) -> tuple[float, float]:
+    """The last phase, once row H of Z is the winner's state when this sample's command lands: the voltage
+    through the gearbox (far from upright the linear law's own), the duty it makes, the law's history.
+    Returns (applied, unlimited) volts."""
+    ahead = Z[C.shape[0]]
+    voc = mem[M_VOC]
+    v_max = max_motor_voltage(battery_mv if math.isfinite(battery_mv) else voc)
+    if land > 0:
         mem[M_AHEAD], mem[M_AHEAD_VOC], mem[M_AHEAD_DUTY] = winner + 1.0, voc, mem[M_DUTIES]
     volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH],
                                             u_ff)
-    if abs(z[PHI] - phi_ref) > g[G_GUARD]:       # far from upright: the linear law's own voltage (the compensator
-        volts = u                                # is for quiet near upright; out there it is what throws a robot)
-    applied = saturate(volts, limit)
+    if abs(Z[winner, PHI] - phi_ref) > g[G_GUARD]:  # far from upright: the linear law's own voltage (the
+        volts = u                                # compensator is for quiet near upright; out there it is what
+    applied = saturate(volts, limit)             # throws a robot)
     for j in range(DUTY_DEPTH - 1, 0, -1):
         mem[M_DUTIES + j] = mem[M_DUTIES + j - 1]
     mem[M_DUTIES] = power_for_volts(applied, v_max) / 100.0
@@ -341,3 +378,28 @@ def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, 
     history[0] = saturate(u, limit)
     return applied, volts
 
+
+@compiled
+def quiet_balance_law(K: Vector, T: float, limit: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector,
+                      C: Matrix, Z: Matrix, B: Vector, L: Vector, mem: Vector, history: Vector, phi: float,
+                      phi_dot: float, theta: float, battery_mv: float, tick: float,
+                      land: int, theta_ref: float = 0.0, theta_dot_ref: float = 0.0,
+                      u_ff: float = 0.0, phi_ref: float = 0.0, phi_dot_ref: float = 0.0) -> tuple[float, float]:
+    """One sample: predict every hypothesis with the duties that were on the motors (the last one landed
+    ``land`` ticks into the period), correct it, weigh it, move the search; the linear law on the best
+    estimate (driving: on its deviation from the wheels' reference, as sim/control/laws.py's balance_law); the voltage
+    through the gearbox.  Returns (applied, unlimited) volts.  Its phases one after the other, each
+    hypothesis moved by robot_tick; sim/kernels/balance_lanes.py runs the same phases with a block's
+    hypotheses moved together on its lanes."""
+    sub = max(1, int(round(T / tick)))
+    n, reuse, voc = law_predict_start(C, Z, mem, battery_mv, T, tick, land)
+    if law_started(mem):                                 # from the last read to this one
+        for j in range(n):
+            first = land if j == reuse else 0
+            advance_on_duties(C[j], Z[j], mem, voc, tick, sub, land, first, sub - first)
+        law_predicted(Z, B, mem, g, T, n)
+    winner, u = law_correct(K, T, g, Mc, Mg, base, C, Z, B, L, mem, history, phi, phi_dot, theta, n, theta_ref,
+                            theta_dot_ref, u_ff, phi_ref, phi_dot_ref)
+    if land > 0:                                         # to when this sample's command lands
+        advance_on_duties(C[winner], Z[C.shape[0]], mem, voc, tick, sub, land, sub, land)
+    return law_output(T, limit, g, C, Z, mem, history, battery_mv, land, winner, u, u_ff, phi_ref)
