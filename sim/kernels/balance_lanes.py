@@ -12,9 +12,9 @@ fell inside the tick, and hands those lanes (about 5 % of lane-ticks on the robu
 itself, from their unchanged state.  With the gearbox part, its law's phases (sim/control/balance/hybrid.py) run
 lane by lane too, but its hypotheses move on lanes between them (``gearbox_samples``): the block's banks, up to
 5 W drivetrain states, through the same ``tick_lanes`` over each stretch of a duty (a stretch is several ticks,
-so more of them hold an event: about a third go to ``robot_tick``).  Every formula of the tick is drivetrain.py's own (its ``_sc`` forms, inlined
-into these loops), and the sines are the same functions, so the two kernels agree bit for bit by construction
-(tests/test_batch_lanes.py checks it; benchmarks/bench_robustness.py on 1,000 x 30 s).
+so more of them hold an event: about a third go to ``robot_tick``).  Every formula of the tick is drivetrain.py's
+own (its ``_sc`` forms, inlined into these loops), and the sines are the same functions, so the two kernels agree
+bit for bit by construction (tests/test_batch_lanes.py checks it; benchmarks/bench_robustness.py on 1,000 x 30 s).
 """
 from __future__ import annotations
 

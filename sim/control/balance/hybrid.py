@@ -367,9 +367,11 @@ def law_output(T: float, limit: float, g: Vector, C: Matrix, Z: Matrix, mem: Vec
         mem[M_AHEAD], mem[M_AHEAD_VOC], mem[M_AHEAD_DUTY] = winner + 1.0, voc, mem[M_DUTIES]
     volts, mem[M_FLANK] = compensated_volts(C[winner], ahead, u, mem[M_FLANK], T, g[G_CATCH_UP], g[G_SWITCH],
                                             u_ff)
-    if abs(Z[winner, PHI] - phi_ref) > g[G_GUARD]:  # far from upright: the linear law's own voltage (the
-        volts = u                                # compensator is for quiet near upright; out there it is what
-    applied = saturate(volts, limit)             # throws a robot)
+    # far from upright: the linear law's own voltage (the compensator is for quiet near upright; out there it is
+    # what throws a robot)
+    if abs(Z[winner, PHI] - phi_ref) > g[G_GUARD]:
+        volts = u
+    applied = saturate(volts, limit)
     for j in range(DUTY_DEPTH - 1, 0, -1):
         mem[M_DUTIES + j] = mem[M_DUTIES + j - 1]
     mem[M_DUTIES] = power_for_volts(applied, v_max) / 100.0
