@@ -264,20 +264,20 @@ def tick_lanes(robot: Matrix, idx: np.ndarray, PT: Matrix, XT: Matrix, duty: Vec
 
 
 @compiled
-def bank_buffers(cap: int) -> tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
-                                   np.ndarray, np.ndarray]:
-    """Room for ``cap`` jobs (rounded up to whole vector registers): the constants by rows and by columns, the
-    states, duties, emfs, which job moves, the terminal voltages, tick_lanes' scratch, its scalar state, the
-    jobs' row numbers (tick_lanes' idx) and the jobs themselves (4 x cap)."""
+def bank_buffers(cap: int) -> tuple[Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector, np.ndarray,
+                                   np.ndarray]:
+    """Room for ``cap`` jobs (rounded up to whole vector registers): the constants by columns, the states,
+    duties, emfs, which job moves, the terminal voltages, tick_lanes' scratch, its scalar state, each job's row
+    of the block's constants as rows (tick_lanes' idx) and the jobs themselves (4 x cap)."""
     cap = block_width(cap, cap)
-    return (np.zeros(cap * N_CONSTANTS), np.zeros(N_CONSTANTS * cap), np.zeros(N_STATE * cap), np.zeros(cap),
-            np.zeros(cap), np.zeros(cap, dtype=np.bool_), np.zeros(cap), np.zeros(N_SCRATCH * cap),
-            np.zeros(N_STATE), np.arange(cap), np.zeros((4, cap), dtype=np.int64))
+    return (np.zeros(N_CONSTANTS * cap), np.zeros(N_STATE * cap), np.zeros(cap), np.zeros(cap),
+            np.zeros(cap, dtype=np.bool_), np.zeros(cap), np.zeros(N_SCRATCH * cap), np.zeros(N_STATE),
+            np.zeros(cap, dtype=np.int64), np.zeros((4, cap), dtype=np.int64))
 
 
 @compiled
 def move_bank(m: int, end: int, C: np.ndarray, Z: np.ndarray, mem: Matrix, voc_of: Vector, tick: float, sub: int,
-              land: int, buffers: tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
+              land: int, buffers: tuple[Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
                                         np.ndarray, np.ndarray]) -> None:
     """The first m jobs of ``buffers`` moved to tick ``end`` on their robot's duties, stretch by stretch
     (hybrid.py ``advance_on_duties``: each stretch one robot_tick of its length, here tick_lanes on all the
@@ -285,9 +285,9 @@ def move_bank(m: int, end: int, C: np.ndarray, Z: np.ndarray, mem: Matrix, voc_o
     same points whatever the start: hybrid.py ``duty_stretch``)."""
     if m == 0:
         return
-    cr_buf, pt_buf, xt_buf, duty_buf, voc_buf, alive_buf, term_buf, s_buf, x_one, idx_buf, jobs = buffers
+    pt_buf, xt_buf, duty_buf, voc_buf, alive_buf, term_buf, s_buf, x_one, idx_buf, jobs = buffers
     w = block_width(m, m)                                # whole registers: the pad repeats the last job, idle
-    CR = cr_buf[:w * N_CONSTANTS].reshape((w, N_CONSTANTS))
+    rows = C.reshape((C.shape[0] * C.shape[1], N_CONSTANTS))   # the scalar fallback's constants: C as it is
     PT = pt_buf[:N_CONSTANTS * w].reshape((N_CONSTANTS, w))
     XT = xt_buf[:N_STATE * w].reshape((N_STATE, w))
     S = s_buf[:N_SCRATCH * w].reshape((N_SCRATCH, w))
@@ -297,10 +297,9 @@ def move_bank(m: int, end: int, C: np.ndarray, Z: np.ndarray, mem: Matrix, voc_o
     for c in range(w):
         q = min(c, m - 1)
         j, i, ci = lane[q], row[q], crow[q]
+        idx[c] = j * C.shape[1] + ci
         for r in range(N_CONSTANTS):
-            v = C[j, ci, r]
-            CR[c, r] = v
-            PT[r, c] = v
+            PT[r, c] = C[j, ci, r]
         for r in range(N_STATE):
             XT[r, c] = Z[j, i, r]
         voc[c] = voc_of[j]
@@ -311,7 +310,7 @@ def move_bank(m: int, end: int, C: np.ndarray, Z: np.ndarray, mem: Matrix, voc_o
         for c in range(w):
             alive[c] = c < m and start[c] <= tau
             duty[c] = mem[lane[min(c, m - 1)], hybrid.M_DUTIES + dj]
-        tick_lanes(CR, idx, PT, XT, duty, voc, alive, (stop - tau) * tick, terminal, S, x_one)
+        tick_lanes(rows, idx, PT, XT, duty, voc, alive, (stop - tau) * tick, terminal, S, x_one)
         tau = stop
     for c in range(m):
         j, i = lane[c], row[c]
@@ -325,15 +324,15 @@ def gearbox_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks
                     tick: float, K: Vector, T: float, g: Vector, Mc: Matrix, Mg: Matrix, base: Vector, land: int,
                     C: np.ndarray, Z: np.ndarray, B: Matrix, L: Matrix, mem: Matrix, history: Matrix,
                     arrive_q: Matrix, power_q: Matrix, depth: np.ndarray, volts_seen: Matrix, laws: Matrix,
-                    buffers: tuple[Vector, Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector,
-                                   np.ndarray, np.ndarray]) -> None:
+                    buffers: tuple[Vector, Vector, Vector, Vector, np.ndarray, Vector, Vector, Vector, np.ndarray,
+                                   np.ndarray]) -> None:
     """sim/kernels/balance_host.py ``host_samples`` with the gearbox part, its law's phases (hybrid.py
     ``quiet_balance_law``) robot by robot, and the moves of the hypotheses between them on lanes: the block's
     whole banks over the period, then each winner to when its command lands.  laws (W, 7): each robot's reading
     (phi, phi_dot, theta), hypotheses running, winner, linear-law volts, the emf its law sees (mV)."""
     W = H.shape[0]
     sub = max(1, int(round(T / tick)))
-    jobs = buffers[10]
+    jobs = buffers[9]
     voc_of = laws[:, 6]
     m = 0
     for j in range(W):
