@@ -560,9 +560,12 @@ def test_the_live_view_shows_the_model_error_against_its_floor(browser, tmp_path
         pg.wait_for_function("document.getElementById('trust').dataset.ratio", timeout=10000)
         text = pg.text_content("#trust")
         assert "x its floor" in text and "exact model: 1x" in text, text
-        pg.wait_for_timeout(3000)
-        assert float(pg.get_attribute("#trust", "data-ratio")) >= 2.0
-        assert "warn" in pg.get_attribute("#trust", "class")
+        # the live figure (the 10th percentile of the recent windows) dips now and then even on a wrong model, so
+        # no one instant is the test: before the run's end the page must show it at 2x its floor or more, warned.
+        # Measured, 17 emulated runs of six random robots against Table 1: each one's lowest after 2 s 1.74-6.51,
+        # its summary 2.47-7.29 (a right model's stays <= 1.2: tests/test_model_trust.py)
+        pg.wait_for_function("Number(document.getElementById('trust').dataset.ratio) >= 2.0 && "
+                             "document.getElementById('trust').classList.contains('warn')", timeout=8000)
         OUTPUT.mkdir(exist_ok=True)
         pg.locator("#live").screenshot(path=str(OUTPUT / "dashboard-model-trust.png"))
         info = finished_run(s.url, run["id"])[0]
