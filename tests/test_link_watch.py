@@ -88,12 +88,15 @@ def test_the_idle_brick_is_kept_awake(emulated):
     assert len(keepalives) >= 3                          # a third of its sleep limit apart
 
 
+# a wall-clock run as long as it says: one ended early on deadline misses (four workers beside it) had sent one
+# keep-alive, and was no longer a run longer than the sleep timer
+@pytest.mark.realtime
 def test_a_run_longer_than_the_sleep_timer_keeps_the_brick_awake(emulated):
     _until(lambda: _ready(emulated), 10, "the brick was not found ready")
     run_id = emulated.post("/api/runs", json={"phi0_deg": 0.3, "duration": 4.5}).json()["id"]
     info = wait_ended(emulated.get, run_id, timeout=30)
     brick = emulated.bricks[-1]
-    assert info["end_reason"] in ("duration", "deadline_misses"), info        # not link_lost: it stayed awake
+    assert info["end_reason"] == "duration", info                       # not link_lost: it stayed awake
     assert brick.device.present()
     sent = [t for t in brick.device.log if t[:2] == bytes([0x80, 0x0D])]    # reply-less, after a motor command
     assert len(sent) >= 3

@@ -288,6 +288,9 @@ def test_a_disk_that_fills_mid_run_ends_the_file_not_the_run(client, monkeypatch
     assert client.get(f"/api/runs/{run_id}/csv").status_code == 200
 
 
+# a wall-clock run whose file must hold every sample up to the cut: a loop that overruns skips the slots it missed
+# (service/loop/scheduler.py), and with three workers beside it the file lacked k = 3
+@pytest.mark.realtime
 def test_a_run_whose_disk_stayed_full_downloads_as_a_readable_file(client, monkeypatch):
     """The disk fills mid-run and stays full, so the repair at the run's end fails too: the download is still
     a readable MCAP of what was recorded up to the failure (repaired in memory), and the CSV answers; once

@@ -294,6 +294,9 @@ def test_token_required_beyond_loopback_on_every_route_and_the_websocket(tmp_pat
             assert json.loads(ws.receive_text())["type"] == "status"
 
 
+# a wall-clock run: every sample on the fast socket (an overrun skips the slots it missed: k = 7 was missing with
+# three workers beside it) and the slow one's rate in wall-clock time
+@pytest.mark.realtime
 def test_websocket_streams_samples_events_and_respects_rate(client):
     with client.websocket_connect("/ws/telemetry") as fast, client.websocket_connect("/ws/telemetry?rate=2") as slow:
         assert json.loads(fast.receive_text())["type"] == "status"
@@ -345,6 +348,9 @@ def test_restart_rebuilds_the_run_list_and_repairs_crashed_files(tmp_path):
             assert make_reader(f).get_summary() is not None      # complete and indexed now
 
 
+# wall-clock runs on the emulated robot: the second ends on its duration only if the loop keeps its deadlines
+# (with four workers beside it, it ended on deadline misses)
+@pytest.mark.realtime
 def test_emulated_unplug_ends_the_run_with_its_reason(client):
     assert client.put("/api/plant", json={"kind": "emulated"}).status_code == 200
     assert client.get("/api/controller").json()["kind"] == "balance"         # the emulated robot's default
