@@ -358,10 +358,10 @@ def gearbox_samples(H: Matrix, alive: np.ndarray, idx: np.ndarray, k: int, ticks
         winner, laws[j, 5] = hybrid.law_correct(K, T, g, Mc, Mg, base, C[j], Z[j], B[j], L[j], mem[j], history[j],
                                                 laws[j, 0], laws[j, 1], laws[j, 2], n, 0.0, 0.0, 0.0, 0.0, 0.0)
         laws[j, 4] = winner
-        jobs[_J_LANE, m], jobs[_J_ROW, m], jobs[_J_CROW, m], jobs[_J_START, m] = j, ahead, winner, sub
-        m += 1
-    if land > 0:                                         # each winner to when this sample's command lands
-        move_bank(m, sub + land, C, Z, mem, voc_of, tick, sub, land, buffers)
+        if land > 0:                                     # the look-ahead: only a command that lands later needs it
+            jobs[_J_LANE, m], jobs[_J_ROW, m], jobs[_J_CROW, m], jobs[_J_START, m] = j, ahead, winner, sub
+            m += 1
+    move_bank(m, sub + land, C, Z, mem, voc_of, tick, sub, land, buffers)   # each winner to when its command lands
     for j in range(W):
         if not alive[j]:
             continue
