@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import subprocess
 import time
 from pathlib import Path
@@ -163,16 +164,20 @@ def test_foxglove_s_own_client_library_subscribes_and_receives_every_sample(live
     server, client = live
     script = Path(__file__).resolve().parent / "js" / "foxglove_subscribe.mjs"
     url = f"ws://127.0.0.1:{client.url.rsplit(':', 1)[1]}"
-    node = subprocess.Popen(["node", str(script), url, "/pendulum/state", "4"], stdout=subprocess.PIPE, text=True)
-    time.sleep(1.0)                                     # connected and subscribed before the run starts
+    node = subprocess.Popen(["node", str(script), url, "/pendulum/state", "60"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    # subscribed before the run starts: the script says so once the server has answered after its subscription
+    # (a fixed sleep here missed the first samples when node started slowly beside the CPU-bound tests)
+    assert select.select([node.stdout], [], [], 60)[0], "Foxglove's client library never subscribed"
+    assert node.stdout.readline().strip() == "ready"
     run_id = httpx.post(server.url + "/api/runs", json={"duration": 2}).json()["id"]
-    out = json.loads(node.communicate(timeout=30)[0])
     info, data = finished_run(server.url, run_id)
-    assert out["protocol"] == "foxglove.sdk.v1" and out["errors"] == []
-    assert out["channel"] == {"topic": "/pendulum/state", "encoding": "json", "schemaName": "pendulum.State"}
     # every sample the run recorded, in order: against the file, not range(samples), since a tick the loop
     # could not keep (a loaded CI machine: sample 18 once) is skipped and counted, never recorded
     recorded = [m["k"] for m in mcap_topic(data, "/pendulum/state")]
+    out = json.loads(node.communicate(f"{recorded[-1]}\n", timeout=90)[0])
+    assert out["protocol"] == "foxglove.sdk.v1" and out["errors"] == []
+    assert out["channel"] == {"topic": "/pendulum/state", "encoding": "json", "schemaName": "pendulum.State"}
     assert len(recorded) == info["samples"] and out["ks"] == recorded
 
 

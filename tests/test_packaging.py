@@ -89,8 +89,11 @@ def test_installed_wheel_serves_a_working_dashboard(wheel, tmp_path, browser):
                               env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.time() + 60
-        while time.time() < deadline:
+        # the wheel's code sits at another path than the checkout's, so its first start compiles the loop into
+        # numba's cache (~20 s alone, minutes beside the CPU-bound tests): the wait is for an answer or an exit,
+        # and how quickly it answers is a figure for the README (measured on an empty cache), not this test's
+        deadline = time.time() + 600
+        while time.time() < deadline and server.poll() is None:
             try:
                 if httpx.get(url + "/api/status", timeout=1).status_code == 200:
                     break

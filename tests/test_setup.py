@@ -209,10 +209,16 @@ def test_an_emergency_stop_during_a_step_turns_the_motors_off_ends_the_step_and_
     _wait_step(c, "body_swing", ("waiting",))
     profile = c.get("/api/robot").json()
     c.post("/api/robot/setup/continue", json={})
-    device = core.plant.hardware.emulated
+    # the step opens the link on its own thread: until it has, there is no brick to push with yet
     deadline = time.monotonic() + 20
-    while not any(device.motor_duty(p) for p in range(3)) and time.monotonic() < deadline:   # the pushes
+    hardware = None
+    while time.monotonic() < deadline:                                                        # the pushes
+        hardware = core.plant.hardware
+        if hardware is not None and any(hardware.emulated.motor_duty(p) for p in range(3)):
+            break
         time.sleep(0.002)
+    assert hardware is not None, "the body swing step never opened the link"
+    device = hardware.emulated
     assert any(device.motor_duty(p) for p in range(3))
     t0 = time.monotonic()
     r = c.post("/api/estop")                                   # no body, no content type
