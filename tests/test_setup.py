@@ -177,7 +177,7 @@ def test_the_setup_walks_a_new_robot_from_wiring_to_its_body_with_every_instruct
         assert r.status_code == 200, r.text
         job = _wait_step(c, spec.name, ("passed", "failed"), timeout=90)
         step = next(s for s in job["steps"] if s["name"] == spec.name)
-        assert step["state"] == "passed", step
+        assert step["state"] == "passed", (step["name"], step.get("message"), step.get("found"))
     # the last skip is taken by the job's thread, as every continue and skip is: the job ends just after it
     job = _wait_step(c, STEPS[-1].name, (), timeout=10)
     assert job["state"] == "done" and job["robot_seconds"] < 300
