@@ -90,7 +90,7 @@ def test_installed_wheel_serves_a_working_dashboard(wheel, tmp_path, browser):
     url = f"http://127.0.0.1:{port}"
     try:
         # the wheel's code sits at another path than the checkout's, so its first start compiles the loop into
-        # numba's cache (~20 s alone, minutes beside the CPU-bound tests): the wait is for an answer or an exit,
+        # numba's cache (~20 s alone, past 60 s beside two busy loops): the wait is for an answer or an exit,
         # and how quickly it answers is a figure for the README (measured on an empty cache), not this test's
         deadline = time.time() + 600
         while time.time() < deadline and server.poll() is None:
