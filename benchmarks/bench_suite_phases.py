@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mcap.reader import make_reader
+from service.records.mcap_files import read_metadata
 
 PYTEST = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rfs"]
 PARALLEL = [*PYTEST, "-m", "not realtime", "-n", "2"]
@@ -45,8 +45,7 @@ def loop_timing(base: Path) -> dict[str, float]:
         if any(part.endswith("current") for part in path.parts):
             continue                                     # pytest's "current" links repeat the same runs
         try:
-            with path.open("rb") as f:
-                meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+            meta = read_metadata(path)
         except Exception:  # noqa: BLE001 - a file a test cut short on purpose is not a run to count
             continue
         summary = meta.get("summary")
