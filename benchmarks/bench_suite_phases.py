@@ -1,4 +1,4 @@
-"""Why `make test`'s realtime phase runs alone (issue 30; not part of the test suite, ~17 min).
+"""Why `make test`'s realtime phase runs alone (issue 30; not part of the test suite, ~20 min).
 
 Runs the suite's two phases as `make test` runs them (the parallel phase, then the realtime phase alone) and then
 the other way: the realtime phase beside the parallel phase, the parallel phase at the idle scheduling class
