@@ -118,6 +118,18 @@ def require_duration_end(info: dict, stalls: MachineStalls) -> None:
     assert info["end_reason"] == "duration", (info, stalls.describe())
 
 
+def answers(url: str, proc: subprocess.Popen, timeout: float, headers: dict | None = None) -> bool:
+    """True once the service at ``url`` answers /api/status; False if ``proc`` exits first or ``timeout`` s pass."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            if httpx.get(url + "/api/status", timeout=1, headers=headers).status_code == 200:
+                return True
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    return False
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -141,15 +153,9 @@ class Server:
             stdout=self.log,
             stderr=subprocess.STDOUT,
             env={**os.environ, **(env or {})}, start_new_session=new_session)
-        deadline = time.time() + 30
         token = (env or {}).get("NXT_BALANCE_TOKEN")
-        ready = {"authorization": f"Bearer {token}"} if token else {}
-        while time.time() < deadline:
-            try:
-                if httpx.get(self.url + "/api/status", timeout=1, headers=ready).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        if answers(self.url, self.proc, 30, {"authorization": f"Bearer {token}"} if token else None):
+            return
         self.stop()
         raise RuntimeError("server did not start: " + (runs_dir.parent / f"server-{self.port}.log").read_text())
 

@@ -10,14 +10,12 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-import time
 import zipfile
 from pathlib import Path
 
-import httpx
 import pytest
 
-from tests.helpers import ROOT, free_port
+from tests.helpers import ROOT, answers, free_port
 
 pytestmark = pytest.mark.slow
 
@@ -92,14 +90,7 @@ def test_installed_wheel_serves_a_working_dashboard(wheel, tmp_path, browser):
         # the wheel's code sits at another path than the checkout's, so its first start compiles the loop into
         # numba's cache (~20 s alone, past 60 s beside two busy loops): the wait is for an answer or an exit,
         # and how quickly it answers is a figure for the README (measured on an empty cache), not this test's
-        deadline = time.time() + 600
-        while time.time() < deadline and server.poll() is None:
-            try:
-                if httpx.get(url + "/api/status", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.2)
-        else:
+        if not answers(url, server, 600):
             pytest.fail("the installed service did not start: " + (tmp_path / "server.log").read_text())
         page = browser.new_page()
         errors = []
