@@ -1,13 +1,15 @@
-"""Why `make test`'s realtime phase runs alone (issue 30; not part of the test suite, ~20 min).
+"""Why `make test`'s realtime phase runs alone (issue 30; not part of the test suite, ~24 min).
 
 Runs the suite's two phases as `make test` runs them (the parallel phase, then the realtime phase alone) and then
-the other way: the realtime phase beside the parallel phase, the parallel phase at the idle scheduling class
-(SCHED_IDLE: it gets a core only when nothing else wants it).  Prints each phase's wall time and outcome, and the
+two other ways: the realtime phase beside the parallel phase, the parallel phase at the idle scheduling class
+(SCHED_IDLE: it gets a core only when nothing else wants it), and the realtime phase alone on two workers (its
+tests two at a time).  Prints each phase's wall time and outcome, and the
 loop timing of every wall-clock run the realtime tests recorded (read back from their MCAP files: ticks, missed
 deadlines, the worst lateness).  Measured 2026-12-24: alone 1 missed of 13,573 ticks, lateness at most 2.8 ms;
-beside, 158 of 13,115, at most 95 ms, and two tests failed (runs ended on deadline misses).
+beside, 158 of 13,115, at most 95 ms, and two tests failed (runs ended on deadline misses); two at a time,
+4 and 5 tests failed in two runs (19:29, 19:38; the second: 48 of 10,872 ticks missed, lateness up to 74 ms).
 
-Run (from the project root): .venv/bin/python -m benchmarks.bench_suite_phases [--only alone|beside]
+Run (from the project root): .venv/bin/python -m benchmarks.bench_suite_phases [--only alone|beside|paired]
 """
 from __future__ import annotations
 
@@ -86,14 +88,28 @@ def beside() -> None:
           f"parallel {t2 - t0:.0f} s ({_outcome(out)}); the realtime runs' loops: {timing}")
 
 
+def paired() -> None:
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as base:
+        rt = subprocess.run([*REALTIME, "-n", "2", f"--basetemp={base}/t"], capture_output=True, text=True)
+        t1 = time.perf_counter()
+        timing = loop_timing(Path(base))
+    print(f"the realtime phase on two workers: {t1 - t0:.0f} s ({_outcome(rt.stdout)}); the runs' loops: {timing}")
+    failed = re.findall(r"^FAILED (\S+)", rt.stdout, re.M)
+    if failed:
+        print("  failed: " + ", ".join(failed))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=("alone", "beside"))
+    ap.add_argument("--only", choices=("alone", "beside", "paired"))
     args = ap.parse_args()
     if args.only in (None, "alone"):
         alone()
     if args.only in (None, "beside"):
         beside()
+    if args.only in (None, "paired"):
+        paired()
 
 
 if __name__ == "__main__":
