@@ -161,15 +161,9 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     os.setsid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGHUP, signal.SIG_IGN)      # (its terminal, which it no longer has, hung up before)
-    # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
-    # priority (every thread inherits it), so that a busy service cannot delay its replies (under the
-    # issue-18 load, before this and the collector fix below: 17 missed deadlines in 60 s at T0 = 10 ms and
-    # a run ended by the deadline guard; the two fixes were not measured apart)
+    from .emulated import LocalBrick
     from .lifetime import exit_when_orphaned
     from .realtime import raise_priority
-    raise_priority()
-
-    from .emulated import LocalBrick
     warm_up()                         # the robot's compiled code loaded before the first telegram, not during it
     brick = LocalBrick(robot)
     listener = Listener(address, family="AF_UNIX", authkey=authkey)
@@ -182,6 +176,14 @@ def _serve(address: str, authkey: bytes, robot: RobotProfile, ready: Any, servic
     gc.collect()
     gc.freeze()
     gc.disable()
+    # a real brick has a processor of its own; on the service's machine the emulated one runs at the loop's
+    # priority (the threads that serve its connections, started after this, inherit it), so that a busy
+    # service cannot delay its replies (under the issue-18 load, before this and the collector fix above: 17
+    # missed deadlines in 60 s at T0 = 10 ms and a run ended by the deadline guard; the two fixes were not
+    # measured apart).  Only now, after the start-up's imports, warm-up and collection (1.3-1.7 s of CPU): at
+    # SCHED_FIFO those held a core from every other thread of the machine, and other real-time threads (the
+    # loop's) queued behind them for ~100 ms at a run's start
+    raise_priority()
     ready.set()
 
     def serve_one(conn: Connection) -> None:

@@ -278,12 +278,14 @@ def _finish_orphaned_file(path: Path, end: LoopEnd) -> None:
 def main(conn: Any, ring_name: str, heartbeat_timeout: float) -> None:
     """The loop process's entry point (service/loop/process.py starts it)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C reaches the service, which stops the run in order
-    # every thread of this process at the loop's priority (threads inherit it): a normal-priority thread
-    # (the watchdog, the sender) preempted by the busy service while it holds the interpreter lock would
-    # hold up the loop thread behind it (measured: 7 missed deadlines in 60 s at T0 = 2 ms under load)
-    raise_priority()
     from sim.studies.warmup import warm_up
     warm_up()                                         # compiled code loaded before the first tick
+    # every thread of this process at the loop's priority (the threads started after this inherit it): a
+    # normal-priority thread (the watchdog, the sender) preempted by the busy service while it holds the
+    # interpreter lock would hold up the loop thread behind it (measured: 7 missed deadlines in 60 s at T0 =
+    # 2 ms under load).  After the warm-up, not before: at SCHED_FIFO its 0.6-0.7 s of CPU held a core from
+    # every other thread of the machine
+    raise_priority()
     ring = SampleRing.attach(ring_name)
     worker = LoopWorker(conn, ring, heartbeat_timeout)
     for sig in (signal.SIGTERM, signal.SIGHUP):       # their default would end it with the motors as they were
