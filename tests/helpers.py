@@ -8,13 +8,16 @@ from __future__ import annotations
 import base64
 import io
 import json
+import math
 import os
 import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
+from typing import IO
 
 import httpx
 
@@ -58,52 +61,84 @@ def mcap_topic(data: bytes, topic: str) -> list[dict]:
     return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
 
 
+# MachineStalls' watcher, a process of its own: nothing but a 1 ms sleep at SCHED_FIFO and a line per late
+# wake-up (its perf_counter, CLOCK_MONOTONIC, is the test's); it exits when the test's process is gone
+WATCHER_PRIORITY = 50       # above the loop's and the emulated brick's 10 (service/hardware/realtime.py)
+_STALL_WATCHER = """
+import os, sys, time
+late_limit, priority, parent = float(sys.argv[1]), int(sys.argv[2]), os.getppid()
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+except (AttributeError, PermissionError, OSError):
+    pass
+print("watching", flush=True)
+n = 0
+while True:
+    t0 = time.perf_counter()
+    time.sleep(0.001)
+    late = time.perf_counter() - t0 - 0.001
+    if late > late_limit:
+        print(t0, late, flush=True)
+    n += 1
+    if n % 100 == 0 and os.getppid() != parent:
+        break
+"""
+
+
 class MachineStalls:
-    """What the machine itself did during a wall-clock test: a SCHED_FIFO thread that sleeps 1 ms and notes
-    every wake-up more than 5 ms late.  It runs no code of the project, so a stall it sees is the machine's:
+    """What the machine itself did during a wall-clock test: a process at SCHED_FIFO above our own real-time
+    threads that sleeps 1 ms and notes every wake-up more than 5 ms late.  It runs no code of the project and
+    none of ours can hold it back, so a stall it sees is the machine's:
     on these virtual machines the host takes a CPU away for milliseconds now and then, even with the CPUs
     kept out of halt (benchmarks/bench_idle_wakeup.py: up to 26 ms on an idle machine), and a CI host can
     do it for longer.  The loop's deadline guard then ends a run (100 ms of overruns), as it should on a
-    robot; a test that needs the run to reach its duration can tell that case from a fault of ours."""
+    robot; a test that needs the run to reach its duration can tell that case from a fault of ours.
+
+    It was a thread of the test's at the loop's priority, and saw two things of ours as the machine's: the
+    test's own work (a thread waits for the interpreter lock too: 10-30 ms every second or so while a test
+    polled a run over HTTP, none of them seen by a watcher beside it in a process of its own), and our
+    real-time threads' start-ups (~103 ms at an emulated service's start and first run, unseen at priority 50;
+    fixed in 4358176), on which tests/test_leaving.py skipped as if the machine had stalled."""
 
     LATE = 0.005            # s past the 1 ms sleep that counts as a stall
     PROVEN_WORST = 0.020    # s: one stall this long, or
     PROVEN_TOTAL = 0.050    # s of stalls in all, is the machine's doing, not ours
 
     def __init__(self) -> None:
-        import threading
         self.stalls: list[tuple[float, float]] = []         # (perf_counter at the sleep, s late)
-        self.wakeups = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._watch, name="machine-stalls", daemon=True)
+        self._proc: subprocess.Popen | None = None
+        self._reader: threading.Thread | None = None
 
-    def _watch(self) -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))     # as the loop's threads
-        except (AttributeError, PermissionError, OSError):
-            pass
-        while not self._stop.is_set():
-            t0 = time.perf_counter()
-            time.sleep(0.001)
-            late = time.perf_counter() - t0 - 0.001
-            self.wakeups += 1
-            if late > self.LATE:
-                self.stalls.append((t0, late))
+    def _read(self, out: IO[str]) -> None:
+        for line in out:
+            t0, late = line.split()
+            self.stalls.append((float(t0), float(late)))
 
     def __enter__(self) -> MachineStalls:
-        self._thread.start()
+        self._proc = subprocess.Popen([sys.executable, "-c", _STALL_WATCHER, repr(self.LATE),
+                                       str(WATCHER_PRIORITY)], stdout=subprocess.PIPE, text=True)
+        assert self._proc.stdout is not None
+        first = self._proc.stdout.readline()             # watching from here on
+        assert first.strip() == "watching", f"the stall watcher did not start: {first!r}"
+        self._reader = threading.Thread(target=self._read, args=(self._proc.stdout,), name="machine-stalls",
+                                        daemon=True)
+        self._reader.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
+        if self._proc is not None:
+            self._proc.terminate()
+            self._proc.wait(10)
+        if self._reader is not None:
+            self._reader.join(10)
 
-    def proven(self) -> bool:
-        lates = [late for _t, late in self.stalls]
+    def proven(self, since: float = -math.inf) -> bool:
+        """Stalls enough to be the machine's doing, among those from perf_counter ``since`` on."""
+        lates = [late for t, late in self.stalls if t >= since]
         return bool(lates) and (max(lates) >= self.PROVEN_WORST or sum(lates) >= self.PROVEN_TOTAL)
 
-    def describe(self) -> str:
-        lates = [late * 1e3 for _t, late in self.stalls]
+    def describe(self, since: float = -math.inf) -> str:
+        lates = [late * 1e3 for t, late in self.stalls if t >= since]
         return (f"{len(lates)} stalls of the machine, worst {max(lates):.0f} ms, {sum(lates):.0f} ms in all"
                 if lates else "no stall of the machine")
 

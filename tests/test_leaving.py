@@ -14,6 +14,7 @@ import select
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -34,14 +35,28 @@ def _brick(status: dict) -> RemoteBrick:
     return RemoteBrick(b["socket"], bytes.fromhex(Path(b["key_file"]).read_text()))
 
 
-def _running(url: str, run_id: str, stalls: MachineStalls) -> None:
-    """The run is still going when the signal is sent (else there is nothing to test: a run the deadline guard
-    ended while the machine itself stalled is skipped, saying so)."""
-    info = httpx.get(f"{url}/api/runs/{run_id}").json()
-    if info["status"] != "running":
-        if info.get("end_reason") == "deadline_misses" and stalls.proven():
-            pytest.skip(f"the machine stalled before the signal ({stalls.describe()})")
-        raise AssertionError(f"the run ended before the signal: {info}")
+TRIES = 3           # runs started at most for one that is still balancing when the signal is due
+
+
+def _balancing(url: str, stalls: MachineStalls, wait: Callable[[float], None] = time.sleep) -> tuple[str, dict]:
+    """A run started and still going 1 s later, when the signal is due (its id and the service's status then).
+
+    A run the deadline guard ended while the machine itself stalled (``stalls`` saw it, during that run) leaves
+    nothing to test, and is not a fault of ours: another run is started, up to TRIES, and then the test is skipped
+    saying so.  Any other end before the signal fails the test."""
+    for attempt in range(1, TRIES + 1):
+        started = time.perf_counter()
+        run_id = httpx.post(url + "/api/runs", json={"phi0_deg": 0.6}, timeout=30).json()["id"]
+        wait(1.0)
+        status = httpx.get(url + "/api/status").json()
+        info = httpx.get(f"{url}/api/runs/{run_id}").json()
+        if info["status"] == "running":
+            return run_id, status
+        if not (info.get("end_reason") == "deadline_misses" and stalls.proven(since=started)):
+            raise AssertionError(f"the run ended before the signal: {info}")
+        print(f"run {attempt} ended by the deadline guard while the machine stalled "
+              f"({stalls.describe(since=started)}): another run")
+    pytest.skip(f"the machine stalled in each of {TRIES} runs before the signal ({stalls.describe()})")
 
 
 def _driven(brick: RemoteBrick, within: float = 1.0) -> list[float]:
@@ -72,11 +87,8 @@ def test_a_signal_to_the_service_or_its_group_turns_the_motors_off_and_ends_the_
     server = Server(runs, plant="emulated", new_session=True)
     try:
         with MachineStalls() as stalls:
-            run_id = httpx.post(server.url + "/api/runs", json={"phi0_deg": 0.6}, timeout=30).json()["id"]
-            time.sleep(1.0)
-            status = httpx.get(server.url + "/api/status").json()
+            run_id, status = _balancing(server.url, stalls)
             brick, loop_pid = _brick(status), status["loop"]["pid"]
-            _running(server.url, run_id, stalls)
             before = _driven(brick)
             if target == "group":
                 os.killpg(server.proc.pid, sig)
@@ -141,14 +153,14 @@ def test_closing_the_terminal_mid_run_turns_the_motors_off_within_100_ms(tmp_pat
             except httpx.HTTPError:
                 pass
             assert time.monotonic() < deadline, "the service did not start: " + seen.decode(errors="replace")
-        with MachineStalls() as stalls:
-            run_id = httpx.post(url + "/api/runs", json={"phi0_deg": 0.6}, timeout=30).json()["id"]
-            end = time.monotonic() + 1.0
+        def reading_the_terminal(seconds: float) -> None:
+            end = time.monotonic() + seconds
             while time.monotonic() < end:
                 read_terminal(0.05)          # (a terminal nobody reads would block the service's log lines)
-            status = httpx.get(url + "/api/status").json()
+
+        with MachineStalls() as stalls:
+            run_id, status = _balancing(url, stalls, wait=reading_the_terminal)
             brick, loop_pid = _brick(status), status["loop"]["pid"]
-            _running(url, run_id, stalls)
             before = _driven(brick)
             os.close(terminal)               # the window closed, the SSH session lost
             terminal = -1
