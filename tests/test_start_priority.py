@@ -39,7 +39,8 @@ def _fifo_allowed() -> None:
 def _watch_start(pid_of, starting: threading.Thread) -> tuple[list[int], float | None, float]:
     """While ``starting`` runs (it returns once the process is ready), the policy of the process's main thread
     every millisecond; returns the policies seen, the CPU at the first SCHED_FIFO sample (None if never), and
-    the CPU once ready."""
+    the CPU once ready.  (Before the switch the policy is the one it inherited: SCHED_OTHER, or SCHED_IDLE
+    under a suite run at the idle class, benchmarks/bench_suite_phases.py.)"""
     policies: list[int] = []
     cpu_at_fifo: float | None = None
     pid = None
@@ -82,7 +83,7 @@ def test_the_emulated_brick_starts_at_normal_priority_and_serves_at_the_loops():
         for host in made:
             host.close()
     print(f"the brick: {cpu_at_fifo} s of CPU before SCHED_FIFO, {cpu_ready} s once ready")
-    assert os.SCHED_OTHER in policies, "the start-up was never seen at normal priority"
+    assert policies[0] != os.SCHED_FIFO, "the start-up was never seen below the loop's priority"
     assert cpu_at_fifo is not None, f"the brick never took the loop's priority ({set(policies)})"
     assert cpu_ready - cpu_at_fifo <= FIFO_CPU_BEFORE_READY, (cpu_at_fifo, cpu_ready)
     assert cpu_ready >= 0.2                              # there was a start-up to keep off the real-time slot
@@ -99,6 +100,6 @@ def test_the_loop_process_warms_up_at_normal_priority_and_serves_at_the_loops():
     finally:
         loop.close()
     print(f"the loop's process: {cpu_at_fifo} s of CPU before SCHED_FIFO, {cpu_ready} s at its first answer")
-    assert os.SCHED_OTHER in policies, "the warm-up was never seen at normal priority"
+    assert policies[0] != os.SCHED_FIFO, "the warm-up was never seen below the loop's priority"
     assert cpu_at_fifo is not None, f"the loop's process never took the loop's priority ({set(policies)})"
     assert cpu_ready - cpu_at_fifo <= FIFO_CPU_BEFORE_READY, (cpu_at_fifo, cpu_ready)
