@@ -35,8 +35,11 @@ def _idle() -> None:
 
 
 def _outcome(text: str) -> str:
+    """pytest's last line, and the tests that failed."""
     found = re.findall(r"^(?:=+ )?(\d+ (?:passed|failed).*?) in [\d.]+s", text, re.M)
-    return found[-1] if found else "no summary (see the output)"
+    failed = re.findall(r"^FAILED (\S+)", text, re.M)
+    summary = found[-1] if found else "no summary (see the output)"
+    return summary + (f"; failed: {', '.join(failed)}" if failed else "")
 
 
 def loop_timing(base: Path) -> dict[str, float]:
@@ -95,9 +98,6 @@ def paired() -> None:
         t1 = time.perf_counter()
         timing = loop_timing(Path(base))
     print(f"the realtime phase on two workers: {t1 - t0:.0f} s ({_outcome(rt.stdout)}); the runs' loops: {timing}")
-    failed = re.findall(r"^FAILED (\S+)", rt.stdout, re.M)
-    if failed:
-        print("  failed: " + ", ".join(failed))
 
 
 def main() -> None:
