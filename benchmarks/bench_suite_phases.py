@@ -8,6 +8,9 @@ loop timing of every wall-clock run the realtime tests recorded (read back from 
 deadlines, the worst lateness).  Measured 2026-12-24: alone 1 missed of 13,573 ticks, lateness at most 2.8 ms;
 beside, 158 of 13,115, at most 95 ms, and two tests failed (runs ended on deadline misses); two at a time,
 4 and 5 tests failed in two runs (19:29, 19:38; the second: 48 of 10,872 ticks missed, lateness up to 74 ms).
+Then the emulated brick's and the loop's processes stopped running their start-ups at SCHED_FIFO (4358176):
+beside, 36 of 13,840 missed, at most 10.9 ms, 2 tests failed (20:13); two at a time, 1 and 2 failed (29 of
+14,071 missed, 15.1 ms; 19 of 13,285, 12.8 ms).  Still not a way to run them.
 
 Run (from the project root): .venv/bin/python -m benchmarks.bench_suite_phases [--only alone|beside|paired]
 """
