@@ -23,7 +23,7 @@ import pytest
 from service.hardware.brick_process import RemoteBrick
 from service.hardware.lifetime import process_alive
 from service.records.mcap_files import is_complete, read_metadata
-from tests.helpers import ROOT, MachineStalls, Server, free_port
+from tests.helpers import ROOT, MachineStalls, Server, free_port, wait_ended
 
 pytestmark = pytest.mark.slow
 
@@ -52,6 +52,7 @@ def _balancing(url: str, stalls: MachineStalls, wait: Callable[[float], None] = 
         info = httpx.get(f"{url}/api/runs/{run_id}").json()
         if info["status"] == "running":
             return run_id, status
+        info = wait_ended(lambda path: httpx.get(url + path), run_id)     # its end known, the next run allowed
         if not (info.get("end_reason") == "deadline_misses" and stalls.proven(since=started)):
             raise AssertionError(f"the run ended before the signal: {info}")
         print(f"run {attempt} ended by the deadline guard while the machine stalled "
