@@ -72,8 +72,13 @@ def test_the_emulated_brick_starts_at_normal_priority_and_serves_at_the_loops():
     made: list[BrickHost] = []
     starting = threading.Thread(target=lambda: made.append(BrickHost(RobotProfile())))
 
+    def bricks() -> set[int]:
+        return {p.pid for p in mp.active_children() if p.name == "nxt-balance-brick" and p.pid is not None}
+
+    earlier = bricks()                                   # another test's brick, if one is still this worker's
+
     def brick_pid() -> int | None:
-        return next((p.pid for p in mp.active_children() if p.name == "nxt-balance-brick"), None)
+        return next(iter(bricks() - earlier), None)
 
     starting.start()
     try:
