@@ -20,7 +20,6 @@ import argparse
 import asyncio
 import io
 import json
-import os
 import tempfile
 import threading
 import time
@@ -33,14 +32,9 @@ import websockets
 from mcap.reader import make_reader
 
 from tests.foxglove_client import FoxgloveClient
-from tests.helpers import Server, free_port
+from tests.helpers import Server, cpu_seconds, free_port
 
 T0 = 0.01
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 async def clients_reading(url: str, n: int, stop: asyncio.Event, counts: list[int],

@@ -61,6 +61,26 @@ def mcap_topic(data: bytes, topic: str) -> list[dict]:
     return [json.loads(m.data) for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages(topics=[topic])]
 
 
+def cpu_seconds(pid: int) -> float:
+    """s of CPU a process's threads have used so far (/proc/PID/stat: utime + stime, in clock ticks)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def require_realtime_priority() -> None:
+    """Skip the calling test where a thread cannot get SCHED_FIFO (not root, no CAP_SYS_NICE): asked of a
+    thread of its own, so the test's thread keeps its priority."""
+    import pytest
+
+    from service.hardware.realtime import raise_priority
+    got: list[str] = []
+    probe = threading.Thread(target=lambda: got.append(raise_priority()))
+    probe.start()
+    probe.join()
+    if not got[0].startswith("SCHED_FIFO"):
+        pytest.skip(f"no real-time priority here ({got[0]})")
+
+
 # MachineStalls' watcher, a process of its own: nothing but a 1 ms sleep at SCHED_FIFO and a line per late
 # wake-up (its perf_counter, CLOCK_MONOTONIC, is the test's); it exits when the test's process is gone
 WATCHER_PRIORITY = 50       # above the loop's and the emulated brick's 10 (service/hardware/realtime.py)

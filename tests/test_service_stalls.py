@@ -17,9 +17,7 @@ import sys
 import threading
 import time
 
-import pytest
-
-from tests.helpers import ROOT
+from tests.helpers import ROOT, require_realtime_priority
 
 PROBE = r'''
 import gc, math, tempfile, time
@@ -68,13 +66,8 @@ def test_the_service_freezes_its_start_up_heap_and_collects_only_before_a_wall_c
 
 
 def test_the_heartbeat_runs_at_the_loops_priority_where_the_system_allows_it():
-    from service.hardware.realtime import raise_priority
     from service.loop.process import LoopProcess
-    probe = threading.Thread(target=lambda: setattr(probe, "got", raise_priority()))
-    probe.start()
-    probe.join()
-    if not probe.got.startswith("SCHED_FIFO"):
-        pytest.skip(f"no real-time priority here ({probe.got})")
+    require_realtime_priority()
     loop = LoopProcess()
     try:
         beat = next(t for t in threading.enumerate() if t.name == "loop-heartbeat")

@@ -15,25 +15,9 @@ import os
 import threading
 import time
 
-import pytest
+from tests.helpers import cpu_seconds, require_realtime_priority
 
-TICK = os.sysconf("SC_CLK_TCK")
 FIFO_CPU_BEFORE_READY = 0.06     # s: a few scheduler ticks of CPU (/proc counts in 10 ms), not a warm-up
-
-
-def _cpu(pid: int) -> float:
-    """s of CPU the process's threads used so far (/proc/PID/stat utime + stime)."""
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
-
-
-def _fifo_allowed() -> None:
-    from service.hardware.realtime import raise_priority
-    probe = threading.Thread(target=lambda: setattr(probe, "got", raise_priority()))
-    probe.start()
-    probe.join()
-    if not probe.got.startswith("SCHED_FIFO"):
-        pytest.skip(f"no real-time priority here ({probe.got})")
 
 
 def _watch_start(pid_of, starting: threading.Thread) -> tuple[list[int], float | None, float]:
@@ -50,7 +34,7 @@ def _watch_start(pid_of, starting: threading.Thread) -> tuple[list[int], float |
         pid = pid or pid_of()
         if pid is not None:
             try:
-                policy, cpu = os.sched_getscheduler(pid), _cpu(pid)
+                policy, cpu = os.sched_getscheduler(pid), cpu_seconds(pid)
             except (ProcessLookupError, FileNotFoundError):
                 policy, cpu = None, 0.0
             if policy is not None:
@@ -62,11 +46,11 @@ def _watch_start(pid_of, starting: threading.Thread) -> tuple[list[int], float |
         time.sleep(0.001)
     starting.join()
     assert pid is not None
-    return policies, cpu_at_fifo, _cpu(pid)
+    return policies, cpu_at_fifo, cpu_seconds(pid)
 
 
 def test_the_emulated_brick_starts_at_normal_priority_and_serves_at_the_loops():
-    _fifo_allowed()
+    require_realtime_priority()
     from service.hardware.brick_process import BrickHost
     from sim.physics.profile import RobotProfile
     made: list[BrickHost] = []
@@ -95,7 +79,7 @@ def test_the_emulated_brick_starts_at_normal_priority_and_serves_at_the_loops():
 
 
 def test_the_loop_process_warms_up_at_normal_priority_and_serves_at_the_loops():
-    _fifo_allowed()
+    require_realtime_priority()
     from service.loop.process import LoopProcess
     loop = LoopProcess()
     try:
