@@ -31,8 +31,8 @@ from tests.helpers import MachineStalls, Server
 
 
 def probe(seconds: float, request: bool) -> tuple[int, int, float]:
-    """(wake-ups, wake-ups more than 5 ms late, the worst of those in ms late) of the tests' probe: a FIFO
-    thread sleeping 1 ms (tests/helpers.py MachineStalls); the PM QoS request is system-wide, held here."""
+    """(wake-ups, wake-ups more than 5 ms late, the worst of those in ms late) of the tests' probe: a process at
+    SCHED_FIFO sleeping 1 ms (tests/helpers.py MachineStalls); the PM QoS request is system-wide, held here."""
     wake = CpuWakeLatency(0 if request else None)
     try:
         with MachineStalls() as stalls:

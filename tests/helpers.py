@@ -91,17 +91,22 @@ try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
 except (AttributeError, PermissionError, OSError):
     pass
+import signal
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 print("watching", flush=True)
 n = 0
-while True:
-    t0 = time.perf_counter()
-    time.sleep(0.001)
-    late = time.perf_counter() - t0 - 0.001
-    if late > late_limit:
-        print(t0, late, flush=True)
-    n += 1
-    if n % 100 == 0 and os.getppid() != parent:
-        break
+try:
+    while True:
+        t0 = time.perf_counter()
+        time.sleep(0.001)
+        late = time.perf_counter() - t0 - 0.001
+        if late > late_limit:
+            print(t0, late, flush=True)
+        n += 1
+        if n % 100 == 0 and os.getppid() != parent:
+            break
+finally:
+    print("wakeups", n, flush=True)
 """
 
 
@@ -126,13 +131,17 @@ class MachineStalls:
 
     def __init__(self) -> None:
         self.stalls: list[tuple[float, float]] = []         # (perf_counter at the sleep, s late)
+        self.wakeups = 0                                     # known once the watch has ended
         self._proc: subprocess.Popen | None = None
         self._reader: threading.Thread | None = None
 
     def _read(self, out: IO[str]) -> None:
         for line in out:
-            t0, late = line.split()
-            self.stalls.append((float(t0), float(late)))
+            first, second = line.split()
+            if first == "wakeups":
+                self.wakeups = int(second)
+            else:
+                self.stalls.append((float(first), float(second)))
 
     def __enter__(self) -> MachineStalls:
         self._proc = subprocess.Popen([sys.executable, "-c", _STALL_WATCHER, repr(self.LATE),
